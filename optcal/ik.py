@@ -1,0 +1,145 @@
+"""Inverse kinematics: batched damped Newton (Levenberg-Marquardt) with joint limits.
+
+Targets are the sphere centre (world, mm) and, optionally, the flange orientation
+``R_world_flange``. Orientation errors are weighted by ``length_scale`` (mm per rad) so that
+both parts are in mm. Many problems are solved at once: every array has a leading axis N.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from optcal.kinematics import KinematicModel
+
+
+@dataclass(frozen=True)
+class IKSolution:
+    """Joint values (N, n) internal units, residuals and a convergence flag per problem."""
+
+    q: np.ndarray
+    position_error: np.ndarray  # (N,) mm
+    orientation_error: np.ndarray  # (N,) rad (0 when no orientation target)
+    converged: np.ndarray  # (N,) bool
+    within_limits: np.ndarray  # (N,) bool
+    iterations: int
+
+
+def wrap_into_limits(q: np.ndarray, revolute: np.ndarray, lo: np.ndarray,
+                     hi: np.ndarray) -> np.ndarray:
+    """Shift revolute joints by multiples of 2 pi towards their limit interval."""
+    q = np.array(q, dtype=float)
+    two_pi = 2.0 * np.pi
+    for j in np.flatnonzero(revolute):
+        centre = 0.0 if not (np.isfinite(lo[j]) and np.isfinite(hi[j])) else 0.5 * (lo[j] + hi[j])
+        q[:, j] = centre + (q[:, j] - centre + np.pi) % two_pi - np.pi
+    return q
+
+
+def rotation_error(R_target: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Rotation vector (N, 3) of R_target R^T, in the world frame (rad)."""
+    E = R_target @ np.transpose(R, (0, 2, 1))
+    return Rotation.from_matrix(E).as_rotvec()
+
+
+def _angular_jacobian(rot: np.ndarray, drot: np.ndarray) -> np.ndarray:
+    """World angular-velocity Jacobian (N, 3, n) from R (N,3,3) and dR/dq (N,3,3,n)."""
+    S = np.einsum("nijk,nlj->nilk", drot, rot)  # dR/dq_k R^T, skew
+    return 0.5 * np.stack([S[:, 2, 1] - S[:, 1, 2], S[:, 0, 2] - S[:, 2, 0],
+                           S[:, 1, 0] - S[:, 0, 1]], axis=1)
+
+
+def solve_ik(model: KinematicModel, p: np.ndarray, target_pos: np.ndarray,
+             q0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+             target_rot: np.ndarray | None = None, revolute: np.ndarray | None = None,
+             length_scale: float = 200.0, orientation_weight: float = 1.0,
+             max_iter: int = 200, tol_pos: float = 1e-9, tol_rot: float = 1e-11
+             ) -> IKSolution:
+    """Solve N inverse-kinematics problems at once by projected Levenberg-Marquardt.
+
+    Parameters
+    ----------
+    model, p : the kinematic model and its parameter vector (mm, rad).
+    target_pos : (N, 3) sphere-centre targets, world, mm.
+    q0 : (N, n) starting joint values, internal units (rad, mm).
+    lo, hi : (n,) joint limits, internal units (+-inf where none).
+    target_rot : (N, 3, 3) flange orientation targets R_world_flange, or None.
+    revolute : (n,) bool mask; revolute joints are wrapped by 2 pi into their limits.
+    length_scale : mm per rad weighting orientation errors against position errors.
+    orientation_weight : extra weight on the orientation part (small = secondary goal).
+    """
+    target_pos = np.atleast_2d(np.asarray(target_pos, dtype=float))
+    q = np.array(np.atleast_2d(q0), dtype=float)
+    N, n = q.shape
+    if revolute is None:
+        revolute = np.array([t.value == "revolute" for t in model.joint_types])
+    lo = np.asarray(lo, dtype=float)
+    hi = np.asarray(hi, dtype=float)
+    q = np.clip(wrap_into_limits(q, revolute, lo, hi), lo, hi)
+    w_rot = length_scale * orientation_weight
+
+    def residual(qq):
+        ev = model.evaluate_all(qq, p)
+        r_pos = target_pos - ev["pos"]
+        if target_rot is None:
+            return r_pos, ev, None
+        r_rot = rotation_error(target_rot, ev["rot"])
+        return np.concatenate([r_pos, w_rot * r_rot], axis=1), ev, r_rot
+
+    r, ev, _ = residual(q)
+    cost = np.einsum("ni,ni->n", r, r)
+    lam = np.full(N, 1e-3)
+    active = np.ones(N, dtype=bool)
+    it = 0
+    for it in range(1, max_iter + 1):
+        J = ev["Jq"]
+        if target_rot is not None:
+            J = np.concatenate([J, w_rot * _angular_jacobian(ev["rot"], ev["Jrot_q"])], axis=1)
+        JTJ = np.einsum("nki,nkj->nij", J, J)
+        g = np.einsum("nki,nk->ni", J, r)
+        diag = np.einsum("nii->ni", JTJ) + 1e-9
+        A = JTJ + (lam[:, None] * diag)[:, :, None] * np.eye(n)[None]
+        step = np.linalg.solve(A, g[:, :, None])[:, :, 0]
+        step[~active] = 0.0
+        q_try = np.clip(wrap_into_limits(q + step, revolute, lo, hi), lo, hi)
+        r_try, ev_try, _ = residual(q_try)
+        cost_try = np.einsum("ni,ni->n", r_try, r_try)
+        better = (cost_try < cost) & active
+        q[better] = q_try[better]
+        r[better] = r_try[better]
+        cost[better] = cost_try[better]
+        for key in ev:
+            ev[key][better] = ev_try[key][better]
+        lam = np.where(better, np.maximum(lam / 3.0, 1e-12), np.minimum(lam * 4.0, 1e8))
+        pos_err = np.linalg.norm(r[:, :3], axis=1)
+        rot_err = (np.linalg.norm(r[:, 3:], axis=1) / w_rot) if target_rot is not None \
+            else np.zeros(N)
+        done = (pos_err < tol_pos) & (rot_err < tol_rot)
+        stalled = lam >= 1e8
+        active = ~(done | stalled)
+        if not active.any():
+            break
+    pos_err = np.linalg.norm(r[:, :3], axis=1)
+    rot_err = (np.linalg.norm(r[:, 3:], axis=1) / w_rot) if target_rot is not None \
+        else np.zeros(N)
+    within = np.all((q >= lo - 1e-12) & (q <= hi + 1e-12), axis=1)
+    converged = (pos_err < max(tol_pos, 1e-7)) & (rot_err < max(tol_rot, 1e-9))
+    return IKSolution(q=q, position_error=pos_err, orientation_error=rot_err,
+                      converged=converged, within_limits=within, iterations=it)
+
+
+def frame_from_axis(tool_axis: np.ndarray, direction: np.ndarray, spin: np.ndarray
+                    ) -> np.ndarray:
+    """Flange orientations (N, 3, 3) that point ``tool_axis`` (flange frame) along the unit
+    world ``direction`` (N, 3), turned by ``spin`` (N,) rad about that direction."""
+    direction = np.atleast_2d(direction)
+    a = np.asarray(tool_axis, dtype=float) / np.linalg.norm(tool_axis)
+    align = []
+    for u in direction:
+        rot, _ = Rotation.align_vectors(u[None], a[None])
+        align.append(rot.as_matrix())
+    align = np.array(align)
+    spin_rot = Rotation.from_rotvec(direction * np.asarray(spin)[:, None]).as_matrix()
+    return spin_rot @ align

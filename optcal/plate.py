@@ -1,0 +1,185 @@
+"""The calibration plate: hole pattern, probe geometry, placements (plate YAML).
+
+Plate files are always in mm and degrees. The plate's +z axis points out of the surface,
+towards the probe. A seated sphere's centre is at ``hole + [0, 0, sqrt(R^2 - r^2)]`` in the
+plate frame (R sphere radius, r hole radius). Inside optcal angles are in rad.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from optcal.exceptions import DataError
+from optcal.robot import _number, _vector, load_yaml_mapping
+
+
+def hole_id(value) -> str:
+    """Hole ids compare as text; a number with an integer value is written without decimals."""
+    if isinstance(value, bool):
+        return str(value)
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        if math.isfinite(value) and float(value).is_integer():
+            return str(int(value))
+        return repr(float(value))
+    text = str(value).strip()
+    try:
+        number = float(text)
+    except ValueError:
+        return text
+    if math.isfinite(number) and number.is_integer() and text.lower() not in ("inf", "nan"):
+        return str(int(number))
+    return text
+
+
+def rpy_matrix(rpy) -> np.ndarray:
+    """R = Rz(y) Ry(p) Rx(r), rpy in rad."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = (math.cos(r), math.sin(r), math.cos(p), math.sin(p),
+                              math.cos(y), math.sin(y))
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def pose_matrix(xyz, rpy) -> np.ndarray:
+    """4x4 homogeneous transform from a position (mm) and rpy (rad)."""
+    T = np.eye(4)
+    T[:3, :3] = rpy_matrix(rpy)
+    T[:3, 3] = xyz
+    return T
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where the plate is fixed: T_world_plate from xyz (mm) and rpy (rad)."""
+
+    name: str
+    xyz: tuple[float, float, float]
+    rpy: tuple[float, float, float]
+
+    def T_world_plate(self) -> np.ndarray:
+        return pose_matrix(self.xyz, self.rpy)
+
+
+@dataclass(frozen=True)
+class Plate:
+    """Hole centres (plate frame, mm), probe geometry and placements."""
+
+    name: str
+    holes: dict[str, tuple[float, float, float]]
+    sphere_diameter: float  # mm
+    hole_diameter: float  # mm
+    max_tilt: float  # rad
+    placements: dict[str, Placement]
+
+    @property
+    def hole_ids(self) -> tuple[str, ...]:
+        return tuple(self.holes)
+
+    @property
+    def seat_height(self) -> float:
+        """Height of a seated sphere's centre above the hole centre, mm."""
+        R, r = self.sphere_diameter / 2.0, self.hole_diameter / 2.0
+        return math.sqrt(R * R - r * r)
+
+    def seated_points_plate(self) -> np.ndarray:
+        """Seated sphere centres in the plate frame, (H, 3) mm, in ``hole_ids`` order."""
+        pts = np.array([self.holes[h] for h in self.hole_ids], dtype=float)
+        return pts + np.array([0.0, 0.0, self.seat_height])
+
+    def seated_points_world(self, placement: str) -> np.ndarray:
+        """Seated sphere centres in the world for one placement, (H, 3) mm."""
+        T = self.placements[placement].T_world_plate()
+        return self.seated_points_plate() @ T[:3, :3].T + T[:3, 3]
+
+    def adjacent_pairs(self) -> list[tuple[str, str]]:
+        """Neighbouring holes along a plate axis with no hole between them."""
+        ids = self.hole_ids
+        pts = np.array([self.holes[h] for h in ids], dtype=float)
+        pairs = []
+        for i in range(len(ids)):
+            for j in range(i + 1, len(ids)):
+                delta = pts[j] - pts[i]
+                for axis in range(2):
+                    other = [k for k in range(3) if k != axis]
+                    if np.allclose(delta[other], 0.0, atol=1e-9) and abs(delta[axis]) > 1e-9:
+                        lo, hi = sorted((pts[i][axis], pts[j][axis]))
+                        between = any(
+                            k not in (i, j) and np.allclose((pts[k] - pts[i])[other], 0.0,
+                                                            atol=1e-9)
+                            and lo < pts[k][axis] < hi for k in range(len(ids)))
+                        if not between:
+                            pairs.append((ids[i], ids[j]))
+        return pairs
+
+
+def plate_from_dict(doc: dict, file: str = "<plate>") -> Plate:
+    """Build a Plate from the parsed plate YAML; DataError naming the key otherwise."""
+    holes_doc = doc.get("holes")
+    if holes_doc is None:
+        raise DataError(file, "missing required key", column="holes")
+    if not isinstance(holes_doc, dict) or not holes_doc:
+        raise DataError(file, "must be a non-empty mapping of hole id to [x, y, z]",
+                        column="holes")
+    holes: dict[str, tuple[float, float, float]] = {}
+    for key, value in holes_doc.items():
+        hid = hole_id(key)
+        if hid in holes:
+            raise DataError(file, f"duplicated hole id '{hid}'", column=f"holes.{hid}")
+        holes[hid] = _vector(file, f"holes.{hid}", value)
+
+    probe = doc.get("probe")
+    if probe is None:
+        raise DataError(file, "missing required key", column="probe")
+    if not isinstance(probe, dict):
+        raise DataError(file, "must be a mapping", column="probe")
+    values = {}
+    for key in ("sphere_diameter", "hole_diameter", "max_tilt"):
+        if key not in probe:
+            raise DataError(file, "missing required key", column=f"probe.{key}")
+        values[key] = _number(file, f"probe.{key}", probe[key])
+    R, r = values["sphere_diameter"] / 2.0, values["hole_diameter"] / 2.0
+    if R <= 0:
+        raise DataError(file, "must be positive", column="probe.sphere_diameter")
+    if not 0 < r < R:
+        raise DataError(file, "must be positive and smaller than the sphere diameter",
+                        column="probe.hole_diameter")
+    tilt_max = 90.0 - math.degrees(math.asin(r / R))
+    if not 0 <= values["max_tilt"] <= tilt_max:
+        raise DataError(file, f"{values['max_tilt']} deg is above {tilt_max:.1f} deg, where the "
+                        "stylus would touch the hole's edge (90 - asin(r/R))",
+                        column="probe.max_tilt")
+
+    placements_doc = doc.get("placements")
+    if placements_doc is None:
+        raise DataError(file, "missing required key", column="placements")
+    if not isinstance(placements_doc, dict) or not placements_doc:
+        raise DataError(file, "must be a non-empty mapping of name to {xyz, rpy}",
+                        column="placements")
+    placements = {}
+    for key, value in placements_doc.items():
+        name = str(key)
+        where = f"placements.{name}"
+        if not isinstance(value, dict):
+            raise DataError(file, "must be a mapping with xyz and rpy", column=where)
+        if "xyz" not in value:
+            raise DataError(file, "missing required key", column=f"{where}.xyz")
+        xyz = _vector(file, f"{where}.xyz", value["xyz"])
+        rpy = tuple(math.radians(v) for v in _vector(file, f"{where}.rpy",
+                                                      value.get("rpy", [0, 0, 0])))
+        placements[name] = Placement(name, xyz, rpy)
+    return Plate(name=str(doc.get("name", Path(file).stem)), holes=holes,
+                 sphere_diameter=values["sphere_diameter"],
+                 hole_diameter=values["hole_diameter"],
+                 max_tilt=math.radians(values["max_tilt"]), placements=placements)
+
+
+def load_plate(path: str | Path) -> Plate:
+    """Read a plate YAML file (shared/INTERFACE.md). Raises DataError on bad input."""
+    return plate_from_dict(load_yaml_mapping(path, "plate"), file=str(path))

@@ -1,0 +1,323 @@
+"""The robot: an MDH serial chain with a probe, read from and written to the robot YAML.
+
+Conventions (shared/INTERFACE.md), stated once here:
+
+- lengths in mm; angles in radians inside optcal; the file's angle unit is degrees unless
+  ``units: {angle: rad}``;
+- row i (1-based) of ``joints`` is the transform from frame i-1 to frame i::
+
+      T(i-1, i) = Rx(alpha_i) Tx(a_i) Rz(theta_i [+ q_i]) Tz(d_i [+ q_i]) Ry(beta_i)
+
+- the sphere centre is ``p(q) = T_world_base T(0,1) ... T(n-1,n) [tool_xyz; 1]``;
+- ``base.rpy = [r, p, y]`` means ``R = Rz(y) Ry(p) Rx(r)``;
+- joint values inside optcal: rad (revolute) and mm (prismatic). ``Robot.to_internal`` and
+  ``Robot.to_file_units`` convert from and to the file's units.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from optcal.exceptions import DataError, ModelError
+
+ROW_KEYS = ("alpha", "a", "theta", "d", "beta")
+ANGLE_KEYS = ("alpha", "theta", "beta")
+
+
+class JointType(enum.Enum):
+    REVOLUTE = "revolute"
+    PRISMATIC = "prismatic"
+
+
+@dataclass(frozen=True)
+class Joint:
+    """One MDH row. Angles in rad, lengths in mm, limits in internal joint units."""
+
+    name: str
+    type: JointType
+    alpha: float
+    a: float
+    theta: float
+    d: float
+    beta: float = 0.0
+    beta_declared: bool = False
+    limits: tuple[float, float] | None = None
+
+    @property
+    def is_revolute(self) -> bool:
+        return self.type is JointType.REVOLUTE
+
+
+@dataclass(frozen=True)
+class Robot:
+    """A serial robot with a ball probe. Immutable; ``replace`` makes changed copies."""
+
+    name: str
+    joints: tuple[Joint, ...]
+    tool_xyz: tuple[float, float, float]
+    tool_axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    base_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    base_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rad
+    angle_unit: str = "deg"  # the unit of the file, used when writing it back
+    calibration: dict[str, Any] | None = field(default=None, compare=False)
+
+    # ----------------------------------------------------------------- basic facts
+    @property
+    def n_joints(self) -> int:
+        return len(self.joints)
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(j.name for j in self.joints)
+
+    @property
+    def revolute_mask(self) -> np.ndarray:
+        return np.array([j.is_revolute for j in self.joints], dtype=bool)
+
+    @property
+    def has_prismatic(self) -> bool:
+        return not bool(np.all(self.revolute_mask))
+
+    def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper joint limits in internal units (rad, mm); +-inf where none."""
+        lo = np.array([(-np.inf if j.limits is None else j.limits[0]) for j in self.joints])
+        hi = np.array([(np.inf if j.limits is None else j.limits[1]) for j in self.joints])
+        return lo, hi
+
+    def tool_axis_unit(self) -> np.ndarray:
+        axis = np.asarray(self.tool_axis, dtype=float)
+        return axis / np.linalg.norm(axis)
+
+    # ----------------------------------------------------------------- joint units
+    def joint_scale(self) -> np.ndarray:
+        """Multiply file-unit joint values by this to get internal units."""
+        deg = math.pi / 180.0 if self.angle_unit == "deg" else 1.0
+        return np.where(self.revolute_mask, deg, 1.0)
+
+    def to_internal(self, q_file: np.ndarray) -> np.ndarray:
+        """Joint values in the file's units (deg or rad, mm) to internal (rad, mm)."""
+        return np.asarray(q_file, dtype=float) * self.joint_scale()
+
+    def to_file_units(self, q: np.ndarray) -> np.ndarray:
+        """Internal joint values (rad, mm) to the file's units."""
+        return np.asarray(q, dtype=float) / self.joint_scale()
+
+    # ----------------------------------------------------------------- parameters
+    def parameters(self, include_base: bool = True) -> "np.ndarray":
+        """The full parameter vector (see ``optcal.params.layout_for``), internal units."""
+        values = []
+        for j in self.joints:
+            values += [j.alpha, j.a, j.theta, j.d, j.beta]
+        values += list(self.tool_xyz)
+        if include_base:
+            values += list(self.base_xyz) + list(self.base_rpy)
+        return np.array(values, dtype=float)
+
+    def with_parameters(self, values: np.ndarray) -> "Robot":
+        """A copy with the parameter vector ``values`` (5n + 3, or 5n + 9 with the base)."""
+        values = np.asarray(values, dtype=float).ravel()
+        n = self.n_joints
+        if values.size not in (5 * n + 3, 5 * n + 9):
+            raise ModelError(f"parameter vector of size {values.size}, expected "
+                             f"{5 * n + 3} or {5 * n + 9} for {n} joints")
+        joints = []
+        for i, j in enumerate(self.joints):
+            al, a, th, d, be = (float(v) for v in values[5 * i:5 * i + 5])
+            joints.append(replace(j, alpha=al, a=a, theta=th, d=d, beta=be))
+        tool = tuple(float(v) for v in values[5 * n:5 * n + 3])
+        out = replace(self, joints=tuple(joints), tool_xyz=tool)
+        if values.size == 5 * n + 9:
+            out = replace(out, base_xyz=tuple(float(v) for v in values[5 * n + 3:5 * n + 6]),
+                          base_rpy=tuple(float(v) for v in values[5 * n + 6:5 * n + 9]))
+        return out
+
+
+# --------------------------------------------------------------------- reading
+def _fail(file: str, key: str, reason: str) -> DataError:
+    return DataError(file, reason, column=key)
+
+
+def _number(file: str, key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if isinstance(value, str):
+            try:
+                value = float(value)
+            except ValueError:
+                raise _fail(file, key, f"'{value}' is not a number") from None
+        else:
+            raise _fail(file, key, f"{value!r} is not a number")
+    value = float(value)
+    if not math.isfinite(value):
+        raise _fail(file, key, f"{value} is not a finite number")
+    return value
+
+
+def _vector(file: str, key: str, value: Any, size: int = 3) -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)) or len(value) != size:
+        raise _fail(file, key, f"must be a list of {size} numbers, got {value!r}")
+    return tuple(_number(file, f"{key}[{k}]", v) for k, v in enumerate(value))
+
+
+def load_yaml_mapping(path: str | Path, what: str) -> dict:
+    """Read a YAML file that must hold a mapping; DataError naming the file otherwise."""
+    import yaml
+
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(str(path), f"{what} file not found")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataError(str(path), f"cannot read the {what} file ({exc})") from None
+    if not text.strip():
+        raise DataError(str(path), f"the {what} file is empty")
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = None if mark is None else mark.line + 1
+        raise DataError(str(path), f"not valid YAML ({getattr(exc, 'problem', exc)})",
+                        line=line) from None
+    if not isinstance(doc, dict):
+        raise DataError(str(path), f"the {what} file must be a YAML mapping")
+    return doc
+
+
+def robot_from_dict(doc: dict, file: str = "<robot>") -> Robot:
+    """Build a Robot from the parsed robot YAML; DataError naming the key otherwise."""
+    units = doc.get("units") or {}
+    if not isinstance(units, dict):
+        raise _fail(file, "units", "must be a mapping such as {length: mm, angle: deg}")
+    length_unit = units.get("length", "mm")
+    if length_unit != "mm":
+        raise _fail(file, "units.length", f"only 'mm' is accepted, got {length_unit!r}")
+    angle_unit = units.get("angle", "deg")
+    if angle_unit not in ("deg", "rad"):
+        raise _fail(file, "units.angle", f"must be 'deg' or 'rad', got {angle_unit!r}")
+    to_rad = math.pi / 180.0 if angle_unit == "deg" else 1.0
+
+    rows = doc.get("joints")
+    if rows is None:
+        raise _fail(file, "joints", "missing required key")
+    if not isinstance(rows, list) or not rows:
+        raise _fail(file, "joints", "must be a non-empty list of joints")
+    joints = []
+    names: set[str] = set()
+    for i, row in enumerate(rows, start=1):
+        where = f"joints[{i}]"
+        if not isinstance(row, dict):
+            raise _fail(file, where, "each joint must be a mapping")
+        name = row.get("name", f"j{i}")
+        if not isinstance(name, (str, int)) or str(name).strip() == "":
+            raise _fail(file, f"{where}.name", f"bad joint name {name!r}")
+        name = str(name)
+        if name in names:
+            raise _fail(file, f"{where}.name", f"duplicated joint name '{name}'")
+        names.add(name)
+        kind = row.get("type")
+        if kind is None:
+            raise _fail(file, f"{where}.type", "missing required key")
+        try:
+            jtype = JointType(str(kind).strip().lower())
+        except ValueError:
+            raise _fail(file, f"{where}.type",
+                        f"unknown joint type {kind!r} (revolute | prismatic)") from None
+        values = {}
+        for key in ROW_KEYS:
+            if key not in row:
+                if key == "beta":
+                    values[key] = 0.0
+                    continue
+                raise _fail(file, f"{where}.{key}", "missing required key")
+            v = _number(file, f"{where}.{key}", row[key])
+            values[key] = v * to_rad if key in ANGLE_KEYS else v
+        scale = to_rad if jtype is JointType.REVOLUTE else 1.0
+        if "limits" in row and row["limits"] is not None:
+            lo, hi = _vector(file, f"{where}.limits", row["limits"], size=2)
+            if not lo < hi:
+                raise _fail(file, f"{where}.limits", f"lower limit {lo} is not below {hi}")
+            limits = (lo * scale, hi * scale)
+        elif jtype is JointType.REVOLUTE:
+            limits = (-math.pi, math.pi)
+        else:
+            limits = None
+        joints.append(Joint(name=name, type=jtype, beta_declared="beta" in row,
+                            limits=limits, **values))
+
+    tool = doc.get("tool")
+    if tool is None:
+        raise _fail(file, "tool", "missing required key")
+    if not isinstance(tool, dict):
+        raise _fail(file, "tool", "must be a mapping with xyz and axis")
+    if "xyz" not in tool:
+        raise _fail(file, "tool.xyz", "missing required key")
+    tool_xyz = _vector(file, "tool.xyz", tool["xyz"])
+    tool_axis = _vector(file, "tool.axis", tool.get("axis", [0, 0, 1]))
+    if np.linalg.norm(tool_axis) < 1e-12:
+        raise _fail(file, "tool.axis", "must not be the zero vector")
+
+    base = doc.get("base") or {}
+    if not isinstance(base, dict):
+        raise _fail(file, "base", "must be a mapping with xyz and rpy")
+    base_xyz = _vector(file, "base.xyz", base.get("xyz", [0, 0, 0]))
+    base_rpy = tuple(v * to_rad for v in _vector(file, "base.rpy", base.get("rpy", [0, 0, 0])))
+    name = str(doc.get("name", Path(file).stem))
+    calibration = doc.get("calibration")
+    return Robot(name=name, joints=tuple(joints), tool_xyz=tool_xyz, tool_axis=tool_axis,
+                 base_xyz=base_xyz, base_rpy=base_rpy, angle_unit=angle_unit,
+                 calibration=calibration if isinstance(calibration, dict) else None)
+
+
+def load_robot(path: str | Path) -> Robot:
+    """Read a robot YAML file (shared/INTERFACE.md). Raises DataError on bad input."""
+    return robot_from_dict(load_yaml_mapping(path, "robot"), file=str(path))
+
+
+# --------------------------------------------------------------------- writing
+def robot_to_dict(robot: Robot, calibration: dict | None = None) -> dict:
+    """The robot YAML document, in the robot's own angle unit, every number exact."""
+    ang = 180.0 / math.pi if robot.angle_unit == "deg" else 1.0
+    rows = []
+    for j in robot.joints:
+        row: dict[str, Any] = {"name": j.name, "type": j.type.value,
+                               "alpha": float(j.alpha * ang), "a": float(j.a),
+                               "theta": float(j.theta * ang), "d": float(j.d)}
+        if j.beta_declared or j.beta != 0.0:
+            row["beta"] = float(j.beta * ang)
+        if j.limits is not None:
+            s = ang if j.is_revolute else 1.0
+            row["limits"] = [float(j.limits[0] * s), float(j.limits[1] * s)]
+        rows.append(row)
+    doc: dict[str, Any] = {
+        "name": robot.name,
+        "units": {"length": "mm", "angle": robot.angle_unit},
+        "joints": rows,
+        "tool": {"xyz": [float(v) for v in robot.tool_xyz],
+                 "axis": [float(v) for v in robot.tool_axis]},
+        "base": {"xyz": [float(v) for v in robot.base_xyz],
+                 "rpy": [float(v * ang) for v in robot.base_rpy]},
+    }
+    cal = calibration if calibration is not None else robot.calibration
+    if cal is not None:
+        doc["calibration"] = cal
+    return doc
+
+
+def robot_to_yaml(robot: Robot, calibration: dict | None = None) -> str:
+    """YAML text of the robot; floats are written with repr so they round-trip exactly."""
+    from optcal.io_utils import dump_yaml
+
+    return dump_yaml(robot_to_dict(robot, calibration))
+
+
+def save_robot(robot: Robot, path: str | Path, calibration: dict | None = None) -> None:
+    """Write the robot YAML atomically (nothing partial on failure)."""
+    from optcal.io_utils import atomic_write_text
+
+    atomic_write_text(path, robot_to_yaml(robot, calibration))
