@@ -1,4 +1,4 @@
-name: industrial-6r
+name: industrial6r
 # A 6R industrial arm with a spherical wrist (like an ABB IRB 120 / KUKA KR6 class robot),
 # in modified DH (Craig) with Hayati's beta on row 2, where axes 2 and 3 are parallel.
 units: {length: mm, angle: deg}

@@ -1,0 +1,1 @@
+"""One module per ``optcal`` subcommand (see optcal.cli)."""

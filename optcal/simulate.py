@@ -1,0 +1,298 @@
+"""Simulated multi-hole experiments: a "true" robot and the joint readings it would record.
+
+The true robot is the nominal one plus Gaussian parameter errors (``ErrorPreset``). For every
+placement and hole, the probe is seated at stylus directions drawn within the plate's tilt
+cone (or given by a plan), and inverse kinematics on the TRUE robot puts its sphere centre at
+the seated point. The recorded readings get joint noise; the seated point gets seating noise.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from optcal.exceptions import ModelError, PlanningError
+from optcal.ik import frame_from_axis, solve_ik, wrap_into_limits
+from optcal.kinematics import model_for
+from optcal.plate import Plate
+from optcal.robot import Robot
+
+
+class ErrorPreset(enum.Enum):
+    """1-sigma parameter errors of the true robot (shared/INTERFACE.md)."""
+
+    INDUSTRIAL = "industrial"
+    PAPER = "paper"
+
+    @property
+    def sigmas(self) -> tuple[float, float, float]:
+        """(length mm, angle deg, tool mm)."""
+        match self:
+            case ErrorPreset.INDUSTRIAL:
+                return 0.5, 0.1, 0.5
+            case ErrorPreset.PAPER:
+                return 3.0, 1.5, 3.0
+
+
+def perturb_robot(robot: Robot, rng: np.random.Generator,
+                  preset: ErrorPreset = ErrorPreset.INDUSTRIAL, scale: float = 1.0) -> Robot:
+    """A "true" robot: Gaussian errors on alpha, a, theta, d of every row, beta of the rows
+    that declare it, and tool xyz, of the preset's size times ``scale``. Base unchanged."""
+    if not (math.isfinite(scale) and scale >= 0):
+        raise ModelError(f"error scale must be a finite number >= 0, got {scale}")
+    length, angle_deg, tool = (s * scale for s in preset.sigmas)
+    angle = math.radians(angle_deg)
+    p = robot.parameters(include_base=True)
+    for i, joint in enumerate(robot.joints):
+        alpha, a, theta, d, beta = rng.normal(size=5)
+        p[5 * i + 0] += angle * alpha
+        p[5 * i + 1] += length * a
+        p[5 * i + 2] += angle * theta
+        p[5 * i + 3] += length * d
+        if joint.beta_declared:
+            p[5 * i + 4] += angle * beta
+    n = robot.n_joints
+    p[5 * n:5 * n + 3] += tool * rng.normal(size=3)
+    return robot.with_parameters(p)
+
+
+def sample_directions(plate: Plate, placement: str, count: int, rng: np.random.Generator
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Stylus directions (count, 3), world, uniform on the tilt cap about the plate's -z
+    axis, and spins (count,) rad uniform in [0, 2 pi)."""
+    R = plate.placements[placement].T_world_plate()[:3, :3]
+    cos_tilt = 1.0 - rng.random(count) * (1.0 - math.cos(plate.max_tilt))
+    sin_tilt = np.sqrt(np.maximum(0.0, 1.0 - cos_tilt ** 2))
+    azimuth = rng.random(count) * 2.0 * math.pi
+    d_plate = np.stack([sin_tilt * np.cos(azimuth), sin_tilt * np.sin(azimuth), -cos_tilt], 1)
+    spin = rng.random(count) * 2.0 * math.pi
+    return d_plate @ R.T, spin
+
+
+def tilt_of(plate: Plate, placement: str, directions: np.ndarray) -> np.ndarray:
+    """Angle (rad) between each world stylus direction (N, 3) and the plate's -z axis."""
+    minus_z = -plate.placements[placement].T_world_plate()[:3, 2]
+    u = directions / np.linalg.norm(directions, axis=1, keepdims=True)
+    return np.arccos(np.clip(u @ minus_z, -1.0, 1.0))
+
+
+def random_configurations(robot: Robot, count: int, rng: np.random.Generator,
+                          prismatic_span: float = 300.0) -> np.ndarray:
+    """Uniform random joint values (count, n) within the limits (internal units); a joint
+    without limits spans +-pi (revolute) or [0, prismatic_span] mm (prismatic)."""
+    lo, hi = robot.joint_limits()
+    rev = robot.revolute_mask
+    lo = np.where(np.isfinite(lo), lo, np.where(rev, -math.pi, 0.0))
+    hi = np.where(np.isfinite(hi), hi, np.where(rev, math.pi, prismatic_span))
+    return lo + rng.random((count, robot.n_joints)) * (hi - lo)
+
+
+def joint_distance(robot: Robot, q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
+    """Distance (N,) between configurations, revolute joints in rad, prismatic in m."""
+    delta = np.atleast_2d(q) - np.atleast_2d(q_ref)
+    weights = np.where(robot.revolute_mask, 1.0, 1e-3)
+    return np.linalg.norm(delta * weights, axis=1)
+
+
+@dataclass(frozen=True)
+class ReachResult:
+    """Joint values (N, n) reaching seated points, and which problems succeeded."""
+
+    q: np.ndarray
+    ok: np.ndarray
+
+
+def reach(robot: Robot, points: np.ndarray, R_flange: np.ndarray, rng: np.random.Generator,
+          q_ref: np.ndarray | None = None, starts: int = 8, tol_mm: float = 1e-7
+          ) -> ReachResult:
+    """Joint values that put ``robot``'s sphere centre at ``points`` (N, 3) with the flange
+    orientations ``R_flange`` (N, 3, 3), within joint limits.
+
+    Each problem starts from ``q_ref`` (when given), then from ``starts`` random
+    configurations; among the solutions found the one nearest to ``q_ref`` is kept, so that
+    the touches stay on ``q_ref``'s arm branch where they can.
+    """
+    model, p = model_for(robot), robot.parameters()
+    lo, hi = robot.joint_limits()
+    rev = robot.revolute_mask
+    N = len(points)
+    best_q = np.zeros((N, robot.n_joints))
+    best_dist = np.full(N, np.inf)
+    seeds = [] if q_ref is None else [np.repeat(np.atleast_2d(q_ref), N, axis=0)]
+    seeds += [random_configurations(robot, N, rng) for _ in range(starts)]
+    for k, q0 in enumerate(seeds):
+        if q_ref is not None and k == 0:
+            todo = np.arange(N)
+        elif q_ref is not None:
+            todo = np.flatnonzero(best_dist > 0.0)  # not reached continuously from q_ref
+        else:
+            todo = np.flatnonzero(~np.isfinite(best_dist))
+        if todo.size == 0:
+            break
+        sol = solve_ik(model, p, points[todo], q0[todo], lo, hi, target_rot=R_flange[todo],
+                       revolute=rev, tol_pos=1e-10)
+        good = (sol.position_error < tol_mm) & (sol.orientation_error < 1e-8) \
+            & sol.within_limits
+        if not good.any():
+            continue
+        qs = wrap_into_limits(sol.q, rev, lo, hi)
+        dist = np.zeros(todo.size) if q_ref is None else joint_distance(robot, qs, q_ref)
+        if k == 0 and q_ref is not None:
+            dist[:] = 0.0  # reached continuously from the reference: its branch
+        better = good & (dist < best_dist[todo])
+        best_q[todo[better]] = qs[better]
+        best_dist[todo[better]] = dist[better]
+    return ReachResult(q=best_q, ok=np.isfinite(best_dist))
+
+
+def reference_configuration(robot: Robot, plate: Plate, placement: str,
+                            rng: np.random.Generator, starts: int = 24) -> np.ndarray:
+    """A comfortable configuration (n,) seating the probe at the plate's centre, stylus along
+    the plate's -z axis tilted slightly: the arm branch a placement's touches keep."""
+    seated = plate.seated_points_world(placement)
+    centre = seated.mean(axis=0)
+    T = plate.placements[placement].T_world_plate()
+    direction = T[:3, :3] @ np.array([math.sin(0.2), 0.0, -math.cos(0.2)])
+    lo, hi = robot.joint_limits()
+    rev = robot.revolute_mask
+    spins = np.linspace(0.0, 2.0 * math.pi, starts, endpoint=False)
+    R = frame_from_axis(robot.tool_axis_unit(), np.repeat(direction[None], starts, 0), spins)
+    result = reach(robot, np.repeat(centre[None], starts, 0), R, rng, starts=4)
+    if not result.ok.any():
+        raise PlanningError(None, f"the robot '{robot.name}' cannot seat the probe at the "
+                            f"centre of placement '{placement}'")
+    lo_f = np.where(np.isfinite(lo), lo, np.where(rev, -math.pi, 0.0))
+    hi_f = np.where(np.isfinite(hi), hi, np.where(rev, math.pi, 300.0))
+    mid, half = 0.5 * (lo_f + hi_f), 0.5 * (hi_f - lo_f)
+    margin = np.abs((result.q - mid) / half).max(axis=1)
+    margin[~result.ok] = np.inf
+    return result.q[int(np.argmin(margin))]
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A simulated data set: per touch placement, hole, touch number, recorded joint values
+    (internal units), the stylus direction (world) and the error-free joint values."""
+
+    placement: np.ndarray
+    hole: np.ndarray
+    touch: np.ndarray
+    q_recorded: np.ndarray
+    q_true: np.ndarray
+    directions: np.ndarray
+    seated_true: np.ndarray  # (N, 3) the sphere centre the true robot was sent to, mm
+
+
+def simulate_touches(true_robot: Robot, plate: Plate, rng: np.random.Generator,
+                     touches: int = 5, placements: list[str] | None = None,
+                     seat_noise: float = 0.01, joint_noise: float = 0.002,
+                     plan: dict[tuple[str, str], np.ndarray] | None = None,
+                     nominal: Robot | None = None, max_attempts: int = 20,
+                     progress=None) -> Experiment:
+    """Make ``true_robot`` touch every hole of every placement ``touches`` times.
+
+    Parameters
+    ----------
+    true_robot : the robot that moves (its sphere centre is seated exactly, then displaced by
+        ``seat_noise`` mm, 1 sigma per axis).
+    plate : holes and placements; ``placements`` restricts them.
+    touches : touches per hole (ignored with a plan: the plan's rows are used).
+    joint_noise : 1-sigma reading noise, deg for revolute and mm for prismatic joints.
+    plan : planned nominal joint values (K, n) per (placement, hole); each touch reproduces
+        the NOMINAL robot's flange orientation at the planned joints, starting from them.
+    nominal : the nominal robot (required with ``plan``).
+    progress : optional callable(done, total) after each hole.
+    """
+    names = list(plate.placements) if placements is None else list(placements)
+    for name in names:
+        if name not in plate.placements:
+            raise PlanningError(None, f"placement '{name}' is not in the plate file "
+                                f"(known: {', '.join(plate.placements)})")
+    if plan is not None and nominal is None:
+        raise ModelError("a plan needs the nominal robot to turn its joints into orientations")
+    rev = true_robot.revolute_mask
+    noise_scale = np.where(rev, math.radians(joint_noise), joint_noise)
+    axis = true_robot.tool_axis_unit()
+    rows: dict[str, list] = {k: [] for k in ("placement", "hole", "touch", "q", "dir", "pt")}
+    total = sum(len(plate.hole_ids) for _ in names)
+    done = 0
+    for name in names:
+        seated = dict(zip(plate.hole_ids, plate.seated_points_world(name)))
+        planned_here = [h for h in plate.hole_ids if plan is not None and (name, h) in plan]
+        q_ref = None if plan is not None else reference_configuration(true_robot, plate, name,
+                                                                      rng)
+        for hole in plate.hole_ids:
+            if plan is not None:
+                if hole not in planned_here:
+                    done += 1
+                    continue
+                q_plan = np.atleast_2d(plan[(name, hole)])
+                T = model_for(nominal).pose(q_plan, nominal.parameters())
+                R = T[:, :3, :3]
+                count = len(q_plan)
+                target = seated[hole] + seat_noise * rng.normal(size=(count, 3))
+                result = _reach_from(true_robot, target, R, q_plan, rng)
+                if not result.ok.all():
+                    bad = int(np.flatnonzero(~result.ok)[0]) + 1
+                    raise PlanningError(hole, f"placement {name}: the true robot cannot reach "
+                                        f"planned touch {bad}")
+                q, dirs = result.q, R @ axis
+            else:
+                q = np.zeros((touches, true_robot.n_joints))
+                dirs = np.zeros((touches, 3))
+                target = seated[hole] + seat_noise * rng.normal(size=(touches, 3))
+                missing = np.arange(touches)
+                for _ in range(max_attempts):
+                    d, spin = sample_directions(plate, name, missing.size, rng)
+                    R = frame_from_axis(axis, d, spin)
+                    result = reach(true_robot, target[missing], R, rng, q_ref=q_ref, starts=4)
+                    q[missing[result.ok]] = result.q[result.ok]
+                    dirs[missing[result.ok]] = d[result.ok]
+                    missing = missing[~result.ok]
+                    if missing.size == 0:
+                        break
+                if missing.size:
+                    raise PlanningError(hole, f"placement {name}: no reachable stylus "
+                                        f"orientation found in {max_attempts} attempts")
+            for k in range(len(q)):
+                rows["placement"].append(name)
+                rows["hole"].append(hole)
+                rows["touch"].append(k + 1)
+            rows["q"].append(q)
+            rows["dir"].append(dirs)
+            rows["pt"].append(target)
+            done += 1
+            if progress is not None:
+                progress(done, total)
+    if not rows["q"]:
+        raise PlanningError(None, "nothing to simulate: the plan has no rows for these "
+                            "placements")
+    q_true = np.concatenate(rows["q"])
+    q_rec = q_true + noise_scale * rng.normal(size=q_true.shape)
+    return Experiment(placement=np.array(rows["placement"], dtype=object),
+                      hole=np.array(rows["hole"], dtype=object),
+                      touch=np.array(rows["touch"]), q_recorded=q_rec, q_true=q_true,
+                      directions=np.concatenate(rows["dir"]),
+                      seated_true=np.concatenate(rows["pt"]))
+
+
+def _reach_from(robot: Robot, target: np.ndarray, R: np.ndarray, q_start: np.ndarray,
+                rng: np.random.Generator) -> ReachResult:
+    """Reach each target from its own start (a planned configuration) first."""
+    model, p = model_for(robot), robot.parameters()
+    lo, hi = robot.joint_limits()
+    sol = solve_ik(model, p, target, q_start, lo, hi, target_rot=R,
+                   revolute=robot.revolute_mask, tol_pos=1e-10)
+    ok = (sol.position_error < 1e-7) & (sol.orientation_error < 1e-8) & sol.within_limits
+    q = sol.q.copy()
+    if not ok.all():
+        bad = np.flatnonzero(~ok)
+        retry = reach(robot, target[bad], R[bad], rng, starts=8)
+        for k, b in enumerate(bad):
+            if retry.ok[k]:
+                q[b] = retry.q[k]
+                ok[b] = True
+    return ReachResult(q=q, ok=ok)

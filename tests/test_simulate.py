@@ -1,0 +1,95 @@
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from optcal.kinematics import sphere_positions, stylus_directions
+from optcal.measurements import load_measurements
+from optcal.robot import load_robot
+from optcal.simulate import (ErrorPreset, perturb_robot, simulate_touches, tilt_of)
+from tests.conftest import PLATE_PATH, robot_path
+
+
+def test_perturb_robot_has_the_preset_size(industrial):
+    rng = np.random.default_rng(0)
+    deltas = []
+    for _ in range(200):
+        truth = perturb_robot(industrial, rng, ErrorPreset.PAPER)
+        deltas.append(truth.parameters() - industrial.parameters())
+    deltas = np.array(deltas)
+    n = industrial.n_joints
+    a_cols = [5 * i + 1 for i in range(n)]
+    alpha_cols = [5 * i for i in range(n)]
+    assert np.std(deltas[:, a_cols]) == pytest.approx(3.0, rel=0.1)
+    assert np.degrees(np.std(deltas[:, alpha_cols])) == pytest.approx(1.5, rel=0.1)
+    assert np.std(deltas[:, 5 * n:5 * n + 3]) == pytest.approx(3.0, rel=0.15)
+    # beta only on rows that declare it (row 2 of this robot), base never
+    undeclared = [5 * i + 4 for i, j in enumerate(industrial.joints) if not j.beta_declared]
+    assert np.all(deltas[:, undeclared] == 0)
+    assert np.all(deltas[:, 5 * n + 3:] == 0)
+    assert np.std(deltas[:, 5 * 1 + 4]) > 0
+
+
+def test_touches_coincide_on_the_true_robot(robot, plate):
+    rng = np.random.default_rng(7)
+    truth = perturb_robot(robot, rng, ErrorPreset.INDUSTRIAL)
+    exp = simulate_touches(truth, plate, rng, touches=5, seat_noise=0.0, joint_noise=0.0)
+    assert len(exp.q_true) == 2 * 6 * 5
+    pos = sphere_positions(truth, exp.q_true)
+    for name in plate.placements:
+        seated = dict(zip(plate.hole_ids, plate.seated_points_world(name)))
+        for hole in plate.hole_ids:
+            rows = (exp.placement == name) & (exp.hole == hole)
+            assert rows.sum() == 5
+            assert np.abs(pos[rows] - seated[hole]).max() < 1e-6
+    lo, hi = robot.joint_limits()
+    assert np.all(exp.q_true >= lo - 1e-12) and np.all(exp.q_true <= hi + 1e-12)
+    for name in plate.placements:
+        rows = exp.placement == name
+        tilt = tilt_of(plate, name, stylus_directions(truth, exp.q_true[rows]))
+        assert tilt.max() <= plate.max_tilt + 1e-9
+        # five different orientations per hole
+        assert np.ptp(tilt) > math.radians(1)
+
+
+def test_noise_has_the_asked_size(industrial, plate):
+    rng = np.random.default_rng(3)
+    truth = perturb_robot(industrial, rng)
+    exp = simulate_touches(truth, plate, rng, seat_noise=0.05, joint_noise=0.01)
+    noise = np.degrees(exp.q_recorded - exp.q_true)
+    assert np.std(noise) == pytest.approx(0.01, rel=0.25)
+    seated = np.concatenate([plate.seated_points_world(n) for n in plate.placements])
+    offsets = exp.seated_true - np.repeat(seated, 5, axis=0)
+    assert np.std(offsets) == pytest.approx(0.05, rel=0.25)
+
+
+def test_simulate_then_fk_with_the_truth(cli, tmp_path):
+    data, truth, pos = tmp_path / "d.csv", tmp_path / "t.yaml", tmp_path / "p.csv"
+    robot = robot_path("paper-p5r")
+    done = cli("simulate", robot, PLATE_PATH, "--out", data, "--truth", truth, "--seed", "5",
+               "--seat-noise", "0", "--joint-noise", "0", "--preset", "paper")
+    assert done.returncode == 0, done.stderr
+    done = cli("fk", truth, data, "--out", pos)
+    assert done.returncode == 0, done.stderr
+    table = pd.read_csv(pos)
+    spread = table.groupby(["placement", "hole"])[["x", "y", "z"]].std().to_numpy()
+    assert spread.max() < 1e-6
+    # the truth is not the nominal: the nominal scatters
+    nominal = load_robot(robot)
+    meas = load_measurements(data, nominal)
+    p_nom = sphere_positions(nominal, meas.q)
+    frame = pd.DataFrame(p_nom, columns=list("xyz")).assign(h=meas.hole, pl=meas.placement)
+    assert frame.groupby(["pl", "h"])[["x", "y", "z"]].std().to_numpy().max() > 0.1
+
+
+def test_same_seed_same_files(cli, tmp_path):
+    outs = []
+    for k in range(2):
+        data, truth = tmp_path / f"d{k}.csv", tmp_path / f"t{k}.yaml"
+        done = cli("simulate", robot_path("ur5"), PLATE_PATH, "--out", data, "--truth", truth,
+                   "--seed", "11", "--placements", "A")
+        assert done.returncode == 0, done.stderr
+        outs.append((data.read_text(), truth.read_text()))
+    assert outs[0] == outs[1]
+    assert set(pd.read_csv(tmp_path / "d0.csv")["placement"]) == {"A"}
