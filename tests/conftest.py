@@ -24,12 +24,31 @@ def robot_path(name: str) -> Path:
 
 
 PLATE_PATH = Path(str(DATA / "plates" / "six_hole.yaml"))
+SEED_TABLE = Path(str(DATA / "examples" / "seed_table1.csv"))
+TEST_DATA = Path(__file__).resolve().parent / "data"
+# Test robots beyond the bundled ones: 7 axes, and a prismatic joint in the middle with
+# non-zero betas, a tilted base and an off-axis tool (angles in rad).
+TEST_ROBOT_NAMES = ("seven_axis", "mixed_prismatic")
+ALL_ROBOT_NAMES = ROBOT_NAMES + TEST_ROBOT_NAMES
+
+
+def any_robot_path(name: str) -> Path:
+    """A bundled robot or a test robot (tests/data) by name."""
+    if name in TEST_ROBOT_NAMES:
+        return TEST_DATA / f"{name}.yaml"
+    return robot_path(name)
 
 
 @pytest.fixture(params=ROBOT_NAMES)
 def robot(request):
     """Each bundled robot in turn."""
     return load_robot(robot_path(request.param))
+
+
+@pytest.fixture(params=ALL_ROBOT_NAMES)
+def any_robot(request):
+    """Each bundled robot and each test robot in turn."""
+    return load_robot(any_robot_path(request.param))
 
 
 @pytest.fixture
