@@ -183,3 +183,36 @@ def plate_from_dict(doc: dict, file: str = "<plate>") -> Plate:
 def load_plate(path: str | Path) -> Plate:
     """Read a plate YAML file (shared/INTERFACE.md). Raises DataError on bad input."""
     return plate_from_dict(load_yaml_mapping(path, "plate"), file=str(path))
+
+
+def plate_to_dict(plate: Plate) -> dict:
+    """The plate YAML document (mm, deg), every number exact on reading back."""
+    from optcal.robot import _angle_to_file
+
+    def deg(v: float) -> float:
+        return _angle_to_file(v, "deg")
+
+    return {
+        "name": plate.name,
+        "holes": {h: [float(v) for v in xyz] for h, xyz in plate.holes.items()},
+        "probe": {"sphere_diameter": float(plate.sphere_diameter),
+                  "hole_diameter": float(plate.hole_diameter),
+                  "max_tilt": deg(plate.max_tilt)},
+        "placements": {name: {"xyz": [float(v) for v in pl.xyz],
+                              "rpy": [deg(v) for v in pl.rpy]}
+                       for name, pl in plate.placements.items()},
+    }
+
+
+def plate_to_yaml(plate: Plate) -> str:
+    """YAML text of the plate; floats written with repr so that they round-trip."""
+    from optcal.io_utils import dump_yaml
+
+    return dump_yaml(plate_to_dict(plate))
+
+
+def save_plate(plate: Plate, path: str | Path) -> None:
+    """Write the plate YAML atomically (nothing partial on failure)."""
+    from optcal.io_utils import atomic_write_text
+
+    atomic_write_text(path, plate_to_yaml(plate))

@@ -109,7 +109,7 @@ class Robot:
         return np.asarray(q, dtype=float) / self.joint_scale()
 
     # ----------------------------------------------------------------- parameters
-    def parameters(self, include_base: bool = True) -> "np.ndarray":
+    def parameters(self, include_base: bool = True) -> np.ndarray:
         """The full parameter vector (see ``optcal.params.layout_for``), internal units."""
         values = []
         for j in self.joints:
@@ -119,7 +119,7 @@ class Robot:
             values += list(self.base_xyz) + list(self.base_rpy)
         return np.array(values, dtype=float)
 
-    def with_parameters(self, values: np.ndarray) -> "Robot":
+    def with_parameters(self, values: np.ndarray) -> Robot:
         """A copy with the parameter vector ``values`` (5n + 3, or 5n + 9 with the base)."""
         values = np.asarray(values, dtype=float).ravel()
         n = self.n_joints
@@ -280,19 +280,43 @@ def load_robot(path: str | Path) -> Robot:
 
 
 # --------------------------------------------------------------------- writing
+def _angle_to_file(value: float, unit: str) -> float:
+    """An internal angle (rad) in the file's unit, chosen so that reading it back gives
+    ``value`` exactly whenever a nearby double does (the reader multiplies by pi/180)."""
+    if unit == "rad":
+        return float(value)
+    to_rad = math.pi / 180.0
+    guess = float(value) / to_rad
+    candidates = [guess]
+    up = down = guess
+    for _ in range(4):
+        up, down = math.nextafter(up, math.inf), math.nextafter(down, -math.inf)
+        candidates += [up, down]
+    exact = [c for c in candidates if c * to_rad == value]
+    # of the doubles that read back exactly, the one with the shortest text (30.0, not
+    # 29.999999999999996)
+    return min(exact, key=lambda c: len(repr(c))) if exact else guess
+
+
 def robot_to_dict(robot: Robot, calibration: dict | None = None) -> dict:
     """The robot YAML document, in the robot's own angle unit, every number exact."""
-    ang = 180.0 / math.pi if robot.angle_unit == "deg" else 1.0
+    unit = robot.angle_unit
+
+    def ang(v: float) -> float:
+        return _angle_to_file(v, unit)
+
     rows = []
     for j in robot.joints:
         row: dict[str, Any] = {"name": j.name, "type": j.type.value,
-                               "alpha": float(j.alpha * ang), "a": float(j.a),
-                               "theta": float(j.theta * ang), "d": float(j.d)}
+                               "alpha": ang(j.alpha), "a": float(j.a),
+                               "theta": ang(j.theta), "d": float(j.d)}
         if j.beta_declared or j.beta != 0.0:
-            row["beta"] = float(j.beta * ang)
+            row["beta"] = ang(j.beta)
         if j.limits is not None:
-            s = ang if j.is_revolute else 1.0
-            row["limits"] = [float(j.limits[0] * s), float(j.limits[1] * s)]
+            if j.is_revolute:
+                row["limits"] = [ang(j.limits[0]), ang(j.limits[1])]
+            else:
+                row["limits"] = [float(j.limits[0]), float(j.limits[1])]
         rows.append(row)
     doc: dict[str, Any] = {
         "name": robot.name,
@@ -301,7 +325,7 @@ def robot_to_dict(robot: Robot, calibration: dict | None = None) -> dict:
         "tool": {"xyz": [float(v) for v in robot.tool_xyz],
                  "axis": [float(v) for v in robot.tool_axis]},
         "base": {"xyz": [float(v) for v in robot.base_xyz],
-                 "rpy": [float(v * ang) for v in robot.base_rpy]},
+                 "rpy": [ang(v) for v in robot.base_rpy]},
     }
     cal = calibration if calibration is not None else robot.calibration
     if cal is not None:

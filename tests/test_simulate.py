@@ -7,7 +7,7 @@ import pytest
 from optcal.kinematics import sphere_positions, stylus_directions
 from optcal.measurements import load_measurements
 from optcal.robot import load_robot
-from optcal.simulate import (ErrorPreset, perturb_robot, simulate_touches, tilt_of)
+from optcal.simulate import ErrorPreset, perturb_robot, simulate_touches, tilt_of
 from tests.conftest import PLATE_PATH, robot_path
 
 
@@ -38,7 +38,7 @@ def test_touches_coincide_on_the_true_robot(robot, plate):
     assert len(exp.q_true) == 2 * 6 * 5
     pos = sphere_positions(truth, exp.q_true)
     for name in plate.placements:
-        seated = dict(zip(plate.hole_ids, plate.seated_points_world(name)))
+        seated = dict(zip(plate.hole_ids, plate.seated_points_world(name), strict=True))
         for hole in plate.hole_ids:
             rows = (exp.placement == name) & (exp.hole == hole)
             assert rows.sum() == 5

@@ -1,0 +1,139 @@
+"""Plate files: exact round trips, the seated-centre geometry, and every kind of bad input."""
+
+import copy
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from optcal.exceptions import DataError
+from optcal.plate import hole_id, load_plate, plate_from_dict, plate_to_yaml, save_plate
+from tests.conftest import PLATE_PATH
+
+
+def test_bundled_plate(plate):
+    assert plate.hole_ids == ("1", "2", "3", "4", "5", "6")
+    assert set(plate.placements) == {"A", "B"}
+    assert plate.seat_height == pytest.approx(math.sqrt(9 - 4))
+    assert plate.max_tilt == pytest.approx(math.radians(40))
+    pts = plate.seated_points_plate()
+    np.testing.assert_allclose(pts[1] - pts[0], [60, 0, 0])
+    np.testing.assert_allclose(pts[:, 2], math.sqrt(5))
+    world = plate.seated_points_world("A")
+    # 30 deg about z: hole 2 lies 60 mm along the rotated x axis
+    np.testing.assert_allclose(world[1] - world[0], [60 * math.cos(math.pi / 6),
+                                                     60 * math.sin(math.pi / 6), 0], atol=1e-12)
+    np.testing.assert_allclose(world[0], [300, -200, 100 + math.sqrt(5)], atol=1e-12)
+    assert sorted(plate.adjacent_pairs()) == [("1", "2"), ("1", "4"), ("2", "3"), ("2", "5"),
+                                             ("3", "6"), ("4", "5"), ("5", "6")]
+
+
+def test_round_trip_is_exact(plate, tmp_path):
+    out = tmp_path / "p.yaml"
+    save_plate(plate, out)
+    again = load_plate(out)
+    assert again == plate
+    assert plate_to_yaml(again) == out.read_text()
+    assert "rpy: [0.0, 0.0, 30.0]" in out.read_text()
+
+
+def test_random_plates_round_trip_exactly(tmp_path):
+    rng = np.random.default_rng(8)
+    for trial in range(30):
+        doc = {"name": f"p{trial}",
+               "holes": {f"h{k}": rng.uniform(-200, 200, 3).tolist() for k in range(7)},
+               "probe": {"sphere_diameter": 8.0, "hole_diameter": float(rng.uniform(1, 7)),
+                         "max_tilt": float(rng.uniform(0, 20))},
+               "placements": {f"P{k}": {"xyz": rng.uniform(-900, 900, 3).tolist(),
+                                        "rpy": rng.uniform(-180, 180, 3).tolist()}
+                              for k in range(3)}}
+        plate = plate_from_dict(doc, "p.yaml")
+        save_plate(plate, tmp_path / "p.yaml")
+        assert load_plate(tmp_path / "p.yaml") == plate
+
+
+def test_hole_ids_compare_as_text():
+    assert hole_id(1) == hole_id(1.0) == hole_id("1") == hole_id("1.0") == hole_id(" 1 ") == "1"
+    assert hole_id("A3") == "A3"
+    assert hole_id(2.5) == "2.5"
+    assert hole_id("nan") == "nan" and hole_id("inf") == "inf"
+    doc = yaml.safe_load(PLATE_PATH.read_text())
+    doc["holes"] = {1: [0, 0, 0], "1.0": [1, 0, 0]}
+    with pytest.raises(DataError, match="duplicated hole id"):
+        plate_from_dict(doc, "dup.yaml")
+
+
+def test_max_tilt_limit_follows_the_probe():
+    doc = yaml.safe_load(PLATE_PATH.read_text())
+    limit = 90 - math.degrees(math.asin(2.0 / 3.0))  # 48.19 deg for a 6 mm sphere, 4 mm hole
+    doc["probe"]["max_tilt"] = limit - 1e-9
+    assert plate_from_dict(doc, "ok.yaml").max_tilt == pytest.approx(math.radians(limit))
+    doc["probe"]["max_tilt"] = limit + 1e-6
+    with pytest.raises(DataError, match="48.2") as err:
+        plate_from_dict(doc, "tilt.yaml")
+    assert err.value.column == "probe.max_tilt"
+    doc["probe"]["hole_diameter"] = 2.0  # a smaller hole allows more tilt (70.5 deg)
+    doc["probe"]["max_tilt"] = 70.0
+    assert plate_from_dict(doc, "ok.yaml").max_tilt == pytest.approx(math.radians(70))
+
+
+GOOD = yaml.safe_load(PLATE_PATH.read_text())
+
+
+def _with(path, value):
+    doc = copy.deepcopy(GOOD)
+    target = doc
+    for key in path[:-1]:
+        target = target[key]
+    if value is Ellipsis:
+        del target[path[-1]]
+    else:
+        target[path[-1]] = value
+    return yaml.safe_dump(doc)
+
+
+BAD_TEXTS = {
+    "empty": ("", None),
+    "not yaml": ("holes: {1: [0, 0\nprobe: [", None),
+    "not a mapping": ("just text", None),
+    "no holes": (_with(("holes",), ...), "holes"),
+    "empty holes": (_with(("holes",), {}), "holes"),
+    "hole not a vector": (_with(("holes", 1), 5), "holes.1"),
+    "hole non-numeric": (_with(("holes", 2), [0, "x", 0]), "holes.2[1]"),
+    "hole with inf": (_with(("holes", 2), [0, float("inf"), 0]), "holes.2[1]"),
+    "no probe": (_with(("probe",), ...), "probe"),
+    "probe not a mapping": (_with(("probe",), 6), "probe"),
+    "no sphere diameter": (_with(("probe", "sphere_diameter"), ...), "probe.sphere_diameter"),
+    "no max tilt": (_with(("probe", "max_tilt"), ...), "probe.max_tilt"),
+    "text max tilt": (_with(("probe", "max_tilt"), "forty"), "probe.max_tilt"),
+    "tilt above 90 - asin(r/R)": (_with(("probe", "max_tilt"), 48.3), "probe.max_tilt"),
+    "negative tilt": (_with(("probe", "max_tilt"), -1), "probe.max_tilt"),
+    "hole larger than sphere": (_with(("probe", "hole_diameter"), 7.0), "probe.hole_diameter"),
+    "zero sphere": (_with(("probe", "sphere_diameter"), 0), "probe.sphere_diameter"),
+    "no placements": (_with(("placements",), ...), "placements"),
+    "empty placements": (_with(("placements",), {}), "placements"),
+    "placement not a mapping": (_with(("placements", "A"), [1, 2, 3]), "placements.A"),
+    "placement without xyz": (_with(("placements", "A"), {"rpy": [0, 0, 0]}),
+                              "placements.A.xyz"),
+    "placement bad rpy": (_with(("placements", "B", "rpy"), [0, "a", 0]),
+                          "placements.B.rpy[1]"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_TEXTS))
+def test_bad_plate_files_name_file_and_key(case, tmp_path):
+    text, key = BAD_TEXTS[case]
+    path = tmp_path / "bad_plate.yaml"
+    path.write_text(text)
+    with pytest.raises(DataError) as err:
+        load_plate(path)
+    assert err.value.file == str(path)
+    assert str(path) in str(err.value)
+    assert err.value.column == key
+    assert "\n" not in str(err.value)
+
+
+def test_missing_plate_file(tmp_path):
+    with pytest.raises(DataError, match="not found"):
+        load_plate(tmp_path / "none.yaml")
