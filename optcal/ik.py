@@ -93,7 +93,7 @@ def solve_ik(model: KinematicModel, p: np.ndarray, target_pos: np.ndarray,
     lam = np.full(N, 1e-3)
     active = np.ones(N, dtype=bool)
     it = 0
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 (it is the count returned)
         J = ev["Jq"]
         if target_rot is not None:
             J = np.concatenate([J, w_rot * _angular_jacobian(ev["rot"], ev["Jrot_q"])], axis=1)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,14 +50,14 @@ class Measurements:
     def groups(self) -> list[tuple[str, str, np.ndarray]]:
         """(placement, hole, row indices) for each touched hole, in order of appearance."""
         seen: dict[tuple[str, str], list[int]] = {}
-        for k, key in enumerate(zip(self.placement, self.hole)):
+        for k, key in enumerate(zip(self.placement, self.hole, strict=True)):
             seen.setdefault(key, []).append(k)
         return [(pl, h, np.array(idx)) for (pl, h), idx in seen.items()]
 
     def placements(self) -> list[str]:
         return list(dict.fromkeys(self.placement.tolist()))
 
-    def subset(self, rows: np.ndarray) -> "Measurements":
+    def subset(self, rows: np.ndarray) -> Measurements:
         rows = np.asarray(rows)
         return Measurements(self.file, self.placement[rows], self.hole[rows], self.touch[rows],
                             self.q[rows], self.lines[rows],
@@ -77,11 +78,13 @@ def _joint_columns(header: list[str], robot: Robot, file: str) -> tuple[str, ...
 
 
 def _read_header(text: str, file: str) -> list[str]:
-    reader = csv.reader(io.StringIO(text))
+    reader = csv.reader(io.StringIO(text, newline=""), strict=True)
     try:
         header = next(reader)
     except StopIteration:
         raise DataError(file, "the measurement file is empty", line=1) from None
+    except csv.Error as exc:
+        raise DataError(file, f"not a valid CSV header ({exc})", line=1) from None
     header = [h.strip() for h in header]
     if not any(header):
         raise DataError(file, "the first line must be a header", line=1)
@@ -95,6 +98,46 @@ def _read_header(text: str, file: str) -> list[str]:
     return header
 
 
+_NUMBER = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?", re.ASCII)
+_NON_FINITE = re.compile(r"[+-]?(inf|infinity|nan)", re.ASCII | re.IGNORECASE)
+
+
+def parse_number(text: str) -> float:
+    """A decimal number as written in a CSV cell (no ``_``, hex or non-ASCII digits).
+
+    Raises ValueError for anything else; ``nan``/``inf`` (and overflowing numbers) parse to
+    non-finite floats, which callers reject with their own message."""
+    if _NUMBER.fullmatch(text) or _NON_FINITE.fullmatch(text):
+        return float(text)
+    raise ValueError(text)
+
+
+def _records(text: str, file: str, width: int) -> tuple[list[list[str]], list[int]]:
+    """Data records after the header, each with the 1-based file line it starts on (quoted
+    cells may span lines; fully blank lines are dropped without shifting the count)."""
+    reader = csv.reader(io.StringIO(text, newline=""), strict=True)
+    rows: list[list[str]] = []
+    lines: list[int] = []
+    previous = 0
+    try:
+        for record in reader:
+            start, previous = previous + 1, reader.line_num
+            if start == 1:
+                continue  # the header
+            if all(cell.strip() == "" for cell in record):
+                continue
+            if len(record) > width:
+                if any(cell.strip() for cell in record[width:]):
+                    raise DataError(file, f"{len(record)} fields, the header has {width}",
+                                    line=start)
+                record = record[:width]
+            rows.append(record + [""] * (width - len(record)))
+            lines.append(start)
+    except csv.Error as exc:
+        raise DataError(file, f"not a valid CSV table ({exc})", line=previous + 1) from None
+    return rows, lines
+
+
 def parse_measurements(text: str, robot: Robot, file: str = "<data>",
                        plate: Plate | None = None) -> Measurements:
     """Parse measurement CSV text. Raises DataError on bad input."""
@@ -102,43 +145,34 @@ def parse_measurements(text: str, robot: Robot, file: str = "<data>",
         raise DataError(file, "the measurement file is empty", line=1)
     header = _read_header(text, file)
     joint_cols = _joint_columns(header, robot, file)
-    try:
-        table = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False,
-                            skip_blank_lines=False, header=0, names=header,
-                            index_col=False)
-    except (pd.errors.ParserError, ValueError) as exc:
-        raise DataError(file, f"not a valid CSV table ({str(exc).strip().splitlines()[-1]})") \
-            from None
-    lines = np.arange(len(table)) + 2
-    # Fully blank lines carry nothing: drop them, keeping the true line numbers.
-    blank = table.apply(lambda r: all(str(v).strip() == "" for v in r), axis=1).to_numpy() \
-        if len(table) else np.zeros(0, dtype=bool)
-    table = table.loc[~blank].reset_index(drop=True)
-    lines = lines[~blank]
-    if len(table) == 0:
+    if "hole" not in header:
+        raise DataError(file, "missing column 'hole'", line=1, column="hole")
+    rows, line_list = _records(text, file, len(header))
+    if not rows:
         raise DataError(file, "no data rows after the header", line=2)
+    table = pd.DataFrame(rows, columns=header, dtype=str)
+    lines = np.array(line_list, dtype=int)
 
     q_file = np.empty((len(table), robot.n_joints))
-    for j, col in enumerate(joint_cols):
-        for k, cell in enumerate(table[col].tolist()):
-            text_cell = str(cell).strip()
+    positions = [header.index(col) for col in joint_cols]
+    for k, row in enumerate(rows):  # row by row, so the first bad line is the one reported
+        for j, (col, at) in enumerate(zip(joint_cols, positions, strict=True)):
+            text_cell = row[at].strip()
             if text_cell == "":
                 raise DataError(file, "empty joint value", line=int(lines[k]), column=col)
             try:
-                value = float(text_cell)
+                value = parse_number(text_cell)
             except ValueError:
-                raise DataError(file, f"'{text_cell}' is not a number", line=int(lines[k]),
-                                column=col) from None
+                raise DataError(file, f"{text_cell!r} is not a number",
+                                line=int(lines[k]), column=col) from None
             if not math.isfinite(value):
-                raise DataError(file, f"'{text_cell}' is not a finite number",
+                raise DataError(file, f"{text_cell!r} is not a finite number",
                                 line=int(lines[k]), column=col)
             q_file[k, j] = value
 
     has_placement = "placement" in header
     placement = _fill_down(table["placement"].tolist() if has_placement else None,
                            len(table), lines, file, "placement", DEFAULT_PLACEMENT)
-    if "hole" not in header:
-        raise DataError(file, "missing column 'hole'", line=1, column="hole")
     holes = [hole_id(h) if str(h).strip() != "" else "" for h in table["hole"].tolist()]
     hole = []
     previous_placement = None
@@ -160,10 +194,10 @@ def parse_measurements(text: str, robot: Robot, file: str = "<data>",
     if "touch" in header:
         for k, cell in enumerate(table["touch"].tolist()):
             try:
-                touch[k] = float(cell) if str(cell).strip() else np.nan
+                touch[k] = parse_number(str(cell).strip()) if str(cell).strip() else np.nan
             except ValueError:
-                raise DataError(file, f"'{cell}' is not a touch number", line=int(lines[k]),
-                                column="touch") from None
+                raise DataError(file, f"{str(cell)!r} is not a touch number",
+                                line=int(lines[k]), column="touch") from None
     return Measurements(file=file, placement=np.array(placement, dtype=object),
                         hole=np.array(hole, dtype=object), touch=touch,
                         q=robot.to_internal(q_file), lines=lines, table=table,
@@ -174,7 +208,7 @@ def _fill_down(cells, count, lines, file, column, default):
     if cells is None:
         return [default] * count
     out = []
-    for k, cell in enumerate(cells):
+    for cell in cells:
         text = str(cell).strip()
         if text == "":
             text = out[-1] if out else default

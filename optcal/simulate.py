@@ -220,7 +220,7 @@ def simulate_touches(true_robot: Robot, plate: Plate, rng: np.random.Generator,
     total = sum(len(plate.hole_ids) for _ in names)
     done = 0
     for name in names:
-        seated = dict(zip(plate.hole_ids, plate.seated_points_world(name)))
+        seated = dict(zip(plate.hole_ids, plate.seated_points_world(name), strict=True))
         planned_here = [h for h in plate.hole_ids if plan is not None and (name, h) in plan]
         q_ref = None if plan is not None else reference_configuration(true_robot, plate, name,
                                                                       rng)

@@ -83,7 +83,8 @@ def run(args) -> int:
     text = robot_to_yaml(truth).rstrip("\n") + "\n" + dump_yaml(info)
     write_table(frame, args.out)
     atomic_write_text(args.truth, text)
-    print(f"simulated {len(frame)} touches ({len(set(zip(exp.placement, exp.hole)))} holes) "
+    holes = len(set(zip(exp.placement, exp.hole, strict=True)))
+    print(f"simulated {len(frame)} touches ({holes} holes) "
           f"with preset '{args.preset}' x {args.error_scale:g}, seed {args.seed}")
     print(f"wrote {args.out} and the true robot {args.truth}")
     return 0
