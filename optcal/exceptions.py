@@ -15,7 +15,7 @@ class DataError(OptcalError):
         self.file = None if file is None else str(file)
         self.line = line
         self.column = column
-        self.reason = reason
+        self.reason = " ".join(str(reason).splitlines())  # messages are one line
         where = []
         if self.file is not None:
             where.append(self.file)
@@ -24,7 +24,7 @@ class DataError(OptcalError):
         if column is not None:
             where.append(f"column '{column}'")
         prefix = ", ".join(where)
-        super().__init__(f"{prefix}: {reason}" if prefix else reason)
+        super().__init__(f"{prefix}: {self.reason}" if prefix else self.reason)
 
 
 class ModelError(OptcalError):

@@ -188,7 +188,7 @@ def parse_measurements(text: str, robot: Robot, file: str = "<data>",
     if plate is not None:
         for k, h in enumerate(hole):
             if h not in plate.holes:
-                raise DataError(file, f"hole '{h}' is not in the plate file",
+                raise DataError(file, f"hole {h!r} is not in the plate file",
                                 line=int(lines[k]), column="hole")
     touch = np.full(len(table), np.nan)
     if "touch" in header:

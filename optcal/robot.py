@@ -182,8 +182,8 @@ def load_yaml_mapping(path: str | Path, what: str) -> dict:
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = None if mark is None else mark.line + 1
-        raise DataError(str(path), f"not valid YAML ({getattr(exc, 'problem', exc)})",
-                        line=line) from None
+        problem = " ".join(str(getattr(exc, "problem", None) or exc).split())
+        raise DataError(str(path), f"not valid YAML ({problem})", line=line) from None
     if not isinstance(doc, dict):
         raise DataError(str(path), f"the {what} file must be a YAML mapping")
     return doc
