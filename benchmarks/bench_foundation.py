@@ -1,0 +1,134 @@
+"""Foundation figures: Pinocchio agreement, CasADi build and evaluation time against a plain
+numpy loop (same work, same run), and the command line's start-up time.
+
+Run from the repository root: ``python benchmarks/bench_foundation.py``.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+import numpy as np  # noqa: E402
+
+from optcal.kinematics import KinematicModel, model_for  # noqa: E402
+from optcal.pinocchio_model import _rx, _ry, _rz, _t, pinocchio_evaluate  # noqa: E402
+from optcal.plate import pose_matrix  # noqa: E402
+from optcal.robot import load_robot  # noqa: E402
+from optcal.simulate import random_configurations  # noqa: E402
+
+ROBOTS = ("paper-p5r", "ur5", "industrial6r")
+N_EVAL = 10_000
+
+
+def robot_file(name: str) -> Path:
+    return REPO / "optcal" / "data" / "robots" / f"{name}.yaml"
+
+
+def numpy_fk_jacobian(robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sphere centre and d pos / d q for one configuration: a plain numpy loop over the MDH
+    rows with the geometric Jacobian from the joint axes (the baseline)."""
+    T = pose_matrix(robot.base_xyz, robot.base_rpy)
+    axes, points, revolute = [], [], []
+    for j, qi in zip(robot.joints, q, strict=True):
+        T = T @ _rx(j.alpha) @ _t(j.a, 0, 0)
+        if j.is_revolute:
+            T = T @ _rz(j.theta)
+            axes.append(T[:3, 2].copy())
+            points.append(T[:3, 3].copy())
+            T = T @ _rz(qi) @ _t(0, 0, j.d) @ _ry(j.beta)
+        else:
+            T = T @ _rz(j.theta)
+            axes.append(T[:3, 2].copy())
+            points.append(T[:3, 3].copy())
+            T = T @ _t(0, 0, j.d + qi) @ _ry(j.beta)
+        revolute.append(j.is_revolute)
+    pos = T[:3, :3] @ np.asarray(robot.tool_xyz) + T[:3, 3]
+    J = np.empty((3, len(q)))
+    for i, (z, o, rev) in enumerate(zip(axes, points, revolute, strict=True)):
+        J[:, i] = np.cross(z, pos - o) if rev else z
+    return pos, J
+
+
+def timed(fun, repeat: int = 3) -> float:
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fun()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def startup(commands: list[list[str]], runs: int = 9) -> list[float]:
+    """Median wall time of each command, the commands interleaved so that a change of the
+    machine's load hits them alike."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    times: list[list[float]] = [[] for _ in commands]
+    for _ in range(runs):
+        for k, cmd in enumerate(commands):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, check=True)
+            times[k].append(time.perf_counter() - t0)
+    return [statistics.median(t) for t in times]
+
+
+def main() -> None:
+    rng = np.random.default_rng(0)
+    print("Pinocchio agreement (1000 seeded random configurations per robot)")
+    worst_pos = worst_jac = 0.0
+    for name in ROBOTS:
+        robot = load_robot(robot_file(name))
+        q = random_configurations(robot, 1000, rng)
+        model, p = model_for(robot), robot.parameters()
+        ref = pinocchio_evaluate(robot, q)
+        dpos = float(np.max(np.abs(model.position(q, p) - ref["pos"])))
+        djac = float(np.max(np.abs(model.jacobian_q(q, p) - ref["Jq"])))
+        worst_pos, worst_jac = max(worst_pos, dpos), max(worst_jac, djac)
+        print(f"  {name:13s} position {dpos:.3e} mm   joint Jacobian {djac:.3e}")
+    print(f"  max over bundled robots: position {worst_pos:.3e} mm, "
+          f"joint Jacobian {worst_jac:.3e}")
+
+    robot = load_robot(robot_file("industrial6r"))
+    types = tuple(j.type for j in robot.joints)
+    build = timed(lambda: KinematicModel(types), repeat=3)
+    print(f"\nCasADi model build (6R, all functions and Jacobians): {build * 1e3:.1f} ms")
+
+    model, p = KinematicModel(types), robot.parameters()
+    q = random_configurations(robot, N_EVAL, rng)
+    t0 = time.perf_counter()
+    model.position(q, p)
+    model.jacobian_q(q, p)
+    first = time.perf_counter() - t0
+    casadi_time = timed(lambda: (model.position(q, p), model.jacobian_q(q, p)))
+    pos_c, jac_c = model.position(q, p), model.jacobian_q(q, p)
+
+    def numpy_loop():
+        out = [numpy_fk_jacobian(robot, qk) for qk in q]
+        return np.array([o[0] for o in out]), np.array([o[1] for o in out])
+
+    numpy_time = timed(numpy_loop, repeat=1)
+    pos_n, jac_n = numpy_loop()
+    same = max(float(np.max(np.abs(pos_n - pos_c))), float(np.max(np.abs(jac_n - jac_c))))
+    print(f"FK + joint Jacobian for {N_EVAL} configurations (industrial6r):")
+    print(f"  CasADi mapped functions: {casadi_time * 1e3:.1f} ms "
+          f"(first call, building the maps: {first * 1e3:.1f} ms)")
+    print(f"  plain numpy Python loop: {numpy_time * 1e3:.1f} ms "
+          f"(results agree to {same:.1e})")
+    print(f"  speed-up CasADi / numpy loop: {numpy_time / casadi_time:.1f}x")
+
+    python, optcal = startup([[sys.executable, "-c", "pass"],
+                              [sys.executable, "-m", "optcal", "--help"]])
+    print("\nStart-up (median of 9 subprocess runs each, interleaved):")
+    print(f"  python -c pass:      {python * 1e3:.0f} ms")
+    print(f"  optcal --help:       {optcal * 1e3:.0f} ms  ({optcal / python:.1f}x python -c pass)")
+
+
+if __name__ == "__main__":
+    main()
