@@ -19,6 +19,8 @@ from optcal import __version__
 COMMANDS = {
     "fk": "optcal.commands.fk",
     "simulate": "optcal.commands.simulate",
+    "export-urdf": "optcal.commands.export_urdf",
+    "import-urdf": "optcal.commands.import_urdf",
 }
 
 
