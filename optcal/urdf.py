@@ -36,7 +36,7 @@ import numpy as np
 from optcal import __version__
 from optcal.exceptions import DataError, ModelError
 from optcal.plate import pose_matrix
-from optcal.robot import Joint, JointType, Robot
+from optcal.robot import Joint, JointType, Robot, robot_from_dict, robot_to_dict
 
 MM_PER_M = 1000.0
 UNLIMITED_M = 1000.0  # prismatic limit written for "no limit"; |limit| >= this reads as none
@@ -393,9 +393,9 @@ def _tidy_angle(x: float) -> float:
 
 
 def _tidy_length(x: float) -> float:
-    """Snap a length within 1e-10 mm of a 9-decimal value to it (metres times 1000)."""
+    """Snap a length within 1e-12 mm of a 9-decimal value to it (metres times 1000)."""
     r = round(x, 9)
-    return (r if abs(x - r) < 1e-10 else float(x)) + 0.0
+    return (r if abs(x - r) < 1e-12 else float(x)) + 0.0
 
 
 def robot_from_chain(chain: UrdfChain, name: str | None = None) -> Robot:
@@ -440,12 +440,14 @@ def robot_from_chain(chain: UrdfChain, name: str | None = None) -> Robot:
                             a=_tidy_length(a), theta=_tidy_angle(theta), d=_tidy_length(d),
                             beta=_tidy_angle(beta), beta_declared=declared, limits=limits))
     axis = tool_axis / np.linalg.norm(tool_axis)
-    return Robot(name=name or model.name or Path(chain.file).stem, joints=tuple(joints),
-                 tool_xyz=tuple(_tidy_length(v) for v in tool_xyz),
-                 tool_axis=tuple(float(v) if abs(v) > 1e-15 else 0.0 for v in axis),
-                 base_xyz=tuple(_tidy_length(v) for v in T_base[:3, 3]),
-                 base_rpy=tuple(_tidy_angle(v) for v in rotation_to_rpy(T_base[:3, :3])),
-                 angle_unit="deg")
+    robot = Robot(name=name or model.name or Path(chain.file).stem, joints=tuple(joints),
+                  tool_xyz=tuple(_tidy_length(v) for v in tool_xyz),
+                  tool_axis=tuple(float(v) if abs(v) > 1e-15 else 0.0 for v in axis),
+                  base_xyz=tuple(_tidy_length(v) for v in T_base[:3, 3]),
+                  base_rpy=tuple(_tidy_angle(v) for v in rotation_to_rpy(T_base[:3, :3])),
+                  angle_unit="deg")
+    # the robot as its YAML file (degrees) reads back, so that what is checked is what is saved
+    return robot_from_dict(robot_to_dict(robot), file=chain.file)
 
 
 def import_check(robot: Robot, chain: UrdfChain, rng: np.random.Generator,
