@@ -26,6 +26,29 @@ def atomic_write_text(path: str | Path, text: str) -> None:
         raise
 
 
+def atomic_write_texts(files: dict[str | Path, str]) -> None:
+    """Write several files all or none: every text goes to a temporary file first, and the
+    renames happen only once all of them are written."""
+    temps: list[tuple[str, Path]] = []
+    try:
+        for path, text in files.items():
+            path = Path(path)
+            folder = path.parent if str(path.parent) else Path(".")
+            folder.mkdir(parents=True, exist_ok=True)
+            if path.is_dir():
+                raise IsADirectoryError(f"{path} is a folder")
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+            temps.append((tmp, path))
+            with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+                fh.write(text)
+        for tmp, path in temps:
+            os.replace(tmp, path)
+    finally:
+        for tmp, _ in temps:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     """Binary counterpart of ``atomic_write_text`` (PDFs)."""
     path = Path(path)

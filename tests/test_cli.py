@@ -14,7 +14,7 @@ from optcal.kinematics import sphere_positions
 from optcal.measurements import load_measurements
 from optcal.pinocchio_model import pinocchio_sphere_positions
 from optcal.robot import load_robot
-from tests.conftest import REPO, SEED_TABLE, any_robot_path, robot_path
+from tests.conftest import PLATE_PATH, REPO, SEED_TABLE, any_robot_path, robot_path
 
 HEAVY = ("numpy", "casadi", "pandas", "pinocchio", "cvxpy", "matplotlib", "reportlab", "scipy",
          "yaml", "planning")
@@ -137,3 +137,14 @@ def test_fk_appends_exact_positions(name, cli, tmp_path):
     assert xyz.tobytes() == expected.tobytes()  # exact round trip of the written numbers
     assert np.max(np.abs(xyz - pinocchio_sphere_positions(robot, m.q))) < 1e-9
     assert "wrote" in proc.stdout
+
+
+def test_simulate_writes_both_files_or_neither(cli, tmp_path):
+    """The true robot cannot be written (its path is a folder): the data file is not either."""
+    (tmp_path / "truth").mkdir()
+    proc = cli("simulate", robot_path("industrial6r"), PLATE_PATH, "--out", tmp_path / "d.csv",
+               "--truth", tmp_path / "truth", "--placements", "A", "--touches", "1")
+    assert proc.returncode != 0
+    assert len(proc.stderr.splitlines()) == 1, proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["truth"]
+    assert list((tmp_path / "truth").iterdir()) == []

@@ -36,8 +36,8 @@ def run(args) -> int:
     import numpy as np
 
     from optcal.exceptions import DataError
-    from optcal.io_utils import atomic_write_text, dump_yaml
-    from optcal.measurements import load_measurements, measurements_frame, write_table
+    from optcal.io_utils import atomic_write_texts, dump_yaml
+    from optcal.measurements import load_measurements, measurements_frame
     from optcal.plate import load_plate
     from optcal.progress import Progress
     from optcal.robot import load_robot, robot_to_yaml
@@ -81,8 +81,9 @@ def run(args) -> int:
                            "error_scale": args.error_scale, "seat_noise_mm": args.seat_noise,
                            "joint_noise": args.joint_noise, "plan": args.plan}}
     text = robot_to_yaml(truth).rstrip("\n") + "\n" + dump_yaml(info)
-    write_table(frame, args.out)
-    atomic_write_text(args.truth, text)
+    # both files or neither
+    atomic_write_texts({args.out: frame.to_csv(index=False, lineterminator="\n"),
+                        args.truth: text})
     holes = len(set(zip(exp.placement, exp.hole, strict=True)))
     print(f"simulated {len(frame)} touches ({holes} holes) "
           f"with preset '{args.preset}' x {args.error_scale:g}, seed {args.seed}")
