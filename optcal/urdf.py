@@ -14,8 +14,9 @@ Import (``robot_from_urdf``): Pinocchio loads the URDF; the serial chain of join
 fixed joints in the chain fold into the placements). From the joint axes (any directions) at
 q = 0, expressed in the base link's frame, the MDH rows are built (Craig's common normals;
 Hayati's beta, with d = 0, where consecutive axes are within ``PARALLEL_TOL_DEG`` of
-parallel); frame 0 has z along axis 1 and its origin at the foot of the base link's origin on
-that axis; where a choice of sign is free, the joint frame of the URDF decides, so that an
+parallel); frame 0 is the URDF's parent link of joint 1 when that link's z axis is axis 1 and its
+origin lies on it, else z along axis 1 and its origin at the foot of the base link's origin
+on that axis; where a choice of sign is free, the joint frame of the URDF decides, so that an
 exported robot comes back with its own parameters. ``tool.xyz`` is the tip link's origin and
 ``tool.axis`` its z axis, in frame n. ``UrdfChain.positions`` gives the tip by Pinocchio, to
 verify the result.
@@ -309,6 +310,7 @@ def _x_hint(hint: np.ndarray, axis: np.ndarray) -> np.ndarray:
 
 
 def mdh_from_axes(u: np.ndarray, c: np.ndarray, hints: np.ndarray, tip: np.ndarray,
+                  frame0: np.ndarray | None = None,
                   parallel_tol_deg: float = PARALLEL_TOL_DEG):
     """MDH rows from joint axis lines (any directions), all in the base frame at q = 0.
 
@@ -317,6 +319,9 @@ def mdh_from_axes(u: np.ndarray, c: np.ndarray, hints: np.ndarray, tip: np.ndarr
     u : (n, 3) unit axis directions; c : (n, 3) a point of each axis, mm;
     hints : (n, 3) x axes that decide free signs (the URDF's joint frames);
     tip : (4, 4) pose of the tip in the base frame, mm.
+    frame0 : (4, 4), optional
+        A preferred MDH frame 0 (the URDF's parent link of joint 1), used when its z axis is
+        axis 1 and its origin lies on that axis.
 
     Returns
     -------
@@ -330,6 +335,11 @@ def mdh_from_axes(u: np.ndarray, c: np.ndarray, hints: np.ndarray, tip: np.ndarr
     # frame 0: z along axis 1, origin at the foot of the base origin, x near the base x
     o_prev = c[0] + ((-c[0]) @ u[0]) * u[0]
     x_prev = _x_hint(np.array([1.0, 0, 0]), u[0])
+    if frame0 is not None:
+        origin0 = frame0[:3, 3]
+        off_axis = (origin0 - c[0]) - ((origin0 - c[0]) @ u[0]) * u[0]
+        if frame0[:3, 2] @ u[0] > 1 - 1e-12 and np.linalg.norm(off_axis) < 1e-9:
+            o_prev, x_prev = origin0, _x_hint(frame0[:3, 0], u[0])
     z_prev = u[0]
     T_base = np.eye(4)
     T_base[:3, :3] = np.column_stack([x_prev, np.cross(z_prev, x_prev), z_prev])
@@ -419,8 +429,11 @@ def robot_from_chain(chain: UrdfChain, name: str | None = None) -> Robot:
         hints.append(T_j.rotation[:, 0])
     tip = T_b.actInv(data.oMf[chain.tip_frame]).homogeneous
     tip[:3, 3] *= MM_PER_M
+    first = model.getFrameId(model.names[chain.joint_ids[0]], pin.FrameType.JOINT)
+    frame0 = T_b.actInv(data.oMf[model.frames[first].parentFrame]).homogeneous
+    frame0[:3, 3] *= MM_PER_M
     rows, T_base, tool_xyz, tool_axis = mdh_from_axes(np.array(u), np.array(c),
-                                                      np.array(hints), tip)
+                                                      np.array(hints), tip, frame0)
     joints = []
     for (alpha, a, theta, d, beta, declared), jid, kind, cont in zip(
             rows, chain.joint_ids, chain.types, chain.continuous, strict=True):

@@ -19,7 +19,7 @@ from optcal.urdf import (
     robot_to_urdf,
     rotation_to_rpy,
 )
-from tests.conftest import ALL_ROBOT_NAMES, ROBOT_NAMES, TEST_DATA, any_robot_path
+from tests.conftest import ALL_ROBOT_NAMES, TEST_DATA, any_robot_path
 
 ODD_ARM = TEST_DATA / "odd_arm.urdf"
 
@@ -118,7 +118,9 @@ def test_export_import_round_trip(name, tmp_path):
     assert np.max(np.abs(sphere_positions(back, q) - sphere_positions(robot, q))) < 1e-9
     np.testing.assert_allclose(stylus_directions(back, q), stylus_directions(robot, q),
                                atol=1e-12)
-    if name in ROBOT_NAMES:  # link i is MDH frame i: the bundled robots come back as they are
+    # link i is MDH frame i, so a robot comes back with its own parameters, unless it has a
+    # beta where consecutive axes are not parallel (mixed_prismatic), which import never makes
+    if name != "mixed_prismatic":
         assert back.parameters().tolist() == pytest.approx(robot.parameters().tolist(),
                                                            abs=1e-12)
         assert [j.beta_declared for j in back.joints] == [j.beta_declared
