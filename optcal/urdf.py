@@ -222,17 +222,22 @@ class UrdfChain:
                 q[jm.idx_q] = value if kind is JointType.REVOLUTE else value / MM_PER_M
         return q
 
-    def positions(self, q: np.ndarray) -> np.ndarray:
-        """Tip link origins in the base link's frame, (N, 3) mm, for internal q (N, n)."""
+    def tip_poses(self, q: np.ndarray) -> np.ndarray:
+        """Tip link poses in the base link's frame, (N, 4, 4) in mm, for internal q (N, n)."""
         import pinocchio as pin
 
         data = self.model.createData()
         out = []
         for qk in np.atleast_2d(q):
             pin.framesForwardKinematics(self.model, data, self._q(qk))
-            T_base = data.oMf[self.base_frame]
-            out.append(T_base.actInv(data.oMf[self.tip_frame]).translation * MM_PER_M)
+            T = data.oMf[self.base_frame].actInv(data.oMf[self.tip_frame]).homogeneous
+            T[:3, 3] *= MM_PER_M
+            out.append(T)
         return np.array(out)
+
+    def positions(self, q: np.ndarray) -> np.ndarray:
+        """Tip link origins in the base link's frame, (N, 3) mm, for internal q (N, n)."""
+        return self.tip_poses(q)[:, :3, 3]
 
 
 def load_urdf_chain(path: str | Path, base: str, tip: str) -> UrdfChain:

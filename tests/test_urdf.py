@@ -239,3 +239,71 @@ def test_commands_fail_cleanly(args, cli, tmp_path):
     assert len(proc.stderr.splitlines()) == 1, proc.stderr
     assert "Traceback" not in proc.stderr
     assert not out.exists()
+
+
+def _random_chain_urdf(rng):
+    """A random serial URDF: axes in random directions, some parallel, nearly parallel,
+    colinear or intersecting with the previous one, fixed joints in between, a probe."""
+    from optcal.plate import rpy_matrix
+
+    n = int(rng.integers(2, 9))
+    parts = ['<robot name="random">', '<link name="base"/>']
+    parent = "base"
+    line = None  # the previous joint's axis (point, direction) in the parent link's frame
+    for i in range(n):
+        if rng.random() < 0.3:  # a fixed joint first
+            f_xyz, f_rpy = rng.uniform(-0.1, 0.1, 3), rng.uniform(-1, 1, 3)
+            parts.append(f'<joint name="fix{i}" type="fixed"><parent link="{parent}"/>'
+                         f'<child link="f{i}"/><origin xyz="{_xyz(f_xyz)}" '
+                         f'rpy="{_xyz(f_rpy)}"/></joint><link name="f{i}"/>')
+            parent = f"f{i}"
+            if line is not None:
+                R_f = rpy_matrix(f_rpy)
+                line = (R_f.T @ (line[0] - f_xyz), R_f.T @ line[1])
+        kind = "prismatic" if rng.random() < 0.25 else "revolute"
+        style = "free" if line is None else rng.choice(
+            ["free", "parallel", "nearly", "colinear", "intersecting"])
+        xyz, rpy = rng.uniform(-0.3, 0.3, 3), rng.uniform(-math.pi, math.pi, 3)
+        R = rpy_matrix(rpy)
+        axis = rng.normal(size=3)
+        if style in ("parallel", "colinear"):
+            axis = R.T @ line[1]
+        elif style == "nearly":
+            axis = R.T @ (line[1] + 0.01 * rng.normal(size=3))
+        if style in ("colinear", "intersecting"):
+            xyz = line[0] + rng.uniform(-0.2, 0.2) * line[1]
+        lo = rng.uniform(-2, 0)
+        parts.append(f'<joint name="q{i}" type="{kind}"><parent link="{parent}"/>'
+                     f'<child link="l{i}"/><origin xyz="{_xyz(xyz)}" rpy="{_xyz(rpy)}"/>'
+                     f'<axis xyz="{_xyz(axis)}"/><limit lower="{lo!r}" upper="{lo + 2.5!r}" '
+                     f'effort="1" velocity="1"/></joint><link name="l{i}"/>')
+        parent = f"l{i}"
+        line = (np.zeros(3), np.asarray(axis, dtype=float) / np.linalg.norm(axis))
+    parts.append(f'<joint name="probe_joint" type="fixed"><parent link="{parent}"/>'
+                 f'<child link="tip"/><origin xyz="{_xyz(rng.uniform(-0.2, 0.2, 3))}" '
+                 f'rpy="{_xyz(rng.uniform(-3, 3, 3))}"/></joint><link name="tip"/></robot>')
+    return "".join(parts), n
+
+
+def _xyz(v):
+    return " ".join(repr(float(x)) for x in v)
+
+
+def test_random_chains_import_exactly(tmp_path):
+    rng = np.random.default_rng(21)
+    worst, betas = 0.0, 0
+    for trial in range(40):
+        text, n = _random_chain_urdf(rng)
+        path = tmp_path / f"random{trial}.urdf"
+        path.write_text(text)
+        chain = load_urdf_chain(path, "base", "tip")
+        robot = robot_from_urdf(path, "base", "tip")
+        assert robot.n_joints == n
+        q = random_configurations(robot, 50, rng)
+        T = chain.tip_poses(q)
+        error = np.max(np.abs(sphere_positions(robot, q) - T[:, :3, 3]))
+        worst = max(worst, float(error))
+        np.testing.assert_allclose(stylus_directions(robot, q), T[:, :3, 2], atol=1e-12)
+        betas += sum(j.beta_declared for j in robot.joints)
+    assert worst < 1e-9
+    assert betas >= 10  # the generator did make parallel and nearly parallel pairs
