@@ -67,6 +67,12 @@ def main(argv: list[str] | None = None) -> int:
             raise
         sys.stderr.write(f"optcal {args.command}: error: {_one_line(exc)}\n")
         return 2
+    except OSError as exc:  # a path that cannot be read or written: bad input too
+        if args.debug:
+            raise
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        sys.stderr.write(f"optcal {args.command}: error: {where}{exc.strerror or exc}\n")
+        return 2
     except KeyboardInterrupt:
         sys.stderr.write(f"optcal {args.command}: interrupted\n")
         return 130

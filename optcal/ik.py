@@ -81,7 +81,7 @@ def solve_ik(model: KinematicModel, p: np.ndarray, target_pos: np.ndarray,
     w_rot = length_scale * orientation_weight
 
     def residual(qq):
-        ev = model.evaluate_all(qq, p)
+        ev = model.evaluate_joint(qq, p)
         r_pos = target_pos - ev["pos"]
         if target_rot is None:
             return r_pos, ev, None

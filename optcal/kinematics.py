@@ -81,18 +81,21 @@ class KinematicModel:
             origins.append(T[0:3, 3])
         tool = p[5 * n:5 * n + 3]
         pos = T[0:3, 0:3] @ tool + T[0:3, 3]
-        self.fk_pos = ca.Function("fk_pos", [q, p], [pos], ["q", "p"], ["pos"])
-        self.fk_pose = ca.Function("fk_pose", [q, p], [T], ["q", "p"], ["T"])
-        self.frames = ca.Function("frames", [q, p], [ca.horzcat(*origins)], ["q", "p"],
-                                  ["origins"])
-        self.jac_q = ca.Function("jac_q", [q, p], [ca.jacobian(pos, q)], ["q", "p"], ["J"])
-        self.jac_p = ca.Function("jac_p", [q, p], [ca.jacobian(pos, p)], ["q", "p"], ["J"])
-        # Position, flange rotation (column-major 9) and both Jacobians in one pass.
-        rot = ca.reshape(T[0:3, 0:3], 9, 1)
-        self.fk_all = ca.Function(
-            "fk_all", [q, p], [pos, rot, ca.jacobian(pos, q), ca.jacobian(pos, p),
-                               ca.jacobian(rot, q)],
+        rot = ca.reshape(T[0:3, 0:3], 9, 1)  # flange rotation, column-major
+        jac_q, jac_rot_q = ca.jacobian(pos, q), ca.jacobian(rot, q)
+        self.fk_pos = _function("fk_pos", [q, p], [pos], ["q", "p"], ["pos"])
+        self.fk_pose = _function("fk_pose", [q, p], [T], ["q", "p"], ["T"])
+        self.frames = _function("frames", [q, p], [ca.horzcat(*origins)], ["q", "p"],
+                                ["origins"])
+        self.jac_q = _function("jac_q", [q, p], [jac_q], ["q", "p"], ["J"])
+        self.jac_p = _function("jac_p", [q, p], [ca.jacobian(pos, p)], ["q", "p"], ["J"])
+        # Position, flange rotation and the Jacobians in one pass; fk_joint (no parameter
+        # Jacobian) is what inverse kinematics needs.
+        self.fk_all = _function(
+            "fk_all", [q, p], [pos, rot, jac_q, ca.jacobian(pos, p), jac_rot_q],
             ["q", "p"], ["pos", "rot", "Jq", "Jp", "Jrot_q"])
+        self.fk_joint = _function("fk_joint", [q, p], [pos, rot, jac_q, jac_rot_q],
+                                  ["q", "p"], ["pos", "rot", "Jq", "Jrot_q"])
         self.q_sym, self.p_sym, self.pos_sym, self.T_sym = q, p, pos, T
         self._maps: dict[tuple[str, int], ca.Function] = {}
 
@@ -152,14 +155,30 @@ class KinematicModel:
         """Position (N,3), flange rotation (N,3,3), d pos/d q (N,3,n), d pos/d p (N,3,P),
         d rot/d q (N,3,3,n) in one mapped call."""
         q, p = self._check(q, p)
-        N, n = len(q), self.n
+        N = len(q)
         pos, rot, jq, jp, jr = (np.asarray(v) for v in self.mapped("fk_all", N)(q.T, p))
+        out = self._joint_outputs(N, pos, rot, jq, jr)
+        out["Jp"] = jp.reshape(3, N, self.n_params).transpose(1, 0, 2)
+        return out
+
+    def evaluate_joint(self, q: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
+        """As ``evaluate_all`` without the parameter Jacobian (cheaper, for IK)."""
+        q, p = self._check(q, p)
+        N = len(q)
+        pos, rot, jq, jr = (np.asarray(v) for v in self.mapped("fk_joint", N)(q.T, p))
+        return self._joint_outputs(N, pos, rot, jq, jr)
+
+    def _joint_outputs(self, N, pos, rot, jq, jr) -> dict[str, np.ndarray]:
+        n = self.n
         rot = rot.reshape(9, N).T.reshape(N, 3, 3).transpose(0, 2, 1)  # column-major
         jr = jr.reshape(9, N, n).transpose(1, 0, 2).reshape(N, 3, 3, n).transpose(0, 2, 1, 3)
         return {"pos": pos.T.reshape(N, 3), "rot": rot,
-                "Jq": jq.reshape(3, N, n).transpose(1, 0, 2),
-                "Jp": jp.reshape(3, N, self.n_params).transpose(1, 0, 2),
-                "Jrot_q": jr}
+                "Jq": jq.reshape(3, N, n).transpose(1, 0, 2), "Jrot_q": jr}
+
+
+def _function(name, inputs, outputs, input_names, output_names) -> ca.Function:
+    """A named CasADi Function with common subexpressions eliminated."""
+    return ca.Function(name, inputs, ca.cse(outputs), input_names, output_names)
 
 
 @lru_cache(maxsize=16)
