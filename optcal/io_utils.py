@@ -10,20 +10,24 @@ from typing import Any
 import numpy as np
 
 
+def _temporary_beside(path: Path) -> tuple[int, str]:
+    """A temporary file in the folder of ``path`` (created if needed); bad paths are
+    DataError."""
+    from optcal.exceptions import DataError
+
+    if path.is_dir():
+        raise DataError(str(path), "is a folder: give a file name to write")
+    folder = path.parent if str(path.parent) else Path(".")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        return tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    except OSError as exc:
+        raise DataError(str(path), f"cannot write here ({exc.strerror or exc})") from None
+
+
 def atomic_write_text(path: str | Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write_texts({path: text})
 
 
 def atomic_write_texts(files: dict[str | Path, str]) -> None:
@@ -33,11 +37,7 @@ def atomic_write_texts(files: dict[str | Path, str]) -> None:
     try:
         for path, text in files.items():
             path = Path(path)
-            folder = path.parent if str(path.parent) else Path(".")
-            folder.mkdir(parents=True, exist_ok=True)
-            if path.is_dir():
-                raise IsADirectoryError(f"{path} is a folder")
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+            fd, tmp = _temporary_beside(path)
             temps.append((tmp, path))
             with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
                 fh.write(text)
@@ -52,17 +52,14 @@ def atomic_write_texts(files: dict[str | Path, str]) -> None:
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     """Binary counterpart of ``atomic_write_text`` (PDFs)."""
     path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    fd, tmp = _temporary_beside(path)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
         os.replace(tmp, path)
-    except BaseException:
+    finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
-        raise
 
 
 def to_plain(obj: Any) -> Any:
