@@ -28,8 +28,7 @@ from optcal.ik import frame_from_axis
 from optcal.kinematics import sphere_positions
 from optcal.plate import Plate
 from optcal.robot import Robot
-from optcal.simulate import random_configurations, reach, reference_configuration, \
-    sample_directions
+from optcal.simulate import random_configurations, reach, reference_configuration, sample_directions
 
 DEFAULT_COUNT = 300
 

@@ -140,7 +140,7 @@ class PaperResult:
                  f"{self.n_equations} equations, consecutive-touch RMS "
                  f"{self.rms_before_mm:.4f} -> {self.rms_after_mm:.4f} mm",
                  f"{'parameter':<10}{'correction':>14}  unit"]
-        for name, kind, value in zip(self.names, kinds, self.correction):
+        for name, kind, value in zip(self.names, kinds, self.correction, strict=True):
             shown, unit = (math.degrees(value), "deg") if kind.unit == "rad" else (value, "mm")
             lines.append(f"{name:<10}{shown:>14.6f}  {unit}")
         return "\n".join(lines)

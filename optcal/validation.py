@@ -44,7 +44,7 @@ class Stat:
     max: float | None
 
     @classmethod
-    def of(cls, values) -> "Stat":
+    def of(cls, values) -> Stat:
         values = np.asarray(list(values), dtype=float)
         if values.size == 0:
             return cls(None, None)
