@@ -24,11 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from optcal.exceptions import ModelError, PlanningError
-from optcal.ik import frame_from_axis
-from optcal.kinematics import sphere_positions
+from optcal.ik import frame_from_axis, solve_ik
+from optcal.kinematics import model_for, sphere_positions
 from optcal.plate import Plate
 from optcal.robot import Robot
-from optcal.simulate import random_configurations, reach, reference_configuration, sample_directions
+from optcal.simulate import random_configurations, reference_configuration, sample_directions
 
 DEFAULT_COUNT = 300
 
@@ -88,18 +88,21 @@ def workspace_configurations(robot: Robot, count: int, rng: np.random.Generator
 
 
 def plate_configurations(robot: Robot, plate: Plate, count: int, rng: np.random.Generator,
-                         placements: list[str] | None = None) -> np.ndarray:
+                         placements: list[str] | None = None, rounds: int = 4) -> np.ndarray:
     """Joint values (<= count, n) that seat ``robot``'s probe in the plate's holes.
 
     The count is shared evenly over the placements and, within a placement, cycles through
     the holes; every configuration seats the sphere centre exactly at the hole's seated
     point, with a stylus direction drawn uniformly within the tilt cone and a random spin,
-    on the arm branch of the placement's reference configuration. Problems that the robot
-    cannot reach are left out (so a few fewer rows may come back).
+    reached by inverse kinematics from the placement's reference configuration (so on its
+    arm branch). A direction the robot cannot reach is drawn again, up to ``rounds`` times;
+    what is still unreached is left out (so a few fewer rows may come back).
     """
     names = list(plate.placements) if placements is None else list(placements)
     if not names:
         raise ModelError("no placement to build the plate region from")
+    model, p = model_for(robot), robot.parameters()
+    lo, hi = robot.joint_limits()
     out = []
     axis = robot.tool_axis_unit()
     for k, name in enumerate(names):
@@ -109,10 +112,19 @@ def plate_configurations(robot: Robot, plate: Plate, count: int, rng: np.random.
         seated = plate.seated_points_world(name)
         targets = seated[np.arange(share) % len(seated)]
         q_ref = reference_configuration(robot, plate, name, rng)
-        directions, spins = sample_directions(plate, name, share, rng)
-        R = frame_from_axis(axis, directions, spins)
-        result = reach(robot, targets, R, rng, q_ref=q_ref, starts=2)
-        out.append(result.q[result.ok])
+        todo = np.arange(share)
+        for _ in range(rounds):
+            directions, spins = sample_directions(plate, name, todo.size, rng)
+            R = frame_from_axis(axis, directions, spins)
+            sol = solve_ik(model, p, targets[todo], np.repeat(q_ref[None], todo.size, 0), lo,
+                           hi, target_rot=R, revolute=robot.revolute_mask, max_iter=60,
+                           tol_pos=1e-10)
+            good = (sol.position_error < 1e-7) & (sol.orientation_error < 1e-8) \
+                & sol.within_limits
+            out.append(sol.q[good])
+            todo = todo[~good]
+            if todo.size == 0:
+                break
     q = np.concatenate(out) if out else np.zeros((0, robot.n_joints))
     if len(q) < 3:
         raise PlanningError(None, f"the robot '{robot.name}' reaches fewer than 3 seated "
@@ -167,7 +179,7 @@ class ModelEvaluation:
         for r in self.regions:
             lines.append(f"{r.region:<10} {r.count:>6d} {r.model_rms_mm:>10.5f} "
                          f"{r.model_max_mm:>10.5f} {r.nominal_rms_mm:>12.5f} "
-                         f"{r.nominal_max_mm:>12.5f} {r.improvement:>7.1f}")
+                         f"{r.nominal_max_mm:>12.5f} {r.improvement:>7.3g}")
         lines += [f"  {r.region}: {r.description}" for r in self.regions]
         return "\n".join(lines)
 
