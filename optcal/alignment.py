@@ -101,6 +101,9 @@ def plate_configurations(robot: Robot, plate: Plate, count: int, rng: np.random.
     names = list(plate.placements) if placements is None else list(placements)
     if not names:
         raise ModelError("no placement to build the plate region from")
+    if count < len(names):
+        raise ModelError(f"count must be at least the number of placements ({len(names)}), "
+                         f"got {count}")
     model, p = model_for(robot), robot.parameters()
     lo, hi = robot.joint_limits()
     out = []
@@ -112,6 +115,7 @@ def plate_configurations(robot: Robot, plate: Plate, count: int, rng: np.random.
         seated = plate.seated_points_world(name)
         targets = seated[np.arange(share) % len(seated)]
         q_ref = reference_configuration(robot, plate, name, rng)
+        q = np.full((share, robot.n_joints), np.nan)
         todo = np.arange(share)
         for _ in range(rounds):
             directions, spins = sample_directions(plate, name, todo.size, rng)
@@ -121,11 +125,12 @@ def plate_configurations(robot: Robot, plate: Plate, count: int, rng: np.random.
                            tol_pos=1e-10)
             good = (sol.position_error < 1e-7) & (sol.orientation_error < 1e-8) \
                 & sol.within_limits
-            out.append(sol.q[good])
+            q[todo[good]] = sol.q[good]
             todo = todo[~good]
             if todo.size == 0:
                 break
-    q = np.concatenate(out) if out else np.zeros((0, robot.n_joints))
+        out.append(q[np.all(np.isfinite(q), axis=1)])
+    q = np.concatenate(out)
     if len(q) < 3:
         raise PlanningError(None, f"the robot '{robot.name}' reaches fewer than 3 seated "
                             "configurations on the plate")
