@@ -1,0 +1,133 @@
+"""``optcal identify ROBOT.yaml DATA.csv --out CALIBRATED.yaml [--plate PLATE.yaml]
+[--json RESULT.json] [--report REPORT.pdf] [--truth TRUE.yaml] [--keep-outliers]
+[--method nlp|lm|paper] [--fix NAMES] [--free NAMES] [--bound NAME=VALUE ...]``."""
+
+from __future__ import annotations
+
+HELP = ("identify the parameter corrections from the touches of the holes and write the "
+        "calibrated robot")
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("robot", metavar="ROBOT.yaml", help="nominal robot file")
+    parser.add_argument("data", metavar="DATA.csv", help="measurement file (the touches)")
+    parser.add_argument("--out", required=True, metavar="CALIBRATED.yaml",
+                        help="calibrated robot file (robot schema + calibration:)")
+    parser.add_argument("--plate", metavar="PLATE.yaml",
+                        help="use the known hole pattern (one unknown pose per placement)")
+    parser.add_argument("--json", metavar="RESULT.json", help="write the full result")
+    parser.add_argument("--report", metavar="REPORT.pdf", help="write the PDF report")
+    parser.add_argument("--truth", metavar="TRUE.yaml",
+                        help="true robot (simulations): error after rigid alignment")
+    parser.add_argument("--keep-outliers", action="store_true",
+                        help="do not flag, exclude and refit outlying touches")
+    parser.add_argument("--method", choices=("nlp", "lm", "paper"), default="nlp",
+                        help="nlp: IPOPT (default); lm: bounded Gauss-Newton/LM with OSQP "
+                        "steps; paper: the seed paper's one linear step")
+    parser.add_argument("--fix", metavar="NAMES", default="",
+                        help="comma-separated parameters to keep at their nominal values")
+    parser.add_argument("--free", metavar="NAMES", default="",
+                        help="comma-separated parameters to identify even if redundant")
+    parser.add_argument("--bound", metavar="NAME=VALUE", action="append", default=[],
+                        help="half-width of a correction's bound, mm or deg (repeatable; "
+                        "defaults 20 mm, 10 deg)")
+    parser.add_argument("--loss", choices=("huber", "soft_l1", "squared"), default="huber",
+                        help="robust loss of the touch residuals (default huber)")
+    parser.add_argument("--no-leave-one-out", action="store_true",
+                        help="with --plate, skip the leave-one-hole-out validation refits")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the identifiability perturbation and samples")
+
+
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(n.strip() for n in text.split(",") if n.strip())
+
+
+def _bounds(items: list[str], robot) -> dict[str, float]:
+    import math
+
+    from optcal.exceptions import DataError
+    from optcal.params import layout_for
+
+    layout = layout_for(robot.n_joints)
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or name not in layout.names:
+            raise DataError(None, f"--bound '{item}': expected NAME=VALUE with NAME one of "
+                            f"the parameters ({', '.join(layout.names)})")
+        try:
+            number = float(value)
+        except ValueError:
+            raise DataError(None, f"--bound '{item}': '{value}' is not a number") from None
+        if not (math.isfinite(number) and number > 0):
+            raise DataError(None, f"--bound '{item}': the half-width must be positive")
+        is_angle = layout.is_angle()[layout.index(name)]
+        out[name] = math.radians(number) if is_angle else number
+    return out
+
+
+def run(args) -> int:
+    import importlib
+    import json
+    import sys
+    import warnings
+
+    from optcal.exceptions import ModelError, OptcalError
+    from optcal.identify import identify
+    from optcal.io_utils import atomic_write_text, to_plain
+    from optcal.measurements import load_measurements
+    from optcal.params import layout_for
+    from optcal.plate import load_plate
+    from optcal.progress import Progress
+    from optcal.robot import load_robot, robot_to_yaml
+
+    robot = load_robot(args.robot)
+    plate = load_plate(args.plate) if args.plate else None
+    meas = load_measurements(args.data, robot, plate)
+    truth = load_robot(args.truth) if args.truth else None
+    if truth is not None and tuple(j.type for j in truth.joints) != \
+            tuple(j.type for j in robot.joints):
+        raise ModelError(f"{args.truth}: the true robot's joints differ from the nominal's")
+    layout = layout_for(robot.n_joints)
+    for name in _names(args.fix) + _names(args.free):
+        layout.index(name)  # one clear error for an unknown name
+    writer = None
+    if args.report:
+        try:
+            writer = importlib.import_module("optcal.report_identify").write_identify_report
+        except (ImportError, AttributeError):
+            raise OptcalError("--report needs optcal.report_identify.write_identify_report, "
+                              "which this installation lacks") from None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with Progress(total=1, desc="identify", unit="fit") as bar:
+            result = identify(robot, meas, plate, method=args.method,
+                              keep_outliers=args.keep_outliers, fixed=_names(args.fix),
+                              free=_names(args.free), bounds=_bounds(args.bound, robot),
+                              loss=args.loss, seed=args.seed, truth=truth,
+                              leave_one_out=plate is not None and not args.no_leave_one_out)
+            bar(1)
+    result = result.with_sections(
+        robot_info={"name": robot.name, "file": str(args.robot)},
+        data=dict(result.data, file=str(args.data)),
+        plate=None if plate is None else {"file": str(args.plate), "used_pattern": True},
+        truth=None if result.truth is None else dict(result.truth, file=str(args.truth)))
+    doc = result.to_dict()
+    if writer is not None:
+        writer(doc, args.report)
+    if args.json:
+        atomic_write_text(args.json, json.dumps(to_plain(doc), indent=1) + "\n")
+    atomic_write_text(args.out, robot_to_yaml(result.robot, result.calibration_section()))
+    print(result.table())
+    written = [args.out] + [p for p in (args.json, args.report) if p]
+    print(f"wrote {', '.join(written)}")
+    if not result.scale_observable:
+        sys.stderr.write("optcal identify: warning: the overall scale is not observable "
+                         "(no plate pattern, no prismatic joint moving within a hole): the "
+                         "calibrated lengths keep the nominal's scale; use --plate\n")
+    if not result.success:
+        sys.stderr.write(f"optcal identify: warning: the solver did not converge "
+                         f"({result.status}); the files hold its last iterate\n")
+    return 0
