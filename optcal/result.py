@@ -21,6 +21,7 @@ from optcal.identifiability import (
     Reason,
     analyse,
     column_scales,
+    eliminate_poses,
     eliminated_jacobian,
     observability_indices,
 )
@@ -273,12 +274,20 @@ def _stat(values: np.ndarray) -> dict:
     return {"mean": float(values.mean()), "max": float(values.max())}
 
 
-def position_std(robot: Robot, q: np.ndarray, free: np.ndarray, cov: np.ndarray
-                 ) -> np.ndarray:
-    """1-sigma position uncertainty (N,) mm, sqrt(trace(J C J^T)), at configurations q."""
+def position_std(robot: Robot, q: np.ndarray, free: np.ndarray, cov: np.ndarray,
+                 aligned: bool = True) -> np.ndarray:
+    """1-sigma position uncertainty (N,) mm, sqrt(trace(J C J^T)), at configurations q.
+
+    ``aligned``: of the positions after the best rigid alignment of the whole set (the rigid
+    motion the data cannot see is projected out of J), as model errors are judged.
+    """
     if len(q) == 0 or cov.size == 0:
         return np.zeros(len(q))
-    J = model_for(robot).jacobian_p(q, robot.parameters())[:, :, free]
+    model = model_for(robot)
+    J = model.jacobian_p(q, robot.parameters())[:, :, free]
+    if aligned and len(q) >= 3:
+        J = eliminate_poses(J, np.zeros(len(q), dtype=int), model.position(
+            q, robot.parameters()))
     JC = np.einsum("nij,jk->nik", J, cov)
     return np.sqrt(np.maximum(np.einsum("nik,nik->n", JC, J), 0.0))
 
@@ -419,6 +428,7 @@ def assemble_result(problem, outcome, total_time_s: float = 0.0) -> Identificati
     q_ws = random_configurations(calibrated, WORKSPACE_SAMPLES, rng)
     u_ws = position_std(calibrated, q_ws, problem.free, cov)
     u_pl = position_std(calibrated, problem.q[used], problem.free, cov)
+    u_ws_base = position_std(calibrated, q_ws, problem.free, cov, aligned=False)
     stages = outcome.stages
     solver = {"name": outcome.solver_name, "status": stages[-1].status,
               "success": all(s.success for s in stages),
@@ -458,9 +468,14 @@ def assemble_result(problem, outcome, total_time_s: float = 0.0) -> Identificati
         data=data, plate=plate, identifiability=ident_dict, fit=fit,
         touches=tuple(touch_rows), outliers=tuple(outliers), validation=None,
         uncertainty={"workspace_mm": _stat(u_ws), "plate_mm": _stat(u_pl),
+                     "workspace_base_frame_mm": _stat(u_ws_base),
                      "workspace_samples": WORKSPACE_SAMPLES,
-                     "definition": "sqrt(trace(J C J^T)) of the sphere centre, base frame, "
-                                   "C the Gauss-Newton covariance of the corrections"},
+                     "definition": "1 sigma of the sphere centre, sqrt(trace(J C J^T)), C the "
+                                   "Gauss-Newton covariance of the corrections, J with the "
+                                   "rigid motion of the region projected out (positions "
+                                   "after the best rigid alignment, as errors are judged); "
+                                   "workspace: random configurations within the limits; "
+                                   "plate: the used touches' configurations"},
         truth=None, solver=solver, warnings=tuple(dict.fromkeys(notes)),
         fit_state=(problem, outcome))
 
