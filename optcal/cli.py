@@ -21,6 +21,8 @@ COMMANDS = {
     "simulate": "optcal.commands.simulate",
     "export-urdf": "optcal.commands.export_urdf",
     "import-urdf": "optcal.commands.import_urdf",
+    "identify": "optcal.commands.identify",
+    "evaluate": "optcal.commands.evaluate",
 }
 
 
