@@ -1,0 +1,521 @@
+"""Benchmark of the identification targets of issue 3, printed as tables with PASS/FAIL.
+
+Run from the repository root::
+
+    python benchmarks/bench_identify.py            # full run (5 seeds)
+    python benchmarks/bench_identify.py --quick    # 2 seeds, smaller speed problems
+
+Simulated with the bundled robots (paper-p5r, ur5, industrial6r) and the bundled six-hole
+plate: 2 placements x 6 holes x 5 touches, seating noise 0.01 mm, joint noise 0.002 deg,
+presets ``industrial`` and ``paper`` of the contract. Touches are simulated as
+``optcal.simulate`` does (true robot, stylus directions uniform in the tilt cone, inverse
+kinematics from the placement's reference configuration) with bounded IK rounds, which is
+faster. Accuracy is the RMS sphere-centre error after the best rigid alignment against the
+true robot over the "plate" region of ``optcal.alignment`` (configurations seating the true
+robot's probe in the holes at random orientations in the tilt cone).
+
+The Cramer-Rao prediction: Fisher information at the TRUE parameters and true joint values,
+with the true noise (per touch covariance ``seat^2 I + J_q diag(joint^2) J_q^T``), unknowns the
+identified parameters and one pose per placement (the plate pattern); the predicted RMS
+position error over the same region after a (linearised) best rigid alignment is
+``sqrt(trace((I - Pi) J C J^T (I - Pi)) / M)``. The achieved and predicted figures are compared
+as root mean squares over the seeds.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import argparse  # noqa: E402
+import math  # noqa: E402
+import os  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from optcal.alignment import plate_configurations, region_errors  # noqa: E402
+from optcal.identify import identify  # noqa: E402
+from optcal.ik import frame_from_axis, solve_ik  # noqa: E402
+from optcal.kinematics import model_for  # noqa: E402
+from optcal.measurements import (Measurements, measurements_frame,  # noqa: E402
+                                 parse_measurements, write_table)
+from optcal.params import layout_for  # noqa: E402
+from optcal.paper_method import identify_paper  # noqa: E402
+from optcal.plate import Plate, load_plate  # noqa: E402
+from optcal.robot import Robot, load_robot  # noqa: E402
+from optcal.simulate import (ErrorPreset, perturb_robot,  # noqa: E402
+                             reference_configuration, sample_directions)
+from optcal.validation import ValidationWarning, validate  # noqa: E402
+
+DATA = ROOT / "optcal" / "data"
+ROBOTS = ("paper-p5r", "ur5", "industrial6r")
+PLATE_PATH = DATA / "plates" / "six_hole.yaml"
+SEAT_NOISE = 0.01  # mm, 1 sigma per axis
+JOINT_NOISE = 0.002  # deg (revolute) / mm (prismatic), 1 sigma
+REGION_COUNT = 120  # configurations of the plate region
+
+
+def robot_path(name: str) -> Path:
+    return DATA / "robots" / f"{name}.yaml"
+
+
+# --------------------------------------------------------------------- simulated data
+@dataclass(frozen=True)
+class Dataset:
+    nominal: Robot
+    truth: Robot
+    q_true: np.ndarray
+    q_rec: np.ndarray
+    placement: np.ndarray
+    hole: np.ndarray
+    touch: np.ndarray
+    meas: Measurements
+
+
+def as_measurements(nominal: Robot, placement, hole, touch, q_rec, plate) -> Measurements:
+    frame = measurements_frame(nominal, placement, hole, touch, q_rec)
+    return parse_measurements(frame.to_csv(index=False), nominal, "<sim>", plate)
+
+
+def simulate(nominal: Robot, plate: Plate, rng: np.random.Generator, preset: ErrorPreset,
+             touches: int = 5, seat_noise: float = SEAT_NOISE,
+             joint_noise: float = JOINT_NOISE, truth: Robot | None = None) -> Dataset:
+    """A true robot and its recorded touches of every hole of every placement."""
+    truth = perturb_robot(nominal, rng, preset) if truth is None else truth
+    model, p = model_for(truth), truth.parameters()
+    lo, hi = truth.joint_limits()
+    axis = truth.tool_axis_unit()
+    rows = {"placement": [], "hole": [], "touch": [], "q": []}
+    for name in plate.placements:
+        seated = plate.seated_points_world(name)
+        q_ref = reference_configuration(truth, plate, name, rng)
+        count = len(seated) * touches
+        hole_of = np.repeat(np.arange(len(seated)), touches)
+        target = seated[hole_of] + seat_noise * rng.normal(size=(count, 3))
+        q = np.full((count, truth.n_joints), np.nan)
+        todo = np.arange(count)
+        for _ in range(30):
+            d, spin = sample_directions(plate, name, todo.size, rng)
+            sol = solve_ik(model, p, target[todo], np.repeat(q_ref[None], todo.size, 0), lo,
+                           hi, target_rot=frame_from_axis(axis, d, spin),
+                           revolute=truth.revolute_mask, max_iter=60, tol_pos=1e-10)
+            good = (sol.position_error < 1e-7) & (sol.orientation_error < 1e-8) \
+                & sol.within_limits
+            q[todo[good]] = sol.q[good]
+            todo = todo[~good]
+            if todo.size == 0:
+                break
+        if todo.size:
+            raise RuntimeError(f"{truth.name}: {todo.size} touches unreachable on {name}")
+        rows["placement"] += [name] * count
+        rows["hole"] += [plate.hole_ids[h] for h in hole_of]
+        rows["touch"] += list(np.tile(np.arange(1, touches + 1), len(seated)))
+        rows["q"].append(q)
+    q_true = np.concatenate(rows["q"])
+    scale = np.where(truth.revolute_mask, math.radians(joint_noise), joint_noise)
+    q_rec = q_true + scale * rng.normal(size=q_true.shape)
+    placement = np.array(rows["placement"], dtype=object)
+    hole = np.array(rows["hole"], dtype=object)
+    touch = np.array(rows["touch"])
+    return Dataset(nominal, truth, q_true, q_rec, placement, hole, touch,
+                   as_measurements(nominal, placement, hole, touch, q_rec, plate))
+
+
+# --------------------------------------------------------------------- Cramer-Rao bound
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(N, 3) -> (N, 3, 3) cross-product matrices."""
+    z = np.zeros(len(v))
+    return np.stack([np.stack([z, -v[:, 2], v[:, 1]], -1),
+                     np.stack([v[:, 2], z, -v[:, 0]], -1),
+                     np.stack([-v[:, 1], v[:, 0], z], -1)], 1)
+
+
+def rigid_basis(points: np.ndarray) -> np.ndarray:
+    """Orthonormal basis (3M, 6) of the infinitesimal rigid motions of points (M, 3)."""
+    c = points - points.mean(axis=0)
+    B = np.concatenate([np.repeat(np.eye(3)[None], len(c), 0), -_skew(c)], axis=2)
+    Q, _ = np.linalg.qr(B.reshape(-1, 6))
+    return Q
+
+
+def crb_rms(ds: Dataset, plate: Plate, free: list[str], q_region: np.ndarray,
+            seat_noise: float = SEAT_NOISE, joint_noise: float = JOINT_NOISE) -> float:
+    """Predicted RMS position error (mm) over q_region after best rigid alignment."""
+    truth = ds.truth
+    model, p = model_for(truth), truth.parameters()
+    idx = layout_for(truth.n_joints).indices(free)
+    ev = model.evaluate_all(ds.q_true, p)
+    Jp, Jq = ev["Jp"][:, :, idx], ev["Jq"]
+    sig_q = np.where(truth.revolute_mask, math.radians(joint_noise), joint_noise)
+    cov = seat_noise ** 2 * np.eye(3)[None] + np.einsum("nij,j,nkj->nik", Jq, sig_q ** 2, Jq)
+    W = np.linalg.inv(cov)
+    names = list(plate.placements)
+    F, K = len(idx), len(names)
+    seated = {n: dict(zip(plate.hole_ids, plate.seated_points_world(n), strict=True))
+              for n in names}
+    s_world = np.array([seated[pl][h] for pl, h in zip(ds.placement, ds.hole, strict=True)])
+    G = np.zeros((len(ds.q_true), 3, F + 6 * K))
+    G[:, :, :F] = Jp
+    k_of = np.array([names.index(pl) for pl in ds.placement])
+    pose = -np.concatenate([np.repeat(np.eye(3)[None], len(s_world), 0), -_skew(s_world)], 2)
+    for k in range(K):
+        rows = k_of == k
+        G[rows, :, F + 6 * k:F + 6 * k + 6] = pose[rows]
+    info = np.einsum("nia,nij,njb->ab", G, W, G)
+    C = np.linalg.inv(info)[:F, :F]
+    Jr = model.jacobian_p(q_region, p)[:, :, idx].reshape(-1, F)
+    Q = rigid_basis(model.position(q_region, p))
+    Kr = Jr - Q @ (Q.T @ Jr)
+    L = np.linalg.cholesky(0.5 * (C + C.T))
+    return float(np.sqrt(np.sum((Kr @ L) ** 2) / len(q_region)))
+
+
+# --------------------------------------------------------------------- helpers
+def identified_names(result) -> list[str]:
+    return [row["name"] for row in result.to_dict()["parameters"]
+            if row["status"] == "identified"]
+
+
+def spacing(nominal: Robot, model: Robot, meas: Measurements, plate: Plate) -> dict:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ValidationWarning)
+        return validate(nominal, model, meas, plate).to_dict()["summary"]
+
+
+def rms_over(values) -> float:
+    values = np.asarray(list(values), dtype=float)
+    return float(np.sqrt(np.mean(values ** 2)))
+
+
+def verdict(ok: bool) -> str:
+    return "PASS" if ok else "FAIL"
+
+
+def median_time(fun, repeat: int) -> tuple[float, object]:
+    times, out = [], None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fun()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), out
+
+
+# --------------------------------------------------------------------- accuracy
+@dataclass(frozen=True)
+class Case:
+    robot: str
+    preset: str
+    seed: int
+    nominal_rms: float
+    ours_rms: float
+    crb_rms: float
+    spacing_third: float  # mean over pairs, after, ours
+    spacing_mean: float
+    paper_rms: float
+    paper_spacing: float
+    paper_scale: float
+    n_free: int
+    time_s: float
+
+
+def run_case(name: str, preset: ErrorPreset, seed: int, plate: Plate) -> Case:
+    nominal = load_robot(robot_path(name))
+    rng = np.random.default_rng(1000 * seed + (0 if preset is ErrorPreset.INDUSTRIAL else 1))
+    ds = simulate(nominal, plate, rng, preset)
+    t0 = time.perf_counter()
+    result = identify(nominal, ds.meas, plate)
+    elapsed = time.perf_counter() - t0
+    q_region = plate_configurations(ds.truth, plate, REGION_COUNT, rng)
+    ours = region_errors("plate", "", q_region, nominal, ds.truth, result.robot)
+    free = identified_names(result)
+    crb = crb_rms(ds, plate, free, q_region)
+    s_ours = spacing(nominal, result.robot, ds.meas, plate)
+    paper = identify_paper(nominal, ds.meas)
+    theirs = region_errors("plate", "", q_region, nominal, ds.truth, paper.robot)
+    s_paper = spacing(nominal, paper.robot, ds.meas, plate)
+    return Case(name, preset.value, seed, ours.nominal_rms_mm, ours.model_rms_mm, crb,
+                s_ours["after_third"]["mean"], s_ours["after_mean"]["mean"],
+                theirs.model_rms_mm, s_paper["after_third"]["mean"],
+                paper.length_scale(ds.truth), len(free), elapsed)
+
+
+def accuracy_section(seeds: list[int], plate: Plate) -> list[tuple[str, bool]]:
+    print("\n== Accuracy over the plate region, with --plate (mm, RMS after best rigid "
+          f"alignment; seeds {seeds}) ==")
+    cases = []
+    for name in ROBOTS:
+        for preset in ErrorPreset:
+            for seed in seeds:
+                cases.append(run_case(name, preset, seed, plate))
+    head = (f"{'robot':<13}{'preset':<11}{'nominal':>9}{'ours mean':>10}{'ours worst':>11}"
+            f"{'x better':>9}{'CRB':>9}{'ours/CRB':>9}{'spacing':>9}{'sp worst':>9}"
+            f"{'paper':>9}{'paper wst':>10}{'paper sp':>9}{'p scale':>8}")
+    print(head)
+    checks = []
+    for name in ROBOTS:
+        for preset in ErrorPreset:
+            cs = [c for c in cases if c.robot == name and c.preset == preset.value]
+            worst_ratio = min(c.nominal_rms / c.ours_rms for c in cs)
+            crb_ratio = rms_over(c.ours_rms for c in cs) / rms_over(c.crb_rms for c in cs)
+            sp_worst = max(c.spacing_third for c in cs)
+            print(f"{name:<13}{preset.value:<11}{np.mean([c.nominal_rms for c in cs]):>9.4f}"
+                  f"{np.mean([c.ours_rms for c in cs]):>10.5f}"
+                  f"{max(c.ours_rms for c in cs):>11.5f}{worst_ratio:>9.1f}"
+                  f"{rms_over(c.crb_rms for c in cs):>9.5f}{crb_ratio:>9.3f}"
+                  f"{np.mean([c.spacing_third for c in cs]):>9.4f}{sp_worst:>9.4f}"
+                  f"{np.mean([c.paper_rms for c in cs]):>9.4f}"
+                  f"{max(c.paper_rms for c in cs):>10.4f}"
+                  f"{np.mean([c.paper_spacing for c in cs]):>9.4f}"
+                  f"{np.mean([c.paper_scale for c in cs]):>8.4f}")
+            checks.append((f"{name}/{preset.value}: ours >= 20x better than nominal "
+                           f"(worst seed {worst_ratio:.1f}x)", worst_ratio >= 20))
+            checks.append((f"{name}/{preset.value}: ours <= 1.2 x CRB (RMS over seeds "
+                           f"{crb_ratio:.3f})", crb_ratio <= 1.2))
+            checks.append((f"{name}/{preset.value}: spacing after <= 0.05 mm (worst seed mean "
+                           f"over pairs, 3rd touch, {sp_worst:.4f})", sp_worst <= 0.05))
+    print("  nominal/ours/paper: RMS error over the plate region; 'x better' worst seed; CRB "
+          "and ours/CRB as RMS over seeds;\n  spacing: mean over pairs of |d - s| from the "
+          "3rd touches after calibration (mean over seeds, worst seed);\n  paper: the seed "
+          "paper's one-step method on the same data; p scale: its lengths / true lengths")
+    print("\n  per seed:")
+    print(f"  {'robot':<13}{'preset':<11}{'seed':>5}{'nominal':>9}{'ours':>10}{'CRB':>10}"
+          f"{'sp 3rd':>9}{'sp avg':>9}{'paper':>10}{'free':>5}{'t ident s':>10}")
+    for c in cases:
+        print(f"  {c.robot:<13}{c.preset:<11}{c.seed:>5}{c.nominal_rms:>9.4f}"
+              f"{c.ours_rms:>10.5f}{c.crb_rms:>10.5f}{c.spacing_third:>9.4f}"
+              f"{c.spacing_mean:>9.4f}{c.paper_rms:>10.4f}{c.n_free:>5}{c.time_s:>10.3f}")
+    return checks
+
+
+def zero_noise_section(plate: Plate) -> list[tuple[str, bool]]:
+    print("\n== Zero noise: recovery of the truth (max error after alignment, mm) ==")
+    checks = []
+    print(f"{'robot':<13}{'preset':<11}{'plate max':>12}{'workspace max':>15}")
+    for name in ROBOTS:
+        for preset in ErrorPreset:
+            nominal = load_robot(robot_path(name))
+            rng = np.random.default_rng(77)
+            ds = simulate(nominal, plate, rng, preset, seat_noise=0.0, joint_noise=0.0)
+            result = identify(nominal, ds.meas, plate)
+            q_pl = plate_configurations(ds.truth, plate, REGION_COUNT, rng)
+            from optcal.simulate import random_configurations
+
+            q_ws = random_configurations(ds.truth, REGION_COUNT, rng)
+            pl = region_errors("plate", "", q_pl, nominal, ds.truth, result.robot)
+            ws = region_errors("workspace", "", q_ws, nominal, ds.truth, result.robot)
+            print(f"{name:<13}{preset.value:<11}{pl.model_max_mm:>12.2e}"
+                  f"{ws.model_max_mm:>15.2e}")
+            checks.append((f"{name}/{preset.value}: zero-noise recovery <= 1e-6 mm (plate "
+                           f"{pl.model_max_mm:.1e}, workspace {ws.model_max_mm:.1e})",
+                           max(pl.model_max_mm, ws.model_max_mm) <= 1e-6))
+    return checks
+
+
+# --------------------------------------------------------------------- speed
+def numpy_positions(revolute: np.ndarray, q: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Sphere centres (N, 3) of the MDH chain in plain numpy (the baseline's residuals)."""
+    N, n = q.shape
+    T = np.broadcast_to(_base(p[5 * n + 3:5 * n + 9]), (N, 4, 4)).copy()
+    for i in range(n):
+        alpha, a, theta, d, beta = p[5 * i:5 * i + 5]
+        th = theta + q[:, i] if revolute[i] else np.full(N, theta)
+        dd = np.full(N, d) if revolute[i] else d + q[:, i]
+        ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
+        ct, st = np.cos(th), np.sin(th)
+        # Rx(alpha) Tx(a) Rz(theta) Tz(d) Ry(beta), multiplied out
+        A = np.zeros((N, 4, 4))
+        A[:, 0, 0], A[:, 0, 1], A[:, 0, 2] = ct * cb, -st, ct * sb
+        A[:, 1, 0] = ca * st * cb + sa * sb
+        A[:, 1, 1] = ca * ct
+        A[:, 1, 2] = ca * st * sb - sa * cb
+        A[:, 2, 0] = sa * st * cb - ca * sb
+        A[:, 2, 1] = sa * ct
+        A[:, 2, 2] = sa * st * sb + ca * cb
+        A[:, 0, 3], A[:, 1, 3], A[:, 2, 3], A[:, 3, 3] = a, -sa * dd, ca * dd, 1.0
+        T = T @ A
+    tool = p[5 * n:5 * n + 3]
+    return T[:, :3, :3] @ tool + T[:, :3, 3]
+
+
+def _base(v: np.ndarray) -> np.ndarray:
+    from optcal.plate import pose_matrix
+
+    return pose_matrix(v[:3], v[3:])
+
+
+def scipy_baseline(ds: Dataset, free: list[str]):
+    """scipy.optimize.least_squares (trf, 2-point) on the hole-point problem."""
+    from scipy.optimize import least_squares
+
+    nominal, meas = ds.nominal, ds.meas
+    idx = layout_for(nominal.n_joints).indices(free)
+    p0 = nominal.parameters()
+    rev = nominal.revolute_mask
+    keys = list(dict.fromkeys(zip(meas.placement, meas.hole, strict=True)))
+    group = np.array([keys.index(k) for k in zip(meas.placement, meas.hole, strict=True)])
+    start = numpy_positions(rev, meas.q, p0)
+    c0 = np.array([start[group == g].mean(axis=0) for g in range(len(keys))])
+
+    def residuals(x):
+        p = p0.copy()
+        p[idx] += x[:len(idx)]
+        c = x[len(idx):].reshape(-1, 3)
+        return (numpy_positions(rev, meas.q, p) - c[group]).ravel()
+
+    x0 = np.concatenate([np.zeros(len(idx)), c0.ravel()])
+    t0 = time.perf_counter()
+    sol = least_squares(residuals, x0, method="trf", jac="2-point")
+    elapsed = time.perf_counter() - t0
+    p = p0.copy()
+    p[idx] += sol.x[:len(idx)]
+    return elapsed, nominal.with_parameters(p), sol
+
+
+def speed_section(plate: Plate, quick: bool) -> list[tuple[str, bool]]:
+    print("\n== Speed (industrial6r, industrial preset) ==")
+    checks = []
+    nominal = load_robot(robot_path("industrial6r"))
+    ds = simulate(nominal, plate, np.random.default_rng(5), ErrorPreset.INDUSTRIAL)
+    identify(nominal, ds.meas, plate)  # builds the model's functions for this size
+    t60, res = median_time(lambda: identify(nominal, ds.meas, plate), 3 if quick else 7)
+    solver = res.to_dict()["solver"]
+    print(f"60 touches, --plate: identify() {1e3 * t60:.1f} ms (median, whole call after a "
+          f"first call on the same data: identifiability, NLP build, fits, refits, "
+          f"uncertainty, validation; solver time {1e3 * solver['time_s']:.1f} ms, "
+          f"{solver['iterations']} iterations, {solver['refits']} refits)")
+    checks.append((f"60-touch identify < 50 ms ({1e3 * t60:.1f} ms)", t60 < 0.05))
+
+    big_touches = 84 if quick else 834
+    big = simulate(nominal, plate, np.random.default_rng(6), ErrorPreset.INDUSTRIAL,
+                   touches=big_touches, truth=ds.truth)
+    t0 = time.perf_counter()
+    identify(nominal, big.meas, plate)
+    t_big = time.perf_counter() - t0
+    print(f"{len(big.meas)} touches, --plate: identify() {t_big:.3f} s (first call at this "
+          "size: includes building the problem's functions)")
+    if not quick:
+        checks.append((f"10k-touch identify < 2 s ({t_big:.3f} s)", t_big < 2.0))
+
+    with tempfile.TemporaryDirectory() as folder:
+        data = Path(folder) / "data.csv"
+        write_table(measurements_frame(nominal, ds.placement, ds.hole, ds.touch, ds.q_rec),
+                    data)
+        env = dict(os.environ, PYTHONPATH=str(ROOT), OPTCAL_NO_PROGRESS="1")
+        times = []
+        for _ in range(1 if quick else 3):
+            t0 = time.perf_counter()
+            done = subprocess.run([sys.executable, "-m", "optcal", "identify",
+                                   str(robot_path("industrial6r")), str(data), "--out",
+                                   str(Path(folder) / "cal.yaml"), "--plate",
+                                   str(PLATE_PATH)], env=env, capture_output=True, text=True)
+            times.append(time.perf_counter() - t0)
+            if done.returncode != 0:
+                print(f"optcal identify failed: {done.stderr.strip()}")
+                times[-1] = math.inf
+        t_cli = statistics.median(times)
+        print(f"60-touch `python -m optcal identify ... --plate` end to end: {t_cli:.2f} s "
+              f"(median of {len(times)}: process start to exit)")
+        checks.append((f"60-touch CLI < 3 s ({t_cli:.2f} s)", t_cli < 3.0))
+
+    # the hole-point problem (no plate): ours vs scipy's least_squares on the same residuals
+    identify(nominal, ds.meas)
+    t_ours, res_free = median_time(lambda: identify(nominal, ds.meas), 3 if quick else 5)
+    free = identified_names(res_free)
+    t_scipy, scipy_robot, sol = scipy_baseline(ds, free)
+    q_ws = np.random.default_rng(1).uniform(-1.0, 1.0, size=(200, nominal.n_joints))
+    gap = region_errors("workspace", "", q_ws, nominal, res_free.robot, scipy_robot)
+    ratio = t_scipy / t_ours
+    print(f"hole points as unknowns, {len(free)} parameters + {3 * 12} point coordinates: "
+          f"ours {1e3 * t_ours:.1f} ms, scipy least_squares(trf, 2-point) "
+          f"{1e3 * t_scipy:.1f} ms ({sol.nfev} evaluations, status {sol.status}): "
+          f"ratio {ratio:.1f}x; models differ by {gap.model_max_mm:.2e} mm max "
+          "(after alignment, 200 configurations)")
+    checks.append((f"speed ratio vs scipy >= 50x ({ratio:.1f}x)", ratio >= 50))
+    return checks
+
+
+# --------------------------------------------------------------------- outlier
+def displace_touch(ds: Dataset, k: int, offset: np.ndarray, plate: Plate) -> Dataset:
+    """The data set with touch k re-seated ``offset`` mm away (same flange orientation)."""
+    truth = ds.truth
+    model, p = model_for(truth), truth.parameters()
+    T = model.pose(ds.q_true[k:k + 1], p)
+    target = model.position(ds.q_true[k:k + 1], p) + offset
+    lo, hi = truth.joint_limits()
+    sol = solve_ik(model, p, target, ds.q_true[k:k + 1], lo, hi, target_rot=T[:, :3, :3],
+                   revolute=truth.revolute_mask, tol_pos=1e-10)
+    if not sol.converged[0]:
+        raise RuntimeError("could not displace the touch")
+    q_true = ds.q_true.copy()
+    q_rec = ds.q_rec.copy()
+    q_rec[k] += sol.q[0] - q_true[k]
+    q_true[k] = sol.q[0]
+    meas = as_measurements(ds.nominal, ds.placement, ds.hole, ds.touch, q_rec, plate)
+    return Dataset(ds.nominal, truth, q_true, q_rec, ds.placement, ds.hole, ds.touch, meas)
+
+
+def outlier_section(seeds: list[int], plate: Plate) -> list[tuple[str, bool]]:
+    print("\n== A touch 1 mm off among 60 (industrial6r, industrial preset, --plate) ==")
+    nominal = load_robot(robot_path("industrial6r"))
+    print(f"{'seed':>5}{'clean':>10}{'outlier':>10}{'ratio':>8}{'plain LS':>10}"
+          f"{'LS ratio':>9}  flagged")
+    ratios, flagged_all, ls_ratios = [], True, []
+    for seed in seeds:
+        rng = np.random.default_rng(500 + seed)
+        ds = simulate(nominal, plate, rng, ErrorPreset.INDUSTRIAL)
+        k = 12 + 2  # placement A, hole 3, touch 3
+        axis_x = plate.placements["A"].T_world_plate()[:3, 0]
+        bad = displace_touch(ds, k, 1.0 * axis_x, plate)
+        q_region = plate_configurations(ds.truth, plate, REGION_COUNT, rng)
+        clean = identify(nominal, ds.meas, plate)
+        robust = identify(nominal, bad.meas, plate)
+        plain = identify(nominal, bad.meas, plate, loss="squared", keep_outliers=True)
+        e = [region_errors("plate", "", q_region, nominal, ds.truth, r.robot).model_rms_mm
+             for r in (clean, robust, plain)]
+        lines = [o["line"] for o in robust.to_dict()["outliers"]]
+        flagged = int(bad.meas.lines[k]) in lines
+        flagged_all &= flagged
+        ratios.append(e[1] / e[0])
+        ls_ratios.append(e[2] / e[0])
+        print(f"{seed:>5}{e[0]:>10.5f}{e[1]:>10.5f}{ratios[-1]:>8.2f}{e[2]:>10.5f}"
+              f"{ls_ratios[-1]:>9.2f}  {flagged} (lines {lines}, displaced line "
+              f"{int(bad.meas.lines[k])})")
+    worst = max(ratios)
+    print(f"worst ratio {worst:.2f}, plain least squares mean ratio {np.mean(ls_ratios):.2f}")
+    return [(f"1 mm outlier flagged in every seed ({flagged_all})", flagged_all),
+            (f"accuracy with the outlier <= 1.5 x clean (worst {worst:.2f})", worst <= 1.5)]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="2 seeds, small speed problems")
+    parser.add_argument("--seeds", type=int, default=None, help="number of seeds (default 5)")
+    args = parser.parse_args(argv)
+    seeds = list(range(args.seeds or (2 if args.quick else 5)))
+    os.environ.setdefault("OPTCAL_NO_PROGRESS", "1")
+    plate = load_plate(PLATE_PATH)
+    t0 = time.perf_counter()
+    checks = []
+    checks += accuracy_section(seeds, plate)
+    checks += zero_noise_section(plate)
+    checks += outlier_section(seeds, plate)
+    checks += speed_section(plate, args.quick)
+    print("\n== Targets ==")
+    for text, ok in checks:
+        print(f"{verdict(ok)}  {text}")
+    print(f"\n{sum(ok for _, ok in checks)} of {len(checks)} targets met; benchmark took "
+          f"{time.perf_counter() - t0:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
