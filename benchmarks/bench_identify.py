@@ -22,6 +22,7 @@ position error over the same region after a (linearised) best rigid alignment is
 as root mean squares over the seeds.
 """
 
+# ruff: noqa: E402  (imports after putting the repository root on sys.path)
 from __future__ import annotations
 
 import sys
@@ -30,31 +31,31 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import argparse  # noqa: E402
-import math  # noqa: E402
-import os  # noqa: E402
-import statistics  # noqa: E402
-import subprocess  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-import warnings  # noqa: E402
-from dataclasses import dataclass  # noqa: E402
+import argparse
+import math
+import os
+import statistics
+import subprocess
+import tempfile
+import time
+import warnings
+from dataclasses import dataclass
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from optcal.alignment import plate_configurations, region_errors  # noqa: E402
-from optcal.identify import identify  # noqa: E402
-from optcal.ik import frame_from_axis, solve_ik  # noqa: E402
-from optcal.kinematics import model_for  # noqa: E402
-from optcal.measurements import (Measurements, measurements_frame,  # noqa: E402
+from optcal.alignment import plate_configurations, region_errors
+from optcal.identify import identify
+from optcal.ik import frame_from_axis, solve_ik
+from optcal.kinematics import model_for
+from optcal.measurements import (Measurements, measurements_frame,
                                  parse_measurements, write_table)
-from optcal.params import layout_for  # noqa: E402
-from optcal.paper_method import identify_paper  # noqa: E402
-from optcal.plate import Plate, load_plate  # noqa: E402
-from optcal.robot import Robot, load_robot  # noqa: E402
-from optcal.simulate import (ErrorPreset, perturb_robot,  # noqa: E402
+from optcal.params import layout_for
+from optcal.paper_method import identify_paper
+from optcal.plate import Plate, load_plate
+from optcal.robot import Robot, load_robot
+from optcal.simulate import (ErrorPreset, perturb_robot,
                              reference_configuration, sample_directions)
-from optcal.validation import ValidationWarning, validate  # noqa: E402
+from optcal.validation import ValidationWarning, validate
 
 DATA = ROOT / "optcal" / "data"
 ROBOTS = ("paper-p5r", "ur5", "industrial6r")
