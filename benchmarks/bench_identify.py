@@ -47,14 +47,12 @@ from optcal.alignment import plate_configurations, region_errors
 from optcal.identify import identify
 from optcal.ik import frame_from_axis, solve_ik
 from optcal.kinematics import model_for
-from optcal.measurements import (Measurements, measurements_frame,
-                                 parse_measurements, write_table)
-from optcal.params import layout_for
+from optcal.measurements import Measurements, measurements_frame, parse_measurements, write_table
 from optcal.paper_method import identify_paper
+from optcal.params import layout_for
 from optcal.plate import Plate, load_plate
 from optcal.robot import Robot, load_robot
-from optcal.simulate import (ErrorPreset, perturb_robot,
-                             reference_configuration, sample_directions)
+from optcal.simulate import ErrorPreset, perturb_robot, reference_configuration, sample_directions
 from optcal.validation import ValidationWarning, validate
 
 DATA = ROOT / "optcal" / "data"
