@@ -129,6 +129,29 @@ def simulate(nominal: Robot, plate: Plate, rng: np.random.Generator, preset: Err
                    as_measurements(nominal, placement, hole, touch, q_rec, plate))
 
 
+def renoise(ds: Dataset, plate: Plate, rng: np.random.Generator,
+            seat_noise: float = SEAT_NOISE, joint_noise: float = JOINT_NOISE) -> Dataset:
+    """The same truth and stylus orientations with new seating and joint noise: each touch
+    re-seated at a new noisy point (inverse kinematics from its joints, same flange
+    orientation), new reading noise."""
+    truth = ds.truth
+    model, p = model_for(truth), truth.parameters()
+    seated = {n: dict(zip(plate.hole_ids, plate.seated_points_world(n), strict=True))
+              for n in plate.placements}
+    points = np.array([seated[pl][h] for pl, h in zip(ds.placement, ds.hole, strict=True)])
+    target = points + seat_noise * rng.normal(size=points.shape)
+    R = model.pose(ds.q_true, p)[:, :3, :3]
+    lo, hi = truth.joint_limits()
+    sol = solve_ik(model, p, target, ds.q_true, lo, hi, target_rot=R,
+                   revolute=truth.revolute_mask, tol_pos=1e-10)
+    if not np.all(sol.converged & sol.within_limits):
+        raise RuntimeError("re-seating failed")
+    scale = np.where(truth.revolute_mask, math.radians(joint_noise), joint_noise)
+    q_rec = sol.q + scale * rng.normal(size=sol.q.shape)
+    meas = as_measurements(ds.nominal, ds.placement, ds.hole, ds.touch, q_rec, plate)
+    return Dataset(ds.nominal, truth, sol.q, q_rec, ds.placement, ds.hole, ds.touch, meas)
+
+
 # --------------------------------------------------------------------- Cramer-Rao bound
 def _skew(v: np.ndarray) -> np.ndarray:
     """(N, 3) -> (N, 3, 3) cross-product matrices."""
@@ -211,13 +234,18 @@ def median_time(fun, repeat: int) -> tuple[float, object]:
 # --------------------------------------------------------------------- accuracy
 @dataclass(frozen=True)
 class Case:
+    """One robot, preset and seed (one true robot and one set of stylus orientations);
+    ``ours_rms`` etc. are RMS over the noise replicates."""
+
     robot: str
     preset: str
     seed: int
+    replicates: int
     nominal_rms: float
     ours_rms: float
+    ours_each: tuple[float, ...]
     crb_rms: float
-    spacing_third: float  # mean over pairs, after, ours
+    spacing_third: float  # mean over pairs, after, ours (worst replicate)
     spacing_mean: float
     paper_rms: float
     paper_spacing: float
@@ -226,35 +254,46 @@ class Case:
     time_s: float
 
 
-def run_case(name: str, preset: ErrorPreset, seed: int, plate: Plate) -> Case:
+def run_case(name: str, preset: ErrorPreset, seed: int, plate: Plate, replicates: int
+             ) -> Case:
     nominal = load_robot(robot_path(name))
     rng = np.random.default_rng(1000 * seed + (0 if preset is ErrorPreset.INDUSTRIAL else 1))
-    ds = simulate(nominal, plate, rng, preset)
-    t0 = time.perf_counter()
-    result = identify(nominal, ds.meas, plate)
-    elapsed = time.perf_counter() - t0
-    q_region = plate_configurations(ds.truth, plate, REGION_COUNT, rng)
-    ours = region_errors("plate", "", q_region, nominal, ds.truth, result.robot)
-    free = identified_names(result)
-    crb = crb_rms(ds, plate, free, q_region)
-    s_ours = spacing(nominal, result.robot, ds.meas, plate)
-    paper = identify_paper(nominal, ds.meas)
-    theirs = region_errors("plate", "", q_region, nominal, ds.truth, paper.robot)
-    s_paper = spacing(nominal, paper.robot, ds.meas, plate)
-    return Case(name, preset.value, seed, ours.nominal_rms_mm, ours.model_rms_mm, crb,
-                s_ours["after_third"]["mean"], s_ours["after_mean"]["mean"],
-                theirs.model_rms_mm, s_paper["after_third"]["mean"],
-                paper.length_scale(ds.truth), len(free), elapsed)
+    base = simulate(nominal, plate, rng, preset)
+    q_region = plate_configurations(base.truth, plate, REGION_COUNT, rng)
+    ours, sp3, spm, times, free = [], [], [], [], []
+    nominal_rms = math.nan
+    for k in range(replicates):
+        ds = base if k == 0 else renoise(base, plate, rng)
+        t0 = time.perf_counter()
+        result = identify(nominal, ds.meas, plate)
+        times.append(time.perf_counter() - t0)
+        fig = region_errors("plate", "", q_region, nominal, ds.truth, result.robot)
+        nominal_rms = fig.nominal_rms_mm
+        ours.append(fig.model_rms_mm)
+        s_ours = spacing(nominal, result.robot, ds.meas, plate)
+        sp3.append(s_ours["after_third"]["mean"])
+        spm.append(s_ours["after_mean"]["mean"])
+        if k == 0:
+            free = identified_names(result)
+            paper = identify_paper(nominal, ds.meas)
+            theirs = region_errors("plate", "", q_region, nominal, ds.truth, paper.robot)
+            s_paper = spacing(nominal, paper.robot, ds.meas, plate)
+    crb = crb_rms(base, plate, free, q_region)
+    return Case(name, preset.value, seed, replicates, nominal_rms, rms_over(ours),
+                tuple(ours), crb, max(sp3), max(spm), theirs.model_rms_mm,
+                s_paper["after_third"]["mean"], paper.length_scale(base.truth), len(free),
+                statistics.median(times))
 
 
-def accuracy_section(seeds: list[int], plate: Plate) -> list[tuple[str, bool]]:
+def accuracy_section(seeds: list[int], replicates: int, plate: Plate
+                     ) -> list[tuple[str, bool]]:
     print("\n== Accuracy over the plate region, with --plate (mm, RMS after best rigid "
-          f"alignment; seeds {seeds}) ==")
+          f"alignment; seeds {seeds}, {replicates} noise draws each) ==")
     cases = []
     for name in ROBOTS:
         for preset in ErrorPreset:
             for seed in seeds:
-                cases.append(run_case(name, preset, seed, plate))
+                cases.append(run_case(name, preset, seed, plate, replicates))
     head = (f"{'robot':<13}{'preset':<11}{'nominal':>9}{'ours mean':>10}{'ours worst':>11}"
             f"{'x better':>9}{'CRB':>9}{'ours/CRB':>9}{'spacing':>9}{'sp worst':>9}"
             f"{'paper':>9}{'paper wst':>10}{'paper sp':>9}{'p scale':>8}")
@@ -263,12 +302,12 @@ def accuracy_section(seeds: list[int], plate: Plate) -> list[tuple[str, bool]]:
     for name in ROBOTS:
         for preset in ErrorPreset:
             cs = [c for c in cases if c.robot == name and c.preset == preset.value]
-            worst_ratio = min(c.nominal_rms / c.ours_rms for c in cs)
+            worst_ratio = min(c.nominal_rms / max(c.ours_each) for c in cs)
             crb_ratio = rms_over(c.ours_rms for c in cs) / rms_over(c.crb_rms for c in cs)
             sp_worst = max(c.spacing_third for c in cs)
             print(f"{name:<13}{preset.value:<11}{np.mean([c.nominal_rms for c in cs]):>9.4f}"
                   f"{np.mean([c.ours_rms for c in cs]):>10.5f}"
-                  f"{max(c.ours_rms for c in cs):>11.5f}{worst_ratio:>9.1f}"
+                  f"{max(max(c.ours_each) for c in cs):>11.5f}{worst_ratio:>9.1f}"
                   f"{rms_over(c.crb_rms for c in cs):>9.5f}{crb_ratio:>9.3f}"
                   f"{np.mean([c.spacing_third for c in cs]):>9.4f}{sp_worst:>9.4f}"
                   f"{np.mean([c.paper_rms for c in cs]):>9.4f}"
@@ -276,22 +315,27 @@ def accuracy_section(seeds: list[int], plate: Plate) -> list[tuple[str, bool]]:
                   f"{np.mean([c.paper_spacing for c in cs]):>9.4f}"
                   f"{np.mean([c.paper_scale for c in cs]):>8.4f}")
             checks.append((f"{name}/{preset.value}: ours >= 20x better than nominal "
-                           f"(worst seed {worst_ratio:.1f}x)", worst_ratio >= 20))
-            checks.append((f"{name}/{preset.value}: ours <= 1.2 x CRB (RMS over seeds "
-                           f"{crb_ratio:.3f})", crb_ratio <= 1.2))
-            checks.append((f"{name}/{preset.value}: spacing after <= 0.05 mm (worst seed mean "
-                           f"over pairs, 3rd touch, {sp_worst:.4f})", sp_worst <= 0.05))
-    print("  nominal/ours/paper: RMS error over the plate region; 'x better' worst seed; CRB "
-          "and ours/CRB as RMS over seeds;\n  spacing: mean over pairs of |d - s| from the "
-          "3rd touches after calibration (mean over seeds, worst seed);\n  paper: the seed "
-          "paper's one-step method on the same data; p scale: its lengths / true lengths")
+                           f"(worst fit {worst_ratio:.1f}x)", worst_ratio >= 20))
+            checks.append((f"{name}/{preset.value}: ours <= 1.2 x CRB (RMS over seeds and "
+                           f"draws {crb_ratio:.3f})", crb_ratio <= 1.2))
+            checks.append((f"{name}/{preset.value}: spacing after <= 0.05 mm (worst fit, "
+                           f"mean over pairs, 3rd touch, {sp_worst:.4f})", sp_worst <= 0.05))
+    print("  nominal/ours/paper: RMS error over the plate region (ours: mean and worst fit; "
+          "'x better': nominal / worst fit);\n  CRB and ours/CRB: root mean square over "
+          "seeds (and noise draws);\n  spacing: mean over pairs of |d - s| from the 3rd "
+          "touches after calibration (mean over seeds of the worst draw, worst);\n  paper: "
+          "the seed paper's one-step method on the first draw; p scale: its lengths / true "
+          "lengths (least squares factor)")
     print("\n  per seed:")
-    print(f"  {'robot':<13}{'preset':<11}{'seed':>5}{'nominal':>9}{'ours':>10}{'CRB':>10}"
-          f"{'sp 3rd':>9}{'sp avg':>9}{'paper':>10}{'free':>5}{'t ident s':>10}")
+    print(f"  {'robot':<13}{'preset':<11}{'seed':>5}{'nominal':>9}{'ours rms':>10}"
+          f"{'CRB':>10}{'ratio':>7}{'sp 3rd':>9}{'sp avg':>9}{'paper':>10}{'free':>5}"
+          f"{'t ident s':>10}  ours per draw")
     for c in cases:
+        each = " ".join(f"{v:.4f}" for v in c.ours_each)
         print(f"  {c.robot:<13}{c.preset:<11}{c.seed:>5}{c.nominal_rms:>9.4f}"
-              f"{c.ours_rms:>10.5f}{c.crb_rms:>10.5f}{c.spacing_third:>9.4f}"
-              f"{c.spacing_mean:>9.4f}{c.paper_rms:>10.4f}{c.n_free:>5}{c.time_s:>10.3f}")
+              f"{c.ours_rms:>10.5f}{c.crb_rms:>10.5f}{c.ours_rms / c.crb_rms:>7.2f}"
+              f"{c.spacing_third:>9.4f}{c.spacing_mean:>9.4f}{c.paper_rms:>10.4f}"
+              f"{c.n_free:>5}{c.time_s:>10.3f}  {each}")
     return checks
 
 
@@ -394,13 +438,22 @@ def speed_section(plate: Plate, quick: bool) -> list[tuple[str, bool]]:
     checks.append((f"60-touch identify < 50 ms ({1e3 * t60:.1f} ms)", t60 < 0.05))
 
     big_touches = 84 if quick else 834
-    big = simulate(nominal, plate, np.random.default_rng(6), ErrorPreset.INDUSTRIAL,
-                   touches=big_touches, truth=ds.truth)
-    t0 = time.perf_counter()
-    identify(nominal, big.meas, plate)
-    t_big = time.perf_counter() - t0
-    print(f"{len(big.meas)} touches, --plate: identify() {t_big:.3f} s (first call at this "
-          "size: includes building the problem's functions)")
+    limit = 120.0
+    env = dict(os.environ, PYTHONPATH=str(ROOT), OPTCAL_NO_PROGRESS="1")
+    try:
+        done = subprocess.run([sys.executable, __file__, "--big", str(big_touches)], env=env,
+                              capture_output=True, text=True, timeout=limit)
+        fields = done.stdout.split()
+        touches, t_big, status = int(fields[1]), float(fields[2]), " ".join(fields[3:])
+        print(f"{touches} touches, --plate: identify() {t_big:.3f} s (first call at this "
+              f"size, model built: includes building the problem's functions; solver "
+              f"{status})")
+    except subprocess.TimeoutExpired:
+        t_big, touches = math.inf, 12 * big_touches
+        print(f"{touches} touches, --plate: simulation + identify() stopped after {limit:.0f} s")
+    except (IndexError, ValueError):
+        t_big, touches = math.inf, 12 * big_touches
+        print(f"{touches} touches: the run failed: {done.stderr.strip()[-300:]}")
     if not quick:
         checks.append((f"10k-touch identify < 2 s ({t_big:.3f} s)", t_big < 2.0))
 
@@ -408,7 +461,6 @@ def speed_section(plate: Plate, quick: bool) -> list[tuple[str, bool]]:
         data = Path(folder) / "data.csv"
         write_table(measurements_frame(nominal, ds.placement, ds.hole, ds.touch, ds.q_rec),
                     data)
-        env = dict(os.environ, PYTHONPATH=str(ROOT), OPTCAL_NO_PROGRESS="1")
         times = []
         for _ in range(1 if quick else 3):
             t0 = time.perf_counter()
@@ -430,14 +482,18 @@ def speed_section(plate: Plate, quick: bool) -> list[tuple[str, bool]]:
     t_ours, res_free = median_time(lambda: identify(nominal, ds.meas), 3 if quick else 5)
     free = identified_names(res_free)
     t_scipy, scipy_robot, sol = scipy_baseline(ds, free)
-    q_ws = np.random.default_rng(1).uniform(-1.0, 1.0, size=(200, nominal.n_joints))
-    gap = region_errors("workspace", "", q_ws, nominal, res_free.robot, scipy_robot)
+    q_pl = plate_configurations(ds.truth, plate, REGION_COUNT, np.random.default_rng(1))
+    gap = region_errors("plate", "", q_pl, nominal, res_free.robot, scipy_robot)
     ratio = t_scipy / t_ours
+    scipy_rms = math.sqrt(2.0 * sol.cost / len(ds.meas))
+    ours_rms = res_free.to_dict()["fit"]["rms_after_mm"]
     print(f"hole points as unknowns, {len(free)} parameters + {3 * 12} point coordinates: "
-          f"ours {1e3 * t_ours:.1f} ms, scipy least_squares(trf, 2-point) "
-          f"{1e3 * t_scipy:.1f} ms ({sol.nfev} evaluations, status {sol.status}): "
-          f"ratio {ratio:.1f}x; models differ by {gap.model_max_mm:.2e} mm max "
-          "(after alignment, 200 configurations)")
+          f"ours {1e3 * t_ours:.1f} ms (median), scipy least_squares(trf, 2-point, default "
+          f"tolerances) {1e3 * t_scipy:.1f} ms ({sol.nfev} evaluations, status {sol.status}"
+          f"): ratio {ratio:.1f}x")
+    print(f"  touch RMS residual: ours {ours_rms:.5f} mm (robust loss), scipy "
+          f"{scipy_rms:.5f} mm; the two models differ by {gap.model_rms_mm:.2e} mm RMS, "
+          f"{gap.model_max_mm:.2e} max over the plate region (after alignment)")
     checks.append((f"speed ratio vs scipy >= 50x ({ratio:.1f}x)", ratio >= 50))
     return checks
 
@@ -494,17 +550,41 @@ def outlier_section(seeds: list[int], plate: Plate) -> list[tuple[str, bool]]:
             (f"accuracy with the outlier <= 1.5 x clean (worst {worst:.2f})", worst <= 1.5)]
 
 
+def big_identify(plate: Plate, touches: int) -> int:
+    """(Run in a subprocess with a time limit.) Print 'BIG <touches> <seconds> <status>'."""
+    nominal = load_robot(robot_path("industrial6r"))
+    rng = np.random.default_rng(6)
+    small = simulate(nominal, plate, rng, ErrorPreset.INDUSTRIAL)
+    identify(nominal, small.meas, plate)  # the model's functions are built
+    big = simulate(nominal, plate, rng, ErrorPreset.INDUSTRIAL, touches=touches,
+                   truth=small.truth)
+    t0 = time.perf_counter()
+    result = identify(nominal, big.meas, plate)
+    elapsed = time.perf_counter() - t0
+    solver = result.to_dict()["solver"]
+    print(f"BIG {len(big.meas)} {elapsed:.6f} {solver['status']}, {solver['iterations']} "
+          f"iterations")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="2 seeds, small speed problems")
     parser.add_argument("--seeds", type=int, default=None, help="number of seeds (default 5)")
+    parser.add_argument("--draws", type=int, default=None,
+                        help="noise draws per seed (default 3, quick 2)")
+    parser.add_argument("--big", type=int, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    seeds = list(range(args.seeds or (2 if args.quick else 5)))
     os.environ.setdefault("OPTCAL_NO_PROGRESS", "1")
+    warnings.simplefilter("ignore", UserWarning)  # identify's notes; the figures say it all
     plate = load_plate(PLATE_PATH)
+    if args.big is not None:
+        return big_identify(plate, args.big)
+    seeds = list(range(args.seeds or (2 if args.quick else 5)))
+    draws = args.draws or (2 if args.quick else 3)
     t0 = time.perf_counter()
     checks = []
-    checks += accuracy_section(seeds, plate)
+    checks += accuracy_section(seeds, draws, plate)
     checks += zero_noise_section(plate)
     checks += outlier_section(seeds, plate)
     checks += speed_section(plate, args.quick)
