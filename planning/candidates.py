@@ -1,0 +1,410 @@
+"""Candidate touches: feasible (joint values, stylus direction) pairs for every hole.
+
+For every placement and hole, stylus directions are drawn uniformly on the plate's tilt cap
+(``optcal.simulate.sample_directions``) with a uniform spin about the stylus, and inverse
+kinematics on the NOMINAL robot (``optcal.ik.solve_ik``, batched over every hole at once)
+seats the sphere centre at the hole's seated point with that flange orientation.
+
+Arm branches: a short discovery pass starts every problem from random configurations; the
+solutions found are labelled by the signs of the robot's *branch joints* (the joints whose
+value alone makes the arm singular, found numerically once per robot: e.g. the elbow and the
+wrist flip of a 6R arm). The main pass then starts every sampled orientation from one
+representative of each branch found at that hole, so that each orientation is reached on
+every branch the limits allow.
+
+A candidate is kept when it converged (0.01 mm is the target; the solver gets 1e-7 mm), lies
+within the joint limits with a margin, is away from singularities (smallest singular value of
+the scaled 6 x n joint Jacobian over its largest above a threshold), and passes the plate
+guard: the stylus, the flange and every MOVING joint frame origin that lies over the plate's
+footprint (grown by a margin) is above the plate's surface plane by a clearance. Frame origins
+that do not move with the joints (fixed to the base) are not judged.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from optcal.exceptions import PlanningError
+from optcal.ik import frame_from_axis, solve_ik, wrap_into_limits
+from optcal.kinematics import model_for
+from optcal.plate import Plate
+from optcal.robot import Robot
+from optcal.simulate import random_configurations, sample_directions, tilt_of
+from planning.fastkin import NumpyKinematics
+
+
+@dataclass(frozen=True)
+class CandidateOptions:
+    """Filters and effort of the candidate search.
+
+    limit_margin_deg / limit_margin_mm : distance kept from every joint limit.
+    min_singular_ratio : smallest / largest singular value of the 6 x n joint Jacobian
+        (rotation rows times the robot's length scale) below which a candidate is rejected.
+    guard_margin_mm : growth of the plate's footprint (hole bounding box) for the guard.
+    guard_clearance_mm : height above the plate's surface the guarded points must keep.
+    discovery_samples : orientations per hole of the discovery pass.
+    discovery_starts : random starts per orientation in the discovery pass.
+    max_branches : at most this many branches per hole are started from in the main pass.
+    oversample : orientations per hole in the main pass = oversample * count / branches.
+    max_rounds : main passes before giving up on a hole with too few candidates.
+    """
+
+    limit_margin_deg: float = 5.0
+    limit_margin_mm: float = 5.0
+    min_singular_ratio: float = 0.02
+    guard_margin_mm: float = 30.0
+    guard_clearance_mm: float = 5.0
+    discovery_samples: int = 24
+    discovery_starts: int = 4
+    max_branches: int = 4
+    oversample: float = 1.6
+    max_rounds: int = 4
+
+
+@dataclass(frozen=True)
+class CandidateSet:
+    """Feasible candidate touches of every (placement, hole), flat over all candidates.
+
+    ``groups[g]`` is the (placement, hole) of group g; ``group`` (M,) the group of each
+    candidate; ``q`` (M, n) nominal joint values (internal rad / mm); ``direction`` (M, 3)
+    unit stylus direction (world, towards the tip); ``tilt`` (M,) rad; ``sphere`` (M, 3)
+    sphere centre of the nominal robot (world, mm); ``seated`` (G, 3) the seated points;
+    ``branch`` (M,) text label; ``singular_ratio`` (M,) the conditioning figure.
+    """
+
+    groups: tuple[tuple[str, str], ...]
+    group: np.ndarray
+    q: np.ndarray
+    direction: np.ndarray
+    tilt: np.ndarray
+    sphere: np.ndarray
+    seated: np.ndarray
+    branch: np.ndarray
+    singular_ratio: np.ndarray
+    branch_joints: tuple[int, ...] = ()
+    stats: dict = field(default_factory=dict, compare=False)
+
+    def __len__(self) -> int:
+        return len(self.q)
+
+    def members(self, g: int) -> np.ndarray:
+        """Indices of the candidates of group ``g``."""
+        return np.flatnonzero(self.group == g)
+
+    @property
+    def placement(self) -> np.ndarray:
+        return np.array([self.groups[g][0] for g in self.group], dtype=object)
+
+    @property
+    def hole(self) -> np.ndarray:
+        return np.array([self.groups[g][1] for g in self.group], dtype=object)
+
+    def subset(self, rows: np.ndarray) -> CandidateSet:
+        rows = np.asarray(rows, dtype=int)
+        return CandidateSet(self.groups, self.group[rows], self.q[rows], self.direction[rows],
+                            self.tilt[rows], self.sphere[rows], self.seated,
+                            self.branch[rows], self.singular_ratio[rows], self.branch_joints,
+                            self.stats)
+
+
+# --------------------------------------------------------------------- Jacobians
+def _angular_jacobian(rot: np.ndarray, drot: np.ndarray) -> np.ndarray:
+    """World angular-velocity Jacobian (N, 3, n) from R (N,3,3) and dR/dq (N,3,3,n)."""
+    S = np.einsum("nijk,nlj->nilk", drot, rot)
+    return 0.5 * np.stack([S[:, 2, 1] - S[:, 1, 2], S[:, 0, 2] - S[:, 2, 0],
+                           S[:, 1, 0] - S[:, 0, 1]], axis=1)
+
+
+def singular_ratio(model: NumpyKinematics, p: np.ndarray, q: np.ndarray,
+                   length_scale: float) -> np.ndarray:
+    """sigma_min / sigma_max (N,) of the 6 x n Jacobian [d pos/dq; L * omega/dq] (mm), with
+    prismatic columns times L (L mm of travel weigh as much as 1 rad of turn)."""
+    ev = model.evaluate_all(q, p)
+    J = np.concatenate([ev["Jq"], length_scale * _angular_jacobian(ev["rot"], ev["Jrot_q"])],
+                       axis=1)
+    J = J * np.where(model.revolute, 1.0, length_scale)  # prismatic columns: L mm ~ 1 rad
+    s = np.linalg.svd(J, compute_uv=False)
+    return s[:, -1] / np.maximum(s[:, 0], 1e-300) if J.shape[2] >= 6 else \
+        s[:, min(J.shape[1], J.shape[2]) - 1] / np.maximum(s[:, 0], 1e-300)
+
+
+def length_scale(robot: Robot) -> float:
+    """mm per rad of the robot (sum of |a|, |d| and |tool|), used to weigh rotations."""
+    total = float(np.linalg.norm(robot.tool_xyz))
+    for j in robot.joints:
+        total += abs(j.a) + abs(j.d)
+    return max(total, 1.0)
+
+
+@lru_cache(maxsize=16)
+def _branch_joints_cached(robot: Robot) -> tuple[tuple[int, float], ...]:
+    model, p = NumpyKinematics(robot), robot.parameters()
+    rng = np.random.default_rng(7)
+    L = length_scale(robot)
+    q_rand = random_configurations(robot, 12, rng)
+    out = []
+    for j in np.flatnonzero(robot.revolute_mask):
+        if j == 0:
+            continue  # the first joint turns the whole arm: never a branch by itself
+
+        def worst(phi: float, j: int = j) -> float:
+            q = q_rand.copy()
+            q[:, j] = phi
+            return float(np.median(singular_ratio(model, p, q, L)))
+
+        grid = np.linspace(-math.pi, 0.0, 37)  # singular at phi and phi + pi alike
+        values = [worst(g) for g in grid]
+        k = int(np.argmin(values))
+        lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+        res = minimize_scalar(worst, bounds=(lo, hi), method="bounded",
+                              options={"xatol": 1e-10})
+        if res.fun < 1e-6:
+            out.append((int(j), float(res.x)))
+    return tuple(out)
+
+
+def branch_joints(robot: Robot) -> tuple[tuple[int, float], ...]:
+    """(joint index, singular value phi) of every revolute joint whose value alone makes the
+    arm singular (q_j = phi or phi + pi, whatever the other joints): its sign relative to phi
+    (``sin(q_j - phi)``) tells two arm branches apart. Found numerically, once per robot."""
+    return _branch_joints_cached(robot)
+
+
+def branch_labels(robot: Robot, q: np.ndarray) -> np.ndarray:
+    """Text label (N,) of the arm branch of each configuration, e.g. ``"j3+ j5-"``."""
+    q = np.atleast_2d(q)
+    joints = branch_joints(robot)
+    if not joints:
+        return np.full(len(q), "single", dtype=object)
+    names = robot.joint_names
+    parts = [[f"{names[j]}{'+' if s >= 0 else '-'}" for s in np.sin(q[:, j] - phi)]
+             for j, phi in joints]
+    return np.array([" ".join(p) for p in zip(*parts, strict=True)], dtype=object)
+
+
+# --------------------------------------------------------------------- guard
+def moving_frames(robot: Robot) -> np.ndarray:
+    """Indices of the frame origins 1..n that move with the joints (bool mask over 0..n)."""
+    q = random_configurations(robot, 6, np.random.default_rng(3))
+    origins = NumpyKinematics(robot).evaluate_all(q, robot.parameters())["origins"]
+    spread = np.ptp(origins, axis=0).max(axis=1)
+    return spread > 1e-6
+
+
+def plate_guard(robot: Robot, plate: Plate, placement: str, q: np.ndarray,
+                options: CandidateOptions = CandidateOptions()) -> np.ndarray:
+    """True (N,) where the stylus, the flange and every moving frame origin over the plate's
+    grown footprint stay ``guard_clearance_mm`` above the plate's surface plane."""
+    ev = NumpyKinematics(robot).evaluate_all(q, robot.parameters())
+    T_plate_world = np.linalg.inv(plate.placements[placement].T_world_plate())
+    origins = ev["origins"][:, moving_frames(robot)]  # (N, k, 3) the moving ones
+    flange = ev["origins"][:, -1]
+    sphere = ev["pos"]
+    # the stylus: points from the flange towards the sphere (the sphere itself is seated)
+    t = np.linspace(0.0, 0.9, 10)
+    stylus = flange[:, None] + t[None, :, None] * (sphere - flange)[:, None]
+    pts = np.concatenate([origins, flange[:, None], stylus], axis=1)
+    local = pts @ T_plate_world[:3, :3].T + T_plate_world[:3, 3]
+    holes = np.array(list(plate.holes.values()), dtype=float)
+    lo = holes[:, :2].min(axis=0) - options.guard_margin_mm
+    hi = holes[:, :2].max(axis=0) + options.guard_margin_mm
+    top = holes[:, 2].max()
+    over = np.all((local[..., :2] >= lo) & (local[..., :2] <= hi), axis=2)
+    below = local[..., 2] < top + options.guard_clearance_mm
+    return ~np.any(over & below, axis=1)
+
+
+# --------------------------------------------------------------------- search
+def _solve(robot: Robot, points: np.ndarray, R: np.ndarray, q0: np.ndarray,
+           rounds: int = 10, chunk_iter: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """Batched IK in short rounds; problems that stop improving are dropped early.
+    Returns joint values (N, n) and a success flag (N,)."""
+    model, p = NumpyKinematics(robot), robot.parameters()
+    lo, hi = robot.joint_limits()
+    rev = robot.revolute_mask
+    N = len(points)
+    q = np.array(q0, dtype=float)
+    ok = np.zeros(N, dtype=bool)
+    err_prev = np.full(N, np.inf)
+    todo = np.arange(N)
+    for _ in range(rounds):
+        if todo.size == 0:
+            break
+        sol = solve_ik(model, p, points[todo], q[todo], lo, hi, target_rot=R[todo],
+                       revolute=rev, tol_pos=1e-10, max_iter=chunk_iter)
+        q[todo] = sol.q
+        good = (sol.position_error < 1e-7) & (sol.orientation_error < 1e-8) \
+            & sol.within_limits
+        ok[todo[good]] = True
+        err = sol.position_error + 100.0 * sol.orientation_error
+        keep = ~good & (err < 0.7 * err_prev[todo])
+        err_prev[todo] = err
+        todo = todo[keep]
+    return wrap_into_limits(q, rev, lo, hi), ok
+
+
+def _filters(robot: Robot, plate: Plate, groups, gidx: np.ndarray, q: np.ndarray,
+             options: CandidateOptions) -> tuple[np.ndarray, np.ndarray]:
+    """Limit margin, singularity and plate guard; returns (keep mask, singular ratios)."""
+    lo, hi = robot.joint_limits()
+    margin = np.where(robot.revolute_mask, math.radians(options.limit_margin_deg),
+                      options.limit_margin_mm)
+    inside = np.all((q >= lo + margin) & (q <= hi - margin), axis=1)
+    ratio = np.zeros(len(q))
+    if len(q):
+        ratio = singular_ratio(NumpyKinematics(robot), robot.parameters(), q,
+                               length_scale(robot))
+    keep = inside & (ratio >= options.min_singular_ratio)
+    for name in {groups[g][0] for g in np.unique(gidx)}:
+        rows = np.flatnonzero(np.array([groups[g][0] == name for g in gidx]) & keep)
+        if rows.size:
+            keep[rows] &= plate_guard(robot, plate, name, q[rows], options)
+    return keep, ratio
+
+
+def _orientation_distance(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
+    """Geodesic angles (A, B) between two stacks of rotations."""
+    tr = np.einsum("aij,bij->ab", R_a, R_b)
+    return np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))
+
+
+def _dedupe(q: np.ndarray, key: np.ndarray, rev: np.ndarray) -> np.ndarray:
+    """Indices of the distinct solutions per key (same sample) in joint space."""
+    keep = []
+    for k in np.unique(key):
+        rows = np.flatnonzero(key == k)
+        chosen: list[int] = []
+        for r in rows:
+            if all(np.max(np.abs(np.where(rev, np.angle(np.exp(1j * (q[r] - q[c]))),
+                                          q[r] - q[c]))) > 1e-4 for c in chosen):
+                chosen.append(int(r))
+        keep += chosen
+    return np.array(sorted(keep), dtype=int)
+
+
+def generate_candidates(robot: Robot, plate: Plate, count: int, rng: np.random.Generator,
+                        placements: list[str] | None = None,
+                        options: CandidateOptions = CandidateOptions(),
+                        progress=None) -> CandidateSet:
+    """``count`` feasible candidates per (placement, hole) on the nominal ``robot``.
+
+    Parameters
+    ----------
+    robot, plate : the nominal robot and the plate (all its placements by default).
+    count : candidates per hole (fewer are returned, with a warning, where the robot's reach
+        does not allow ``count``; PlanningError where a hole has none).
+    rng : random generator (directions, spins, starts, subsampling).
+    progress : optional callable(done, total) per pass.
+    """
+    names = list(plate.placements) if placements is None else list(placements)
+    groups = tuple((pl, h) for pl in names for h in plate.hole_ids)
+    seated = np.concatenate([plate.seated_points_world(pl) for pl in names])
+    G = len(groups)
+    axis = robot.tool_axis_unit()
+    rev = robot.revolute_mask
+    model, p = model_for(robot), robot.parameters()
+    total_passes = 1 + options.max_rounds
+    # ---- discovery: random starts
+    S, K0 = options.discovery_samples, options.discovery_starts
+    g_idx = np.repeat(np.arange(G), S)
+    dirs = np.zeros((G * S, 3))
+    spins = np.zeros(G * S)
+    for g, (pl, _) in enumerate(groups):
+        d, s = sample_directions(plate, pl, S, rng)
+        dirs[g * S:(g + 1) * S], spins[g * S:(g + 1) * S] = d, s
+    R = frame_from_axis(axis, dirs, spins)
+    rep = np.tile(np.arange(G * S), K0)
+    q0 = random_configurations(robot, len(rep), rng)
+    q, ok = _solve(robot, seated[g_idx[rep]], R[rep], q0)
+    found_rows = rep[ok]
+    found_q = q[ok]
+    found_labels = branch_labels(robot, found_q)
+    if progress is not None:
+        progress(1, total_passes)
+    # representatives per group and branch: all discovery solutions, by label
+    reps: dict[int, dict[str, list[int]]] = {g: {} for g in range(G)}
+    for k, (row, lab) in enumerate(zip(found_rows, found_labels, strict=True)):
+        reps[g_idx[row]].setdefault(lab, []).append(k)
+    # ---- main passes
+    pool: dict[str, list[np.ndarray]] = {k: [] for k in ("g", "q", "dir", "sample")}
+    have = np.zeros(G, dtype=int)
+    sample_base = 0
+    for round_ in range(options.max_rounds):
+        lacking = [g for g in range(G) if have[g] < count]
+        if not lacking:
+            break
+        rows_g, rows_dir, rows_spin, rows_start, rows_sample = [], [], [], [], []
+        for g in lacking:
+            branches = sorted(reps[g].items(), key=lambda kv: -len(kv[1]))
+            if not branches:  # nothing found by discovery: random starts for this hole
+                branches = [("random", [])]
+            branches = branches[:options.max_branches]
+            need = count - have[g]
+            n_samples = int(math.ceil(options.oversample * (2 ** round_) * need
+                                      / len(branches)))
+            d, s = sample_directions(plate, groups[g][0], n_samples, rng)
+            Rg = frame_from_axis(axis, d, s)
+            for _label, members in branches:
+                if members:
+                    R_rep = R[found_rows[members]]
+                    nearest = np.argmin(_orientation_distance(Rg, R_rep), axis=1)
+                    starts = found_q[np.array(members)[nearest]]
+                else:
+                    starts = random_configurations(robot, n_samples, rng)
+                rows_g.append(np.full(n_samples, g))
+                rows_dir.append(d)
+                rows_spin.append(s)
+                rows_start.append(starts)
+                rows_sample.append(sample_base + np.arange(n_samples))
+            sample_base += n_samples
+        gi = np.concatenate(rows_g)
+        di = np.concatenate(rows_dir)
+        Ri = frame_from_axis(axis, di, np.concatenate(rows_spin))
+        qi, oki = _solve(robot, seated[gi], Ri, np.concatenate(rows_start))
+        si = np.concatenate(rows_sample)
+        rows = np.flatnonzero(oki)
+        keep, _ = _filters(robot, plate, groups, gi[rows], qi[rows], options)
+        rows = rows[keep]
+        rows = rows[_dedupe(qi[rows], si[rows], rev)]
+        pool["g"].append(gi[rows])
+        pool["q"].append(qi[rows])
+        pool["dir"].append(di[rows])
+        pool["sample"].append(si[rows])
+        have += np.bincount(gi[rows], minlength=G)
+        if progress is not None:
+            progress(2 + round_, total_passes)
+    gall = np.concatenate(pool["g"]) if pool["g"] else np.zeros(0, int)
+    qall = np.concatenate(pool["q"]) if pool["q"] else np.zeros((0, robot.n_joints))
+    dall = np.concatenate(pool["dir"]) if pool["dir"] else np.zeros((0, 3))
+    chosen = []
+    for g in range(G):
+        rows = np.flatnonzero(gall == g)
+        if rows.size == 0:
+            raise PlanningError(groups[g][1], f"placement {groups[g][0]}: no feasible "
+                                "stylus orientation (reach, joint limits, singularities or "
+                                "the plate guard)")
+        if rows.size < count:
+            warnings.warn(f"placement {groups[g][0]} hole {groups[g][1]}: only {rows.size} "
+                          f"feasible candidates of {count}", stacklevel=2)
+        elif rows.size > count:
+            rows = np.sort(rng.choice(rows, size=count, replace=False))
+        chosen.append(rows)
+    chosen = np.concatenate(chosen)
+    gall, qall, dall = gall[chosen], qall[chosen], dall[chosen]
+    tilt = np.zeros(len(gall))
+    for name in names:
+        rows = np.flatnonzero(np.array([groups[g][0] == name for g in gall]))
+        tilt[rows] = tilt_of(plate, name, dall[rows])
+    ratio = singular_ratio(NumpyKinematics(robot), p, qall, length_scale(robot))
+    return CandidateSet(groups=groups, group=gall, q=qall, direction=dall, tilt=tilt,
+                        sphere=model.position(qall, p), seated=seated,
+                        branch=branch_labels(robot, qall), singular_ratio=ratio,
+                        branch_joints=tuple(j for j, _ in branch_joints(robot)),
+                        stats={"discovery_solutions": int(len(found_q)),
+                               "problems_main": int(sample_base)})
