@@ -1,0 +1,452 @@
+"""Which parameters a multi-hole data set can identify, and why the others cannot be.
+
+Method (shared/INTERFACE.md, issue 3 item 1):
+
+1. The Jacobian ``d p_world_sphere / d p`` (all P = 5n + 9 parameters) is taken at the data
+   set's joint values and at a slightly perturbed parameter point (seeded), because the exact
+   nominal hides parameters a real robot shows (a probe exactly on the last axis, say).
+2. The nuisance unknowns are eliminated: each hole's point (projector ``I - 11^T / k`` per
+   group) or, with the plate pattern, each placement's pose (projector onto the complement
+   of ``[I, -[w]x]``, w the hole's point relative to the placement's centroid).
+3. Columns are scaled to common units (``column_scales``: angles times a characteristic
+   length of the robot, mm per rad).
+4. What is invisible whatever the data is taken out first, so that the touches' residuals
+   cannot leak into the rank decision: the span of the base columns (a rigid motion of the
+   world: touching holes cannot see the base) and, without a length reference, the uniform
+   scaling of every length (``J @ lengths`` = the positions themselves, which the hole points
+   absorb when the touches coincide).
+5. The remaining columns are chosen tier by tier, by QR with column pivoting inside a tier,
+   keeping a column while its residual norm exceeds ``tolerance`` times the largest singular
+   value. The tiers put the natural parameters to fix last, so that they lose the ties:
+   user-forced free parameters; ordinary parameters; then beta_i where axes i and i+1 are not
+   parallel, d_i where they are, theta_n/d_n/beta_n (duplicates of tool_xyz); finally, without
+   a length reference, the longest nominal link length (fixed for SCALE).
+
+Each parameter gets a ``Reason``: IDENTIFIED, BASE (in the span of the base columns),
+NOT_EXCITED (its column vanishes on this data), REDUNDANT (in the span of the kept columns;
+``partner`` is the kept parameter carrying most of it), SCALE, USER_FIXED.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from optcal.exceptions import ModelError
+from optcal.kinematics import model_for
+from optcal.params import layout_for
+from optcal.robot import Robot
+
+DEFAULT_TOLERANCE = 1e-8
+PARALLEL_SIN = 1e-3  # |sin(alpha_{i+1})| below this: axes i and i+1 are parallel
+PRISMATIC_REFERENCE_MM = 1.0  # a prismatic joint moving this much within a hole: a length ref
+ABSOLUTE_FLOOR = 1e-10  # scaled column norms (mm per mm) below this are round-off
+PERTURB_LENGTH_MM = 0.05
+PERTURB_ANGLE_RAD = 1e-3
+
+
+class Reason(enum.Enum):
+    """Why a parameter is fixed (or that it is identified)."""
+
+    IDENTIFIED = "identified"
+    BASE = "absorbed by the base"
+    REDUNDANT = "redundant with another parameter"
+    SCALE = "overall scale without a length reference"
+    NOT_EXCITED = "not excited by this data"
+    USER_FIXED = "fixed by the user"
+
+
+@dataclass(frozen=True)
+class Identifiability:
+    """The identifiable parameter set of a data set (all arrays over the P parameters)."""
+
+    names: tuple[str, ...]
+    free: np.ndarray
+    reasons: tuple[Reason, ...]
+    partners: tuple[str | None, ...]
+    rank: int
+    tolerance: float
+    singular_values: np.ndarray
+    scales: np.ndarray
+    scale_observable: bool
+
+    @property
+    def fixed(self) -> np.ndarray:
+        """Indices of the parameters that are not identified."""
+        return np.array([k for k, r in enumerate(self.reasons) if r is not Reason.IDENTIFIED],
+                        dtype=int)
+
+    @property
+    def free_names(self) -> tuple[str, ...]:
+        return tuple(self.names[k] for k in self.free)
+
+    def reason(self, name: str) -> Reason:
+        return self.reasons[self.names.index(name)]
+
+    def partner(self, name: str) -> str | None:
+        return self.partners[self.names.index(name)]
+
+    def table(self) -> str:
+        """One line per parameter: name, status, partner."""
+        lines = [f"rank {self.rank} of {len(self.names)} (tolerance {self.tolerance:g}), "
+                 f"scale {'observable' if self.scale_observable else 'NOT observable'}"]
+        for name, reason, partner in zip(self.names, self.reasons, self.partners, strict=True):
+            extra = f" ({partner})" if partner else ""
+            lines.append(f"  {name:<11} {reason.value}{extra}")
+        return "\n".join(lines)
+
+    __str__ = table
+
+
+# --------------------------------------------------------------------- scales
+def characteristic_length(robot: Robot) -> float:
+    """mm per rad used to compare angle and length columns: sum of |a_i|, |d_i|, the largest
+    |limit| of each prismatic joint and |tool_xyz|. Fixed per robot (nominal geometry)."""
+    total = float(np.linalg.norm(robot.tool_xyz))
+    for j in robot.joints:
+        total += abs(j.a) + abs(j.d)
+        if not j.is_revolute and j.limits is not None:
+            total += max(abs(j.limits[0]), abs(j.limits[1]))
+    return max(total, 1.0)
+
+
+def column_scales(robot: Robot) -> np.ndarray:
+    """(P,) multipliers of the Jacobian's columns: 1 for mm parameters, 1/L (rad per mm) for
+    angles, L = ``characteristic_length`` (mm per rad).
+
+    A scaled parameter is ``p / scale``: an angle counts as the arc (mm) it sweeps at the
+    lever L, so every scaled column is in mm (at the sphere) per mm. Fixed per robot.
+    """
+    return layout_for(robot.n_joints).scales(1.0 / characteristic_length(robot))
+
+
+# --------------------------------------------------------------------- elimination
+def eliminate_points(J: np.ndarray, group: np.ndarray) -> np.ndarray:
+    """Remove each group's mean: (N, 3, P) -> (N, 3, P), the Jacobian with one unknown point
+    per group eliminated (projector ``I - 11^T / k`` on the touches of a group)."""
+    J = np.asarray(J, dtype=float)
+    labels, inverse = np.unique(np.asarray(group), return_inverse=True)
+    counts = np.bincount(inverse, minlength=len(labels)).astype(float)
+    sums = np.zeros((len(labels),) + J.shape[1:])
+    np.add.at(sums, inverse, J)
+    return J - (sums / counts[:, None, None])[inverse]
+
+
+def hole_point_schur(J_groups: Sequence[np.ndarray]) -> np.ndarray:
+    """Information matrix (P, P) of stacked touches with each group's 3 point coordinates
+    eliminated (Schur complement): sum over groups of ``J_g^T (I - 11^T/k) J_g``.
+
+    ``J_groups``: one array (k, 3, P) per group (touches of one hole).
+    """
+    info = None
+    for Jg in J_groups:
+        Jg = np.asarray(Jg, dtype=float)
+        E = (Jg - Jg.mean(axis=0, keepdims=True)).reshape(-1, Jg.shape[-1])
+        info = E.T @ E if info is None else info + E.T @ E
+    if info is None:
+        raise ModelError("hole_point_schur needs at least one group")
+    return info
+
+
+def _skew(w: np.ndarray) -> np.ndarray:
+    """(N, 3) -> (N, 3, 3) cross-product matrices."""
+    S = np.zeros(w.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -w[..., 2], w[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = w[..., 2], -w[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -w[..., 1], w[..., 0]
+    return S
+
+
+def eliminate_poses(J: np.ndarray, placement: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """The Jacobian (N, 3, P) with one unknown rigid pose per placement eliminated.
+
+    ``points`` (N, 3): the world point of each touch's hole (approximately; only the geometry
+    of the pattern matters). The pose's influence on a touch is ``[I, -[w]x]`` (translation,
+    small rotation), w the point relative to the placement's centroid.
+    """
+    J = np.asarray(J, dtype=float)
+    out = np.empty_like(J)
+    placement = np.asarray(placement)
+    for name in dict.fromkeys(placement.tolist()):
+        rows = np.flatnonzero(placement == name)
+        w = points[rows] - points[rows].mean(axis=0)
+        G = np.concatenate([np.broadcast_to(np.eye(3), (len(rows), 3, 3)), -_skew(w)], axis=2)
+        G = G.reshape(-1, 6)
+        U, s, _ = np.linalg.svd(G, full_matrices=False)
+        U = U[:, s > 1e-10 * max(s[0], 1.0)]
+        Jr = J[rows].reshape(-1, J.shape[-1])
+        out[rows] = (Jr - U @ (U.T @ Jr)).reshape(len(rows), 3, -1)
+    return out
+
+
+def rigid_fit(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Kabsch: R (3, 3), t (3,) minimising ``sum |R source_i + t - target_i|^2``.
+
+    With fewer than 3 non-collinear points the rotation is the nearest to identity that fits.
+    """
+    source = np.asarray(source, dtype=float)
+    target = np.asarray(target, dtype=float)
+    cs, ct = source.mean(axis=0), target.mean(axis=0)
+    H = (source - cs).T @ (target - ct)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0])
+    R = Vt.T @ D @ U.T
+    return R, ct - R @ cs
+
+
+# --------------------------------------------------------------------- structure
+def parallel_rows(robot: Robot) -> np.ndarray:
+    """(n,) bool: axes i and i+1 are parallel (nominal |sin alpha_{i+1}| small); False for
+    the last row, which has no next axis."""
+    n = robot.n_joints
+    out = np.zeros(n, dtype=bool)
+    for i in range(n - 1):
+        out[i] = abs(math.sin(robot.joints[i + 1].alpha)) < PARALLEL_SIN
+    return out
+
+
+def natural_fixed(robot: Robot) -> list[str]:
+    """Names that lose ties (fixed when redundant): beta_i of non-parallel rows, d_i of
+    parallel rows, and theta_n, d_n, beta_n (duplicates of tool_xyz)."""
+    n = robot.n_joints
+    par = parallel_rows(robot)
+    names = []
+    for i in range(1, n):
+        names.append(f"d{i}" if par[i - 1] else f"beta{i}")
+    names += [f"theta{n}", f"d{n}", f"beta{n}"]
+    return names
+
+
+def scale_reference(robot: Robot, exclude: Sequence[str] = ()) -> str:
+    """The length kept at its nominal value without a length reference: the longest nominal
+    link length |a_i| or |d_i| (not a natural-fixed one)."""
+    best, best_len = None, -1.0
+    for i, j in enumerate(robot.joints, start=1):
+        for key, value in (("a", j.a), ("d", j.d)):
+            name = f"{key}{i}"
+            if name not in exclude and abs(value) > best_len:
+                best, best_len = name, abs(value)
+    if best is None or best_len <= 0.0:
+        return "tool_z" if abs(robot.tool_xyz[2]) > 0 else "tool_x"
+    return best
+
+
+def has_length_reference(robot: Robot, q: np.ndarray, group: np.ndarray) -> bool:
+    """True when a prismatic joint moves by more than PRISMATIC_REFERENCE_MM within the
+    touches of one hole (then the scale is observable without the plate)."""
+    prismatic = np.flatnonzero(~robot.revolute_mask)
+    if prismatic.size == 0:
+        return False
+    group = np.asarray(group)
+    for label in np.unique(group):
+        rows = group == label
+        span = np.ptp(q[rows][:, prismatic], axis=0) if rows.sum() > 1 else np.zeros(1)
+        if np.any(span > PRISMATIC_REFERENCE_MM):
+            return True
+    return False
+
+
+def perturbed_parameters(robot: Robot, rng: np.random.Generator) -> np.ndarray:
+    """The robot's parameters plus small Gaussian offsets on every joint and tool parameter
+    (PERTURB_LENGTH_MM, PERTURB_ANGLE_RAD), base unchanged."""
+    layout = layout_for(robot.n_joints)
+    p = robot.parameters()
+    n = robot.n_joints
+    size = np.where(layout.is_angle(), PERTURB_ANGLE_RAD, PERTURB_LENGTH_MM)
+    size[5 * n + 3:] = 0.0
+    return p + size * rng.normal(size=p.size)
+
+
+# --------------------------------------------------------------------- the analysis
+def eliminated_jacobian(robot: Robot, q: np.ndarray, group: np.ndarray, p: np.ndarray, *,
+                        plate=None, placement: np.ndarray | None = None) -> np.ndarray:
+    """The scaled, nuisance-eliminated Jacobian (3N, P) at parameters ``p`` (internal)."""
+    model = model_for(robot)
+    J = model.jacobian_p(q, p)
+    if plate is not None:
+        pos = model.position(q, p)
+        points = np.empty_like(pos)
+        group = np.asarray(group)
+        for label in np.unique(group):
+            rows = group == label
+            points[rows] = pos[rows].mean(axis=0)
+        A = eliminate_poses(J, placement, points)
+    else:
+        A = eliminate_points(J, group)
+    return A.reshape(-1, J.shape[-1]) * column_scales(robot)
+
+
+def _orth(M: np.ndarray, rel: float = 1e-12) -> np.ndarray:
+    if M.size == 0 or M.shape[1] == 0:
+        return np.zeros((M.shape[0], 0))
+    U, s, _ = np.linalg.svd(M, full_matrices=False)
+    if s.size == 0 or s[0] == 0.0:
+        return np.zeros((M.shape[0], 0))
+    return U[:, s > rel * s[0]]
+
+
+def _project_out(Q: np.ndarray, M: np.ndarray) -> np.ndarray:
+    if Q.shape[1] == 0:
+        return M.copy()
+    M = M - Q @ (Q.T @ M)
+    return M - Q @ (Q.T @ M)  # twice is enough (Kahan)
+
+
+def _rigid_columns(robot: Robot, q: np.ndarray, p: np.ndarray, base_idx: list[int]
+                   ) -> list[int]:
+    """Parameters whose raw Jacobian column (all touches, no elimination) lies in the span of
+    the base columns: a rigid motion of the world, whatever the data's residuals."""
+    J = model_for(robot).jacobian_p(q, p).reshape(-1, len(p)) * column_scales(robot)
+    if J.shape[0] > J.shape[1]:
+        J = scipy.linalg.qr(J, mode="r")[0][:J.shape[1]]
+    Q = _orth(J[:, base_idx])
+    rest = _project_out(Q, J)
+    norms = np.linalg.norm(J, axis=0)
+    return [k for k in range(J.shape[1])
+            if k in base_idx or np.linalg.norm(rest[:, k]) <= 1e-9 * max(norms[k], 1e-300)]
+
+
+def analyse(robot: Robot, q: np.ndarray, group: np.ndarray, *, plate=None,
+            placement: np.ndarray | None = None, hole: np.ndarray | None = None,
+            rng: np.random.Generator | None = None, fixed: Sequence[str] = (),
+            free: Sequence[str] = (), tolerance: float | None = None,
+            at: np.ndarray | None = None) -> Identifiability:
+    """The identifiable parameter set of the touches ``q`` (N, n), internal units.
+
+    Parameters
+    ----------
+    robot : the model being tested (its nominal parameters, perturbed slightly).
+    q : (N, n) joint values, rad / mm.
+    group : (N,) label of each touch's hole (touches of a group share one unknown point).
+    plate, placement, hole : with the plate (``optcal.plate.Plate``) and per-touch placement
+        and hole ids, one unknown pose per placement instead of one point per hole; the known
+        spacing is the length reference.
+    rng : for the perturbed parameter point (default: seed 0).
+    fixed, free : parameter names the user forces fixed or free.
+    tolerance : relative rank tolerance on the scaled columns (default 1e-8).
+    at : parameter vector (P,) to analyse at exactly (e.g. the solution), no perturbation.
+    """
+    layout = layout_for(robot.n_joints)
+    P = len(layout)
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    if q.shape[1] != robot.n_joints:
+        raise ModelError(f"q must have {robot.n_joints} columns, got shape {q.shape}")
+    group = np.asarray(group)
+    if group.shape != (len(q),):
+        raise ModelError(f"group must have one label per touch ({len(q)}), got {group.shape}")
+    if plate is not None and (placement is None or hole is None):
+        raise ModelError("with a plate, give the placement and hole of every touch")
+    tol = DEFAULT_TOLERANCE if tolerance is None else float(tolerance)
+    if not tol > 0:
+        raise ModelError(f"tolerance must be positive, got {tolerance}")
+    fixed_idx = set(layout.indices(fixed).tolist())
+    free_idx = [k for k in layout.indices(free).tolist() if k not in fixed_idx]
+    if at is None:
+        rng = np.random.default_rng(0) if rng is None else rng
+        p = perturbed_parameters(robot, rng)
+    else:
+        p = np.asarray(at, dtype=float).ravel()
+        if p.size != P:
+            raise ModelError(f"'at' must have {P} entries, got {p.size}")
+
+    scale_observable = plate is not None or has_length_reference(robot, q, group)
+    A = eliminated_jacobian(robot, q, group, p, plate=plate, placement=placement)
+    # Work on the R factor: same column relations, (P, P) instead of (3N, P).
+    A = scipy.linalg.qr(A, mode="r")[0][:P] if A.shape[0] > P else A
+    base_idx = list(range(5 * robot.n_joints + 3, P))
+    Q_base = _orth(A[:, base_idx])
+    if scale_observable:
+        Q_scale = np.zeros((A.shape[0], 0))
+    else:
+        lengths = np.where(layout.is_angle(), 0.0, p) / column_scales(robot)  # scaled
+        s = _project_out(Q_base, (A @ lengths)[:, None])
+        Q_scale = s / np.linalg.norm(s) if np.linalg.norm(s) > 0 else s[:, :0]
+    A_red = _project_out(np.hstack([Q_base, Q_scale]), A)
+    sv = np.linalg.svd(A_red, compute_uv=False)
+    ref = float(sv[0]) if sv.size else 0.0
+    threshold = max(tol * ref, ABSOLUTE_FLOOR)
+
+    reasons: list[Reason | None] = [None] * P
+    partners: list[str | None] = [None] * P
+    for k in fixed_idx:
+        reasons[k] = Reason.USER_FIXED
+    Ab = _project_out(Q_base, A)
+    for k in _rigid_columns(robot, q, p, base_idx):
+        if reasons[k] is None and k not in free_idx:
+            reasons[k] = Reason.BASE
+    natural = set(layout.indices(natural_fixed(robot)).tolist())
+    tiers: list[list[int]] = [free_idx]
+    ordinary = [k for k in range(P) if reasons[k] is None and k not in free_idx
+                and k not in natural]
+    if not scale_observable:
+        ref_name = scale_reference(robot, exclude=natural_fixed(robot))
+        ref_k = layout.index(ref_name)
+        ordinary = [k for k in ordinary if k != ref_k]
+    tiers.append(ordinary)
+    tiers.append([k for k in sorted(natural) if reasons[k] is None and k not in free_idx])
+    if not scale_observable and reasons[ref_k] is None and ref_k not in free_idx:
+        tiers.append([ref_k])
+
+    kept: list[int] = []
+    Q_kept = np.zeros((A.shape[0], 0))
+    for t, tier in enumerate(tiers):
+        if not tier:
+            continue
+        basis = np.hstack([Q_base, Q_scale, Q_kept])
+        M = _project_out(basis, A[:, tier])
+        if t == 0:  # forced free: kept whatever their rank
+            kept += tier
+            Q_kept = np.hstack([Q_kept, _orth(M)])
+            continue
+        _, Rm, piv = scipy.linalg.qr(M, mode="economic", pivoting=True)
+        diag = np.abs(np.diag(Rm)) if Rm.size else np.zeros(0)
+        count = int(np.sum(diag > threshold))
+        chosen = [tier[j] for j in piv[:count]]
+        kept += chosen
+        Q_kept = np.hstack([Q_kept, _orth(_project_out(np.hstack([basis, Q_kept]),
+                                                       A[:, chosen]))])
+    for k in kept:
+        reasons[k] = Reason.IDENTIFIED
+
+    # Why the rest are dependent.
+    Ak = _project_out(Q_base, A[:, kept]) if kept else np.zeros((A.shape[0], 0))
+    for k in range(P):
+        if reasons[k] is not None:
+            continue
+        col = Ab[:, k]
+        if np.linalg.norm(col) <= threshold:
+            reasons[k] = Reason.NOT_EXCITED
+            continue
+        if not scale_observable and k == ref_k:
+            reasons[k] = Reason.SCALE
+            continue
+        reasons[k] = Reason.REDUNDANT
+        if Ak.shape[1]:
+            coef, *_ = np.linalg.lstsq(Ak, col, rcond=None)
+            contrib = np.abs(coef) * np.linalg.norm(Ak, axis=0)
+            if contrib.max() > 0:
+                partners[k] = layout.names[kept[int(np.argmax(contrib))]]
+    free_sorted = np.array(sorted(kept), dtype=int)
+    return Identifiability(names=layout.names, free=free_sorted,
+                           reasons=tuple(reasons), partners=tuple(partners),
+                           rank=int(np.sum(sv > threshold)), tolerance=tol,
+                           singular_values=sv, scales=column_scales(robot),
+                           scale_observable=bool(scale_observable))
+
+
+def observability_indices(singular_values: np.ndarray, n_touches: int) -> dict[str, float]:
+    """Sun & Hollerbach's indices of the (scaled) identification Jacobian's nonzero singular
+    values: O1 = geometric mean / sqrt(N), O2 = min/max, O3 = min, O4 = min^2/max,
+    O5 = 1 / sum(1/s)."""
+    s = np.asarray(singular_values, dtype=float)
+    s = s[s > 0]
+    if s.size == 0:
+        return {"O1": 0.0, "O2": 0.0, "O3": 0.0, "O4": 0.0, "O5": 0.0}
+    return {"O1": float(np.exp(np.mean(np.log(s))) / math.sqrt(max(n_touches, 1))),
+            "O2": float(s.min() / s.max()), "O3": float(s.min()),
+            "O4": float(s.min() ** 2 / s.max()), "O5": float(1.0 / np.sum(1.0 / s))}
