@@ -1,0 +1,520 @@
+"""Choosing exactly K touches per hole: convex relaxation, rounding, exchange.
+
+Relaxation (cvxpy): a weight ``w_i`` in [0, 1] per candidate, ``sum w = K`` over each hole's
+candidates. For an elimination group g (a hole with HOLE_POINT, a placement with PLATE_POSE)
+``A_g(w) = sum w_i J_i^T J_i``, ``B_g(w) = sum w_i J_i^T D_i``, ``C_g(w) = sum w_i D_i^T D_i``
+are linear in w, and ``S_g <= A_g - B_g C_g^-1 B_g^T`` is the linear matrix inequality
+``[[A_g(w) - S_g, B_g(w)], [B_g(w)^T, C_g(w)]] >> 0`` (one symmetric ``S_g`` per group; with
+HOLE_POINT ``C_g = K I``). The information is ``M = sum_g S_g`` and the objective is
+
+- D: maximise ``log_det(M)``;  A: minimise ``trace(M^-1)`` (``matrix_frac(I, M)``);
+- E: maximise ``lambda_min(M)``;  I: minimise ``trace(Gram M^-1)`` (``matrix_frac(L, M)``
+  with ``Gram = L L^T``), the mean predicted variance over the workspace.
+
+For binary weights the LMI is exact, so the relaxation's optimum bounds every plan: for D and
+E from above, for A and I from below. The weights are rounded (the K largest per hole, keeping
+a minimum angle between touches when asked), then refined by an exchange algorithm (Fedorov /
+DETMAX style: swap one touch of one hole for the candidate that improves the exact criterion
+most, until no swap helps). With HOLE_POINT a swap changes M by ``U W U^T`` with
+``U = [J_new^T, J_old^T, B_h]`` (m x 9) and a constant 9 x 9 ``W``, so every candidate of a
+hole is scored at once by the determinant lemma / Woodbury identity on 9 x 9 matrices.
+
+Values are those of the information built from the scaled Jacobians (``planning.information``).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planning.information import GroupBlocks
+
+
+class Criterion(enum.Enum):
+    """Optimality criterion of the plan."""
+
+    D = "D"  # maximise log det M
+    A = "A"  # minimise trace M^-1
+    E = "E"  # maximise lambda_min M
+    I = "I"  # minimise trace(Gram M^-1), mean predicted variance over the workspace
+
+    @property
+    def maximise(self) -> bool:
+        match self:
+            case Criterion.D | Criterion.E:
+                return True
+            case Criterion.A | Criterion.I:
+                return False
+        raise ValueError(self)
+
+
+def criterion_value(M: np.ndarray, criterion: Criterion, gram: np.ndarray | None = None,
+                    T: np.ndarray | None = None) -> float:
+    """The criterion of an information matrix, in its natural form (log det M, trace M^-1,
+    lambda_min M, trace(Gram M^-1)); singular M gives -inf / +inf.
+
+    With ``T`` (m x m), ``M`` is the information in whitened coordinates ``T^T M_orig T`` and
+    the value is that of ``M_orig`` (``gram`` is always in original coordinates)."""
+    M = 0.5 * (M + M.T)
+    m = len(M)
+    T = np.eye(m) if T is None else T
+    match criterion:
+        case Criterion.D:
+            sign, logdet = np.linalg.slogdet(M)
+            return float(logdet - 2.0 * np.linalg.slogdet(T)[1]) if sign > 0 else -math.inf
+        case Criterion.E:
+            Tinv = np.linalg.inv(T)
+            Mo = Tinv.T @ M @ Tinv
+            return float(np.linalg.eigvalsh(0.5 * (Mo + Mo.T))[0])
+        case Criterion.A | Criterion.I:
+            try:
+                L = np.linalg.cholesky(M)
+            except np.linalg.LinAlgError:
+                return math.inf
+            Linv = np.linalg.inv(L)
+            Minv = Linv.T @ Linv
+            G = np.eye(m) if criterion is Criterion.A else _need_gram(gram)
+            return float(np.trace(T.T @ G @ T @ Minv))
+    raise ValueError(criterion)
+
+
+def _need_gram(gram: np.ndarray | None) -> np.ndarray:
+    if gram is None:
+        raise ValueError("the I criterion needs the workspace Gram matrix")
+    return gram
+
+
+def _score(value: float, criterion: Criterion) -> float:
+    """Larger is better."""
+    return value if criterion.maximise else -value
+
+
+# --------------------------------------------------------------------- relaxation
+def whiten(blocks: GroupBlocks, hole: np.ndarray, K: int) -> tuple[GroupBlocks, np.ndarray]:
+    """Blocks in whitened coordinates ``theta = T theta'`` with ``T = M_u^(-1/2)``, ``M_u`` the
+    information of the uniform design (weight K / n_h on every candidate of hole h), so that
+    the relaxation is well conditioned; returns (whitened blocks, T)."""
+    hole = np.asarray(hole)
+    uniform = np.zeros(len(hole))
+    for h in np.unique(hole):
+        rows = hole == h
+        uniform[rows] = K / rows.sum()
+    vals, vecs = np.linalg.eigh(blocks.information(uniform))
+    if vals[0] <= vals[-1] * 1e-14:
+        from optcal.exceptions import PlanningError
+
+        raise PlanningError(None, "the candidates cannot identify the chosen parameters "
+                            "(their pooled information is singular)")
+    T = vecs / np.sqrt(vals)
+    return GroupBlocks(JJ=np.einsum("ai,nab,bj->nij", T, blocks.JJ, T),
+                       JD=np.einsum("ai,nak->nik", T, blocks.JD), DD=blocks.DD,
+                       group=blocks.group), T
+
+
+@dataclass(frozen=True)
+class Relaxation:
+    """The pose-selection relaxation, built and not yet solved: ``problem`` is a
+    cvxpy.Problem you can print; ``w`` the weights (one per candidate), ``S`` the per-group
+    information variables (whitened coordinates, ``T`` the whitening)."""
+
+    problem: object
+    w: object
+    S: tuple
+    criterion: Criterion
+    T: np.ndarray
+
+
+def build_relaxation(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: Criterion,
+                     gram: np.ndarray | None = None, T: np.ndarray | None = None
+                     ) -> Relaxation:
+    """Build the relaxation for candidates with information ``blocks`` (elimination groups
+    in ``blocks.group``; whitened by ``T`` when given) and cardinality groups ``hole`` (N,):
+    K touches per hole. ``gram`` (original coordinates) is needed for the I criterion."""
+    import cvxpy as cp
+
+    N, m, k = blocks.JD.shape
+    hole = np.asarray(hole)
+    T = np.eye(m) if T is None else T
+    w = cp.Variable(N, name="w")
+    cons = [w >= 0, w <= 1]
+    for h in np.unique(hole):
+        cons.append(cp.sum(w[np.flatnonzero(hole == h)]) == K)
+    S = []
+    for g in np.unique(blocks.group):
+        rows = np.flatnonzero(blocks.group == g)
+        wg = w[rows]
+        A = cp.reshape(blocks.JJ[rows].reshape(len(rows), m * m).T @ wg, (m, m), order="C")
+        B = cp.reshape(blocks.JD[rows].reshape(len(rows), m * k).T @ wg, (m, k), order="C")
+        C = cp.reshape(blocks.DD[rows].reshape(len(rows), k * k).T @ wg, (k, k), order="C")
+        Sg = cp.Variable((m, m), symmetric=True, name=f"S_{g}")
+        lmi = cp.bmat([[A - Sg, B], [B.T, C]])
+        cons.append(0.5 * (lmi + lmi.T) >> 0)
+        S.append(Sg)
+    M = cp.sum(S) if len(S) > 1 else S[0]
+    match criterion:
+        case Criterion.D:
+            objective = cp.Maximize(cp.log_det(M))
+        case Criterion.E:
+            t = cp.Variable(name="t")
+            Q = T.T @ T
+            cons.append(M - t * 0.5 * (Q + Q.T) >> 0)
+            objective = cp.Maximize(t)
+        case Criterion.A:
+            objective = cp.Minimize(cp.matrix_frac(T.T, M))
+        case Criterion.I:
+            G = _need_gram(gram)
+            vals, vecs = np.linalg.eigh(0.5 * (G + G.T))
+            L = vecs * np.sqrt(np.maximum(vals, 0.0))
+            objective = cp.Minimize(cp.matrix_frac(T.T @ L, M))
+    return Relaxation(cp.Problem(objective, cons), w, tuple(S), criterion, T)
+
+
+def d_gradient(blocks: GroupBlocks, hole: np.ndarray, w: np.ndarray, K: int) -> np.ndarray:
+    """Gradient (N,) of log det(sum_h A_h(w) - B_h(w) B_h(w)^T / K) w.r.t. the weights
+    (HOLE_POINT blocks: B_h(w) = sum w_i J_i^T)."""
+    M = np.zeros(blocks.JJ.shape[1:])
+    b = {}
+    for h in np.unique(hole):
+        rows = hole == h
+        b[h] = np.einsum("n,nij->ij", w[rows], blocks.JD[rows])
+        M += np.einsum("n,nij->ij", w[rows], blocks.JJ[rows]) - b[h] @ b[h].T / K
+    Minv = np.linalg.inv(0.5 * (M + M.T))
+    g = np.einsum("ij,nji->n", Minv, blocks.JJ)
+    for h in np.unique(hole):
+        rows = np.flatnonzero(hole == h)
+        g[rows] -= 2.0 / K * np.einsum("ij,jk,nik->n", Minv, b[h], blocks.JD[rows])
+    return g
+
+
+def frank_wolfe_bound(blocks: GroupBlocks, hole: np.ndarray, w: np.ndarray, K: int) -> float:
+    """Upper bound on the D relaxation over ALL candidates from any feasible weights w:
+    f(w) + max_v grad^T (v - w) (concavity), in whitened log det units."""
+    Mw = np.zeros(blocks.JJ.shape[1:])
+    for h in np.unique(hole):
+        rows = hole == h
+        bh = np.einsum("n,nij->ij", w[rows], blocks.JD[rows])
+        Mw += np.einsum("n,nij->ij", w[rows], blocks.JJ[rows]) - bh @ bh.T / K
+    sign, f = np.linalg.slogdet(0.5 * (Mw + Mw.T))
+    if sign <= 0:
+        return math.inf
+    g = d_gradient(blocks, hole, w, K)
+    best = sum(np.sort(g[hole == h])[-K:].sum() for h in np.unique(hole))
+    return float(f + best - g @ w)
+
+
+def screen(blocks: GroupBlocks, hole: np.ndarray, K: int, keep: int) -> np.ndarray:
+    """Indices of the ``keep`` candidates per hole with the largest D-gradient at the uniform
+    design (the first Frank-Wolfe direction): the relaxation is solved on those."""
+    hole = np.asarray(hole)
+    uniform = np.zeros(len(hole))
+    for h in np.unique(hole):
+        rows = hole == h
+        uniform[rows] = K / rows.sum()
+    g = d_gradient(blocks, hole, uniform, K)
+    out = []
+    for h in np.unique(hole):
+        rows = np.flatnonzero(hole == h)
+        out.append(rows[np.argsort(-g[rows])[:keep]])
+    return np.sort(np.concatenate(out))
+
+
+def solve_relaxation(relax: Relaxation, solver: str = "CLARABEL") -> tuple[np.ndarray, float,
+                                                                           str]:
+    """Solve; returns (weights (N,), bound in the criterion's natural units, status)."""
+    import cvxpy as cp
+
+    try:
+        relax.problem.solve(solver=solver, max_iter=60)
+    except cp.error.SolverError:
+        try:
+            relax.problem.solve(solver="SCS", max_iters=3000, eps=1e-5)
+        except cp.error.SolverError:
+            return np.zeros(relax.w.shape[0]), math.nan, "solver_error"
+    status = str(relax.problem.status)
+    if relax.w.value is None:
+        return np.zeros(relax.w.shape[0]), math.nan, status
+    value = float(relax.problem.value)
+    if relax.criterion is Criterion.D:
+        value -= 2.0 * float(np.linalg.slogdet(relax.T)[1])
+    return np.clip(np.asarray(relax.w.value, dtype=float), 0.0, 1.0), value, status
+
+
+# --------------------------------------------------------------------- rounding
+def _angle_ok(direction: np.ndarray, chosen: list[int], i: int, min_angle: float) -> bool:
+    if min_angle <= 0 or not chosen:
+        return True
+    cosines = direction[chosen] @ direction[i]
+    return bool(np.all(cosines <= math.cos(min_angle) + 1e-12))
+
+
+def round_weights(w: np.ndarray, hole: np.ndarray, K: int, direction: np.ndarray,
+                  min_angle: float = 0.0) -> np.ndarray:
+    """The K candidates of largest weight per hole (at least ``min_angle`` rad apart when
+    possible); returns candidate indices, K per hole, in hole order."""
+    out = []
+    for h in np.unique(hole):
+        rows = np.flatnonzero(hole == h)
+        order = rows[np.argsort(-w[rows], kind="stable")]
+        chosen: list[int] = []
+        for i in order:
+            if _angle_ok(direction, chosen, i, min_angle):
+                chosen.append(int(i))
+            if len(chosen) == K:
+                break
+        for i in order:  # angle impossible: fill up with the next largest
+            if len(chosen) == K:
+                break
+            if i not in chosen:
+                chosen.append(int(i))
+        out += chosen
+    return np.array(out, dtype=int)
+
+
+# --------------------------------------------------------------------- exchange
+def _swap_matrix(K: int) -> np.ndarray:
+    """W (9 x 9) with S_h' - S_h = U W U^T, U = [J_new^T, J_old^T, B_h], B_h = sum J_i^T."""
+    I3 = np.eye(3)
+    c = 1.0 / K
+    blocks = [[(1 - c) * I3, c * I3, -c * I3],
+              [c * I3, -(1 + c) * I3, c * I3],
+              [-c * I3, c * I3, 0 * I3]]
+    return np.block(blocks)
+
+
+def _scores_lowrank(M: np.ndarray, U: np.ndarray, W: np.ndarray, criterion: Criterion,
+                    gram: np.ndarray | None, T: np.ndarray) -> np.ndarray:
+    """Criterion (natural units) of M + U_c W U_c^T for a stack U (c, m, 9) (whitened by T)."""
+    Minv = np.linalg.inv(M)
+    Ut = U.transpose(0, 2, 1)
+    Z = Ut @ (Minv @ U)
+    I9 = np.eye(W.shape[0])
+    Q = I9 + W @ Z  # (c, 9, 9)
+    match criterion:
+        case Criterion.D:
+            sign, logdet = np.linalg.slogdet(Q)
+            base = np.linalg.slogdet(M)[1] - 2.0 * np.linalg.slogdet(T)[1]
+            return np.where(sign > 0, base + logdet, -np.inf)
+        case Criterion.A | Criterion.I:
+            G = np.eye(len(M)) if criterion is Criterion.A else _need_gram(gram)
+            G = T.T @ G @ T
+            H = Minv @ G @ Minv
+            V = Ut @ (H @ U)  # U^T Minv G Minv U
+            try:
+                X = np.linalg.solve(Q, W @ V)
+            except np.linalg.LinAlgError:
+                return np.full(len(U), np.inf)
+            vals = np.trace(G @ Minv) - np.einsum("cii->c", X)
+            sign, _ = np.linalg.slogdet(Q)
+            return np.where(sign > 0, vals, np.inf)
+        case Criterion.E:
+            Tinv = np.linalg.inv(T)
+            Mc = M[None] + U @ W @ Ut
+            Mo = Tinv.T[None] @ Mc @ Tinv[None]
+            return np.linalg.eigvalsh(0.5 * (Mo + Mo.transpose(0, 2, 1)))[:, 0]
+    raise ValueError(criterion)
+
+
+def _scores_explicit(blocks: GroupBlocks, M: np.ndarray, members: np.ndarray, old: int,
+                     cands: np.ndarray, criterion: Criterion, gram: np.ndarray | None,
+                     T: np.ndarray) -> np.ndarray:
+    """Criterion for swapping ``old`` for each of ``cands`` in its elimination group by
+    recomputing the group's Schur complement (any nuisance)."""
+    A = blocks.JJ[members].sum(0)
+    B = blocks.JD[members].sum(0)
+    C = blocks.DD[members].sum(0)
+    S_old = A - B @ np.linalg.pinv(C, hermitian=True) @ B.T
+    A2 = A[None] - blocks.JJ[old] + blocks.JJ[cands]
+    B2 = B[None] - blocks.JD[old] + blocks.JD[cands]
+    C2 = C[None] - blocks.DD[old] + blocks.DD[cands]
+    S2 = A2 - B2 @ np.linalg.pinv(C2, hermitian=True) @ B2.transpose(0, 2, 1)
+    Mc = M[None] - S_old + S2
+    return np.array([criterion_value(x, criterion, gram, T) for x in Mc])
+
+
+@dataclass(frozen=True)
+class ExchangeResult:
+    selection: np.ndarray
+    value: float
+    swaps: int
+    sweeps: int
+    history: tuple[float, ...] = field(default=())
+
+
+def exchange(blocks: GroupBlocks, hole: np.ndarray, selection: np.ndarray, K: int,
+             criterion: Criterion, gram: np.ndarray | None = None,
+             direction: np.ndarray | None = None, min_angle: float = 0.0,
+             max_sweeps: int = 30, rtol: float = 1e-9, lowrank: bool | None = None,
+             T: np.ndarray | None = None) -> ExchangeResult:
+    """Refine a plan (``selection``: K candidate indices per hole) by single swaps.
+
+    ``lowrank`` (default: when every elimination group is one hole with D_i = I3) scores a
+    hole's candidates by the 9 x 9 update; otherwise the group's Schur complement is
+    recomputed for every candidate. Each sweep visits every touch of every hole once and
+    makes the best improving swap for it.
+    """
+    hole = np.asarray(hole)
+    T = np.eye(blocks.JJ.shape[1]) if T is None else T
+    sel = [int(i) for i in selection]
+    if lowrank is None:
+        same = all(len(np.unique(blocks.group[hole == h])) == 1 for h in np.unique(hole)) and \
+            all(len(np.unique(hole[blocks.group == g])) == 1 for g in np.unique(blocks.group))
+        lowrank = same and blocks.DD.shape[1] == 3 and np.allclose(blocks.DD, np.eye(3))
+    J_T = None
+    if lowrank:
+        # J_i^T (m x 3) recovered from the blocks: JD = J^T D with D = I3
+        J_T = blocks.JD
+    W = _swap_matrix(K)
+    weights = np.zeros(len(hole))
+    weights[sel] = 1.0
+    M = blocks.information(weights)
+    value = criterion_value(M, criterion, gram, T)
+    history = [value]
+    swaps = 0
+    sweeps = 0
+    direction = np.zeros((len(hole), 3)) if direction is None else direction
+    while sweeps < max_sweeps:
+        sweeps += 1
+        improved = False
+        for h in np.unique(hole):
+            rows = np.flatnonzero(hole == h)
+            for pos in range(len(sel)):
+                old = sel[pos]
+                if hole[old] != h:
+                    continue
+                others = [i for i in sel if hole[i] == h and i != old]
+                allowed = ~np.isin(rows, sel)
+                if min_angle > 0 and others:
+                    cos = direction[rows] @ direction[others].T
+                    allowed &= np.all(cos <= math.cos(min_angle) + 1e-12, axis=1)
+                cands = rows[allowed]
+                if cands.size == 0:
+                    continue
+                if lowrank:
+                    b = J_T[[*others, old]].sum(0)  # m x 3, the hole's current B_h
+                    U = np.concatenate([J_T[cands],
+                                        np.broadcast_to(J_T[old], (len(cands),) + b.shape),
+                                        np.broadcast_to(b, (len(cands),) + b.shape)], axis=2)
+                    vals = _scores_lowrank(M, U, W, criterion, gram, T)
+                else:
+                    g = blocks.group[old]
+                    members = np.array([i for i in sel if blocks.group[i] == g])
+                    vals = _scores_explicit(blocks, M, members, old, cands, criterion,
+                                            gram, T)
+                scores = vals if criterion.maximise else -vals
+                best = int(np.argmax(scores))
+                if scores[best] > _score(value, criterion) + rtol * max(1.0, abs(value)):
+                    sel[pos] = int(cands[best])
+                    weights[old], weights[cands[best]] = 0.0, 1.0
+                    if lowrank:
+                        Ub = U[best]
+                        M = M + Ub @ W @ Ub.T
+                        M = 0.5 * (M + M.T)
+                    else:
+                        M = blocks.information(weights)
+                    value = float(vals[best])
+                    swaps += 1
+                    improved = True
+        M = blocks.information(weights)  # no drift from the updates
+        value = criterion_value(M, criterion, gram, T)
+        history.append(value)
+        if not improved:
+            break
+    return ExchangeResult(np.array(sel, dtype=int), value, swaps, sweeps, tuple(history))
+
+
+# --------------------------------------------------------------------- together
+@dataclass(frozen=True)
+class DesignResult:
+    """The chosen candidates (K per hole) and the figures of the relaxation.
+
+    ``bound`` the relaxation's optimum, ``rounded`` and ``exchanged`` the exact criterion
+    of the rounded and of the final plan (natural units); ``gap`` = |bound - exchanged|
+    (D: in log det units, e^(-gap/m) the D-efficiency lower bound; others relative).
+    """
+
+    selection: np.ndarray
+    criterion: Criterion
+    bound: float
+    rounded: float
+    exchanged: float
+    gap: float
+    status: str
+    weights: np.ndarray
+    exchange: ExchangeResult
+    bound_screened: float
+    screened: int
+    timing_s: dict
+
+    def to_dict(self) -> dict:
+        return {"criterion": self.criterion.value, "bound": self.bound,
+                "bound_screened": self.bound_screened, "screened_candidates": self.screened,
+                "rounded": self.rounded, "exchanged": self.exchanged, "gap": self.gap,
+                "status": self.status, "swaps": self.exchange.swaps,
+                "sweeps": self.exchange.sweeps}
+
+
+def gap_of(bound: float, value: float, criterion: Criterion) -> float:
+    """Distance of a plan's value from the relaxation bound (>= 0 up to solver accuracy):
+    log det difference for D, relative difference otherwise."""
+    match criterion:
+        case Criterion.D:
+            return bound - value
+        case Criterion.E:
+            return (bound - value) / abs(bound) if bound else math.nan
+        case Criterion.A | Criterion.I:
+            return (value - bound) / abs(bound) if bound else math.nan
+    raise ValueError(criterion)
+
+
+def design(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: Criterion = Criterion.D,
+           gram: np.ndarray | None = None, direction: np.ndarray | None = None,
+           min_angle: float = 0.0, solver: str = "CLARABEL", keep: int | None = 40
+           ) -> DesignResult:
+    """Relaxation, rounding and exchange: K candidates per hole.
+
+    ``keep``: the relaxation is solved on the ``keep`` candidates per hole of largest
+    D-gradient at the uniform design (None: on all); for D the reported bound is then the
+    Frank-Wolfe bound over ALL candidates (valid by concavity), for the other criteria the
+    bound of the screened relaxation. Rounding starts from the relaxed weights; the exchange
+    searches every candidate.
+    """
+    hole = np.asarray(hole)
+    for h in np.unique(hole):
+        if (hole == h).sum() < K:
+            from optcal.exceptions import PlanningError
+
+            raise PlanningError(str(h), f"only {(hole == h).sum()} candidates for {K} touches")
+    t0 = time.perf_counter()
+    blocks, T = whiten(blocks, hole, K)
+    N = len(hole)
+    sub = np.arange(N) if keep is None or keep >= N else screen(blocks, hole, K, keep)
+    sub_blocks = GroupBlocks(blocks.JJ[sub], blocks.JD[sub], blocks.DD[sub], blocks.group[sub])
+    relax = build_relaxation(sub_blocks, hole[sub], K, criterion, gram, T)
+    t1 = time.perf_counter()
+    w_sub, bound, status = solve_relaxation(relax, solver)
+    t2 = time.perf_counter()
+    w = np.zeros(N)
+    w[sub] = w_sub
+    bound_screened = bound
+    lowrank_ok = np.allclose(blocks.DD, np.eye(3)) if blocks.DD.shape[1] == 3 else False
+    if criterion is Criterion.D and len(sub) < N and lowrank_ok and math.isfinite(bound):
+        # a valid bound over every candidate, from the screened relaxation's weights
+        bound = max(bound, frank_wolfe_bound(blocks, hole, w, K)
+                    - 2.0 * float(np.linalg.slogdet(T)[1]))
+    direction = np.zeros((len(hole), 3)) if direction is None else direction
+    rounded_sel = round_weights(w, hole, K, direction, min_angle)
+    weights = np.zeros(len(hole))
+    weights[rounded_sel] = 1.0
+    rounded = criterion_value(blocks.information(weights), criterion, gram, T)
+    ex = exchange(blocks, hole, rounded_sel, K, criterion, gram, direction, min_angle, T=T)
+    t3 = time.perf_counter()
+    return DesignResult(selection=ex.selection, criterion=criterion, bound=bound,
+                        rounded=rounded, exchanged=ex.value,
+                        gap=gap_of(bound, ex.value, criterion), status=status, weights=w,
+                        exchange=ex, bound_screened=bound_screened, screened=len(sub),
+                        timing_s={"relaxation_build": t1 - t0, "relaxation": t2 - t1,
+                                  "exchange": t3 - t2})

@@ -1,0 +1,244 @@
+"""What a set of touches tells about the identifiable parameters.
+
+Every touch i gives the sphere-centre Jacobian ``J_i = d p / d theta`` (3 x m) with respect to
+the m identifiable parameters, columns multiplied by ``column_scales`` (fixed per robot, so
+that every figure compares across plans). The touches of one elimination group share a
+nuisance with Jacobian ``D_i`` (3 x k):
+
+- ``Elimination.HOLE_POINT`` (default): each hole's point is unknown, ``D_i = I3``;
+- ``Elimination.PLATE_POSE``: the known hole pattern, one unknown plate pose per placement,
+  ``D_i = [I3, -skew(y_i)]`` with ``y_i`` the seated point about the placement's centroid.
+
+The information of the group is the Schur complement ``A - B C^+ B^T`` with ``A = sum J^T J``,
+``B = sum J^T D``, ``C = sum D^T D``; the plan's information ``M`` is the sum over groups.
+The singular values of the nuisance-eliminated stacked Jacobian are ``sqrt(eig(M))``.
+
+Predicted accuracy: with 1-sigma noise ``sigma`` (mm per coordinate of the sphere centre) the
+parameters' covariance is ``sigma^2 M^-1``; the sphere-centre error at a configuration is
+``G_k delta`` with ``G_k`` its scaled parameter Jacobian. Since a calibrated model is judged
+after the best rigid alignment, the rigid motion (6 columns ``[I3, -skew(x_k - c)]``, stacked
+over the sample configurations) is projected out of the stacked ``G`` first; the predicted
+RMS 3-D error is ``sigma * sqrt(trace(Gram M^-1))`` with ``Gram = G_perp^T G_perp / S``.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from optcal.kinematics import model_for
+from optcal.plate import Plate
+from optcal.robot import Robot
+from optcal.simulate import random_configurations
+
+
+class Elimination(enum.Enum):
+    """Which nuisance is eliminated from the touches' information."""
+
+    HOLE_POINT = "hole point"
+    PLATE_POSE = "plate pose"
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices (..., 3, 3) of vectors (..., 3)."""
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
+
+
+def scaled_jacobians(robot: Robot, q: np.ndarray, free: np.ndarray, scales: np.ndarray
+                     ) -> np.ndarray:
+    """Sphere-centre Jacobians (N, 3, m) w.r.t. the parameters ``free`` (indices into the
+    P-vector), columns times ``scales[free]`` (mm per scaled unit), at the nominal robot."""
+    Jp = model_for(robot).jacobian_p(q, robot.parameters())
+    free = np.asarray(free, dtype=int)
+    return Jp[:, :, free] * np.asarray(scales, dtype=float)[free]
+
+
+def nuisance_jacobians(elimination: Elimination, points: np.ndarray, placement: np.ndarray,
+                       hole: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nuisance Jacobians D (N, 3, k) and the elimination group (N,) int of each touch.
+
+    points : (N, 3) seated points (world, mm); placement, hole : (N,) text ids per touch.
+    For HOLE_POINT the group is the (placement, hole) pair, for PLATE_POSE the placement.
+    """
+    N = len(points)
+    placement = np.asarray(placement).astype(str)
+    match elimination:
+        case Elimination.HOLE_POINT:
+            keys = np.char.add(np.char.add(placement, "\x1f"), np.asarray(hole).astype(str))
+            _, group = np.unique(keys, return_inverse=True)
+            return np.broadcast_to(np.eye(3), (N, 3, 3)).copy(), group
+        case Elimination.PLATE_POSE:
+            _, group = np.unique(placement, return_inverse=True)
+            centre = np.zeros((N, 3))
+            for g in np.unique(group):
+                rows = group == g
+                centre[rows] = points[rows].mean(axis=0)
+            D = np.concatenate([np.broadcast_to(np.eye(3), (N, 3, 3)),
+                                -skew(points - centre)], axis=2)
+            return D, group
+    raise ValueError(f"unknown elimination {elimination!r}")
+
+
+@dataclass(frozen=True)
+class GroupBlocks:
+    """Per-touch blocks ``J_i^T J_i`` (N, m, m), ``J_i^T D_i`` (N, m, k), ``D_i^T D_i``
+    (N, k, k): the information of any subset of touches is built from sums of them."""
+
+    JJ: np.ndarray
+    JD: np.ndarray
+    DD: np.ndarray
+    group: np.ndarray
+
+    @classmethod
+    def build(cls, J: np.ndarray, D: np.ndarray, group: np.ndarray) -> GroupBlocks:
+        return cls(np.einsum("nki,nkj->nij", J, J), np.einsum("nki,nkj->nij", J, D),
+                   np.einsum("nki,nkj->nij", D, D), np.asarray(group))
+
+    def information(self, weights: np.ndarray | None = None) -> np.ndarray:
+        """M (m, m) = sum over groups of the Schur complement, touches weighted (default 1;
+        0 leaves a touch out)."""
+        w = np.ones(len(self.JJ)) if weights is None else np.asarray(weights, dtype=float)
+        m = self.JJ.shape[1]
+        M = np.zeros((m, m))
+        for g in np.unique(self.group[w > 0]):
+            rows = np.flatnonzero((self.group == g) & (w > 0))
+            M += schur(np.einsum("n,nij->ij", w[rows], self.JJ[rows]),
+                       np.einsum("n,nij->ij", w[rows], self.JD[rows]),
+                       np.einsum("n,nij->ij", w[rows], self.DD[rows]))
+        return 0.5 * (M + M.T)
+
+
+def schur(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """A - B C^+ B^T (the nuisance's unobservable directions are left out of C^+)."""
+    return A - B @ np.linalg.pinv(C, rcond=1e-12, hermitian=True) @ B.T
+
+
+def information_matrix(J: np.ndarray, D: np.ndarray, group: np.ndarray) -> np.ndarray:
+    """The nuisance-eliminated information (m, m) of touches with Jacobians J (N, 3, m),
+    nuisance Jacobians D (N, 3, k) and elimination groups (N,)."""
+    return GroupBlocks.build(J, D, group).information()
+
+
+# --------------------------------------------------------------------- indices
+def singular_values(M: np.ndarray) -> np.ndarray:
+    """Singular values (descending) of the eliminated stacked Jacobian: sqrt(eig(M))."""
+    ev = np.linalg.eigvalsh(0.5 * (M + M.T))[::-1]
+    return np.sqrt(np.maximum(ev, 0.0))
+
+
+def observability(M: np.ndarray, n_touches: int) -> dict[str, float]:
+    """Observability indices of the information M of ``n_touches`` touches.
+
+    O1 (Borm and Menq) = (s_1 ... s_m)^(1/m) / sqrt(N); O2 = s_min / s_max; O3 = s_min;
+    O4 = s_min^2 / s_max; O5 = 1 / sum(1 / s_i); also ``log_det`` = log det M (D criterion).
+    A rank-deficient M gives zeros (and log_det -inf).
+    """
+    s = singular_values(M)
+    if s[-1] <= 0.0:
+        return {"O1": 0.0, "O2": 0.0, "O3": 0.0, "O4": 0.0, "O5": 0.0,
+                "log_det": -math.inf}
+    return {"O1": float(np.exp(np.mean(np.log(s))) / math.sqrt(max(n_touches, 1))),
+            "O2": float(s[-1] / s[0]), "O3": float(s[-1]), "O4": float(s[-1] ** 2 / s[0]),
+            "O5": float(1.0 / np.sum(1.0 / s)), "log_det": float(2.0 * np.sum(np.log(s)))}
+
+
+# --------------------------------------------------------------------- prediction
+def rigid_free_gram(G: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Gram (m, m) = G_perp^T G_perp / S of sphere Jacobians G (S, 3, m) at points x (S, 3)
+    after projecting out the rigid motions of the world (6 directions)."""
+    S, _, m = G.shape
+    centre = x.mean(axis=0)
+    Rg = np.concatenate([np.broadcast_to(np.eye(3), (S, 3, 3)), -skew(x - centre)],
+                        axis=2).reshape(3 * S, 6)
+    Gs = G.reshape(3 * S, m)
+    coef, *_ = np.linalg.lstsq(Rg, Gs, rcond=None)
+    Gp = Gs - Rg @ coef
+    return Gp.T @ Gp / S
+
+
+@dataclass(frozen=True)
+class Predictor:
+    """Predicted 1-sigma RMS position error (mm) of a calibration from its information.
+
+    ``gram_workspace`` over random configurations within the joint limits,
+    ``gram_plate`` over configurations seating the probe on the plates (the candidates).
+    """
+
+    gram_workspace: np.ndarray
+    gram_plate: np.ndarray
+
+    @classmethod
+    def build(cls, robot: Robot, free: np.ndarray, scales: np.ndarray,
+              q_plate: np.ndarray, samples: int = 400, seed: int = 2026) -> Predictor:
+        """Sample ``samples`` configurations (fixed seed: the same for every plan)."""
+        p = robot.parameters()
+        model = model_for(robot)
+        q_ws = random_configurations(robot, samples, np.random.default_rng(seed))
+        grams = []
+        for q in (q_ws, q_plate):
+            G = scaled_jacobians(robot, q, free, scales)
+            grams.append(rigid_free_gram(G, model.position(q, p)))
+        return cls(*grams)
+
+    def std(self, M: np.ndarray, noise_mm: float) -> tuple[float, float]:
+        """(workspace, plate) predicted RMS 3-D position error, mm, for noise ``noise_mm``."""
+        try:
+            Minv = np.linalg.inv(M)
+        except np.linalg.LinAlgError:
+            return math.inf, math.inf
+        return (noise_mm * math.sqrt(max(float(np.trace(self.gram_workspace @ Minv)), 0.0)),
+                noise_mm * math.sqrt(max(float(np.trace(self.gram_plate @ Minv)), 0.0)))
+
+
+def summary(M: np.ndarray, n_touches: int, predictor: Predictor, noise_mm: float
+            ) -> dict[str, float]:
+    """The indices of schema C: O1..O5, log_det, pred_std_workspace_mm, pred_std_plate_mm."""
+    out = observability(M, n_touches)
+    ws, pl = predictor.std(M, noise_mm)
+    out["pred_std_workspace_mm"] = ws
+    out["pred_std_plate_mm"] = pl
+    return out
+
+
+# --------------------------------------------------------------------- identifiable set
+def identifiable_set(robot: Robot, q: np.ndarray, group: np.ndarray,
+                     elimination: Elimination = Elimination.HOLE_POINT,
+                     plate: Plate | None = None, placement: np.ndarray | None = None,
+                     hole: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(free indices, column scales) from ``optcal.identifiability.analyse`` on the touches
+    ``q`` (N, n) of holes ``group`` (N,); with PLATE_POSE the known pattern is used."""
+    from optcal.identifiability import analyse
+
+    match elimination:
+        case Elimination.HOLE_POINT:
+            ident = analyse(robot, q, group)
+        case Elimination.PLATE_POSE:
+            ident = analyse(robot, q, group, plate=plate, placement=placement, hole=hole)
+    return np.asarray(ident.free, dtype=int), np.asarray(ident.scales, dtype=float)
+
+
+def well_conditioned(J: np.ndarray, D: np.ndarray, group: np.ndarray, tolerance: float = 1e-6
+                     ) -> np.ndarray:
+    """Mask (m,) of the columns to keep so that the eliminated information of touches with
+    Jacobians J (N, 3, m) is well conditioned at the nominal robot: pivoted QR of its square
+    root keeps a column while its residual exceeds ``tolerance`` times the largest singular
+    value (a parameter identifiable only through the tiny offsets of a real robot from the
+    nominal, say a probe exactly on the last axis, is dropped)."""
+    import scipy.linalg
+
+    M = information_matrix(J, D, group)
+    vals, vecs = np.linalg.eigh(0.5 * (M + M.T))
+    root = np.sqrt(np.maximum(vals, 0.0))[:, None] * vecs.T  # root^T root = M
+    _, R, piv = scipy.linalg.qr(root, mode="economic", pivoting=True)
+    diag = np.abs(np.diag(R))
+    count = int(np.sum(diag > tolerance * diag[0])) if diag.size and diag[0] > 0 else 0
+    keep = np.zeros(J.shape[2], dtype=bool)
+    keep[piv[:count]] = True
+    return keep
