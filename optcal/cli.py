@@ -19,6 +19,7 @@ from optcal import __version__
 COMMANDS = {
     "fk": "optcal.commands.fk",
     "simulate": "optcal.commands.simulate",
+    "plan": "optcal.commands.plan",
 }
 
 

@@ -31,7 +31,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from optcal.exceptions import PlanningError
-from optcal.ik import frame_from_axis, solve_ik, wrap_into_limits
+from optcal.ik import solve_ik, wrap_into_limits
 from optcal.kinematics import model_for
 from optcal.plate import Plate
 from optcal.robot import Robot
@@ -186,6 +186,47 @@ def branch_labels(robot: Robot, q: np.ndarray) -> np.ndarray:
     parts = [[f"{names[j]}{'+' if s >= 0 else '-'}" for s in np.sin(q[:, j] - phi)]
              for j, phi in joints]
     return np.array([" ".join(p) for p in zip(*parts, strict=True)], dtype=object)
+
+
+def frame_from_axis(tool_axis: np.ndarray, direction: np.ndarray, spin: np.ndarray
+                    ) -> np.ndarray:
+    """Flange orientations (N, 3, 3) pointing ``tool_axis`` (flange frame) along the unit world
+    ``direction`` (N, 3), turned by ``spin`` (N,) rad about it: vectorised (Rodrigues) version
+    of ``optcal.ik.frame_from_axis`` (the same set of frames, another spin origin)."""
+    a = np.asarray(tool_axis, dtype=float) / np.linalg.norm(tool_axis)
+    d = np.atleast_2d(direction) / np.linalg.norm(np.atleast_2d(direction), axis=1,
+                                                  keepdims=True)
+    # half turn taking a to -a, then the shortest rotation from -a to d (never degenerate
+    # for directions within a tilt cone about -a's image; the other branch otherwise)
+    perp = np.cross(a, [1.0, 0.0, 0.0])
+    if np.linalg.norm(perp) < 1e-6:
+        perp = np.cross(a, [0.0, 1.0, 0.0])
+    perp /= np.linalg.norm(perp)
+    flip = 2.0 * np.outer(perp, perp) - np.eye(3)
+    out = np.empty((len(d), 3, 3))
+    for start, R0 in ((-a, flip), (a, np.eye(3))):
+        c = d @ start
+        rows = c > -0.5 if start is not a else c <= -0.5
+        rows = np.flatnonzero(rows) if start is not a else np.flatnonzero(~(d @ -a > -0.5))
+        if rows.size == 0:
+            continue
+        v = np.cross(start, d[rows])
+        V = skew3(v)
+        R = np.eye(3) + V + (V @ V) / (1.0 + c[rows])[:, None, None]
+        out[rows] = R @ R0
+    S = skew3(d)
+    sp = np.asarray(spin, dtype=float)[:, None, None]
+    R_spin = np.eye(3) + np.sin(sp) * S + (1.0 - np.cos(sp)) * (S @ S)
+    return R_spin @ out
+
+
+def skew3(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices (N, 3, 3)."""
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
 
 
 # --------------------------------------------------------------------- guard

@@ -1,0 +1,240 @@
+"""A calibration plan: K touches per hole chosen for observability, with its figures.
+
+``make_plan`` = candidates (``planning.candidates``) -> identifiable set (API A,
+``optcal.identifiability.analyse``) -> information (``planning.information``) -> design
+(``planning.design``) -> ``PlanResult`` (schema C of notes/INTERFACES.md via ``to_dict``),
+compared with random feasible plans (K candidates per hole drawn uniformly from the same
+feasible candidates: uniform stylus directions on the tilt cap, uniform spin, the same
+branch rule and filters).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from optcal import __version__
+from optcal.measurements import write_table
+from optcal.plate import Plate
+from optcal.robot import Robot
+from planning.candidates import CandidateOptions, CandidateSet, generate_candidates
+from planning.design import Criterion, DesignResult, design
+from planning.information import (
+    Elimination,
+    GroupBlocks,
+    Predictor,
+    identifiable_set,
+    nuisance_jacobians,
+    scaled_jacobians,
+    summary,
+    well_conditioned,
+)
+
+INDEX_KEYS = ("O1", "O2", "O3", "O4", "O5", "log_det", "pred_std_workspace_mm",
+              "pred_std_plate_mm")
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """The chosen touches (internal joint values) and every figure of the plan."""
+
+    robot: Robot
+    plate: Plate
+    candidates: CandidateSet
+    selection: np.ndarray  # candidate indices, K per hole, hole order
+    criterion: Criterion
+    touches_per_hole: int
+    seed: int | None
+    free_names: tuple[str, ...]
+    indices: dict
+    random_indices: dict
+    design: DesignResult
+    noise_mm: float
+    timing_s: dict
+    robot_file: str | None = None
+    plate_file: str | None = None
+    created: str = field(default_factory=lambda: datetime.now(UTC).strftime(
+        "%Y-%m-%dT%H:%M:%SZ"))
+
+    @property
+    def q(self) -> np.ndarray:
+        """Planned joint values (N, n), internal units, in plan order."""
+        return self.candidates.q[self.selection]
+
+    def plan_dict(self) -> dict[tuple[str, str], np.ndarray]:
+        """{(placement, hole): (K, n) joint values} as ``simulate_touches(plan=...)`` takes."""
+        out: dict[tuple[str, str], list] = {}
+        for i in self.selection:
+            out.setdefault(self.candidates.groups[self.candidates.group[i]], []).append(
+                self.candidates.q[i])
+        return {k: np.array(v) for k, v in out.items()}
+
+    def frame(self) -> pd.DataFrame:
+        """The plan table: placement, hole, touch, joints (robot units), tilt_deg, axis_*."""
+        c, sel = self.candidates, self.selection
+        touch = np.zeros(len(sel), dtype=int)
+        count: dict[int, int] = {}
+        for k, i in enumerate(sel):
+            count[c.group[i]] = count.get(c.group[i], 0) + 1
+            touch[k] = count[c.group[i]]
+        q_file = self.robot.to_file_units(c.q[sel])
+        data: dict[str, object] = {"placement": list(c.placement[sel]),
+                                   "hole": list(c.hole[sel]), "touch": touch}
+        for j, name in enumerate(self.robot.joint_names):
+            data[name] = q_file[:, j]
+        data["tilt_deg"] = np.degrees(c.tilt[sel])
+        for k, axis in enumerate("xyz"):
+            data[f"axis_{axis}"] = c.direction[sel, k]
+        data["branch"] = list(c.branch[sel])
+        return pd.DataFrame(data)
+
+    def write_csv(self, path: str | Path) -> None:
+        """The plan file (atomic, exact floats), readable by ``optcal simulate --plan``."""
+        write_table(self.frame(), path)
+
+    def to_dict(self) -> dict:
+        """Schema C (notes/INTERFACES.md)."""
+        c, sel = self.candidates, self.selection
+        frame = self.frame()
+        units = ["deg" if (j.is_revolute and self.robot.angle_unit == "deg") else
+                 ("rad" if j.is_revolute else "mm") for j in self.robot.joints]
+        touches = []
+        for k, i in enumerate(sel):
+            touches.append({"placement": str(frame["placement"][k]),
+                            "hole": str(frame["hole"][k]), "touch": int(frame["touch"][k]),
+                            "q": [float(v) for v in self.robot.to_file_units(c.q[i])],
+                            "tilt_deg": float(np.degrees(c.tilt[i])),
+                            "axis": [float(v) for v in c.direction[i]],
+                            "sphere": [float(v) for v in c.sphere[i]],
+                            "branch": str(c.branch[i])})
+        d = self.design
+        return {"optcal_version": __version__, "created": self.created,
+                "robot": {"name": self.robot.name, "file": self.robot_file},
+                "plate": {"name": self.plate.name, "file": self.plate_file},
+                "criterion": self.criterion.value, "touches_per_hole": self.touches_per_hole,
+                "candidates_per_hole": int(np.bincount(c.group).max()), "seed": self.seed,
+                "joint_names": list(self.robot.joint_names), "joint_units": units,
+                "identified_parameters": list(self.free_names),
+                "touches": touches,
+                "indices": {"plan": self.indices, "random": self.random_indices},
+                "relaxation": {"criterion": d.criterion.value, "bound": d.bound,
+                               "rounded": d.rounded, "exchanged": d.exchanged, "gap": d.gap,
+                               "status": d.status, "bound_screened": d.bound_screened,
+                               "screened_candidates": d.screened,
+                               "swaps": d.exchange.swaps},
+                "noise_mm": self.noise_mm, "timing_s": self.timing_s}
+
+    def table(self) -> str:
+        """The plan's indices next to the random plans' (median, best, worst)."""
+        r = self.random_indices
+        lines = [f"{'index':<24}{'plan':>12}{'random median':>15}{'best':>12}{'worst':>12}"]
+        for key in INDEX_KEYS:
+            lines.append(f"{key:<24}{self.indices[key]:>12.5g}{r['median'][key]:>15.5g}"
+                         f"{r['best'][key]:>12.5g}{r['worst'][key]:>12.5g}")
+        d = self.design
+        lines.append(f"relaxation ({d.criterion.value}): bound {d.bound:.6g}, rounded "
+                     f"{d.rounded:.6g}, exchanged {d.exchanged:.6g}, gap {d.gap:.4g} "
+                     f"({d.status}, {d.exchange.swaps} swaps)")
+        return "\n".join(lines)
+
+
+def random_selections(candidates: CandidateSet, K: int, count: int,
+                      rng: np.random.Generator) -> list[np.ndarray]:
+    """``count`` random plans: K distinct candidates per hole drawn uniformly."""
+    out = []
+    for _ in range(count):
+        out.append(np.concatenate([rng.choice(candidates.members(g), K, replace=False)
+                                   for g in range(len(candidates.groups))]))
+    return out
+
+
+def _stats(values: list[dict]) -> dict:
+    """median, best and worst (by predicted workspace error) of index dicts."""
+    order = np.argsort([v["pred_std_workspace_mm"] for v in values])
+    median = {k: float(np.median([v[k] for v in values])) for k in INDEX_KEYS}
+    return {"count": len(values), "median": median, "best": values[order[0]],
+            "worst": values[order[-1]]}
+
+
+def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Criterion = "D",
+              candidates: int = 200, rng: np.random.Generator | None = None,
+              seed: int | None = None, noise_mm: float = 0.01, random_plans: int = 20,
+              min_angle_deg: float = 0.0, options: CandidateOptions | None = None,
+              free: np.ndarray | None = None, scales: np.ndarray | None = None,
+              robot_file: str | None = None, plate_file: str | None = None,
+              progress=None) -> PlanResult:
+    """Plan ``touches`` probe orientations per hole of every placement.
+
+    Parameters
+    ----------
+    robot, plate : nominal robot and plate.
+    touches : K touches per hole. criterion : D, A, E or I.
+    candidates : feasible candidates per hole.
+    rng : random generator (default: ``numpy.random.default_rng(seed)``).
+    noise_mm : 1-sigma sphere-centre noise per axis used for the predicted accuracy.
+    random_plans : random feasible plans to compare with.
+    min_angle_deg : minimum angle between the stylus directions of one hole's touches.
+    free, scales : identifiable parameter indices and column scales (default: API A on the
+        candidates, then only the columns well conditioned at the nominal robot).
+    progress : optional callable(done, total) over the stages.
+    """
+    crit = criterion if isinstance(criterion, Criterion) else Criterion(str(criterion).upper())
+    rng = np.random.default_rng(seed) if rng is None else rng
+    stages = 5
+    t0 = time.perf_counter()
+    cand = generate_candidates(robot, plate, candidates, rng,
+                               options=CandidateOptions() if options is None else options)
+    t1 = time.perf_counter()
+    if progress is not None:
+        progress(1, stages)
+    D, grp = nuisance_jacobians(Elimination.HOLE_POINT, cand.seated[cand.group],
+                                cand.placement, cand.hole)
+    if free is None or scales is None:
+        free, scales = identifiable_set(robot, cand.q, cand.group)
+        J = scaled_jacobians(robot, cand.q, free, scales)
+        keep = well_conditioned(J, D, grp)
+        free, J = free[keep], J[:, :, keep]
+    else:
+        free = np.asarray(free, dtype=int)
+        J = scaled_jacobians(robot, cand.q, free, scales)
+    blocks = GroupBlocks.build(J, D, grp)
+    predictor = Predictor.build(robot, free, scales, cand.q)
+    t2 = time.perf_counter()
+    if progress is not None:
+        progress(2, stages)
+    result = design(blocks, cand.group, touches, crit, gram=predictor.gram_workspace,
+                    direction=cand.direction, min_angle=math.radians(min_angle_deg))
+    t3 = time.perf_counter()
+    if progress is not None:
+        progress(3, stages)
+    n_touch = touches * len(cand.groups)
+
+    def indices_of(sel: np.ndarray) -> dict:
+        w = np.zeros(len(cand))
+        w[sel] = 1.0
+        return summary(blocks.information(w), n_touch, predictor, noise_mm)
+
+    plan_idx = indices_of(result.selection)
+    rand = [indices_of(s) for s in random_selections(cand, touches, random_plans, rng)]
+    t4 = time.perf_counter()
+    if progress is not None:
+        progress(stages, stages)
+    from optcal.params import layout_for
+
+    names = layout_for(robot.n_joints).names
+    timing = {"candidates": t1 - t0, "information": t2 - t1,
+              "relaxation": result.timing_s["relaxation_build"]
+              + result.timing_s["relaxation"],
+              "exchange": result.timing_s["exchange"], "random_plans": t4 - t3,
+              "total": t4 - t0}
+    return PlanResult(robot=robot, plate=plate, candidates=cand, selection=result.selection,
+                      criterion=crit, touches_per_hole=touches, seed=seed,
+                      free_names=tuple(names[k] for k in free), indices=plan_idx,
+                      random_indices=_stats(rand), design=result, noise_mm=noise_mm,
+                      timing_s=timing, robot_file=robot_file, plate_file=plate_file)
