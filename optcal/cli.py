@@ -19,6 +19,8 @@ from optcal import __version__
 COMMANDS = {
     "fk": "optcal.commands.fk",
     "simulate": "optcal.commands.simulate",
+    "identify": "optcal.commands.identify",
+    "evaluate": "optcal.commands.evaluate",
     "plan": "optcal.commands.plan",
 }
 
