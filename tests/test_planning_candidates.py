@@ -1,0 +1,89 @@
+"""planning.candidates and planning.fastkin: feasibility of every candidate, the guard."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from optcal.kinematics import model_for
+from optcal.plate import Placement
+from optcal.simulate import random_configurations, tilt_of
+from planning.candidates import (
+    CandidateOptions,
+    frame_from_axis,
+    generate_candidates,
+    moving_frames,
+    plate_guard,
+)
+from planning.fastkin import NumpyKinematics
+
+
+def test_numpy_kinematics_matches_casadi(robot, rng):
+    p = robot.parameters() + 0.01 * rng.normal(size=len(robot.parameters()))
+    q = random_configurations(robot, 50, rng)
+    ref = model_for(robot).evaluate_all(q, p)
+    fast = NumpyKinematics(robot).evaluate_all(q, p)
+    for key in ("pos", "rot", "Jq", "Jrot_q"):
+        assert np.abs(ref[key] - fast[key]).max() < 1e-9
+    assert np.abs(model_for(robot).frame_origins(q, p) - fast["origins"]).max() < 1e-9
+
+
+def test_frame_from_axis_points_the_stylus(rng):
+    d = rng.normal(size=(200, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    axis = np.array([0.1, 0.0, 1.0])
+    R = frame_from_axis(axis, d, rng.random(200) * 6.0)
+    assert np.abs(R @ (axis / np.linalg.norm(axis)) - d).max() < 1e-12
+    assert np.abs(np.linalg.det(R) - 1.0).max() < 1e-12
+
+
+def test_candidates_are_feasible(robot, plate, rng):
+    cand = generate_candidates(robot, plate, 20, rng)
+    assert np.bincount(cand.group).min() == 20
+    seated = cand.seated[cand.group]
+    pos = model_for(robot).position(cand.q, robot.parameters())
+    assert np.abs(pos - seated).max() < 0.01
+    lo, hi = robot.joint_limits()
+    assert np.all(cand.q >= lo) and np.all(cand.q <= hi)
+    assert cand.tilt.max() <= plate.max_tilt + 1e-9
+    for name in plate.placements:
+        rows = cand.placement == name
+        assert np.allclose(tilt_of(plate, name, cand.direction[rows]), cand.tilt[rows])
+        assert plate_guard(robot, plate, name, cand.q[rows]).all()
+    assert cand.singular_ratio.min() >= CandidateOptions().min_singular_ratio
+
+
+def test_guard_rejects_a_plate_above_the_arm(industrial, plate, rng):
+    cand = generate_candidates(industrial, plate, 5, rng, placements=["A"])
+    raised = dict(plate.placements)
+    a = raised["A"]
+    raised["A"] = Placement("A", (a.xyz[0], a.xyz[1], a.xyz[2] + 2000.0), a.rpy)
+    from dataclasses import replace
+
+    high = replace(plate, placements=raised)
+    assert not plate_guard(industrial, high, "A", cand.q).any()
+    # a plate far below everything: nothing over it is below it
+    raised["A"] = Placement("A", (a.xyz[0], a.xyz[1], a.xyz[2] - 5000.0), a.rpy)
+    assert plate_guard(industrial, replace(plate, placements=raised), "A", cand.q).all()
+
+
+def test_base_fixed_frames_are_not_judged(industrial):
+    mask = moving_frames(industrial)
+    assert not mask[0] and not mask[1]  # base and frame 1 (d1 along the first axis)
+    assert mask[2:].all()
+
+
+def test_no_candidate_raises(industrial, plate, rng):
+    from dataclasses import replace
+
+    from optcal.exceptions import PlanningError
+
+    far = dict(plate.placements)
+    far["A"] = Placement("A", (5000.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    with pytest.raises(PlanningError):
+        generate_candidates(industrial, replace(plate, placements=far), 5, rng,
+                            placements=["A"],
+                            options=CandidateOptions(discovery_samples=4, max_rounds=1))
+    assert math.isfinite(plate.max_tilt)

@@ -1,0 +1,92 @@
+"""planning.design: relaxation bound, rounding, exchange (low rank == explicit)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planning.design import (
+    Criterion,
+    _scores_explicit,
+    _scores_lowrank,
+    _swap_matrix,
+    build_relaxation,
+    criterion_value,
+    design,
+    exchange,
+    round_weights,
+)
+from planning.information import Elimination, GroupBlocks, nuisance_jacobians
+
+
+def _blocks(rng, holes=3, per=12, m=6):
+    J = rng.normal(size=(holes * per, 3, m))
+    hole = np.repeat(np.arange(holes), per)
+    D, group = nuisance_jacobians(Elimination.HOLE_POINT, np.zeros((holes * per, 3)),
+                                  np.full(holes * per, "A"), hole.astype(str))
+    return GroupBlocks.build(J, D, group), group
+
+
+@pytest.mark.parametrize("criterion", list(Criterion))
+def test_bound_exchanged_rounded(rng, criterion):
+    blocks, hole = _blocks(rng)
+    gram = np.eye(6) + 0.3 * np.ones((6, 6))
+    res = design(blocks, hole, 4, criterion, gram=gram, keep=None)
+    assert res.status.startswith("optimal")
+    assert len(res.selection) == 12 and len(set(res.selection.tolist())) == 12
+    sign = 1.0 if criterion.maximise else -1.0
+    tol = 1e-4 * max(1.0, abs(res.bound))
+    assert sign * (res.bound - res.exchanged) >= -tol  # the bound holds
+    assert sign * (res.exchanged - res.rounded) >= -1e-12  # exchange never worsens
+    w = np.zeros(len(hole))
+    w[res.selection] = 1.0
+    assert np.isclose(criterion_value(blocks.information(w), criterion, gram), res.exchanged)
+
+
+def test_exchange_improves_a_bad_start(rng):
+    blocks, hole = _blocks(rng)
+    start = round_weights(-np.arange(len(hole), dtype=float), hole, 4, np.zeros((36, 3)))
+    w = np.zeros(36)
+    w[start] = 1.0
+    before = criterion_value(blocks.information(w), Criterion.D)
+    ex = exchange(blocks, hole, start, 4, Criterion.D)
+    assert ex.value > before + 0.1 and ex.swaps > 0
+
+
+@pytest.mark.parametrize("criterion", list(Criterion))
+def test_lowrank_scores_equal_explicit(rng, criterion):
+    blocks, hole = _blocks(rng)
+    sel = np.array([0, 1, 2, 3, 12, 13, 14, 15, 24, 25, 26, 27])
+    w = np.zeros(36)
+    w[sel] = 1.0
+    M = blocks.information(w)
+    old, others = 2, [0, 1, 3]
+    cands = np.arange(4, 12)
+    b = blocks.JD[[*others, old]].sum(0)
+    U = np.concatenate([blocks.JD[cands], np.broadcast_to(blocks.JD[old], (8, 6, 3)),
+                        np.broadcast_to(b, (8, 6, 3))], axis=2)
+    gram = np.eye(6) * 2.0
+    T = np.eye(6)
+    fast = _scores_lowrank(M, U, _swap_matrix(4), criterion, gram, T)
+    slow = _scores_explicit(blocks, M, np.array(sel[:4]), old, cands, criterion, gram, T)
+    assert np.allclose(fast, slow, rtol=1e-8, atol=1e-9)
+
+
+def test_min_angle_is_kept(rng):
+    blocks, hole = _blocks(rng)
+    direction = rng.normal(size=(36, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    res = design(blocks, hole, 3, Criterion.D, direction=direction, min_angle=0.5, keep=None)
+    for h in range(3):
+        d = direction[[i for i in res.selection if hole[i] == h]]
+        cos = d @ d.T
+        assert np.all(cos[~np.eye(3, dtype=bool)] <= np.cos(0.5) + 1e-12)
+
+
+def test_relaxation_is_a_printable_cvxpy_problem(rng):
+    import cvxpy as cp
+
+    blocks, hole = _blocks(rng)
+    relax = build_relaxation(blocks, hole, 4, Criterion.D)
+    assert isinstance(relax.problem, cp.Problem)
+    assert "log_det" in str(relax.problem)
