@@ -23,6 +23,7 @@ COMMANDS = {
     "import-urdf": "optcal.commands.import_urdf",
     "identify": "optcal.commands.identify",
     "evaluate": "optcal.commands.evaluate",
+    "plan": "optcal.commands.plan",
 }
 
 
