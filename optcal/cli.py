@@ -19,6 +19,8 @@ from optcal import __version__
 COMMANDS = {
     "fk": "optcal.commands.fk",
     "simulate": "optcal.commands.simulate",
+    "compensate": "optcal.commands.compensate",
+    "report": "optcal.commands.report",
 }
 
 

@@ -1,0 +1,285 @@
+"""Compensation: joint commands that make the calibrated robot go where the nominal one goes.
+
+For joint targets ``q_target`` taught or computed on the nominal model, find ``q_cmd`` with
+
+    p_cal(q_cmd) = p_nom(q_target)        (sphere centre, each robot's own base frame, exact)
+
+within the calibrated robot's joint limits, keeping the flange orientation of the nominal at
+``q_target`` as close as the joints allow (a weighted secondary goal; the rotation about the
+flange z axis, the last joint's axis, gets a small weight because touching holes does not
+identify it).
+
+Both positions are compared in each robot's own base frame (``T_world_base`` of each file is
+ignored): a calibrated model is only determined up to a rigid motion of the world, so its
+base pose says nothing about where the nominal robot's targets are.
+
+Method: sequential QP (Gauss-Newton SQP). Each step solves, for all rows at once, one sparse
+block-diagonal QP with OSQP::
+
+    min_dq  || W R^T (e_rot - J_rot dq) ||^2 + s^2 ||D (q + dq - q_target)||^2 + mu ||D dq||^2
+    s.t.    J_pos dq = p_target - p(q)                      (linearised position, equality)
+            max(lo - q, -step) <= dq <= min(hi - q, step)   (joint limits, trust region)
+
+where ``e_rot`` is the rotation vector from the current to the target flange orientation
+(base frame), ``R`` the current flange rotation (so the weights ``W = diag(w, w, w_spin)`` act
+in the flange frame), ``J_rot`` the angular Jacobian. The equality is solved exactly by the
+QP, so the position error falls quadratically; the last steps are exact Newton projections of
+the position onto the free joints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from optcal.exceptions import ModelError
+from optcal.ik import _angular_jacobian, rotation_error
+from optcal.kinematics import model_for
+from optcal.robot import Robot
+
+# Exact-penalty weight of the position error in the step acceptance merit (mm^2 per mm).
+PENALTY = 1e4
+
+
+@dataclass(frozen=True)
+class CompensationSettings:
+    """Weights and tolerances of the compensation.
+
+    orientation_weight : weight of the flange orientation error (mm per rad, times the
+        length scale below) against nothing: the position is a constraint, so only its
+        ratio to ``spin_weight`` and to the regularisation matters.
+    spin_weight : relative weight of the rotation about the flange z axis (the last joint's
+        axis, not identified by touching holes).
+    stay_weight : weight of the joint motion ``q - q_target`` (rad, prismatic mm divided by
+        ``length_scale``) against the orientation error (rad): near a wrist singularity a
+        swing of two aligned joints by 10 deg weighs like 0.1 deg of orientation.
+    length_scale : mm per rad used to weight rotations and prismatic steps (mm).
+    max_step : trust region per step, rad for revolute joints (times ``length_scale`` mm for
+        prismatic joints).
+    tol_mm : position tolerance (mm) for a row to count as compensated.
+    max_iter : SQP iterations.
+    """
+
+    orientation_weight: float = 1.0
+    spin_weight: float = 0.1
+    length_scale: float = 200.0
+    stay_weight: float = 0.01
+    max_step: float = 0.3
+    tol_mm: float = 1e-9
+    max_iter: int = 40
+
+
+@dataclass(frozen=True)
+class Compensation:
+    """Compensated joint values and how well each row met its goals.
+
+    q : (N, n) joint commands, internal units (rad, mm).
+    target_mm : (N, 3) sphere centres of the nominal at the targets, nominal base frame.
+    position_error_mm : (N,) |p_cal(q) - p_nom(q_target)|, base frames, mm.
+    orientation_error_deg : (N,) angle between the calibrated flange orientation at ``q``
+        and the nominal one at ``q_target``, deg.
+    stylus_error_deg : (N,) angle between the two stylus directions, deg.
+    within_limits : (N,) the commands respect the calibrated robot's joint limits.
+    ok : (N,) compensated: position within ``tol_mm`` and within the limits.
+    iterations : SQP iterations used.
+    """
+
+    q: np.ndarray
+    target_mm: np.ndarray
+    position_error_mm: np.ndarray
+    orientation_error_deg: np.ndarray
+    stylus_error_deg: np.ndarray
+    within_limits: np.ndarray
+    ok: np.ndarray
+    iterations: int
+
+    def failed(self) -> np.ndarray:
+        """Indices of the rows that could not be compensated."""
+        return np.flatnonzero(~self.ok)
+
+    def __str__(self) -> str:
+        return (f"Compensation of {len(self.q)} rows: {int(self.ok.sum())} ok, max position "
+                f"error {self.position_error_mm.max():.3g} mm, max orientation change "
+                f"{self.orientation_error_deg.max():.3g} deg, {self.iterations} iterations")
+
+
+def base_frame_parameters(robot: Robot) -> np.ndarray:
+    """The robot's parameter vector with the base pose set to the identity (base frame)."""
+    p = robot.parameters(include_base=True)
+    p[5 * robot.n_joints + 3:] = 0.0
+    return p
+
+
+def _check_pair(calibrated: Robot, nominal: Robot) -> None:
+    if calibrated.n_joints != nominal.n_joints or any(
+            a.type is not b.type for a, b in zip(calibrated.joints, nominal.joints, strict=False)):
+        raise ModelError(f"the calibrated robot '{calibrated.name}' and the nominal robot "
+                         f"'{nominal.name}' do not have the same joints")
+
+
+def compensate(calibrated: Robot, nominal: Robot, q_target: np.ndarray,
+               settings: CompensationSettings | None = None, progress=None) -> Compensation:
+    """Joint commands ``q_cmd`` with ``p_cal(q_cmd) = p_nom(q_target)`` (base frames).
+
+    Parameters
+    ----------
+    calibrated, nominal : robots with the same joint structure.
+    q_target : (N, n) joint targets of the nominal model, internal units (rad, mm).
+    settings : weights and tolerances (``CompensationSettings()`` by default).
+    progress : optional callable(done, total) after each iteration.
+
+    Returns
+    -------
+    Compensation, with ``ok`` False for rows that cannot be compensated within the joint
+    limits (their ``q`` is the best found, within the limits).
+    """
+    _check_pair(calibrated, nominal)
+    s = settings or CompensationSettings()
+    q_target = np.atleast_2d(np.asarray(q_target, dtype=float))
+    N, n = q_target.shape
+    if n != nominal.n_joints:
+        raise ModelError(f"q_target has {n} columns, the robot has {nominal.n_joints} joints")
+    model = model_for(calibrated)
+    p_cal, p_nom = base_frame_parameters(calibrated), base_frame_parameters(nominal)
+    ev_nom = model_for(nominal).evaluate_all(q_target, p_nom)
+    target_pos, target_rot = ev_nom["pos"], ev_nom["rot"]
+
+    rev = calibrated.revolute_mask
+    lo, hi = calibrated.joint_limits()
+    D = np.where(rev, 1.0, 1.0 / s.length_scale)  # joint steps in rad-equivalents
+    step = s.max_step / D
+    q = np.clip(q_target, lo, hi)
+    weights = s.length_scale * s.orientation_weight * np.array([1.0, 1.0, s.spin_weight])
+    mu0 = 1e-6 * (s.length_scale * s.orientation_weight) ** 2
+    stay = s.length_scale * s.orientation_weight * s.stay_weight
+
+    def state(qq, idx):
+        ev = model.evaluate_all(qq, p_cal)
+        R = ev["rot"]
+        RT = np.transpose(R, (0, 2, 1))
+        e = np.einsum("nij,nj->ni", RT, rotation_error(target_rot[idx], R)) * weights
+        A = np.einsum("nij,njk->nik", RT, _angular_jacobian(R, ev["Jrot_q"])) \
+            * weights[None, :, None]
+        # stay near the targets (decides the trade-offs near wrist singularities)
+        e = np.concatenate([e, stay * (q_target[idx] - qq) * D], axis=1)
+        A = np.concatenate([A, np.broadcast_to(stay * np.diag(D), (len(idx), n, n))], axis=1)
+        r = target_pos[idx] - ev["pos"]
+        merit = np.einsum("ni,ni->n", e, e) + PENALTY * np.linalg.norm(r, axis=1)
+        return {"e": e, "A": A, "r": r, "Jq": ev["Jq"], "merit": merit}
+
+    mu = np.full(N, mu0)
+    active = np.ones(N, dtype=bool)
+    cur = state(q, np.arange(N))
+    it = 0
+    for it in range(1, s.max_iter + 1):
+        rows = np.flatnonzero(active)
+        if rows.size == 0:
+            break
+        sub = {k: v[rows] for k, v in cur.items()}
+        A, e = sub["A"], sub["e"]
+        H = np.einsum("nki,nkj->nij", A, A) + (mu[rows, None, None] * np.diag(D ** 2)[None])
+        g = -np.einsum("nki,nk->ni", A, e)
+        lower = np.maximum(lo - q[rows], -step)
+        upper = np.minimum(hi - q[rows], step)
+        dq, solved = _qp_steps(H, g, sub["Jq"], sub["r"], lower, upper)
+        dq[~solved] = 0.0
+        q_try = np.clip(q[rows] + dq, lo, hi)
+        trial = state(q_try, rows)
+        # Second-order correction (against the Maratos effect): project the trial back onto
+        # the position constraint before judging it.
+        corr = np.linalg.pinv(trial["Jq"] / D) @ trial["r"][:, :, None]
+        q_soc = np.clip(q_try + corr[:, :, 0] / D, lo, hi)
+        soc = state(q_soc, rows)
+        use = soc["merit"] < trial["merit"]
+        q_try[use] = q_soc[use]
+        for key in trial:
+            trial[key][use] = soc[key][use]
+        better = solved & (trial["merit"] <= sub["merit"] * (1.0 + 1e-14) + 1e-18)
+        acc = rows[better]
+        q[acc] = q_try[better]
+        for key in cur:
+            cur[key][acc] = trial[key][better]
+        mu[acc] = np.maximum(mu[acc] / 3.0, mu0)
+        mu[rows[~better]] *= 10.0
+        small = np.abs(dq * D).max(axis=1) < 1e-10
+        pos_err = np.linalg.norm(cur["r"][rows], axis=1)
+        done = (small & better & (pos_err < s.tol_mm)) | ~solved | (mu[rows] > 1e8 * mu0)
+        active[rows[done]] = False
+        if progress is not None:
+            progress(it, s.max_iter)
+    q = _project_position(model, p_cal, q, target_pos, lo, hi, D, tol=s.tol_mm)
+
+    ev = model.evaluate_all(q, p_cal)
+    pos_err = np.linalg.norm(ev["pos"] - target_pos, axis=1)
+    rot_err = np.degrees(np.linalg.norm(rotation_error(target_rot, ev["rot"]), axis=1))
+    axis = calibrated.tool_axis_unit()
+    u_cal = ev["rot"] @ axis
+    u_nom = target_rot @ nominal.tool_axis_unit()
+    stylus = np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", u_cal, u_nom), -1.0, 1.0)))
+    within = np.all((q >= lo - 1e-12) & (q <= hi + 1e-12), axis=1)
+    ok = (pos_err <= max(s.tol_mm, 1e-9)) & within
+    return Compensation(q=q, target_mm=target_pos, position_error_mm=pos_err,
+                        orientation_error_deg=rot_err, stylus_error_deg=stylus,
+                        within_limits=within, ok=ok, iterations=it)
+
+
+def _qp_steps(H, g, J, r, lower, upper) -> tuple[np.ndarray, np.ndarray]:
+    """Solve the M block QPs ``min 1/2 dq'H dq + g'dq, J dq = r, lower <= dq <= upper`` in
+    one sparse OSQP problem; rows whose block is infeasible are solved alone and flagged.
+
+    Returns the steps (M, n) and a flag per row (False: no feasible step)."""
+    M, n = g.shape
+    x, ok = _osqp_block(H, g, J, r, lower, upper)
+    if ok:
+        return x, np.ones(M, dtype=bool)
+    xs = np.zeros((M, n))
+    solved = np.zeros(M, dtype=bool)
+    for k in range(M):  # rare: some row has no feasible step; find which
+        xk, okk = _osqp_block(H[k:k + 1], g[k:k + 1], J[k:k + 1], r[k:k + 1],
+                              lower[k:k + 1], upper[k:k + 1])
+        xs[k], solved[k] = (xk[0], True) if okk else (0.0, False)
+    return xs, solved
+
+
+def _osqp_block(H, g, J, r, lower, upper) -> tuple[np.ndarray, bool]:
+    import osqp
+
+    M, n = g.shape
+    P = sp.block_diag([sp.csc_matrix(np.triu(h)) for h in H], format="csc")
+    A = sp.vstack([sp.block_diag(list(J), format="csc"), sp.identity(M * n, format="csc")],
+                  format="csc")
+    eq = r.ravel()
+    lo = np.concatenate([eq, lower.ravel()])
+    hi = np.concatenate([eq, upper.ravel()])
+    solver = osqp.OSQP()
+    solver.setup(P, g.ravel(), A, lo, hi, verbose=False, eps_abs=1e-11, eps_rel=1e-11,
+                 polishing=True, max_iter=20000)
+    res = solver.solve(raise_error=False)
+    status = str(res.info.status).lower()
+    if not status.startswith("solved") or res.x is None or not np.all(np.isfinite(res.x)):
+        return np.zeros((M, n)), False
+    return np.asarray(res.x).reshape(M, n), True
+
+
+def _project_position(model, p, q, target, lo, hi, D, tol, iterations: int = 5) -> np.ndarray:
+    """Exact Newton projections of the position onto the joints not at a limit (minimum
+    scaled step), to finish what the QP's accuracy leaves."""
+    q = q.copy()
+    for _ in range(iterations):
+        ev = model.evaluate_all(q, p)
+        r = target - ev["pos"]
+        bad = np.linalg.norm(r, axis=1) > 0.1 * tol
+        if not bad.any():
+            break
+        for k in np.flatnonzero(bad):
+            free = (q[k] > lo + 1e-12) & (q[k] < hi - 1e-12)
+            if free.sum() < 3:
+                continue
+            Js = ev["Jq"][k][:, free] / D[free]
+            dq = np.zeros_like(q[k])
+            dq[free] = (np.linalg.pinv(Js) @ r[k]) / D[free]
+            q_new = np.clip(q[k] + dq, lo, hi)
+            q[k] = q_new
+    return q
