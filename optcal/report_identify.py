@@ -1,0 +1,570 @@
+"""The identification report: an A4 PDF from an identification result (RESULT.json).
+
+``write_identify_report(result, path)`` takes the result dict (``IdentificationResult.to_dict()``,
+the schema of ``optcal identify --json``; lengths in mm, angles in deg) and writes:
+
+1. a cover with the robot, the data set, the dates, the versions and the headline: the
+   hole-distance error before and after as the seed paper states it (adjacent holes' sphere
+   centres from each hole's 3rd touch against the known spacing, mean and max), the same
+   from all touches averaged, the touch scatter, and, for simulations (``truth``), the
+   error against the true robot after the best rigid alignment;
+2. the parameter table (nominal, correction, calibrated, 1 sigma, at a bound, fixed and why);
+3. identifiability (rank, singular values figure) and the observability indices;
+4. the per-touch residuals before and after (figure and table);
+5. the hole-distance errors per pair of adjacent holes, before and after (the seed paper's
+   Fig. 6) and the leave-one-hole-out figure;
+6. outliers, predicted uncertainty, solver figures and warnings.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from optcal import __version__
+from optcal.exceptions import DataError
+from optcal.report_common import (
+    build_pdf,
+    escape,
+    figure_flowable,
+    fmt,
+    fmt_sig,
+    frame_width_mm,
+    key_value_table,
+    new_figure,
+    now_utc,
+    styles,
+    table,
+)
+
+REQUIRED = ("robot", "data", "parameters", "identifiability", "fit", "touches", "validation",
+            "solver")
+PARAMETER_KEYS = ("name", "unit", "nominal", "correction", "calibrated", "std", "status")
+TOUCH_KEYS = ("placement", "hole", "residual_before_mm", "residual_after_mm")
+PAIR_KEYS = ("placement", "hole_a", "hole_b", "before_third_mm", "after_third_mm")
+
+
+# --------------------------------------------------------------------- reading, checking
+def load_result(path: str | Path) -> dict:
+    """Read and check a RESULT.json. Raises DataError (file, line, key) on bad input."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(str(path), "result file not found")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataError(str(path), f"cannot read the result file ({exc})") from None
+    if not text.strip():
+        raise DataError(str(path), "the result file is empty")
+    try:
+        result = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise DataError(str(path), f"not valid JSON ({exc.msg})", line=exc.lineno) from None
+    check_result(result, str(path))
+    return result
+
+
+def check_result(result: Any, file: str | None = None) -> None:
+    """Raise DataError naming the missing or malformed key of an identification result."""
+    if not isinstance(result, dict):
+        raise DataError(file, "an identification result must be a JSON object")
+    for key in REQUIRED:
+        if key not in result:
+            raise DataError(file, "missing required key", column=key)
+    for key in ("robot", "data", "identifiability", "fit", "validation", "solver"):
+        if not isinstance(result[key], dict):
+            raise DataError(file, "must be an object", column=key)
+    for key, items, needed in (("parameters", result["parameters"], PARAMETER_KEYS),
+                               ("touches", result["touches"], TOUCH_KEYS),
+                               ("validation.pairs", result["validation"].get("pairs", []),
+                                PAIR_KEYS)):
+        if not isinstance(items, list):
+            raise DataError(file, "must be a list", column=key)
+        for k, item in enumerate(items):
+            if not isinstance(item, dict):
+                raise DataError(file, "must be an object", column=f"{key}[{k}]")
+            for sub in needed:
+                if sub not in item:
+                    raise DataError(file, "missing required key", column=f"{key}[{k}].{sub}")
+    if not result["parameters"]:
+        raise DataError(file, "no parameters", column="parameters")
+    if "name" not in result["robot"]:
+        raise DataError(file, "missing required key", column="robot.name")
+
+
+# --------------------------------------------------------------------- formatting
+def param_decimals(unit: str) -> int:
+    """Decimals of a parameter value in the table: 4 for mm (0.1 um), 5 for deg."""
+    return 5 if unit in ("deg", "rad") else 4
+
+
+def format_param(value: Any, unit: str) -> str:
+    """A parameter value (nominal, correction, calibrated, sigma) as printed in the table."""
+    if value is None:
+        return "-"
+    x = float(value)
+    if math.isnan(x):
+        return "-"
+    dec = param_decimals(unit)
+    if x != 0.0 and abs(x) < 0.5 * 10.0 ** (-dec):
+        return f"{x:.2e}"
+    return fmt(x, dec)
+
+
+def mm(value: Any) -> str:
+    """A length in mm with 4 decimals, as the report prints figures."""
+    return fmt(value, 4)
+
+
+def _summary(result: dict, key: str) -> dict | None:
+    summary = (result.get("validation") or {}).get("summary") or {}
+    value = summary.get(key)
+    return value if isinstance(value, dict) else None
+
+
+def headline_lines(result: dict) -> list[str]:
+    """The headline sentences of the cover (plain text, numbers in mm)."""
+    lines = []
+    before, after = _summary(result, "before_third"), _summary(result, "after_third")
+    if before and after:
+        lines.append(
+            "Hole-distance error as the seed paper states it (adjacent holes' sphere centres "
+            f"from each hole's 3rd touch vs the known spacing): before mean {mm(before['mean'])}"
+            f" mm, max {mm(before['max'])} mm; after mean {mm(after['mean'])} mm, max "
+            f"{mm(after['max'])} mm.")
+    before, after = _summary(result, "before_mean"), _summary(result, "after_mean")
+    if before and after:
+        lines.append(
+            f"Hole-distance error from all touches averaged: before mean {mm(before['mean'])} "
+            f"mm, max {mm(before['max'])} mm; after mean {mm(after['mean'])} mm, max "
+            f"{mm(after['max'])} mm.")
+    loo = _summary(result, "leave_one_out_after")
+    if loo:
+        lines.append(f"Leave-one-hole-out hole-distance error after calibration: mean "
+                     f"{mm(loo['mean'])} mm, max {mm(loo['max'])} mm.")
+    fit = result.get("fit") or {}
+    if fit.get("rms_before_mm") is not None and fit.get("rms_after_mm") is not None:
+        lines.append(f"Touch scatter about each hole's point (RMS): before "
+                     f"{mm(fit['rms_before_mm'])} mm, after {mm(fit['rms_after_mm'])} mm"
+                     + (f" (max {mm(fit['max_after_mm'])} mm)"
+                        if fit.get("max_after_mm") is not None else "") + ".")
+    truth = result.get("truth")
+    if isinstance(truth, dict) and isinstance(truth.get("model"), dict):
+        region = truth.get("region", "workspace")
+        nom = truth.get("nominal") or {}
+        lines.append(
+            f"Error against the true robot after the best rigid alignment ({region}): nominal "
+            f"RMS {mm(nom.get('rms_mm'))} mm, max {mm(nom.get('max_mm'))} mm; calibrated RMS "
+            f"{mm(truth['model'].get('rms_mm'))} mm, max {mm(truth['model'].get('max_mm'))} mm.")
+    return lines
+
+
+# --------------------------------------------------------------------- figures
+def _singular_values_figure(ident: dict):
+    import numpy as np
+
+    sv = np.asarray([float(v) for v in ident.get("singular_values") or []], dtype=float)
+    fig = new_figure(170, 62)
+    ax = fig.add_subplot(1, 1, 1)
+    if sv.size:
+        rank = ident.get("rank")
+        k = np.arange(1, sv.size + 1)
+        floor = max(sv.max() * 1e-16, 1e-300)
+        colours = ["#2b6cb0" if (rank is None or i < rank) else "#c05621" for i in range(sv.size)]
+        ax.bar(k, np.maximum(sv, floor), color=colours)
+        ax.set_yscale("log")
+        if rank is not None and 0 < rank < sv.size:
+            ax.axvline(rank + 0.5, color="#555555", ls="--", lw=0.8)
+            ax.text(rank + 0.7, sv.max(), f"rank {rank}", va="top", fontsize=7)
+    ax.set_xlabel("singular value index")
+    ax.set_ylabel("singular value (scaled, mm)")
+    ax.set_title("Identification Jacobian: singular values (blue identified, orange not)",
+                 fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.xaxis.label.set_size(8)
+    ax.yaxis.label.set_size(8)
+    fig.tight_layout()
+    return fig
+
+
+def _residuals_figure(touches: list[dict]):
+    import numpy as np
+
+    before = np.array([float(t["residual_before_mm"]) for t in touches])
+    after = np.array([float(t["residual_after_mm"]) for t in touches])
+    outlier = np.array([bool(t.get("outlier", False)) for t in touches])
+    fig = new_figure(170, 70)
+    ax = fig.add_subplot(1, 1, 1)
+    k = np.arange(1, len(touches) + 1)
+    floor = 1e-6
+    ax.plot(k, np.maximum(before, floor), "o", ms=3, color="#c05621", label="before (nominal)")
+    ax.plot(k, np.maximum(after, floor), "o", ms=3, color="#2b6cb0", label="after (calibrated)")
+    if outlier.any():
+        ax.plot(k[outlier], np.maximum(after[outlier], floor), "x", ms=7, color="#9b2c2c",
+                label="outlier (excluded)")
+    ax.set_yscale("log")
+    ax.set_xlabel("touch (file order)")
+    ax.set_ylabel("distance to the hole's point (mm)")
+    ax.set_title("Per-touch residuals before and after calibration", fontsize=8)
+    # separators between holes
+    keys = [(t["placement"], t["hole"]) for t in touches]
+    for i in range(1, len(keys)):
+        if keys[i] != keys[i - 1]:
+            ax.axvline(i + 0.5, color="#dddddd", lw=0.6, zorder=0)
+    ax.legend(fontsize=7, loc="best")
+    ax.tick_params(labelsize=7)
+    ax.xaxis.label.set_size(8)
+    ax.yaxis.label.set_size(8)
+    fig.tight_layout()
+    return fig
+
+
+def _pairs_figure(pairs: list[dict]):
+    import numpy as np
+
+    labels = [f"{p['placement']}: {p['hole_a']}-{p['hole_b']}" for p in pairs]
+    before = np.array([float(p["before_third_mm"]) for p in pairs])
+    after = np.array([float(p["after_third_mm"]) for p in pairs])
+    fig = new_figure(170, 78)
+    ax = fig.add_subplot(1, 1, 1)
+    x = np.arange(len(pairs))
+    w = 0.4
+    ax.bar(x - w / 2, before, w, color="#c05621", label="before (nominal)")
+    ax.bar(x + w / 2, after, w, color="#2b6cb0", label="after (calibrated)")
+    ax.set_xticks(x)
+    ax.set_xticklabels(labels, rotation=60 if len(pairs) > 8 else 0, ha="right"
+                       if len(pairs) > 8 else "center", fontsize=6.5)
+    ax.set_ylabel("|distance - spacing| (mm)")
+    ax.set_title("Hole-distance error per pair of adjacent holes (3rd touch of each hole, "
+                 "as in the seed paper's Fig. 6)", fontsize=8)
+    if before.size and before.max() > 0 and after.size and after.max() > 0 \
+            and before.max() / max(after.max(), 1e-12) > 30:
+        ax.set_yscale("log")
+    ax.legend(fontsize=7)
+    ax.tick_params(axis="y", labelsize=7)
+    ax.yaxis.label.set_size(8)
+    fig.tight_layout()
+    return fig
+
+
+def _parameter_corrections_figure(params: list[dict]):
+    import numpy as np
+
+    ident = [p for p in params if p.get("status") == "identified" and p.get("correction")
+             is not None]
+    fig = new_figure(170, 70)
+    if not ident:
+        return None
+    for col, unit in enumerate(("mm", "deg")):
+        items = [p for p in ident if p.get("unit") == unit]
+        ax = fig.add_subplot(1, 2, col + 1)
+        if not items:
+            ax.set_axis_off()
+            continue
+        y = np.arange(len(items))
+        corr = np.array([float(p["correction"]) for p in items])
+        std = np.array([float(p["std"]) if p.get("std") is not None else 0.0 for p in items])
+        ax.barh(y, corr, xerr=std, color="#2b6cb0", ecolor="#333333", capsize=1.5, height=0.6)
+        ax.set_yticks(y)
+        ax.set_yticklabels([p["name"] for p in items], fontsize=6)
+        ax.invert_yaxis()
+        ax.axvline(0, color="#555555", lw=0.6)
+        ax.set_xlabel(f"correction ({unit}), bars: 1 sigma", fontsize=7)
+        ax.tick_params(axis="x", labelsize=6.5)
+        ax.set_title(f"identified {'lengths' if unit == 'mm' else 'angles'}", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+# --------------------------------------------------------------------- sections
+def _cover(result: dict, st: dict) -> list:
+    from reportlab.lib import colors
+    from reportlab.lib.units import mm as MM
+    from reportlab.platypus import Paragraph, Spacer, Table, TableStyle
+
+    robot = result["robot"]
+    data = result["data"]
+    plate = result.get("plate")
+    story = [Paragraph("Kinematic calibration report", st["title"]),
+             Paragraph(escape(f"robot {robot.get('name')} - multi-hole (point-constraint) "
+                              "identification"), st["subtitle"])]
+    placements = data.get("placements") or []
+    dropped = data.get("dropped_holes") or []
+    plate_text = "not used (holes as unknown points only)"
+    if isinstance(plate, dict):
+        plate_text = f"{plate.get('file', '-')}; known hole pattern " + \
+            ("used in the fit" if plate.get("used_pattern") else "not used in the fit")
+    pairs = [
+        ("Robot", f"{robot.get('name')} ({robot.get('file', '-')})"),
+        ("Data set", f"{data.get('file', '-')}: {data.get('touches', '-')} touches, "
+                     f"{data.get('holes', '-')} holes, placements "
+                     f"{', '.join(map(str, placements)) or '-'}"
+                     + (f"; {len(dropped)} holes dropped" if dropped else "")),
+        ("Plate", plate_text),
+        ("Method", str(result.get("method", "-"))),
+        ("Identified", str(result.get("created", "-"))),
+        ("Report written", now_utc()),
+        ("optcal version", f"{result.get('optcal_version', '-')} (identification), "
+                           f"{__version__} (report)"),
+    ]
+    story += [key_value_table(pairs), Spacer(1, 5 * MM),
+              Paragraph("Headline", st["h2"])]
+    rows = [[Paragraph(escape(line), st["headline"])] for line in headline_lines(result)]
+    if not rows:
+        rows = [[Paragraph("No validation figures in this result.", st["headline"])]]
+    box = Table(rows, colWidths=[frame_width_mm() * MM])
+    box.setStyle(TableStyle([
+        ("BOX", (0, 0), (-1, -1), 0.8, colors.HexColor("#2b6cb0")),
+        ("BACKGROUND", (0, 0), (-1, -1), colors.HexColor("#eef4fb")),
+        ("TOPPADDING", (0, 0), (-1, -1), 4), ("BOTTOMPADDING", (0, 0), (-1, -1), 4),
+        ("LEFTPADDING", (0, 0), (-1, -1), 6), ("RIGHTPADDING", (0, 0), (-1, -1), 6)]))
+    story.append(box)
+    story.append(Spacer(1, 3 * MM))
+    scale = (result.get("identifiability") or {}).get("scale_observable")
+    if scale is False:
+        story.append(Paragraph(
+            "<b>No length reference:</b> this data set cannot tell the robot's overall scale "
+            "(no prismatic joint and no plate pattern); the calibrated lengths keep the "
+            "nominal's scale.", st["body"]))
+    story.append(Paragraph(
+        "Units: lengths in mm, angles in deg, throughout. A calibrated model is determined "
+        "only up to a rigid motion of the world (touching holes says nothing about where the "
+        "base is), so accuracy is stated by distances between points and after the best "
+        "rigid alignment.", st["small"]))
+    if pairs and result.get("validation", {}).get("pairs"):
+        story.append(figure_flowable(_pairs_figure(result["validation"]["pairs"])))
+    return story
+
+
+def _parameters_section(result: dict, st: dict) -> list:
+    from reportlab.platypus import PageBreak, Paragraph
+
+    params = result["parameters"]
+    story = [PageBreak(), Paragraph("Parameters", st["h1"]),
+             Paragraph("Modified Denavit-Hartenberg (Craig) rows with Hayati's beta, tool "
+                       "offset and base pose. Correction = calibrated - nominal. 1 sigma from "
+                       "the covariance of the fit. Fixed parameters keep their nominal value; "
+                       "the last column says why.", st["body"])]
+    rows, highlight = [], []
+    for k, p in enumerate(params):
+        unit = str(p.get("unit", ""))
+        identified = p.get("status") == "identified"
+        if identified:
+            status = "identified"
+        else:
+            status = f"fixed: {p.get('reason') or p.get('status')}"
+            if p.get("partner"):
+                status += f" (with {p['partner']})"
+        bound = p.get("bound")
+        if not identified:
+            at_bound = "-"
+        elif p.get("at_bound"):
+            at_bound = "YES" + (f" [{fmt(bound[0], 3)}, {fmt(bound[1], 3)}]"
+                                if isinstance(bound, list) and len(bound) == 2 else "")
+            highlight.append(k)
+        else:
+            at_bound = "no"
+        rows.append([p["name"], unit, format_param(p.get("nominal"), unit),
+                     format_param(p.get("correction"), unit) if identified else "-",
+                     format_param(p.get("calibrated"), unit),
+                     format_param(p.get("std"), unit) if identified else "-",
+                     at_bound, status])
+    header = ["parameter", "unit", "nominal", "correction", "calibrated", "1 sigma",
+              "at bound", "status / why fixed"]
+    story.append(table(rows, header, [18, 9, 21, 20, 22, 17, 17, 54],
+                       align_right=(2, 3, 4, 5), highlight=highlight))
+    n_ident = sum(1 for p in params if p.get("status") == "identified")
+    story.append(Paragraph(f"{n_ident} of {len(params)} parameters identified.", st["small"]))
+    fig = _parameter_corrections_figure(params)
+    if fig is not None:
+        story.append(figure_flowable(fig))
+    return story
+
+
+def _identifiability_section(result: dict, st: dict) -> list:
+    from reportlab.platypus import Paragraph
+
+    ident = result["identifiability"]
+    story = [Paragraph("Identifiability and observability", st["h1"])]
+    story.append(key_value_table([
+        ("Rank", f"{ident.get('rank', '-')} of {ident.get('n_parameters', '-')} parameters"),
+        ("Relative tolerance", fmt_sig(ident.get("tolerance"), 3)),
+        ("Overall scale observable", fmt(ident.get("scale_observable"))),
+    ]))
+    obs = ident.get("observability") or {}
+    if obs:
+        meaning = {"O1": "geometric mean of the singular values / sqrt(touches) (mm)",
+                   "O2": "smallest / largest singular value (inverse condition number)",
+                   "O3": "smallest singular value (mm)",
+                   "O4": "noise amplification: smallest^2 / largest (mm)",
+                   "O5": "1 / sum(1 / singular value) (mm)"}
+        rows = [[k, fmt_sig(v, 4), meaning.get(k, "")] for k, v in obs.items()]
+        story.append(Paragraph("Observability indices (larger is better)", st["h2"]))
+        story.append(table(rows, ["index", "value", "meaning"], [18, 30, 130],
+                           align_right=(1,)))
+    if ident.get("singular_values"):
+        story.append(figure_flowable(_singular_values_figure(ident)))
+    return story
+
+
+def _fit_section(result: dict, st: dict) -> list:
+    from reportlab.platypus import PageBreak, Paragraph
+
+    fit = result["fit"]
+    touches = result["touches"]
+    story = [PageBreak(), Paragraph("Fit and per-touch residuals", st["h1"]),
+             key_value_table([
+                 ("Loss", str(fit.get("loss", "-"))),
+                 ("Noise sigma (from the residuals)", f"{mm(fit.get('noise_sigma_mm'))} mm"),
+                 ("RMS residual before / after", f"{mm(fit.get('rms_before_mm'))} mm / "
+                                                 f"{mm(fit.get('rms_after_mm'))} mm"),
+                 ("Max residual after", f"{mm(fit.get('max_after_mm'))} mm"),
+                 ("Touches used", str(fit.get("n_used", "-"))),
+             ])]
+    if touches:
+        story.append(figure_flowable(_residuals_figure(touches)))
+        rows, highlight = [], []
+        for k, t in enumerate(touches):
+            flag = "outlier" if t.get("outlier") else ""
+            if t.get("better_hole") not in (None, ""):
+                flag += f" (fits hole {t['better_hole']})"
+            if t.get("outlier"):
+                highlight.append(k)
+            rows.append([str(t.get("line", "-")), str(t["placement"]), str(t["hole"]),
+                         str(t.get("touch", "-")), mm(t["residual_before_mm"]),
+                         mm(t["residual_after_mm"]), flag])
+        story.append(Paragraph("Residual = distance of the touch's sphere centre from its "
+                               "hole's fitted point, mm.", st["small"]))
+        story.append(table(rows, ["line", "placement", "hole", "touch", "before (mm)",
+                                  "after (mm)", "note"], [14, 20, 16, 14, 28, 28, 58],
+                           align_right=(0, 3, 4, 5), highlight=highlight))
+    return story
+
+
+def _validation_section(result: dict, st: dict) -> list:
+    from reportlab.platypus import PageBreak, Paragraph
+
+    val = result["validation"]
+    pairs = val.get("pairs") or []
+    story = [PageBreak(), Paragraph("Hole-distance validation", st["h1"]),
+             Paragraph("For each pair of adjacent holes (neighbours along a plate axis with no "
+                       "hole between), the absolute difference between the distance of their "
+                       "sphere centres and the known spacing: centres from each hole's 3rd "
+                       "touch (the seed paper's figure) and from all touches averaged.",
+                       st["body"])]
+    if not pairs:
+        story.append(Paragraph("No hole pairs with a known spacing in this result (no plate "
+                               "file).", st["body"]))
+        return story
+    rows = []
+    for p in pairs:
+        rows.append([str(p["placement"]), f"{p['hole_a']}-{p['hole_b']}",
+                     mm(p.get("spacing_mm")), mm(p["before_third_mm"]),
+                     mm(p["after_third_mm"]), mm(p.get("before_mean_mm")),
+                     mm(p.get("after_mean_mm"))])
+    story.append(table(rows, ["placement", "holes", "spacing (mm)", "3rd touch before (mm)",
+                              "3rd touch after (mm)", "averaged before (mm)",
+                              "averaged after (mm)"], [20, 16, 24, 30, 30, 29, 29],
+                       align_right=(2, 3, 4, 5, 6)))
+    summary = val.get("summary") or {}
+    labels = {"before_third": "3rd touch, before", "after_third": "3rd touch, after",
+              "before_mean": "averaged, before", "after_mean": "averaged, after",
+              "leave_one_out_after": "leave one hole out, after"}
+    srows = [[labels.get(k, k), mm(v.get("mean")), mm(v.get("max"))]
+             for k, v in summary.items() if isinstance(v, dict)]
+    if srows:
+        story.append(Paragraph("Summary", st["h2"]))
+        story.append(table(srows, ["figure", "mean (mm)", "max (mm)"], [70, 40, 40],
+                           align_right=(1, 2)))
+    return story
+
+
+def _other_sections(result: dict, st: dict) -> list:
+    from reportlab.platypus import Paragraph
+
+    story = [Paragraph("Outliers", st["h1"])]
+    outliers = result.get("outliers") or []
+    if outliers:
+        rows = [[str(o.get("line", "-")), str(o.get("placement", "-")), str(o.get("hole", "-")),
+                 str(o.get("touch", "-")), mm(o.get("residual_mm")),
+                 "-" if o.get("better_hole") in (None, "") else str(o["better_hole"])]
+                for o in outliers]
+        count = f"{len(outliers)} touch{'es' if len(outliers) > 1 else ''}"
+        story.append(Paragraph(f"{count} flagged and excluded from the final fit (robust fit, "
+                               "then refit without them).", st["body"]))
+        story.append(table(rows, ["line", "placement", "hole", "touch", "residual (mm)",
+                                  "fits hole better"], [16, 24, 18, 16, 34, 40],
+                           align_right=(0, 3, 4)))
+    else:
+        story.append(Paragraph("No outlying touches.", st["body"]))
+
+    unc = result.get("uncertainty")
+    if isinstance(unc, dict) and unc:
+        story.append(Paragraph("Predicted uncertainty of the calibrated model", st["h1"]))
+        rows = []
+        names = {"workspace_mm": "over the workspace", "plate_mm": "around the plate"}
+        for key, value in unc.items():
+            if isinstance(value, dict):
+                rows.append([names.get(key, key), mm(value.get("mean")), mm(value.get("max"))])
+        story.append(table(rows, ["region", "mean 1 sigma (mm)", "max 1 sigma (mm)"],
+                           [70, 40, 40], align_right=(1, 2)))
+
+    truth = result.get("truth")
+    if isinstance(truth, dict):
+        story.append(Paragraph("Against the true robot (simulation)", st["h1"]))
+        rows = []
+        for key in ("nominal", "model"):
+            v = truth.get(key) or {}
+            rows.append(["nominal model" if key == "nominal" else "calibrated model",
+                         mm(v.get("rms_mm")), mm(v.get("max_mm"))])
+        story.append(Paragraph(escape(f"Truth: {truth.get('file', '-')}; region: "
+                                      f"{truth.get('region', '-')}; after the best rigid "
+                                      "alignment."), st["body"]))
+        story.append(table(rows, ["model", "RMS error (mm)", "max error (mm)"], [70, 40, 40],
+                           align_right=(1, 2)))
+
+    solver = result["solver"]
+    story.append(Paragraph("Solver", st["h1"]))
+    pairs = [("Solver", str(solver.get("name", "-"))),
+             ("Status", f"{solver.get('status', '-')} "
+                        f"({'success' if solver.get('success') else 'NOT converged'})"),
+             ("Iterations", str(solver.get("iterations", "-"))),
+             ("Time", f"{fmt(solver.get('time_s'), 3)} s"),
+             ("Refits (outlier rounds)", str(solver.get("refits", "-")))]
+    for key, value in solver.items():
+        if key not in ("name", "status", "success", "iterations", "time_s", "refits"):
+            pairs.append((key, str(value)))
+    story.append(key_value_table(pairs))
+
+    story.append(Paragraph("Warnings", st["h1"]))
+    warnings_ = list(result.get("warnings") or [])
+    for d in (result.get("data") or {}).get("dropped_holes") or []:
+        warnings_.append(f"placement {d.get('placement')}, hole {d.get('hole')} dropped: "
+                         f"{d.get('reason')}")
+    if warnings_:
+        for w in warnings_:
+            story.append(Paragraph("&bull; " + escape(w), st["body"]))
+    else:
+        story.append(Paragraph("None.", st["body"]))
+    return story
+
+
+# --------------------------------------------------------------------- entry point
+def write_identify_report(result: dict, path: str | Path) -> None:
+    """Write the identification report of ``result`` (schema of ``optcal identify --json``)
+    to ``path`` as an A4 PDF, atomically. Raises DataError when a required key is missing."""
+    check_result(result)
+    st = styles()
+    story = []
+    story += _cover(result, st)
+    story += _parameters_section(result, st)
+    story += _identifiability_section(result, st)
+    story += _fit_section(result, st)
+    story += _validation_section(result, st)
+    story += _other_sections(result, st)
+    name = result["robot"].get("name", "robot")
+    build_pdf(story, path, title=f"optcal calibration report: {name}",
+              footer=f"optcal {__version__} - calibration report - {name} - "
+                     f"{result.get('created', '')}")

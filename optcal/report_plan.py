@@ -1,0 +1,369 @@
+"""The plan report: an A4 PDF of a calibration plan (``planning``'s ``PlanResult.to_dict()``).
+
+``write_plan_report(plan, plate, path)`` writes: a cover with the robot, the plate, the
+criterion and the headline (the plan's indices against random plans); the indices table and
+bar charts against random plans; the convex relaxation's bound against the rounded and the
+exchanged plan; a 3D picture per placement of the plate, its holes and the planned stylus
+directions; and, for each placement and hole, the touches with their joint values (the
+robot file's units) and tilts (deg).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+from optcal import __version__
+from optcal.exceptions import DataError
+from optcal.report_common import (
+    build_pdf,
+    escape,
+    figure_flowable,
+    fmt,
+    fmt_sig,
+    frame_width_mm,
+    key_value_table,
+    new_figure,
+    now_utc,
+    styles,
+    table,
+)
+
+REQUIRED = ("robot", "criterion", "joint_names", "touches", "indices")
+TOUCH_KEYS = ("placement", "hole", "q", "tilt_deg")
+INDEX_LABELS = {
+    "O1": ("O1", "geometric mean of the singular values / sqrt(touches)", "scaled mm"),
+    "O2": ("O2", "inverse condition number (smallest / largest)", "-"),
+    "O3": ("O3", "smallest singular value", "scaled mm"),
+    "O4": ("O4", "noise amplification index (smallest^2 / largest)", "scaled mm"),
+    "O5": ("O5", "1 / sum(1 / singular value)", "scaled mm"),
+    "log_det": ("log det", "log det of the information (D criterion)", "-"),
+    "pred_std_workspace_mm": ("pred. std, workspace",
+                              "predicted 1-sigma position error, workspace", "mm"),
+    "pred_std_plate_mm": ("pred. std, plate", "predicted 1-sigma position error, plate", "mm"),
+}
+LOWER_IS_BETTER = {"pred_std_workspace_mm", "pred_std_plate_mm"}
+STYLUS_DRAW_MM = 40.0
+
+
+def check_plan(plan: Any, file: str | None = None) -> None:
+    """Raise DataError naming the missing or malformed key of a plan dict."""
+    if not isinstance(plan, dict):
+        raise DataError(file, "a plan must be a mapping")
+    for key in REQUIRED:
+        if key not in plan:
+            raise DataError(file, "missing required key", column=key)
+    if not isinstance(plan["touches"], list) or not plan["touches"]:
+        raise DataError(file, "must be a non-empty list", column="touches")
+    n = len(plan["joint_names"])
+    for k, t in enumerate(plan["touches"]):
+        if not isinstance(t, dict):
+            raise DataError(file, "must be a mapping", column=f"touches[{k}]")
+        for sub in TOUCH_KEYS:
+            if sub not in t:
+                raise DataError(file, "missing required key", column=f"touches[{k}].{sub}")
+        if len(t["q"]) != n:
+            raise DataError(file, f"has {len(t['q'])} joint values, expected {n}",
+                            column=f"touches[{k}].q")
+    if not isinstance(plan["indices"], dict) or "plan" not in plan["indices"]:
+        raise DataError(file, "missing required key", column="indices.plan")
+
+
+def joint_decimals(unit: str) -> int:
+    """Decimals of a joint value in the touch tables (3 for deg and mm, 5 for rad)."""
+    return 5 if unit == "rad" else 3
+
+
+# --------------------------------------------------------------------- figures
+def _plate_figure(plan: dict, plate, placements: list[str]):
+    import numpy as np
+
+    cols = min(2, len(placements))
+    rows = math.ceil(len(placements) / cols)
+    fig = new_figure(170, 85 * rows)
+    cmap = _colours(len(plate.hole_ids))
+    for k, name in enumerate(placements):
+        ax = fig.add_subplot(rows, cols, k + 1, projection="3d")
+        points = []
+        if name in plate.placements:
+            T = plate.placements[name].T_world_plate()
+            holes = np.array([plate.holes[h] for h in plate.hole_ids], dtype=float)
+            lo, hi = holes.min(0) - 15.0, holes.max(0) + 15.0
+            corners = np.array([[lo[0], lo[1], 0], [hi[0], lo[1], 0], [hi[0], hi[1], 0],
+                                [lo[0], hi[1], 0], [lo[0], lo[1], 0]])
+            cw = corners @ T[:3, :3].T + T[:3, 3]
+            ax.plot(cw[:, 0], cw[:, 1], cw[:, 2], color="#555555", lw=1.0)
+            from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+            ax.add_collection3d(Poly3DCollection([cw[:4]], facecolor="#cbd5e0", alpha=0.5,
+                                                 edgecolor="none"))
+            hw = holes @ T[:3, :3].T + T[:3, 3]
+            for h, (hid, p) in enumerate(zip(plate.hole_ids, hw, strict=True)):
+                ax.scatter([p[0]], [p[1]], [p[2]], color=cmap[h], s=14, depthshade=False)
+                ax.text(p[0], p[1], p[2] - 6.0, hid, fontsize=6, color="#222222")
+            points += list(cw)
+        for t in plan["touches"]:
+            if t["placement"] != name or t.get("sphere") is None or t.get("axis") is None:
+                continue
+            s = np.asarray(t["sphere"], dtype=float)
+            u = np.asarray(t["axis"], dtype=float)
+            u = u / max(np.linalg.norm(u), 1e-12)
+            tail = s - STYLUS_DRAW_MM * u  # the stylus runs from the flange to the tip
+            h = plate.hole_ids.index(str(t["hole"])) if str(t["hole"]) in plate.hole_ids else 0
+            ax.plot([tail[0], s[0]], [tail[1], s[1]], [tail[2], s[2]], color=cmap[h], lw=0.9)
+            points += [s, tail]
+        if points:
+            P = np.asarray(points)
+            centre, half = P.mean(0), (P.max(0) - P.min(0)).max() / 2 + 5.0
+            ax.set_xlim(centre[0] - half, centre[0] + half)
+            ax.set_ylim(centre[1] - half, centre[1] + half)
+            ax.set_zlim(centre[2] - half, centre[2] + half)
+        ax.set_box_aspect((1, 1, 1))
+        ax.set_title(f"placement {name}: plate, holes, stylus directions", fontsize=8)
+        for axis, label in ((ax.xaxis, "x (mm)"), (ax.yaxis, "y (mm)"), (ax.zaxis, "z (mm)")):
+            axis.set_label_text(label, fontsize=6)
+        ax.tick_params(labelsize=5.5)
+        ax.view_init(elev=28, azim=-60)
+    fig.tight_layout()
+    return fig
+
+
+def _colours(count: int):
+    from matplotlib import colormaps
+
+    cmap = colormaps["tab10"]
+    return [cmap(k % 10) for k in range(max(count, 1))]
+
+
+def _indices_figure(indices: dict):
+    plan = indices.get("plan") or {}
+    rand = indices.get("random") or {}
+    keys = [k for k in plan if isinstance(plan.get(k), (int, float))]
+    cols = 4
+    rows = math.ceil(len(keys) / cols)
+    fig = new_figure(170, 38 * rows + 6)
+    series = [("plan", plan, "#2b6cb0"), ("random best", rand.get("best") or {}, "#68a0cf"),
+              ("random median", rand.get("median") or {}, "#a0aec0"),
+              ("random worst", rand.get("worst") or {}, "#c05621")]
+    for k, key in enumerate(keys):
+        ax = fig.add_subplot(rows, cols, k + 1)
+        labels, values, colours = [], [], []
+        for label, src, colour in series:
+            if isinstance(src.get(key), (int, float)):
+                labels.append(label.replace("random ", "r. "))
+                values.append(float(src[key]))
+                colours.append(colour)
+        ax.bar(range(len(values)), values, color=colours)
+        ax.set_xticks(range(len(values)))
+        ax.set_xticklabels(labels, fontsize=5.5, rotation=30, ha="right")
+        name, _, unit = INDEX_LABELS.get(key, (key, "", ""))
+        better = "lower" if key in LOWER_IS_BETTER else "higher"
+        ax.set_title(f"{name} ({better} is better)", fontsize=6.5)
+        if unit == "mm":
+            ax.set_ylabel("mm", fontsize=6)
+        ax.tick_params(axis="y", labelsize=5.5)
+        if values and min(values) > 0 and max(values) / min(values) > 100:
+            ax.set_yscale("log")
+        else:
+            from matplotlib.ticker import FormatStrFormatter
+
+            ax.yaxis.set_major_formatter(FormatStrFormatter("%.3g"))
+    fig.suptitle(f"The plan's indices against {rand.get('count', '?')} random plans",
+                 fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def _relaxation_figure(relax: dict):
+    fig = new_figure(170, 45)
+    ax = fig.add_subplot(1, 1, 1)
+    items = [(label, relax.get(key)) for key, label in
+             (("bound", "relaxation bound"), ("rounded", "rounded"),
+              ("exchanged", "after exchange"))]
+    items = [(lab, float(v)) for lab, v in items if isinstance(v, (int, float))]
+    ax.barh(range(len(items)), [v for _, v in items],
+            color=["#a0aec0", "#c05621", "#2b6cb0"][:len(items)])
+    ax.set_yticks(range(len(items)))
+    ax.set_yticklabels([lab for lab, _ in items], fontsize=7)
+    ax.invert_yaxis()
+    values = [v for _, v in items]
+    if values:
+        span = max(values) - min(values)
+        pad = max(span * 0.6, abs(max(values)) * 0.02, 1e-9)
+        ax.set_xlim(min(values) - pad, max(values) + pad)
+    for y, (_, v) in enumerate(items):
+        ax.text(v, y, f" {v:.4g}", va="center", fontsize=6.5)
+    ax.set_xlabel(f"criterion {relax.get('criterion', '')} value", fontsize=7)
+    ax.tick_params(axis="x", labelsize=6.5)
+    ax.set_title("Convex relaxation bound against the rounded and the exchanged plan",
+                 fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+# --------------------------------------------------------------------- sections
+def headline_lines(plan: dict) -> list[str]:
+    """The headline sentences: the plan's key indices against the random plans' median."""
+    lines = []
+    p = plan["indices"].get("plan") or {}
+    rand = plan["indices"].get("random") or {}
+    med = rand.get("median") or {}
+    count = rand.get("count", "?")
+    for key in ("log_det", "O1", "pred_std_workspace_mm", "pred_std_plate_mm"):
+        if p.get(key) is None:
+            continue
+        name, meaning, unit = INDEX_LABELS[key]
+        u = " mm" if unit == "mm" else ""
+        text = f"{meaning[0].upper()}{meaning[1:]}: plan {fmt_sig(p[key], 5)}{u}"
+        if med.get(key) is not None:
+            text += f", median of {count} random plans {fmt_sig(med[key], 5)}{u}"
+        lines.append(text + ".")
+    relax = plan.get("relaxation")
+    if isinstance(relax, dict) and relax.get("bound") is not None:
+        lines.append(f"Relaxation bound {fmt_sig(relax.get('bound'), 6)}, rounded "
+                     f"{fmt_sig(relax.get('rounded'), 6)}, after exchange "
+                     f"{fmt_sig(relax.get('exchanged'), 6)} (gap "
+                     f"{fmt_sig(relax.get('gap'), 4)}).")
+    return lines
+
+
+def _cover(plan: dict, plate, st: dict) -> list:
+    from reportlab.lib import colors
+    from reportlab.lib.units import mm as MM
+    from reportlab.platypus import Paragraph, Spacer, Table, TableStyle
+
+    robot = plan["robot"] if isinstance(plan["robot"], dict) else {"name": str(plan["robot"])}
+    pl = plan.get("plate") if isinstance(plan.get("plate"), dict) else {}
+    touches = plan["touches"]
+    placements = list(dict.fromkeys(str(t["placement"]) for t in touches))
+    holes = len({(str(t["placement"]), str(t["hole"])) for t in touches})
+    timing = plan.get("timing_s") or {}
+    pairs = [
+        ("Robot", f"{robot.get('name')} ({robot.get('file', '-')})"),
+        ("Plate", f"{pl.get('name', plate.name)} ({pl.get('file', '-')}): "
+                  f"{len(plate.hole_ids)} holes, max tilt "
+                  f"{fmt(math.degrees(plate.max_tilt), 1)} deg"),
+        ("Plan", f"{len(touches)} touches, {holes} holes, placements {', '.join(placements)}; "
+                 f"{plan.get('touches_per_hole', '-')} touches per hole chosen from "
+                 f"{plan.get('candidates_per_hole', '-')} candidates"),
+        ("Criterion", f"{plan.get('criterion')} (each hole's point eliminated as an unknown)"),
+        ("Seed", str(plan.get("seed", "-"))),
+        ("Assumed noise", f"{fmt(plan.get('noise_mm'), 4)} mm (1 sigma per axis)"),
+        ("Planning time", ", ".join(f"{k} {fmt(v, 2)} s" for k, v in timing.items()) or "-"),
+        ("Planned", str(plan.get("created", "-"))),
+        ("Report written", now_utc()),
+        ("optcal version", f"{plan.get('optcal_version', '-')} (plan), {__version__} (report)"),
+    ]
+    story = [Paragraph("Calibration plan", st["title"]),
+             Paragraph(escape(f"robot {robot.get('name')} on plate {plate.name} - where to "
+                              "touch each hole, and how"), st["subtitle"]),
+             key_value_table(pairs), Spacer(1, 5 * MM), Paragraph("Headline", st["h2"])]
+    rows = [[Paragraph(escape(line), st["headline"])] for line in headline_lines(plan)]
+    if rows:
+        box = Table(rows, colWidths=[frame_width_mm() * MM])
+        box.setStyle(TableStyle([
+            ("BOX", (0, 0), (-1, -1), 0.8, colors.HexColor("#2b6cb0")),
+            ("BACKGROUND", (0, 0), (-1, -1), colors.HexColor("#eef4fb")),
+            ("TOPPADDING", (0, 0), (-1, -1), 4), ("BOTTOMPADDING", (0, 0), (-1, -1), 4),
+            ("LEFTPADDING", (0, 0), (-1, -1), 6), ("RIGHTPADDING", (0, 0), (-1, -1), 6)]))
+        story.append(box)
+    story.append(Paragraph(
+        "Units: lengths in mm, angles in deg, joint values in the robot file's units. Tilt = "
+        "angle between the stylus and the hole's axis (the plate's -z).", st["small"]))
+    story.append(figure_flowable(_plate_figure(plan, plate, placements)))
+    return story
+
+
+def _indices_section(plan: dict, st: dict) -> list:
+    from reportlab.platypus import PageBreak, Paragraph
+
+    indices = plan["indices"]
+    p = indices.get("plan") or {}
+    rand = indices.get("random") or {}
+    story = [PageBreak(), Paragraph("Indices against random plans", st["h1"]),
+             Paragraph(escape(f"Observability indices of the identification Jacobian (columns "
+                              f"scaled per robot, each hole's point eliminated) of this plan and "
+                              f"of {rand.get('count', '?')} random plans with the same number of "
+                              "touches (stylus directions uniform in the tilt cone)."),
+                       st["body"])]
+    rows = []
+    for key, value in p.items():
+        if not isinstance(value, (int, float)):
+            continue
+        name, meaning, unit = INDEX_LABELS.get(key, (key, "", "-"))
+        med = (rand.get("median") or {}).get(key)
+        ratio = "-"
+        if isinstance(med, (int, float)) and med != 0 and key != "log_det":
+            ratio = fmt_sig(value / med, 3)
+        elif isinstance(med, (int, float)) and key == "log_det":
+            ratio = f"+{fmt_sig(value - med, 3)}" if value >= med else fmt_sig(value - med, 3)
+        rows.append([name, meaning, unit, fmt_sig(value, 5),
+                     fmt_sig((rand.get("best") or {}).get(key), 5), fmt_sig(med, 5),
+                     fmt_sig((rand.get("worst") or {}).get(key), 5), ratio])
+    story.append(table(rows, ["index", "meaning", "unit", "plan", "random best",
+                              "random median", "random worst", "plan / median"],
+                       [20, 48, 14, 20, 20, 20, 20, 16], align_right=(3, 4, 5, 6, 7)))
+    story.append(Paragraph("plan / median: ratio for the indices, difference for log det.",
+                           st["small"]))
+    story.append(figure_flowable(_indices_figure(indices)))
+    relax = plan.get("relaxation")
+    if isinstance(relax, dict) and relax:
+        story.append(Paragraph("Relaxation", st["h1"]))
+        story.append(Paragraph(
+            "The convex relaxation (continuous weights on the candidates) bounds what any "
+            "plan can reach; the rounded plan takes its largest weights, the exchange then "
+            "swaps touches while the criterion improves. The gap is bound minus the final "
+            "value.", st["body"]))
+        story.append(key_value_table([
+            ("Criterion", str(relax.get("criterion", plan.get("criterion")))),
+            ("Relaxation bound", fmt_sig(relax.get("bound"), 8)),
+            ("Rounded", fmt_sig(relax.get("rounded"), 8)),
+            ("After exchange", fmt_sig(relax.get("exchanged"), 8)),
+            ("Gap", fmt_sig(relax.get("gap"), 6))]))
+        story.append(figure_flowable(_relaxation_figure(relax)))
+    return story
+
+
+def _touch_tables(plan: dict, st: dict) -> list:
+    from reportlab.platypus import PageBreak, Paragraph
+
+    names = [str(n) for n in plan["joint_names"]]
+    units = [str(u) for u in (plan.get("joint_units") or ["-"] * len(names))]
+    story = [PageBreak(), Paragraph("Touches", st["h1"]),
+             Paragraph("For each placement and hole, the planned touches: the joint values on "
+                       "the nominal robot and the stylus tilt. Record the real joint readings "
+                       "into a copy of the plan CSV.", st["body"])]
+    fixed = 12 + 12 + 16
+    width = (frame_width_mm() - fixed) / max(len(names), 1)
+    header = ["hole", "touch"] + [f"{n} ({u})" for n, u in zip(names, units, strict=True)] \
+        + ["tilt (deg)"]
+    by_placement: dict[str, list[dict]] = {}
+    for t in plan["touches"]:
+        by_placement.setdefault(str(t["placement"]), []).append(t)
+    for placement, touches in by_placement.items():
+        story.append(Paragraph(f"Placement {escape(placement)}", st["h2"]))
+        rows = []
+        for t in touches:
+            rows.append([str(t["hole"]), str(t.get("touch", "-"))]
+                        + [fmt(v, joint_decimals(u)) for v, u in zip(t["q"], units,
+                                                                   strict=True)]
+                        + [fmt(t["tilt_deg"], 2)])
+        story.append(table(rows, header, [12, 12] + [width] * len(names) + [16],
+                           align_right=tuple(range(1, len(names) + 3))))
+    return story
+
+
+# --------------------------------------------------------------------- entry point
+def write_plan_report(plan: dict, plate, path: str | Path) -> None:
+    """Write the plan report of ``plan`` (schema of ``PlanResult.to_dict()``) for ``plate``
+    (an ``optcal.plate.Plate``) to ``path`` as an A4 PDF, atomically. Raises DataError when
+    a required key is missing."""
+    check_plan(plan)
+    st = styles()
+    story = _cover(plan, plate, st) + _indices_section(plan, st) + _touch_tables(plan, st)
+    robot = plan["robot"].get("name", "robot") if isinstance(plan["robot"], dict) \
+        else str(plan["robot"])
+    build_pdf(story, path, title=f"optcal calibration plan: {robot}",
+              footer=f"optcal {__version__} - calibration plan - {robot} on {plate.name} - "
+                     f"{plan.get('created', '')}")
