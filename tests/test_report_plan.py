@@ -1,0 +1,114 @@
+"""The plan report: touches, indices and relaxation as in the plan, pages that fit A4."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+
+from optcal.exceptions import DataError
+from optcal.plate import load_plate
+from optcal.report_common import fmt, fmt_sig
+from optcal.report_plan import joint_decimals, write_plan_report
+from optcal.robot import load_robot
+from tests.conftest import PLATE_PATH, robot_path
+from tests.pdf_tools import ink_in_side_margins, page_texts, render_pages
+from tests.report_data import plan_result, seven_axis_robot
+
+
+@pytest.fixture(scope="module")
+def plate():
+    return load_plate(PLATE_PATH)
+
+
+@pytest.fixture(scope="module")
+def plan_ur5(plate):
+    return plan_result(load_robot(robot_path("ur5")), plate, seed=3)
+
+
+@pytest.fixture(scope="module")
+def report_ur5(plan_ur5, plate, tmp_path_factory):
+    path = tmp_path_factory.mktemp("plan") / "plan.pdf"
+    write_plan_report(plan_ur5, plate, path)
+    return path
+
+
+def test_every_touch_with_its_joints_and_tilt(plan_ur5, report_ur5):
+    text = " ".join(page_texts(report_ur5))
+    units = plan_ur5["joint_units"]
+    for name, unit in zip(plan_ur5["joint_names"], units, strict=True):
+        assert f"{name} ({unit})" in text
+    for t in plan_ur5["touches"]:
+        row = " ".join([t["hole"], str(t["touch"])]
+                       + [fmt(v, joint_decimals(u)) for v, u in zip(t["q"], units, strict=True)]
+                       + [fmt(t["tilt_deg"], 2)])
+        assert row in text, row
+    assert "Placement A" in text and "Placement B" in text
+    assert all(0.0 <= t["tilt_deg"] <= 40.0 + 1e-9 for t in plan_ur5["touches"])
+
+
+def test_indices_and_relaxation_are_in_the_pdf(plan_ur5, report_ur5):
+    texts = page_texts(report_ur5)
+    text = " ".join(texts)
+    plan, rand = plan_ur5["indices"]["plan"], plan_ur5["indices"]["random"]
+    for key, value in plan.items():
+        row = " ".join(fmt_sig(v, 5) for v in (value, rand["best"][key], rand["median"][key],
+                                               rand["worst"][key]))
+        assert row in text, key
+    cover = texts[0]
+    assert f"plan {fmt_sig(plan['log_det'], 5)}, median of {rand['count']} random plans " \
+        f"{fmt_sig(rand['median']['log_det'], 5)}" in cover
+    assert f"plan {fmt_sig(plan['pred_std_workspace_mm'], 5)} mm" in cover
+    relax = plan_ur5["relaxation"]
+    for key in ("bound", "rounded", "exchanged"):
+        assert fmt_sig(relax[key], 8) in text
+    assert "ur5" in cover and "six-hole plate" in cover
+    # the plan (the best draw by log det) is at least as good as the random median
+    assert plan["log_det"] >= rand["median"]["log_det"]
+
+
+def test_pages_render_and_stay_inside_a4(report_ur5, tmp_path):
+    pngs = render_pages(report_ur5, tmp_path / "png")
+    assert len(pngs) == len(page_texts(report_ur5)) >= 3
+    assert not any(ink_in_side_margins(p) for p in pngs)
+
+
+def test_seven_joints_fit_the_page(plate, tmp_path):
+    plan = plan_result(seven_axis_robot(), plate, seed=0, random_count=2)
+    assert len(plan["joint_names"]) == 7
+    path = tmp_path / "plan7.pdf"
+    write_plan_report(plan, plate, path)
+    text = " ".join(page_texts(path))
+    t = plan["touches"][-1]
+    assert " ".join(fmt(v, 3) for v in t["q"]) in text
+    pngs = render_pages(path, tmp_path / "png")
+    assert not any(ink_in_side_margins(p) for p in pngs)
+
+
+def test_missing_keys_are_data_errors(plan_ur5, plate, tmp_path):
+    plan = copy.deepcopy(plan_ur5)
+    del plan["touches"][2]["tilt_deg"]
+    with pytest.raises(DataError, match=r"touches\[2\]\.tilt_deg"):
+        write_plan_report(plan, plate, tmp_path / "x.pdf")
+    plan = copy.deepcopy(plan_ur5)
+    plan["touches"][0]["q"] = plan["touches"][0]["q"][:-1]
+    with pytest.raises(DataError, match="joint values"):
+        write_plan_report(plan, plate, tmp_path / "x.pdf")
+    assert not (tmp_path / "x.pdf").exists()
+
+
+def test_optional_parts_may_be_missing_and_prismatic_joints_in_mm(plate, tmp_path):
+    plan = plan_result(load_robot(robot_path("paper-p5r")), plate, seed=3, random_count=2)
+    assert plan["joint_units"][:2] == ["mm", "deg"]
+    t = plan["touches"][4]
+    row = " ".join(fmt(v, 3) for v in t["q"])
+    del plan["relaxation"], plan["timing_s"]
+    plan["indices"] = {"plan": plan["indices"]["plan"]}
+    for t in plan["touches"]:
+        t.pop("axis"), t.pop("sphere")
+    path = tmp_path / "bare.pdf"
+    write_plan_report(plan, plate, path)
+    text = " ".join(page_texts(path))
+    assert "Relaxation bound" not in text
+    assert "j1 (mm) j2 (deg)" in text and row in text
+    assert fmt_sig(plan["indices"]["plan"]["O1"], 5) in text
