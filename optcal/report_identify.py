@@ -410,11 +410,12 @@ def _identifiability_section(result: dict, st: dict) -> list:
 
 
 def _fit_section(result: dict, st: dict) -> list:
-    from reportlab.platypus import PageBreak, Paragraph
+    from reportlab.lib.units import mm as MM
+    from reportlab.platypus import CondPageBreak, Paragraph
 
     fit = result["fit"]
     touches = result["touches"]
-    story = [PageBreak(), Paragraph("Fit and per-touch residuals", st["h1"]),
+    story = [CondPageBreak(90 * MM), Paragraph("Fit and per-touch residuals", st["h1"]),
              key_value_table([
                  ("Loss", str(fit.get("loss", "-"))),
                  ("Noise sigma (from the residuals)", f"{mm(fit.get('noise_sigma_mm'))} mm"),
@@ -444,11 +445,12 @@ def _fit_section(result: dict, st: dict) -> list:
 
 
 def _validation_section(result: dict, st: dict) -> list:
-    from reportlab.platypus import PageBreak, Paragraph
+    from reportlab.lib.units import mm as MM
+    from reportlab.platypus import CondPageBreak, Paragraph
 
     val = result["validation"]
     pairs = val.get("pairs") or []
-    story = [PageBreak(), Paragraph("Hole-distance validation", st["h1"]),
+    story = [CondPageBreak(80 * MM), Paragraph("Hole-distance validation", st["h1"]),
              Paragraph("For each pair of adjacent holes (neighbours along a plate axis with no "
                        "hole between), the absolute difference between the distance of their "
                        "sphere centres and the known spacing: centres from each hole's 3rd "

@@ -194,3 +194,31 @@ def test_cli_rejects_robots_with_other_joints(tmp_path, cli, rng):
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and "joints" in proc.stderr
     assert not out.exists()
+
+
+def test_cli_targets_without_hole_column(tmp_path, cli, industrial, rng):
+    q = inner_configurations(industrial, 3, rng)
+    q_file = industrial.to_file_units(q)
+    lines = ["j1,j2,j3,j4,j5,j6,label"] + [",".join(repr(float(v)) for v in row) + f",p{k}"
+                                           for k, row in enumerate(q_file)]
+    targets = tmp_path / "targets.csv"
+    targets.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    calibrated = perturb_robot(industrial, rng)
+    save_robot(calibrated, tmp_path / "cal.yaml")
+    out = tmp_path / "commands.csv"
+    proc = cli("compensate", tmp_path / "cal.yaml", robot_path("industrial6r"), targets,
+               "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    table = pd.read_csv(out, dtype=str)
+    assert list(table.columns) == ["j1", "j2", "j3", "j4", "j5", "j6", "label"]
+    assert table["label"].tolist() == ["p0", "p1", "p2"]
+    q_cmd = industrial.to_internal(table[[f"j{k}" for k in range(1, 7)]].astype(float)
+                                   .to_numpy())
+    gap = np.linalg.norm(in_base_frame(calibrated, q_cmd) - in_base_frame(industrial, q), axis=1)
+    assert gap.max() < 1e-6
+    # bad input still names the line and the column
+    targets.write_text("\n".join(lines[:2] + ["1,2,x,4,5,6,p"]) + "\n", encoding="utf-8")
+    proc = cli("compensate", tmp_path / "cal.yaml", robot_path("industrial6r"), targets,
+               "--out", tmp_path / "bad.csv")
+    assert proc.returncode == 2 and "line 3" in proc.stderr and "'j3'" in proc.stderr
+    assert not (tmp_path / "bad.csv").exists()

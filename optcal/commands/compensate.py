@@ -27,9 +27,9 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     import numpy as np
 
-    from optcal.compensate import CompensationSettings, compensate
+    from optcal.compensate import CompensationSettings, compensate, load_targets
     from optcal.exceptions import DataError, ModelError
-    from optcal.measurements import load_measurements, write_table
+    from optcal.measurements import write_table
     from optcal.progress import Progress
     from optcal.robot import load_robot
 
@@ -44,7 +44,7 @@ def run(args) -> int:
                         ("--spin-weight", args.spin_weight)):
         if not np.isfinite(value) or value < 0:
             raise DataError(None, f"{flag} must be a finite number >= 0, got {value}")
-    targets = load_measurements(args.targets, nominal)
+    targets = load_targets(args.targets, nominal)
     settings = CompensationSettings(orientation_weight=max(args.orientation_weight, 1e-6),
                                     spin_weight=args.spin_weight)
     try:
