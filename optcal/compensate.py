@@ -13,8 +13,9 @@ Both positions are compared in each robot's own base frame (``T_world_base`` of 
 ignored): a calibrated model is only determined up to a rigid motion of the world, so its
 base pose says nothing about where the nominal robot's targets are.
 
-Method: sequential QP (Gauss-Newton SQP). Each step solves, for all rows at once, one sparse
-block-diagonal QP with OSQP::
+Method: sequential QP (Gauss-Newton SQP). Each step solves, for all rows at once, the QPs
+(exactly by their KKT systems where no bound is active, the others as one sparse
+block-diagonal QP with OSQP)::
 
     min_dq  || W R^T (e_rot - J_rot dq) ||^2 + s^2 ||D (q + dq - q_target)||^2 + mu ||D dq||^2
     s.t.    J_pos dq = p_target - p(q)                      (linearised position, equality)
@@ -227,17 +228,37 @@ def compensate(calibrated: Robot, nominal: Robot, q_target: np.ndarray,
 
 
 def _qp_steps(H, g, J, r, lower, upper) -> tuple[np.ndarray, np.ndarray]:
-    """Solve the M block QPs ``min 1/2 dq'H dq + g'dq, J dq = r, lower <= dq <= upper`` in
-    one sparse OSQP problem; rows whose block is infeasible are solved alone and flagged.
+    """Solve the M block QPs ``min 1/2 dq'H dq + g'dq, J dq = r, lower <= dq <= upper``.
+
+    Rows where no bound is active are solved exactly from their KKT systems (batched); the
+    rest together in one sparse OSQP problem; rows whose block is infeasible are then solved
+    alone and flagged.
 
     Returns the steps (M, n) and a flag per row (False: no feasible step)."""
     M, n = g.shape
-    x, ok = _osqp_block(H, g, J, r, lower, upper)
+    # Rows whose bounds are not active: the equality-constrained QP's KKT system, exactly.
+    K = np.zeros((M, n + 3, n + 3))
+    K[:, :n, :n] = H
+    K[:, :n, n:] = np.transpose(J, (0, 2, 1))
+    K[:, n:, :n] = J
+    rhs = np.concatenate([-g, r], axis=1)
+    try:
+        x = np.linalg.solve(K, rhs[:, :, None])[:, :n, 0]
+    except np.linalg.LinAlgError:  # a singular position Jacobian somewhere: OSQP for all
+        x = np.full((M, n), np.nan)
+    xs = np.where(np.isfinite(x), x, 0.0)
+    solved = np.ones(M, dtype=bool)
+    bounded = ~(np.all(np.isfinite(x), axis=1)
+                & np.all((x >= lower - 1e-15) & (x <= upper + 1e-15), axis=1))
+    rows = np.flatnonzero(bounded)
+    if rows.size == 0:
+        return xs, solved
+    # The others, with their joint-limit and trust-region boxes: one sparse OSQP problem.
+    xb, ok = _osqp_block(H[rows], g[rows], J[rows], r[rows], lower[rows], upper[rows])
     if ok:
-        return x, np.ones(M, dtype=bool)
-    xs = np.zeros((M, n))
-    solved = np.zeros(M, dtype=bool)
-    for k in range(M):  # rare: some row has no feasible step; find which
+        xs[rows] = xb
+        return xs, solved
+    for k in rows:  # rare: some row has no feasible step; find which
         xk, okk = _osqp_block(H[k:k + 1], g[k:k + 1], J[k:k + 1], r[k:k + 1],
                               lower[k:k + 1], upper[k:k + 1])
         xs[k], solved[k] = (xk[0], True) if okk else (0.0, False)
@@ -248,9 +269,15 @@ def _osqp_block(H, g, J, r, lower, upper) -> tuple[np.ndarray, bool]:
     import osqp
 
     M, n = g.shape
-    P = sp.block_diag([sp.csc_matrix(np.triu(h)) for h in H], format="csc")
-    A = sp.vstack([sp.block_diag(list(J), format="csc"), sp.identity(M * n, format="csc")],
-                  format="csc")
+    block = np.arange(M)[:, None]
+    iu, ju = np.triu_indices(n)
+    P = sp.csc_matrix((H[:, iu, ju].ravel(), ((block * n + iu).ravel(),
+                                              (block * n + ju).ravel())), shape=(M * n, M * n))
+    ia, ja = np.indices((3, n)).reshape(2, -1)
+    rows = np.concatenate([(block * 3 + ia).ravel(), 3 * M + np.arange(M * n)])
+    cols = np.concatenate([(block * n + ja).ravel(), np.arange(M * n)])
+    data = np.concatenate([J.reshape(M, -1).ravel(), np.ones(M * n)])
+    A = sp.csc_matrix((data, (rows, cols)), shape=(3 * M + M * n, M * n))
     eq = r.ravel()
     lo = np.concatenate([eq, lower.ravel()])
     hi = np.concatenate([eq, upper.ravel()])

@@ -1,0 +1,67 @@
+"""Compensation benchmark: exactness, orientation kept, and speed of the batched SQP.
+
+Run from the repository root: ``python benchmarks/compensate.py``. For each bundled robot,
+1000 random joint targets (within 80 % of the limits) are compensated for a perturbed
+("calibrated") robot of the industrial preset, in one batched call; the baseline is the same
+function called row by row on the first 100 targets, timed in the same run.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from optcal.compensate import base_frame_parameters, compensate  # noqa: E402
+from optcal.kinematics import model_for  # noqa: E402
+from optcal.robot import load_robot  # noqa: E402
+from optcal.simulate import perturb_robot, random_configurations  # noqa: E402
+
+ROBOTS = Path(__file__).resolve().parents[1] / "optcal" / "data" / "robots"
+
+
+def main() -> None:
+    count, loop_count = 1000, 100
+    print(f"compensation of {count} targets per robot (industrial preset errors)")
+    for name in ("industrial6r", "ur5", "paper-p5r"):
+        nominal = load_robot(ROBOTS / f"{name}.yaml")
+        rng = np.random.default_rng(0)
+        calibrated = perturb_robot(nominal, rng)
+        lo, hi = nominal.joint_limits()
+        mid = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
+        q = mid + 0.8 * (random_configurations(nominal, count, rng) - mid)
+        compensate(calibrated, nominal, q[:2])  # build the model's functions first
+        t0 = time.perf_counter()
+        result = compensate(calibrated, nominal, q)
+        batched = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for k in range(loop_count):
+            compensate(calibrated, nominal, q[k:k + 1])
+        looped = time.perf_counter() - t0
+        # independent check of the position in the base frames
+        p_cal = model_for(calibrated).position(result.q, base_frame_parameters(calibrated))
+        p_nom = model_for(nominal).position(q, base_frame_parameters(nominal))
+        gap = np.linalg.norm(p_cal - p_nom, axis=1)
+        miss = np.linalg.norm(model_for(calibrated).position(q, base_frame_parameters(
+            calibrated)) - p_nom, axis=1)
+        within = np.all((result.q >= lo) & (result.q <= hi))
+        print(f"{name:13s} ok {int(result.ok.sum())}/{count}  max position error "
+              f"{gap.max():.2e} mm (uncompensated mean {miss.mean():.3f} mm)  "
+              f"within limits {within}")
+        print(f"{'':13s} stylus direction change median {np.median(result.stylus_error_deg):.2e}"
+              f" deg, 95th pct {np.percentile(result.stylus_error_deg, 95):.3f} deg; flange "
+              f"orientation median {np.median(result.orientation_error_deg):.2e} deg, 95th pct "
+              f"{np.percentile(result.orientation_error_deg, 95):.3f} deg")
+        per_batched = batched / count * 1e3
+        per_looped = looped / loop_count * 1e3
+        print(f"{'':13s} batched {batched:.2f} s ({per_batched:.2f} ms/target, "
+              f"{result.iterations} SQP iterations); row by row {per_looped:.2f} ms/target "
+              f"over {loop_count}; speed-up {per_looped / per_batched:.1f}x")
+
+
+if __name__ == "__main__":
+    main()
