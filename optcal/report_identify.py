@@ -238,11 +238,12 @@ def _pairs_figure(pairs: list[dict]):
                        if len(pairs) > 8 else "center", fontsize=6.5)
     ax.set_ylabel("|distance - spacing| (mm)")
     ax.set_title("Hole-distance error per pair of adjacent holes (3rd touch of each hole, "
-                 "as in the seed paper's Fig. 6)", fontsize=8)
+                 "as in the seed paper's Fig. 6)", fontsize=8, pad=16)
     if before.size and before.max() > 0 and after.size and after.max() > 0 \
             and before.max() / max(after.max(), 1e-12) > 30:
         ax.set_yscale("log")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, frameon=False,
+              borderaxespad=0.1)
     ax.tick_params(axis="y", labelsize=7)
     ax.yaxis.label.set_size(8)
     fig.tight_layout()
@@ -304,7 +305,7 @@ def _cover(result: dict, st: dict) -> list:
                      + (f"; {len(dropped)} holes dropped" if dropped else "")),
         ("Plate", plate_text),
         ("Method", str(result.get("method", "-"))),
-        ("Identified", str(result.get("created", "-"))),
+        ("Identified on", str(result.get("created", "-"))),
         ("Report written", now_utc()),
         ("optcal version", f"{result.get('optcal_version', '-')} (identification), "
                            f"{__version__} (report)"),

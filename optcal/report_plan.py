@@ -276,7 +276,7 @@ def _cover(plan: dict, plate, st: dict) -> list:
 
 
 def _indices_section(plan: dict, st: dict) -> list:
-    from reportlab.platypus import PageBreak, Paragraph
+    from reportlab.platypus import KeepTogether, PageBreak, Paragraph
 
     indices = plan["indices"]
     p = indices.get("plan") or {}
@@ -309,28 +309,30 @@ def _indices_section(plan: dict, st: dict) -> list:
     story.append(figure_flowable(_indices_figure(indices)))
     relax = plan.get("relaxation")
     if isinstance(relax, dict) and relax:
-        story.append(Paragraph("Relaxation", st["h1"]))
-        story.append(Paragraph(
+        part = [Paragraph("Relaxation", st["h1"])]
+        part.append(Paragraph(
             "The convex relaxation (continuous weights on the candidates) bounds what any "
             "plan can reach; the rounded plan takes its largest weights, the exchange then "
             "swaps touches while the criterion improves. The gap is bound minus the final "
             "value.", st["body"]))
-        story.append(key_value_table([
+        part.append(key_value_table([
             ("Criterion", str(relax.get("criterion", plan.get("criterion")))),
             ("Relaxation bound", fmt_sig(relax.get("bound"), 8)),
             ("Rounded", fmt_sig(relax.get("rounded"), 8)),
             ("After exchange", fmt_sig(relax.get("exchanged"), 8)),
             ("Gap", fmt_sig(relax.get("gap"), 6))]))
-        story.append(figure_flowable(_relaxation_figure(relax)))
+        part.append(figure_flowable(_relaxation_figure(relax)))
+        story.append(KeepTogether(part))
     return story
 
 
 def _touch_tables(plan: dict, st: dict) -> list:
-    from reportlab.platypus import PageBreak, Paragraph
+    from reportlab.lib.units import mm as MM
+    from reportlab.platypus import CondPageBreak, Paragraph
 
     names = [str(n) for n in plan["joint_names"]]
     units = [str(u) for u in (plan.get("joint_units") or ["-"] * len(names))]
-    story = [PageBreak(), Paragraph("Touches", st["h1"]),
+    story = [CondPageBreak(70 * MM), Paragraph("Touches", st["h1"]),
              Paragraph("For each placement and hole, the planned touches: the joint values on "
                        "the nominal robot and the stylus tilt. Record the real joint readings "
                        "into a copy of the plan CSV.", st["body"])]
