@@ -26,6 +26,7 @@ COMMANDS = {
     "identify": "optcal.commands.identify",
     "evaluate": "optcal.commands.evaluate",
     "plan": "optcal.commands.plan",
+    "demo": "optcal.commands.demo",
 }
 
 
