@@ -142,3 +142,27 @@ def test_holes_touched_once_give_nothing(p5r_data):
     result = identify_paper(nominal, meas.subset(keep))
     assert result.dropped_holes == (("A", "4"),)
     assert result.n_equations == 3 * 4 * 11
+
+
+def test_the_paper_method_is_far_worse_than_our_nlp(industrial_paper, p5r_data):
+    import warnings
+
+    from optcal.identify import identify
+
+    for nominal, truth, _, meas in (industrial_paper, p5r_data[ErrorPreset.PAPER]):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            ours = identify(nominal, meas, PLATE).robot
+        paper = identify_paper(nominal, meas).robot
+        rng = np.random.default_rng(0)
+        from optcal.alignment import plate_configurations, region_errors
+        q = plate_configurations(truth, PLATE, 60, rng)
+        e_ours = region_errors("plate", "", q, nominal, truth, ours)
+        e_paper = region_errors("plate", "", q, nominal, truth, paper)
+        assert e_ours.model_rms_mm < e_ours.nominal_rms_mm / 20
+        assert e_paper.model_rms_mm > 10 * e_ours.model_rms_mm
+        # ours keeps the true size (the plate's spacing is the length reference)
+        assert length_scale(ours, truth) == pytest.approx(1.0, abs=2e-3)
+    # on the all-revolute robot the paper's step shrank it
+    nominal, truth, _, meas = industrial_paper
+    assert length_scale(identify_paper(nominal, meas).robot, truth) < 0.5
