@@ -170,8 +170,11 @@ def rigid_basis(points: np.ndarray) -> np.ndarray:
 
 
 def crb_rms(ds: Dataset, plate: Plate, free: list[str], q_region: np.ndarray,
-            seat_noise: float = SEAT_NOISE, joint_noise: float = JOINT_NOISE) -> float:
-    """Predicted RMS position error (mm) over q_region after best rigid alignment."""
+            seat_noise: float = SEAT_NOISE, joint_noise: float = JOINT_NOISE
+            ) -> tuple[float, float]:
+    """Predicted RMS position error (mm) over q_region after best rigid alignment: of the
+    Cramer-Rao bound (efficient estimator, true noise covariance), and of unweighted least
+    squares (the sandwich covariance ``H^-1 G^T Sigma G H^-1``, ``H = G^T G``)."""
     truth = ds.truth
     model, p = model_for(truth), truth.parameters()
     idx = layout_for(truth.n_joints).indices(free)
@@ -193,12 +196,16 @@ def crb_rms(ds: Dataset, plate: Plate, free: list[str], q_region: np.ndarray,
         rows = k_of == k
         G[rows, :, F + 6 * k:F + 6 * k + 6] = pose[rows]
     info = np.einsum("nia,nij,njb->ab", G, W, G)
-    C = np.linalg.inv(info)[:F, :F]
+    H_inv = np.linalg.inv(np.einsum("nia,nib->ab", G, G))
+    meat = np.einsum("nia,nij,njb->ab", G, cov, G)
     Jr = model.jacobian_p(q_region, p)[:, :, idx].reshape(-1, F)
     Q = rigid_basis(model.position(q_region, p))
     Kr = Jr - Q @ (Q.T @ Jr)
-    L = np.linalg.cholesky(0.5 * (C + C.T))
-    return float(np.sqrt(np.sum((Kr @ L) ** 2) / len(q_region)))
+    out = []
+    for C in (np.linalg.inv(info)[:F, :F], (H_inv @ meat @ H_inv)[:F, :F]):
+        L = np.linalg.cholesky(0.5 * (C + C.T))
+        out.append(float(np.sqrt(np.sum((Kr @ L) ** 2) / len(q_region))))
+    return out[0], out[1]
 
 
 # --------------------------------------------------------------------- helpers
@@ -245,6 +252,7 @@ class Case:
     ours_rms: float
     ours_each: tuple[float, ...]
     crb_rms: float
+    ls_rms: float  # predicted for unweighted least squares
     spacing_third: float  # mean over pairs, after, ours (worst replicate)
     spacing_mean: float
     paper_rms: float
@@ -278,9 +286,9 @@ def run_case(name: str, preset: ErrorPreset, seed: int, plate: Plate, replicates
             paper = identify_paper(nominal, ds.meas)
             theirs = region_errors("plate", "", q_region, nominal, ds.truth, paper.robot)
             s_paper = spacing(nominal, paper.robot, ds.meas, plate)
-    crb = crb_rms(base, plate, free, q_region)
+    crb, ls = crb_rms(base, plate, free, q_region)
     return Case(name, preset.value, seed, replicates, nominal_rms, rms_over(ours),
-                tuple(ours), crb, max(sp3), max(spm), theirs.model_rms_mm,
+                tuple(ours), crb, ls, max(sp3), max(spm), theirs.model_rms_mm,
                 s_paper["after_third"]["mean"], paper.length_scale(base.truth), len(free),
                 statistics.median(times))
 
@@ -295,7 +303,7 @@ def accuracy_section(seeds: list[int], replicates: int, plate: Plate
             for seed in seeds:
                 cases.append(run_case(name, preset, seed, plate, replicates))
     head = (f"{'robot':<13}{'preset':<11}{'nominal':>9}{'ours mean':>10}{'ours worst':>11}"
-            f"{'x better':>9}{'CRB':>9}{'ours/CRB':>9}{'spacing':>9}{'sp worst':>9}"
+            f"{'x better':>9}{'CRB':>9}{'ours/CRB':>9}{'LS/CRB':>8}{'spacing':>9}{'sp worst':>9}"
             f"{'paper':>9}{'paper wst':>10}{'paper sp':>9}{'p scale':>8}")
     print(head)
     checks = []
@@ -309,6 +317,7 @@ def accuracy_section(seeds: list[int], replicates: int, plate: Plate
                   f"{np.mean([c.ours_rms for c in cs]):>10.5f}"
                   f"{max(max(c.ours_each) for c in cs):>11.5f}{worst_ratio:>9.1f}"
                   f"{rms_over(c.crb_rms for c in cs):>9.5f}{crb_ratio:>9.3f}"
+                  f"{rms_over(c.ls_rms for c in cs) / rms_over(c.crb_rms for c in cs):>8.3f}"
                   f"{np.mean([c.spacing_third for c in cs]):>9.4f}{sp_worst:>9.4f}"
                   f"{np.mean([c.paper_rms for c in cs]):>9.4f}"
                   f"{max(c.paper_rms for c in cs):>10.4f}"
@@ -322,18 +331,21 @@ def accuracy_section(seeds: list[int], replicates: int, plate: Plate
                            f"mean over pairs, 3rd touch, {sp_worst:.4f})", sp_worst <= 0.05))
     print("  nominal/ours/paper: RMS error over the plate region (ours: mean and worst fit; "
           "'x better': nominal / worst fit);\n  CRB and ours/CRB: root mean square over "
-          "seeds (and noise draws);\n  spacing: mean over pairs of |d - s| from the 3rd "
+          "seeds (and noise draws); LS/CRB: the predicted error of unweighted least squares "
+          "(sandwich covariance)\n  over the CRB, i.e. what ignoring the per-touch noise "
+          "covariance costs;\n  spacing: mean over pairs of |d - s| from the 3rd "
           "touches after calibration (mean over seeds of the worst draw, worst);\n  paper: "
           "the seed paper's one-step method on the first draw; p scale: its lengths / true "
           "lengths (least squares factor)")
     print("\n  per seed:")
     print(f"  {'robot':<13}{'preset':<11}{'seed':>5}{'nominal':>9}{'ours rms':>10}"
-          f"{'CRB':>10}{'ratio':>7}{'sp 3rd':>9}{'sp avg':>9}{'paper':>10}{'free':>5}"
+          f"{'CRB':>10}{'ratio':>7}{'LS pred':>9}{'sp 3rd':>9}{'sp avg':>9}{'paper':>10}{'free':>5}"
           f"{'t ident s':>10}  ours per draw")
     for c in cases:
         each = " ".join(f"{v:.4f}" for v in c.ours_each)
         print(f"  {c.robot:<13}{c.preset:<11}{c.seed:>5}{c.nominal_rms:>9.4f}"
               f"{c.ours_rms:>10.5f}{c.crb_rms:>10.5f}{c.ours_rms / c.crb_rms:>7.2f}"
+              f"{c.ls_rms:>9.5f}"
               f"{c.spacing_third:>9.4f}{c.spacing_mean:>9.4f}{c.paper_rms:>10.4f}"
               f"{c.n_free:>5}{c.time_s:>10.3f}  {each}")
     return checks
