@@ -145,7 +145,7 @@ def compensate(calibrated: Robot, nominal: Robot, q_target: np.ndarray,
         raise ModelError(f"q_target has {n} columns, the robot has {nominal.n_joints} joints")
     model = model_for(calibrated)
     p_cal, p_nom = base_frame_parameters(calibrated), base_frame_parameters(nominal)
-    ev_nom = model_for(nominal).evaluate_all(q_target, p_nom)
+    ev_nom = model_for(nominal).evaluate_joint(q_target, p_nom)
     target_pos, target_rot = ev_nom["pos"], ev_nom["rot"]
 
     rev = calibrated.revolute_mask
@@ -158,7 +158,7 @@ def compensate(calibrated: Robot, nominal: Robot, q_target: np.ndarray,
     stay = s.length_scale * s.orientation_weight * s.stay_weight
 
     def state(qq, idx):
-        ev = model.evaluate_all(qq, p_cal)
+        ev = model.evaluate_joint(qq, p_cal)
         R = ev["rot"]
         RT = np.transpose(R, (0, 2, 1))
         e = np.einsum("nij,nj->ni", RT, rotation_error(target_rot[idx], R)) * weights
@@ -213,7 +213,7 @@ def compensate(calibrated: Robot, nominal: Robot, q_target: np.ndarray,
             progress(it, s.max_iter)
     q = _project_position(model, p_cal, q, target_pos, lo, hi, D, tol=s.tol_mm)
 
-    ev = model.evaluate_all(q, p_cal)
+    ev = model.evaluate_joint(q, p_cal)
     pos_err = np.linalg.norm(ev["pos"] - target_pos, axis=1)
     rot_err = np.degrees(np.linalg.norm(rotation_error(target_rot, ev["rot"]), axis=1))
     axis = calibrated.tool_axis_unit()
@@ -296,7 +296,7 @@ def _project_position(model, p, q, target, lo, hi, D, tol, iterations: int = 5) 
     scaled step), to finish what the QP's accuracy leaves."""
     q = q.copy()
     for _ in range(iterations):
-        ev = model.evaluate_all(q, p)
+        ev = model.evaluate_joint(q, p)
         r = target - ev["pos"]
         bad = np.linalg.norm(r, axis=1) > 0.1 * tol
         if not bad.any():
