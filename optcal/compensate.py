@@ -207,7 +207,9 @@ def compensate(calibrated: Robot, nominal: Robot, q_target: np.ndarray,
         mu[rows[~better]] *= 10.0
         small = np.abs(dq * D).max(axis=1) < 1e-10
         pos_err = np.linalg.norm(cur["r"][rows], axis=1)
-        done = (small & better & (pos_err < s.tol_mm)) | ~solved | (mu[rows] > 1e8 * mu0)
+        stalled = better & (sub["merit"] - trial["merit"] <= 1e-10 * sub["merit"] + 1e-24)
+        done = ((small | stalled) & better & (pos_err < s.tol_mm)) | ~solved \
+            | (mu[rows] > 1e8 * mu0)
         active[rows[done]] = False
         if progress is not None:
             progress(it, s.max_iter)

@@ -11,6 +11,7 @@ robot file's units) and tilts (deg).
 from __future__ import annotations
 
 import math
+import numbers
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +46,11 @@ INDEX_LABELS = {
 }
 LOWER_IS_BETTER = {"pred_std_workspace_mm", "pred_std_plate_mm"}
 STYLUS_DRAW_MM = 40.0
+
+
+def _is_number(value: Any) -> bool:
+    """A real number (numpy scalars included), not a bool."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
 def check_plan(plan: Any, file: str | None = None) -> None:
@@ -139,7 +145,7 @@ def _colours(count: int):
 def _indices_figure(indices: dict):
     plan = indices.get("plan") or {}
     rand = indices.get("random") or {}
-    keys = [k for k in plan if isinstance(plan.get(k), (int, float))]
+    keys = [k for k in plan if _is_number(plan.get(k))]
     cols = 4
     rows = math.ceil(len(keys) / cols)
     fig = new_figure(170, 38 * rows + 6)
@@ -150,7 +156,7 @@ def _indices_figure(indices: dict):
         ax = fig.add_subplot(rows, cols, k + 1)
         labels, values, colours = [], [], []
         for label, src, colour in series:
-            if isinstance(src.get(key), (int, float)):
+            if _is_number(src.get(key)):
                 labels.append(label.replace("random ", "r. "))
                 values.append(float(src[key]))
                 colours.append(colour)
@@ -181,7 +187,7 @@ def _relaxation_figure(relax: dict):
     items = [(label, relax.get(key)) for key, label in
              (("bound", "relaxation bound"), ("rounded", "rounded"),
               ("exchanged", "after exchange"))]
-    items = [(lab, float(v)) for lab, v in items if isinstance(v, (int, float))]
+    items = [(lab, float(v)) for lab, v in items if _is_number(v)]
     ax.barh(range(len(items)), [v for _, v in items],
             color=["#a0aec0", "#c05621", "#2b6cb0"][:len(items)])
     ax.set_yticks(range(len(items)))
@@ -289,14 +295,14 @@ def _indices_section(plan: dict, st: dict) -> list:
                        st["body"])]
     rows = []
     for key, value in p.items():
-        if not isinstance(value, (int, float)):
+        if not _is_number(value):
             continue
         name, meaning, unit = INDEX_LABELS.get(key, (key, "", "-"))
         med = (rand.get("median") or {}).get(key)
         ratio = "-"
-        if isinstance(med, (int, float)) and med != 0 and key != "log_det":
+        if _is_number(med) and med != 0 and key != "log_det":
             ratio = fmt_sig(value / med, 3)
-        elif isinstance(med, (int, float)) and key == "log_det":
+        elif _is_number(med) and key == "log_det":
             ratio = f"+{fmt_sig(value - med, 3)}" if value >= med else fmt_sig(value - med, 3)
         rows.append([name, meaning, unit, fmt_sig(value, 5),
                      fmt_sig((rand.get("best") or {}).get(key), 5), fmt_sig(med, 5),

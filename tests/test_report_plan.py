@@ -112,3 +112,20 @@ def test_optional_parts_may_be_missing_and_prismatic_joints_in_mm(plate, tmp_pat
     assert "Relaxation bound" not in text
     assert "j1 (mm) j2 (deg)" in text and row in text
     assert fmt_sig(plan["indices"]["plan"]["O1"], 5) in text
+
+
+def test_numpy_values_in_the_plan(plan_ur5, plate, tmp_path):
+    import numpy as np
+
+    plan = copy.deepcopy(plan_ur5)
+    for t in plan["touches"]:
+        t["q"] = np.array(t["q"])
+        t["axis"], t["sphere"] = np.array(t["axis"]), np.array(t["sphere"])
+        t["tilt_deg"] = np.float64(t["tilt_deg"])
+    plan["indices"]["plan"] = {k: np.float32(v) for k, v in plan["indices"]["plan"].items()}
+    path = tmp_path / "np.pdf"
+    write_plan_report(plan, plate, path)
+    text = " ".join(page_texts(path))
+    t = plan_ur5["touches"][0]
+    assert " ".join(fmt(v, 3) for v in t["q"]) in text
+    assert fmt_sig(np.float32(plan_ur5["indices"]["plan"]["O3"]), 5) in text
