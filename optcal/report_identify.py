@@ -393,7 +393,10 @@ def _identifiability_section(result: dict, st: dict) -> list:
         ("Rank", f"{ident.get('rank', '-')} of {ident.get('n_parameters', '-')} parameters"),
         ("Relative tolerance", fmt_sig(ident.get("tolerance"), 3)),
         ("Overall scale observable", fmt(ident.get("scale_observable"))),
-    ]))
+    ] + ([("Rank at the solution", str(ident["rank_at_solution"]))]
+         if ident.get("rank_at_solution") is not None else [])
+      + ([("Column scale of angles", f"{fmt(ident['column_length_mm'], 1)} mm per rad")]
+         if ident.get("column_length_mm") is not None else [])))
     obs = ident.get("observability") or {}
     if obs:
         meaning = {"O1": "geometric mean of the singular values / sqrt(touches) (mm)",
@@ -424,7 +427,13 @@ def _fit_section(result: dict, st: dict) -> list:
                                                  f"{mm(fit.get('rms_after_mm'))} mm"),
                  ("Max residual after", f"{mm(fit.get('max_after_mm'))} mm"),
                  ("Touches used", str(fit.get("n_used", "-"))),
-             ])]
+             ] + [(label, text) for key, label, text in (
+                 ("robust_sigma_mm", "Robust noise sigma",
+                  f"{mm(fit.get('robust_sigma_mm'))} mm"),
+                 ("loss_scale_mm", "Loss scale", f"{mm(fit.get('loss_scale_mm'))} mm"),
+                 ("dof", "Degrees of freedom", str(fit.get("dof"))),
+                 ("n_outliers", "Outliers excluded", str(fit.get("n_outliers"))))
+                 if fit.get(key) is not None])]
     if touches:
         story.append(figure_flowable(_residuals_figure(touches)))
         rows, highlight = [], []
@@ -461,20 +470,26 @@ def _validation_section(result: dict, st: dict) -> list:
         story.append(Paragraph("No hole pairs with a known spacing in this result (no plate "
                                "file).", st["body"]))
         return story
+    loo = any(p.get("leave_one_out_third_mm") is not None for p in pairs)
     rows = []
     for p in pairs:
-        rows.append([str(p["placement"]), f"{p['hole_a']}-{p['hole_b']}",
-                     mm(p.get("spacing_mm")), mm(p["before_third_mm"]),
-                     mm(p["after_third_mm"]), mm(p.get("before_mean_mm")),
-                     mm(p.get("after_mean_mm"))])
-    story.append(table(rows, ["placement", "holes", "spacing (mm)", "3rd touch before (mm)",
-                              "3rd touch after (mm)", "averaged before (mm)",
-                              "averaged after (mm)"], [20, 16, 24, 30, 30, 29, 29],
-                       align_right=(2, 3, 4, 5, 6)))
+        row = [str(p["placement"]), f"{p['hole_a']}-{p['hole_b']}",
+               mm(p.get("spacing_mm")), mm(p["before_third_mm"]),
+               mm(p["after_third_mm"]), mm(p.get("before_mean_mm")),
+               mm(p.get("after_mean_mm"))]
+        rows.append(row + ([mm(p.get("leave_one_out_third_mm"))] if loo else []))
+    header = ["placement", "holes", "spacing (mm)", "3rd touch before (mm)",
+              "3rd touch after (mm)", "averaged before (mm)", "averaged after (mm)"]
+    widths = [20, 16, 24, 30, 30, 29, 29]
+    if loo:
+        header, widths = header + ["3rd touch, hole left out (mm)"], \
+            [18, 14, 20, 22, 22, 22, 22, 26]
+    story.append(table(rows, header, widths, align_right=tuple(range(2, len(header)))))
     summary = val.get("summary") or {}
     labels = {"before_third": "3rd touch, before", "after_third": "3rd touch, after",
               "before_mean": "averaged, before", "after_mean": "averaged, after",
-              "leave_one_out_after": "leave one hole out, after"}
+              "leave_one_out_after": "leave one hole out, 3rd touch, after",
+              "leave_one_out_after_mean": "leave one hole out, averaged, after"}
     srows = [[labels.get(k, k), mm(v.get("mean")), mm(v.get("max"))]
              for k, v in summary.items() if isinstance(v, dict)]
     if srows:
@@ -507,26 +522,38 @@ def _other_sections(result: dict, st: dict) -> list:
     if isinstance(unc, dict) and unc:
         story.append(Paragraph("Predicted uncertainty of the calibrated model", st["h1"]))
         rows = []
-        names = {"workspace_mm": "over the workspace", "plate_mm": "around the plate"}
+        names = {"workspace_mm": "over the workspace (after rigid alignment)",
+                 "plate_mm": "around the plate",
+                 "workspace_base_frame_mm": "over the workspace, in the base frame"}
         for key, value in unc.items():
             if isinstance(value, dict):
                 rows.append([names.get(key, key), mm(value.get("mean")), mm(value.get("max"))])
         story.append(table(rows, ["region", "mean 1 sigma (mm)", "max 1 sigma (mm)"],
-                           [70, 40, 40], align_right=(1, 2)))
+                           [90, 40, 40], align_right=(1, 2)))
+        if unc.get("definition"):
+            story.append(Paragraph(escape(str(unc["definition"])), st["small"]))
 
     truth = result.get("truth")
     if isinstance(truth, dict):
         story.append(Paragraph("Against the true robot (simulation)", st["h1"]))
+        story.append(Paragraph(escape(f"Truth: {truth.get('file', '-')}; position errors after "
+                                      "the best rigid alignment of each model onto the truth; "
+                                      f"headline region: {truth.get('region', '-')}."),
+                               st["body"]))
+        regions = truth.get("regions")
+        if not isinstance(regions, dict) or not regions:
+            regions = {str(truth.get("region", "-")): truth}
         rows = []
-        for key in ("nominal", "model"):
-            v = truth.get(key) or {}
-            rows.append(["nominal model" if key == "nominal" else "calibrated model",
-                         mm(v.get("rms_mm")), mm(v.get("max_mm"))])
-        story.append(Paragraph(escape(f"Truth: {truth.get('file', '-')}; region: "
-                                      f"{truth.get('region', '-')}; after the best rigid "
-                                      "alignment."), st["body"]))
-        story.append(table(rows, ["model", "RMS error (mm)", "max error (mm)"], [70, 40, 40],
-                           align_right=(1, 2)))
+        for name, reg in regions.items():
+            if not isinstance(reg, dict):
+                continue
+            nom, mod = reg.get("nominal") or {}, reg.get("model") or {}
+            rows.append([name, mm(nom.get("rms_mm")), mm(nom.get("max_mm")),
+                         mm(mod.get("rms_mm")), mm(mod.get("max_mm")),
+                         str(reg.get("description", ""))])
+        story.append(table(rows, ["region", "nominal RMS (mm)", "nominal max (mm)",
+                                  "calibrated RMS (mm)", "calibrated max (mm)", "sample"],
+                           [18, 22, 22, 24, 24, 68], align_right=(1, 2, 3, 4)))
 
     solver = result["solver"]
     story.append(Paragraph("Solver", st["h1"]))
@@ -534,12 +561,24 @@ def _other_sections(result: dict, st: dict) -> list:
              ("Status", f"{solver.get('status', '-')} "
                         f"({'success' if solver.get('success') else 'NOT converged'})"),
              ("Iterations", str(solver.get("iterations", "-"))),
-             ("Time", f"{fmt(solver.get('time_s'), 3)} s"),
+             ("Solver time", f"{fmt(solver.get('time_s'), 3)} s"),
              ("Refits (outlier rounds)", str(solver.get("refits", "-")))]
+    if solver.get("total_time_s") is not None:
+        pairs.append(("Total time", f"{fmt(solver.get('total_time_s'), 3)} s"))
+    known = {"name", "status", "success", "iterations", "time_s", "refits", "total_time_s",
+             "stages"}
     for key, value in solver.items():
-        if key not in ("name", "status", "success", "iterations", "time_s", "refits"):
-            pairs.append((key, str(value)))
+        if key not in known and not isinstance(value, (list, dict)):
+            pairs.append((key.replace("_", " "), str(value)))
     story.append(key_value_table(pairs))
+    stages = solver.get("stages")
+    if isinstance(stages, list) and stages and all(isinstance(s, dict) for s in stages):
+        rows = [[str(k + 1), str(s.get("status", "-")), str(s.get("iterations", "-")),
+                 fmt(s.get("time_s"), 3), fmt_sig(s.get("objective"), 6)]
+                for k, s in enumerate(stages)]
+        story.append(Paragraph("Stages (robust fit, then refits)", st["h2"]))
+        story.append(table(rows, ["stage", "status", "iterations", "time (s)", "objective"],
+                           [16, 60, 24, 24, 40], align_right=(0, 2, 3, 4)))
 
     story.append(Paragraph("Warnings", st["h1"]))
     warnings_ = list(result.get("warnings") or [])

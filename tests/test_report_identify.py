@@ -175,3 +175,28 @@ def test_cli_report_bad_input(tmp_path, cli, content, needle):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "result.json" in lines[0] and needle in lines[0], lines
     assert not out.exists()
+
+
+def test_extra_keys_of_the_identify_command(result6, tmp_path):
+    """Keys that `optcal identify --json` adds beyond the agreed schema are shown too."""
+    result = copy.deepcopy(result6)
+    truth = result["truth"]
+    result["truth"]["regions"] = {
+        "workspace": {"description": "300 uniform random configurations",
+                      "nominal": truth["nominal"], "model": truth["model"]},
+        "plate": {"description": "300 configurations seating the probe",
+                  "nominal": {"rms_mm": 1.25, "max_mm": 3.5},
+                  "model": {"rms_mm": 0.0125, "max_mm": 0.03125}}}
+    result["solver"]["stages"] = [{"status": "Solve_Succeeded", "iterations": 12,
+                                   "time_s": 0.125, "objective": 0.0314034}]
+    result["uncertainty"]["definition"] = "1 sigma of the sphere centre, sqrt(trace(J C J^T))"
+    for pair in result["validation"]["pairs"]:
+        pair["leave_one_out_third_mm"] = pair["after_third_mm"] * 1.5
+    path = tmp_path / "extra.pdf"
+    write_identify_report(result, path)
+    text = " ".join(page_texts(path))
+    assert "plate 1.2500 3.5000 0.0125 0.0312 300 configurations seating the probe" in text
+    assert "1 Solve_Succeeded 12 0.125 0.0314034" in text
+    assert "sqrt(trace(J C J^T))" in text
+    pair = result["validation"]["pairs"][0]
+    assert f"{mm(pair['after_mean_mm'])} {mm(pair['leave_one_out_third_mm'])}" in text
