@@ -43,8 +43,18 @@ INDEX_LABELS = {
     "pred_std_workspace_mm": ("pred. std, workspace",
                               "predicted 1-sigma position error, workspace", "mm"),
     "pred_std_plate_mm": ("pred. std, plate", "predicted 1-sigma position error, plate", "mm"),
+    "pred_std_workspace_pattern_mm": (
+        "pred. std, workspace, pattern",
+        "predicted 1-sigma position error, workspace, fitting with the plate pattern", "mm"),
+    "pred_std_plate_pattern_mm": (
+        "pred. std, plate, pattern",
+        "predicted 1-sigma position error, plate, fitting with the plate pattern", "mm"),
 }
-LOWER_IS_BETTER = {"pred_std_workspace_mm", "pred_std_plate_mm"}
+
+
+def lower_is_better(key: str) -> bool:
+    """Predicted errors are better small; the observability indices and log det large."""
+    return key.startswith("pred_std")
 STYLUS_DRAW_MM = 40.0
 
 
@@ -164,7 +174,7 @@ def _indices_figure(indices: dict):
         ax.set_xticks(range(len(values)))
         ax.set_xticklabels(labels, fontsize=5.5, rotation=30, ha="right")
         name, _, unit = INDEX_LABELS.get(key, (key, "", ""))
-        better = "lower" if key in LOWER_IS_BETTER else "higher"
+        better = "lower" if lower_is_better(key) else "higher"
         ax.set_title(f"{name} ({better} is better)", fontsize=6.5)
         if unit == "mm":
             ax.set_ylabel("mm", fontsize=6)
@@ -326,7 +336,12 @@ def _indices_section(plan: dict, st: dict) -> list:
             ("Relaxation bound", fmt_sig(relax.get("bound"), 8)),
             ("Rounded", fmt_sig(relax.get("rounded"), 8)),
             ("After exchange", fmt_sig(relax.get("exchanged"), 8)),
-            ("Gap", fmt_sig(relax.get("gap"), 6))]))
+            ("Gap", fmt_sig(relax.get("gap"), 6))]
+            + [(key.replace("_", " ").capitalize(),
+                fmt_sig(value, 8) if _is_number(value) else str(value))
+               for key, value in relax.items()
+               if key not in ("criterion", "bound", "rounded", "exchanged", "gap")
+               and not isinstance(value, (list, dict))]))
         part.append(figure_flowable(_relaxation_figure(relax)))
         story.append(KeepTogether(part))
     return story
