@@ -11,6 +11,7 @@ robot file's units) and tilts (deg).
 from __future__ import annotations
 
 import math
+import numbers
 from pathlib import Path
 from typing import Any
 
@@ -42,9 +43,24 @@ INDEX_LABELS = {
     "pred_std_workspace_mm": ("pred. std, workspace",
                               "predicted 1-sigma position error, workspace", "mm"),
     "pred_std_plate_mm": ("pred. std, plate", "predicted 1-sigma position error, plate", "mm"),
+    "pred_std_workspace_pattern_mm": (
+        "pred. std, workspace, pattern",
+        "predicted 1-sigma position error, workspace, fitting with the plate pattern", "mm"),
+    "pred_std_plate_pattern_mm": (
+        "pred. std, plate, pattern",
+        "predicted 1-sigma position error, plate, fitting with the plate pattern", "mm"),
 }
-LOWER_IS_BETTER = {"pred_std_workspace_mm", "pred_std_plate_mm"}
+
+
+def lower_is_better(key: str) -> bool:
+    """Predicted errors are better small; the observability indices and log det large."""
+    return key.startswith("pred_std")
 STYLUS_DRAW_MM = 40.0
+
+
+def _is_number(value: Any) -> bool:
+    """A real number (numpy scalars included), not a bool."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
 def check_plan(plan: Any, file: str | None = None) -> None:
@@ -139,7 +155,7 @@ def _colours(count: int):
 def _indices_figure(indices: dict):
     plan = indices.get("plan") or {}
     rand = indices.get("random") or {}
-    keys = [k for k in plan if isinstance(plan.get(k), (int, float))]
+    keys = [k for k in plan if _is_number(plan.get(k))]
     cols = 4
     rows = math.ceil(len(keys) / cols)
     fig = new_figure(170, 38 * rows + 6)
@@ -150,7 +166,7 @@ def _indices_figure(indices: dict):
         ax = fig.add_subplot(rows, cols, k + 1)
         labels, values, colours = [], [], []
         for label, src, colour in series:
-            if isinstance(src.get(key), (int, float)):
+            if _is_number(src.get(key)):
                 labels.append(label.replace("random ", "r. "))
                 values.append(float(src[key]))
                 colours.append(colour)
@@ -158,7 +174,7 @@ def _indices_figure(indices: dict):
         ax.set_xticks(range(len(values)))
         ax.set_xticklabels(labels, fontsize=5.5, rotation=30, ha="right")
         name, _, unit = INDEX_LABELS.get(key, (key, "", ""))
-        better = "lower" if key in LOWER_IS_BETTER else "higher"
+        better = "lower" if lower_is_better(key) else "higher"
         ax.set_title(f"{name} ({better} is better)", fontsize=6.5)
         if unit == "mm":
             ax.set_ylabel("mm", fontsize=6)
@@ -181,7 +197,7 @@ def _relaxation_figure(relax: dict):
     items = [(label, relax.get(key)) for key, label in
              (("bound", "relaxation bound"), ("rounded", "rounded"),
               ("exchanged", "after exchange"))]
-    items = [(lab, float(v)) for lab, v in items if isinstance(v, (int, float))]
+    items = [(lab, float(v)) for lab, v in items if _is_number(v)]
     ax.barh(range(len(items)), [v for _, v in items],
             color=["#a0aec0", "#c05621", "#2b6cb0"][:len(items)])
     ax.set_yticks(range(len(items)))
@@ -289,14 +305,14 @@ def _indices_section(plan: dict, st: dict) -> list:
                        st["body"])]
     rows = []
     for key, value in p.items():
-        if not isinstance(value, (int, float)):
+        if not _is_number(value):
             continue
         name, meaning, unit = INDEX_LABELS.get(key, (key, "", "-"))
         med = (rand.get("median") or {}).get(key)
         ratio = "-"
-        if isinstance(med, (int, float)) and med != 0 and key != "log_det":
+        if _is_number(med) and med != 0 and key != "log_det":
             ratio = fmt_sig(value / med, 3)
-        elif isinstance(med, (int, float)) and key == "log_det":
+        elif _is_number(med) and key == "log_det":
             ratio = f"+{fmt_sig(value - med, 3)}" if value >= med else fmt_sig(value - med, 3)
         rows.append([name, meaning, unit, fmt_sig(value, 5),
                      fmt_sig((rand.get("best") or {}).get(key), 5), fmt_sig(med, 5),
@@ -320,7 +336,12 @@ def _indices_section(plan: dict, st: dict) -> list:
             ("Relaxation bound", fmt_sig(relax.get("bound"), 8)),
             ("Rounded", fmt_sig(relax.get("rounded"), 8)),
             ("After exchange", fmt_sig(relax.get("exchanged"), 8)),
-            ("Gap", fmt_sig(relax.get("gap"), 6))]))
+            ("Gap", fmt_sig(relax.get("gap"), 6))]
+            + [(key.replace("_", " ").capitalize(),
+                fmt_sig(value, 8) if _is_number(value) else str(value))
+               for key, value in relax.items()
+               if key not in ("criterion", "bound", "rounded", "exchanged", "gap")
+               and not isinstance(value, (list, dict))]))
         part.append(figure_flowable(_relaxation_figure(relax)))
         story.append(KeepTogether(part))
     return story
