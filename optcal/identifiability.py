@@ -38,9 +38,9 @@ import numpy as np
 import scipy.linalg
 
 from optcal.exceptions import ModelError
-from optcal.kinematics import model_for
 from optcal.params import layout_for
 from optcal.robot import Robot
+from optcal.sphere import sphere_jacobian
 
 DEFAULT_TOLERANCE = 1e-8
 PARALLEL_SIN = 1e-3  # |sin(alpha_{i+1})| below this: axes i and i+1 are parallel
@@ -266,10 +266,8 @@ def perturbed_parameters(robot: Robot, rng: np.random.Generator) -> np.ndarray:
 def eliminated_jacobian(robot: Robot, q: np.ndarray, group: np.ndarray, p: np.ndarray, *,
                         plate=None, placement: np.ndarray | None = None) -> np.ndarray:
     """The scaled, nuisance-eliminated Jacobian (3N, P) at parameters ``p`` (internal)."""
-    model = model_for(robot)
-    J = model.jacobian_p(q, p)
+    pos, J = sphere_jacobian(robot, q, p)
     if plate is not None:
-        pos = model.position(q, p)
         points = np.empty_like(pos)
         group = np.asarray(group)
         for label in np.unique(group):
@@ -301,9 +299,9 @@ def _rigid_columns(robot: Robot, q: np.ndarray, p: np.ndarray, base_idx: list[in
                    ) -> list[int]:
     """Parameters whose raw Jacobian column (all touches, no elimination) lies in the span of
     the base columns: a rigid motion of the world, whatever the data's residuals."""
-    J = model_for(robot).jacobian_p(q, p).reshape(-1, len(p)) * column_scales(robot)
+    J = sphere_jacobian(robot, q, p)[1].reshape(-1, len(p)) * column_scales(robot)
     if J.shape[0] > J.shape[1]:
-        J = scipy.linalg.qr(J, mode="r")[0][:J.shape[1]]
+        J = np.linalg.qr(J, mode="r")
     Q = _orth(J[:, base_idx])
     rest = _project_out(Q, J)
     norms = np.linalg.norm(J, axis=0)
@@ -357,7 +355,7 @@ def analyse(robot: Robot, q: np.ndarray, group: np.ndarray, *, plate=None,
     scale_observable = plate is not None or has_length_reference(robot, q, group)
     A = eliminated_jacobian(robot, q, group, p, plate=plate, placement=placement)
     # Work on the R factor: same column relations, (P, P) instead of (3N, P).
-    A = scipy.linalg.qr(A, mode="r")[0][:P] if A.shape[0] > P else A
+    A = np.linalg.qr(A, mode="r") if A.shape[0] > P else A
     base_idx = list(range(5 * robot.n_joints + 3, P))
     Q_base = _orth(A[:, base_idx])
     if scale_observable:

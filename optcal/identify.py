@@ -53,6 +53,7 @@ from optcal.measurements import Measurements
 from optcal.params import layout_for
 from optcal.plate import Plate
 from optcal.robot import Robot
+from optcal.sphere import sphere_position_expr
 
 log = logging.getLogger(__name__)
 
@@ -176,44 +177,6 @@ def cayley_rotation_np(v: np.ndarray) -> np.ndarray:
     return np.eye(3) + 2 * (K + K @ K) / (1 + u @ u)
 
 
-def _rx(a, v):
-    c, s = ca.cos(a), ca.sin(a)
-    return ca.vertcat(v[0], c * v[1] - s * v[2], s * v[1] + c * v[2])
-
-
-def _ry(a, v):
-    c, s = ca.cos(a), ca.sin(a)
-    return ca.vertcat(c * v[0] + s * v[2], v[1], -s * v[0] + c * v[2])
-
-
-def _rz(a, v):
-    c, s = ca.cos(a), ca.sin(a)
-    return ca.vertcat(c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
-
-
-def sphere_position_expr(robot: Robot, q, p):
-    """The sphere centre p_world_sphere(q, p) as a CasADi expression, computed by applying the
-    MDH transforms to the tool point from the flange back to the world (a 3-vector at every
-    step: about a third of the operations of the 4x4 chain of ``optcal.kinematics``, with
-    which it agrees to round-off; tested)."""
-    n = robot.n_joints
-    v = p[5 * n:5 * n + 3]
-    for i in reversed(range(n)):
-        alpha, a, theta, d, beta = (p[5 * i + k] for k in range(5))
-        if robot.joints[i].is_revolute:
-            theta = theta + q[i]
-        else:
-            d = d + q[i]
-        v = _ry(beta, v)
-        v = ca.vertcat(v[0], v[1], v[2] + d)
-        v = _rz(theta, v)
-        v = ca.vertcat(v[0] + a, v[1], v[2])
-        v = _rx(alpha, v)
-    xyz, rpy = p[5 * n + 3:5 * n + 6], p[5 * n + 6:5 * n + 9]
-    v = _rz(rpy[2], _ry(rpy[1], _rx(rpy[0], v)))
-    return v + xyz
-
-
 def touch_functions(robot: Robot, free: np.ndarray, scales: np.ndarray, p0: np.ndarray,
                     loss: Loss) -> dict[str, ca.Function]:
     """Per-touch CasADi functions (SX) with the fixed parameters' values built in.
@@ -240,7 +203,8 @@ def touch_functions(robot: Robot, free: np.ndarray, scales: np.ndarray, p0: np.n
     pose_loss = ca.Function("pose_loss", [q, x, v, t, a, w, s],
                             [w * s * s * _rho_sx(loss, (pos - world) / s)],
                             ["q", "x", "v", "t", "a", "w", "s"], ["loss"])
-    residual = ca.Function("residual", [q, x, c], [pos - c], ["q", "x", "c"], ["r"])
+    residual = ca.Function("residual", [q, x, c], [ca.densify(pos - c)], ["q", "x", "c"],
+                           ["r"])
     # Exact Hessians of one touch's loss w.r.t. its local variables [x; c] or [x; v; t].
     z_point = ca.vertcat(x, c)
     lp = point_loss(q, x, c, w, s)
@@ -251,10 +215,12 @@ def touch_functions(robot: Robot, free: np.ndarray, scales: np.ndarray, p0: np.n
     pose_hess = ca.Function("pose_hess", [q, x, v, t, a, w, s], [ca.hessian(lq, z_pose)[0]],
                             ["q", "x", "v", "t", "a", "w", "s"], ["H"])
     # Residuals and their Jacobians (Gauss-Newton / LM path, optcal.lm).
-    point_res_jac = ca.Function("point_res_jac", [q, x, c], [pos - c, ca.jacobian(pos, x)],
+    point_res_jac = ca.Function("point_res_jac", [q, x, c],
+                                [ca.densify(pos - c), ca.densify(ca.jacobian(pos, x))],
                                 ["q", "x", "c"], ["r", "Jx"])
     pose_res_jac = ca.Function("pose_res_jac", [q, x, v, t, a],
-                               [pos - world, ca.jacobian(pos, x), -ca.jacobian(world, v)],
+                               [ca.densify(pos - world), ca.densify(ca.jacobian(pos, x)),
+                                ca.densify(-ca.jacobian(world, v))],
                                ["q", "x", "v", "t", "a"], ["r", "Jx", "Jv"])
     return {"point_loss": point_loss, "pose_loss": pose_loss, "residual": residual,
             "point_hess": point_hess, "pose_hess": pose_hess,
@@ -302,6 +268,7 @@ class NLPSolver:
 
     nlp: dict
     solver: ca.Function
+    warm_solver: ca.Function
     functions: dict
     n_delta: int
     n_nuisance: int
@@ -390,8 +357,11 @@ class IdentificationProblem:
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
         """Touch residuals (N, 3) mm: sphere centre minus its point."""
-        model = model_for(self.robot)
-        return model.position(self.q, self.parameters_of(x)) - self.points_of(x)
+        from optcal.buffered import buffered
+
+        fun = touch_functions_for(self)["residual"]
+        m = len(self.free)
+        return buffered(fun, self.n_touches)(self.q, np.asarray(x)[:m], self.points_of(x))[0]
 
     def nlp_parameters(self, weights: np.ndarray, loss_scale: float, sigma: float
                        ) -> np.ndarray:
@@ -587,13 +557,21 @@ def nlp_for(problem: IdentificationProblem) -> NLPSolver:
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
     hess_lag = ca.Function("nlp_hess_l", [xv, pv, lam_f, lam_g], [ca.triu(lam_f * hess)],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
-    solver = ca.nlpsol("identify", "ipopt", nlp, {
-        "hess_lag": hess_lag, "print_time": False,
-        "ipopt": {"print_level": 0, "sb": "yes", "tol": opts.tol, "max_iter": opts.max_iter,
-                  "acceptable_tol": 1e-9, "acceptable_iter": 5,
-                  "mu_strategy": "adaptive", "hessian_approximation": "exact"}})
-    out = NLPSolver(nlp=nlp, solver=solver, functions=fun, n_delta=m,
-                    n_nuisance=int(nuis.numel()), build_time_s=time.perf_counter() - t0)
+    ipopt = {"print_level": 0, "sb": "yes", "tol": opts.tol, "max_iter": opts.max_iter,
+             "acceptable_tol": 1e-6, "acceptable_obj_change_tol": 1e-14, "acceptable_iter": 2,
+             "mu_strategy": "adaptive",
+             "hessian_approximation": "exact"}
+    solver = ca.nlpsol("identify", "ipopt", nlp, {"hess_lag": hess_lag, "print_time": False,
+                                                  "ipopt": ipopt})
+    # Later stages start at the previous solution with its multipliers: a small barrier
+    # parameter and no push away from the bounds (IPOPT's warm start).
+    warm = dict(ipopt, warm_start_init_point="yes", mu_init=1e-8, mu_strategy="monotone",
+                warm_start_bound_push=1e-9, warm_start_mult_bound_push=1e-9)
+    warm_solver = ca.nlpsol("identify_warm", "ipopt", nlp, {
+        "hess_lag": hess_lag, "print_time": False, "ipopt": warm})
+    out = NLPSolver(nlp=nlp, solver=solver, warm_solver=warm_solver, functions=fun,
+                    n_delta=m, n_nuisance=int(nuis.numel()),
+                    build_time_s=time.perf_counter() - t0)
     if len(_SOLVER_CACHE) > 32:
         _SOLVER_CACHE.clear()
     _SOLVER_CACHE[key] = out
@@ -619,12 +597,19 @@ def _solve_nlp(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarr
     nlp = problem.nlp if problem.nlp is not None else nlp_for(problem)
     args = {"x0": x0, "p": problem.nlp_parameters(weights, loss_scale, sigma),
             "lbx": problem.lbx, "ubx": problem.ubx}
+    solver = nlp.solver
     if lam_x0 is not None:
         args["lam_x0"] = lam_x0
+        solver = nlp.warm_solver
     t0 = time.perf_counter()
-    sol = nlp.solver(**args)
+    sol = solver(**args)
     elapsed = time.perf_counter() - t0
-    stats = nlp.solver.stats()
+    stats = solver.stats()
+    if lam_x0 is not None and not stats.get("success"):  # the warm start failed: cold
+        args.pop("lam_x0")
+        sol = nlp.solver(**args)
+        elapsed = time.perf_counter() - t0
+        stats = nlp.solver.stats()
     return FitStage(x=np.asarray(sol["x"]).ravel(), status=str(stats.get("return_status")),
                     success=bool(stats.get("success")), iterations=int(stats.get("iter_count",
                                                                                    0)),

@@ -20,12 +20,14 @@ import time
 
 import numpy as np
 
+from optcal.buffered import buffered
 from optcal.identify import FitStage, IdentificationProblem, Loss, touch_functions_for
 
 MAX_ITER = 100
 STEP_TOL = 1e-10  # mm (scaled units): a step this small ends the iteration
 COST_TOL = 1e-13  # relative decrease of the objective that ends the iteration
-LAMBDA0 = 1e-3
+LAMBDA0 = 1e-1
+LAMBDA_DROP = 0.03  # smallest factor of lambda after a good step (Nielsen uses 1/3)
 
 
 def _weights(loss: Loss, r: np.ndarray, s: float, w: np.ndarray) -> np.ndarray:
@@ -46,37 +48,19 @@ def linearise(problem: IdentificationProblem, x: np.ndarray
     touch's own nuisance variables (N, 3, l), l = 3 (hole point) or 6 (pose: v, t)."""
     N, m = problem.n_touches, len(problem.free)
     xd = x[:m]
+    fun = touch_functions_for(problem)
     if not problem.uses_plate:
-        points = problem.points_of(x)
-        r, Jx = _mapped(problem, "point_res_jac", N)(problem.q.T, xd, points.T)
+        r, Jx = buffered(fun["point_res_jac"], N)(problem.q, xd, problem.points_of(x))
         Jn = np.broadcast_to(-np.eye(3), (N, 3, 3))
     else:
         poses = x[m:].reshape(-1, 6)[problem.placement_index]
-        r, Jx, Jv = _mapped(problem, "pose_res_jac", N)(problem.q.T, xd, poses[:, :3].T,
-                                                        poses[:, 3:].T,
-                                                        problem.plate_points.T)
-        Jv = Jv.full().reshape(3, N, 3).transpose(1, 0, 2)
+        r, Jx, Jv = buffered(fun["pose_res_jac"], N)(problem.q, xd, poses[:, :3],
+                                                     poses[:, 3:], problem.plate_points)
+        Jv = Jv.reshape(N, 3, 3).transpose(0, 2, 1)  # (N, columns, rows) -> (N, rows, cols)
         Jn = np.concatenate([Jv, np.broadcast_to(-np.eye(3), (N, 3, 3))], axis=2)
-    r = r.full().T.reshape(N, 3)
-    Jx = Jx.full().reshape(3, N, m).transpose(1, 0, 2)
+    Jx = Jx.reshape(N, m, 3).transpose(0, 2, 1)
     return r, Jx, np.ascontiguousarray(Jn)
 
-
-
-_MAPS: dict[tuple, object] = {}
-
-
-def _mapped(problem: IdentificationProblem, name: str, count: int):
-    """The problem's per-touch function ``name`` mapped over ``count`` touches (cached)."""
-    fun = touch_functions_for(problem)[name]
-    key = (id(fun), count)
-    out = _MAPS.get(key)
-    if out is None:
-        if len(_MAPS) > 64:
-            _MAPS.clear()
-        out = (fun, fun.map(count, "serial"))
-        _MAPS[key] = out
-    return out[1]
 
 
 def _solve_box_qp(S: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray
@@ -103,7 +87,7 @@ def _solve_box_qp(S: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray
 
 
 def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray,
-             loss_scale: float, sigma: float, lam=None) -> tuple[FitStage, None]:
+             loss_scale: float, sigma: float, lam=None) -> tuple[FitStage, float]:
     """One stage of the fit (the interface of ``optcal.identify.fit``'s stage solver)."""
     t0 = time.perf_counter()
     opts = problem.options
@@ -116,25 +100,30 @@ def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray
     w_touch = np.asarray(weights, dtype=float)
     group = problem.placement_index if problem.uses_plate else problem.group
     G = len(problem.placements) if problem.uses_plate else len(problem.hole_keys)
+    import scipy.sparse as sp
+
+    summer = sp.csr_matrix((np.ones(len(group)), (group, np.arange(len(group)))),
+                           shape=(G, len(group)))  # sums touches per hole / placement
     r, Jx, Jn = linearise(problem, x)
     cost = _objective(problem, r, x, w_touch, s, prior)
-    lam_lm, nu = LAMBDA0, 2.0
+    lam_lm, nu = (LAMBDA0 if lam is None else float(lam)), 2.0
     status, success, iterations, qp_calls = "max_iter", False, 0, 0
+    lam_used = lam_lm
     for _ in range(MAX_ITER):
         iterations += 1
         grad_r = _weights(loss, r, s, w_touch) * r  # (N, 3) d loss / d r
         K = w_touch[:, None] * loss.curvature(r / s)  # (N, 3) loss curvature
         KJx = K[:, :, None] * Jx
         KJn = K[:, :, None] * Jn
-        Hxx = np.einsum("nci,ncj->ij", KJx, Jx) + np.diag(prior)
-        gx = np.einsum("nci,nc->i", Jx, grad_r) + prior * x[:m]
+        N = len(r)
+        Hxx = KJx.reshape(3 * N, m).T @ Jx.reshape(3 * N, m) + np.diag(prior)
+        gx = Jx.reshape(3 * N, m).T @ grad_r.reshape(3 * N) + prior * x[:m]
         l = Jn.shape[2]
-        Hxn = np.zeros((G, m, l))
-        np.add.at(Hxn, group, np.einsum("nci,ncj->nij", KJx, Jn))
-        Hnn = np.zeros((G, l, l))
-        np.add.at(Hnn, group, np.einsum("nci,ncj->nij", KJn, Jn))
-        gn = np.zeros((G, l))
-        np.add.at(gn, group, np.einsum("nci,nc->ni", Jn, grad_r))
+        Hxn = (summer @ np.matmul(KJx.transpose(0, 2, 1), Jn).reshape(N, m * l)
+               ).reshape(G, m, l)
+        Hnn = (summer @ np.matmul(KJn.transpose(0, 2, 1), Jn).reshape(N, l * l)
+               ).reshape(G, l, l)
+        gn = summer @ np.matmul(Jn.transpose(0, 2, 1), grad_r[:, :, None])[:, :, 0]
         # Levenberg damping, uniform in the scaled corrections (weak directions at the
         # nominal, e.g. a probe on the last axis, are held back until the model is good).
         dx_diag = np.full(m, max(float(np.mean(np.diag(Hxx))), 1e-12))
@@ -164,23 +153,24 @@ def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray
             small = np.max(np.abs(step)) <= STEP_TOL * (1.0 + np.max(np.abs(x)))
             if cost_new <= cost or small:
                 rho_ratio = (cost - cost_new) / predicted if predicted > 0 else 1.0
-                lam_lm *= max(1.0 / 3.0, 1.0 - (2.0 * rho_ratio - 1.0) ** 3)
+                lam_used = lam_lm
+                lam_lm *= max(LAMBDA_DROP, 1.0 - (2.0 * rho_ratio - 1.0) ** 3)
                 lam_lm = max(lam_lm, 1e-15)
                 nu = 2.0
                 decrease = cost - cost_new
                 x, r, Jx, Jn, cost = x_new, r_new, Jx_new, Jn_new, cost_new
+                accepted = True
                 break
             lam_lm *= nu
             nu *= 2.0
-            if lam_lm > 1e16:
-                small = True
-                decrease = 0.0
+            if lam_lm > 1e16:  # no decrease even for a tiny step: a minimum up to round-off
+                accepted = False
                 break
-        if small or decrease <= COST_TOL * max(cost, 1e-300) or \
-                np.max(np.abs(step)) <= STEP_TOL * (1.0 + np.max(np.abs(x))):
+        if not accepted or small or (decrease <= COST_TOL * max(cost, 1e-300)
+                                     and lam_used <= 1e-2):
             status, success = "converged", True
             break
     stage = FitStage(x=x, status=status + (f" ({qp_calls} OSQP steps)" if qp_calls else ""),
                      success=success, iterations=iterations, time_s=time.perf_counter() - t0,
                      objective=cost)
-    return stage, None
+    return stage, min(max(lam_used, 1e-12), LAMBDA0)  # the next stage's first damping

@@ -30,7 +30,7 @@ from optcal.params import layout_for
 from optcal.robot import Robot, robot_from_dict, robot_to_dict
 from optcal.simulate import random_configurations
 
-WORKSPACE_SAMPLES = 300
+WORKSPACE_SAMPLES = 200
 
 
 @dataclass(frozen=True)
@@ -274,20 +274,30 @@ def _stat(values: np.ndarray) -> dict:
     return {"mean": float(values.mean()), "max": float(values.max())}
 
 
-def position_std(robot: Robot, q: np.ndarray, free: np.ndarray, cov: np.ndarray,
-                 aligned: bool = True) -> np.ndarray:
-    """1-sigma position uncertainty (N,) mm, sqrt(trace(J C J^T)), at configurations q.
+def position_jacobian(problem, x: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sphere positions (M, 3) and their Jacobian (M, 3, m) w.r.t. the internal corrections of
+    the free parameters, at NLP variables x and configurations q (one mapped call)."""
+    from optcal.buffered import buffered
+    from optcal.identify import touch_functions_for
 
-    ``aligned``: of the positions after the best rigid alignment of the whole set (the rigid
-    motion the data cannot see is projected out of J), as model errors are judged.
+    m = len(problem.free)
+    fun = touch_functions_for(problem)["point_res_jac"]
+    pos, Jx = buffered(fun, len(q))(q, np.asarray(x)[:m], np.zeros((len(q), 3)))
+    return pos, Jx.reshape(len(q), m, 3).transpose(0, 2, 1) / problem.scales
+
+
+def position_std(J: np.ndarray, cov: np.ndarray, pos: np.ndarray | None = None
+                 ) -> np.ndarray:
+    """1-sigma position uncertainty (M,) mm, sqrt(trace(J C J^T)), for position Jacobians J
+    (M, 3, m) w.r.t. corrections of covariance C.
+
+    With ``pos`` (M, 3), of the positions after the best rigid alignment of the whole set
+    (the rigid motion the data cannot see is projected out of J), as model errors are judged.
     """
-    if len(q) == 0 or cov.size == 0:
-        return np.zeros(len(q))
-    model = model_for(robot)
-    J = model.jacobian_p(q, robot.parameters())[:, :, free]
-    if aligned and len(q) >= 3:
-        J = eliminate_poses(J, np.zeros(len(q), dtype=int), model.position(
-            q, robot.parameters()))
+    if len(J) == 0 or cov.size == 0:
+        return np.zeros(len(J))
+    if pos is not None and len(J) >= 3:
+        J = eliminate_poses(J, np.zeros(len(J), dtype=int), pos)
     JC = np.einsum("nij,jk->nik", J, cov)
     return np.sqrt(np.maximum(np.einsum("nik,nik->n", JC, J), 0.0))
 
@@ -426,9 +436,11 @@ def assemble_result(problem, outcome, total_time_s: float = 0.0) -> Identificati
     # uncertainty
     rng = np.random.default_rng(opts.seed)
     q_ws = random_configurations(calibrated, WORKSPACE_SAMPLES, rng)
-    u_ws = position_std(calibrated, q_ws, problem.free, cov)
-    u_pl = position_std(calibrated, problem.q[used], problem.free, cov)
-    u_ws_base = position_std(calibrated, q_ws, problem.free, cov, aligned=False)
+    pos_ws, J_ws = position_jacobian(problem, x, q_ws)
+    pos_pl, J_pl = position_jacobian(problem, x, problem.q[used])
+    u_ws = position_std(J_ws, cov, pos_ws)
+    u_pl = position_std(J_pl, cov, pos_pl)
+    u_ws_base = position_std(J_ws, cov)
     stages = outcome.stages
     solver = {"name": outcome.solver_name, "status": stages[-1].status,
               "success": all(s.success for s in stages),

@@ -1,0 +1,62 @@
+"""Mapped CasADi functions evaluated straight into numpy arrays.
+
+Converting large CasADi DM results to numpy goes through Python lists; for 10,000 touches that
+costs more than the evaluation. ``Buffered`` maps a function over ``count`` columns once and
+evaluates it with CasADi's function buffer into preallocated C-ordered arrays: an input or
+output of CasADi shape (rows, cols) is the numpy array of shape (cols, rows) (column-major
+storage), so a per-column 3-vector over N columns is (N, 3) and a 3 x m Jacobian per column
+is (N, m, 3). An argument given for one column only is repeated for all. Every output must be
+dense (wrap it in ``casadi.densify``).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+
+class Buffered:
+    """``fun`` mapped over ``count`` columns, evaluated into numpy (outputs are copied)."""
+
+    def __init__(self, fun: ca.Function, count: int):
+        self.fun = fun.map(count, "serial")
+        self.count = count
+        for k in range(self.fun.n_out()):
+            if not self.fun.sparsity_out(k).is_dense():
+                raise ValueError(f"output {self.fun.name_out(k)} of {fun.name()} is sparse")
+        self._buffer, self._eval = self.fun.buffer()
+        self._out = []
+        for k in range(self.fun.n_out()):
+            rows, cols = self.fun.size_out(k)
+            arr = np.zeros((cols, rows))
+            self._buffer.set_res(k, memoryview(arr))
+            self._out.append(arr)
+        self._args: list[np.ndarray] = []
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        self._args = []
+        for k, a in enumerate(args):
+            rows, cols = self.fun.size_in(k)
+            a = np.asarray(a, dtype=float)
+            if a.size * self.count == rows * cols:  # one column for all: repeat it
+                a = np.broadcast_to(a.reshape(1, -1), (self.count, a.size))
+            arr = np.ascontiguousarray(a.reshape(cols, rows))
+            self._args.append(arr)
+            self._buffer.set_arg(k, memoryview(arr))
+        self._eval()
+        return [o.copy() for o in self._out]
+
+
+_CACHE: dict[tuple[int, int], tuple[ca.Function, Buffered]] = {}
+
+
+def buffered(fun: ca.Function, count: int) -> Buffered:
+    """The (cached) ``Buffered`` of ``fun`` over ``count`` columns."""
+    key = (id(fun), count)
+    hit = _CACHE.get(key)
+    if hit is None:
+        if len(_CACHE) > 64:
+            _CACHE.clear()
+        hit = (fun, Buffered(fun, count))
+        _CACHE[key] = hit
+    return hit[1]
