@@ -227,8 +227,9 @@ def solve_relaxation(relax: Relaxation, solver: str = "CLARABEL") -> tuple[np.nd
     """Solve; returns (weights (N,), bound in the criterion's natural units, status)."""
     import cvxpy as cp
 
-    try:
-        relax.problem.solve(solver=solver, max_iter=60)
+    options = {"max_iter": 60, "equilibrate_enable": False} if solver == "CLARABEL" else {}
+    try:  # (CLARABEL's equilibration stalls on these LMIs: off)
+        relax.problem.solve(solver=solver, **options)
     except cp.error.SolverError:
         try:
             relax.problem.solve(solver="SCS", max_iters=3000, eps=1e-5)
@@ -431,9 +432,11 @@ def exchange(blocks: GroupBlocks, hole: np.ndarray, selection: np.ndarray, K: in
 class DesignResult:
     """The chosen candidates (K per hole) and the figures of the relaxation.
 
-    ``bound`` the relaxation's optimum, ``rounded`` and ``exchanged`` the exact criterion
-    of the rounded and of the final plan (natural units); ``gap`` = |bound - exchanged|
-    (D: in log det units, e^(-gap/m) the D-efficiency lower bound; others relative).
+    ``bound`` the relaxation's optimum over the screened candidates (``screened`` of them),
+    ``bound_all`` (D only) a Frank-Wolfe bound over every candidate, ``rounded`` and
+    ``exchanged`` the exact criterion of the rounded and of the final plan (natural units);
+    ``gap`` = bound - exchanged (D: log det units; others relative), negative when the
+    exchange, which searches every candidate, beats the screened relaxation.
     """
 
     selection: np.ndarray
@@ -445,13 +448,13 @@ class DesignResult:
     status: str
     weights: np.ndarray
     exchange: ExchangeResult
-    bound_screened: float
+    bound_all: float
     screened: int
     timing_s: dict
 
     def to_dict(self) -> dict:
         return {"criterion": self.criterion.value, "bound": self.bound,
-                "bound_screened": self.bound_screened, "screened_candidates": self.screened,
+                "bound_all_candidates": self.bound_all, "screened_candidates": self.screened,
                 "rounded": self.rounded, "exchanged": self.exchanged, "gap": self.gap,
                 "status": self.status, "swaps": self.exchange.swaps,
                 "sweeps": self.exchange.sweeps}
@@ -472,15 +475,15 @@ def gap_of(bound: float, value: float, criterion: Criterion) -> float:
 
 def design(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: Criterion = Criterion.D,
            gram: np.ndarray | None = None, direction: np.ndarray | None = None,
-           min_angle: float = 0.0, solver: str = "CLARABEL", keep: int | None = 40
+           min_angle: float = 0.0, solver: str = "CLARABEL", keep: int | None = 30
            ) -> DesignResult:
     """Relaxation, rounding and exchange: K candidates per hole.
 
     ``keep``: the relaxation is solved on the ``keep`` candidates per hole of largest
-    D-gradient at the uniform design (None: on all); for D the reported bound is then the
-    Frank-Wolfe bound over ALL candidates (valid by concavity), for the other criteria the
-    bound of the screened relaxation. Rounding starts from the relaxed weights; the exchange
-    searches every candidate.
+    D-gradient at the uniform design (None: on all); its optimum bounds the plans made of
+    those candidates; for D a Frank-Wolfe bound over ALL candidates (valid by concavity) is
+    reported too. Rounding starts from the relaxed weights; the exchange searches every
+    candidate.
     """
     hole = np.asarray(hole)
     for h in np.unique(hole):
@@ -500,11 +503,11 @@ def design(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: Criterion =
     w = np.zeros(N)
     w[sub] = w_sub
     bound_screened = bound
+    bound_all = math.nan
     lowrank_ok = np.allclose(blocks.DD, np.eye(3)) if blocks.DD.shape[1] == 3 else False
-    if criterion is Criterion.D and len(sub) < N and lowrank_ok and math.isfinite(bound):
+    if criterion is Criterion.D and lowrank_ok and math.isfinite(bound):
         # a valid bound over every candidate, from the screened relaxation's weights
-        bound = max(bound, frank_wolfe_bound(blocks, hole, w, K)
-                    - 2.0 * float(np.linalg.slogdet(T)[1]))
+        bound_all = frank_wolfe_bound(blocks, hole, w, K) - 2.0 * float(np.linalg.slogdet(T)[1])
     direction = np.zeros((len(hole), 3)) if direction is None else direction
     rounded_sel = round_weights(w, hole, K, direction, min_angle)
     weights = np.zeros(len(hole))
@@ -515,6 +518,6 @@ def design(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: Criterion =
     return DesignResult(selection=ex.selection, criterion=criterion, bound=bound,
                         rounded=rounded, exchanged=ex.value,
                         gap=gap_of(bound, ex.value, criterion), status=status, weights=w,
-                        exchange=ex, bound_screened=bound_screened, screened=len(sub),
+                        exchange=ex, bound_all=bound_all, screened=len(sub),
                         timing_s={"relaxation_build": t1 - t0, "relaxation": t2 - t1,
                                   "exchange": t3 - t2})

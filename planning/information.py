@@ -51,11 +51,12 @@ def skew(v: np.ndarray) -> np.ndarray:
     return S
 
 
-def scaled_jacobians(robot: Robot, q: np.ndarray, free: np.ndarray, scales: np.ndarray
-                     ) -> np.ndarray:
+def scaled_jacobians(robot: Robot, q: np.ndarray, free: np.ndarray, scales: np.ndarray,
+                     at: np.ndarray | None = None) -> np.ndarray:
     """Sphere-centre Jacobians (N, 3, m) w.r.t. the parameters ``free`` (indices into the
-    P-vector), columns times ``scales[free]`` (mm per scaled unit), at the nominal robot."""
-    Jp = model_for(robot).jacobian_p(q, robot.parameters())
+    P-vector), columns times ``scales[free]`` (mm per scaled unit), at the parameters ``at``
+    (default the nominal robot's)."""
+    Jp = model_for(robot).jacobian_p(q, robot.parameters() if at is None else at)
     free = np.asarray(free, dtype=int)
     return Jp[:, :, free] * np.asarray(scales, dtype=float)[free]
 
@@ -176,14 +177,16 @@ class Predictor:
 
     @classmethod
     def build(cls, robot: Robot, free: np.ndarray, scales: np.ndarray,
-              q_plate: np.ndarray, samples: int = 400, seed: int = 2026) -> Predictor:
-        """Sample ``samples`` configurations (fixed seed: the same for every plan)."""
-        p = robot.parameters()
+              q_plate: np.ndarray, samples: int = 400, seed: int = 2026,
+              at: np.ndarray | None = None) -> Predictor:
+        """Sample ``samples`` configurations (fixed seed: the same for every plan); the
+        Jacobians are taken at the parameters ``at`` (default nominal)."""
+        p = robot.parameters() if at is None else at
         model = model_for(robot)
         q_ws = random_configurations(robot, samples, np.random.default_rng(seed))
         grams = []
         for q in (q_ws, q_plate):
-            G = scaled_jacobians(robot, q, free, scales)
+            G = scaled_jacobians(robot, q, free, scales, at=p)
             grams.append(rigid_free_gram(G, model.position(q, p)))
         return cls(*grams)
 

@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 
 from optcal import __version__
+from optcal.identifiability import perturbed_parameters
 from optcal.measurements import write_table
 from optcal.plate import Plate
 from optcal.robot import Robot
@@ -33,11 +34,10 @@ from planning.information import (
     nuisance_jacobians,
     scaled_jacobians,
     summary,
-    well_conditioned,
 )
 
 INDEX_KEYS = ("O1", "O2", "O3", "O4", "O5", "log_det", "pred_std_workspace_mm",
-              "pred_std_plate_mm")
+              "pred_std_plate_mm", "pred_std_workspace_pattern_mm", "pred_std_plate_pattern_mm")
 
 
 @dataclass(frozen=True)
@@ -125,7 +125,7 @@ class PlanResult:
                 "indices": {"plan": self.indices, "random": self.random_indices},
                 "relaxation": {"criterion": d.criterion.value, "bound": d.bound,
                                "rounded": d.rounded, "exchanged": d.exchanged, "gap": d.gap,
-                               "status": d.status, "bound_screened": d.bound_screened,
+                               "status": d.status, "bound_all_candidates": d.bound_all,
                                "screened_candidates": d.screened,
                                "swaps": d.exchange.swaps},
                 "noise_mm": self.noise_mm, "timing_s": self.timing_s}
@@ -168,7 +168,7 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
               min_angle_deg: float = 0.0, options: CandidateOptions | None = None,
               free: np.ndarray | None = None, scales: np.ndarray | None = None,
               robot_file: str | None = None, plate_file: str | None = None,
-              progress=None) -> PlanResult:
+              at: np.ndarray | None = None, progress=None) -> PlanResult:
     """Plan ``touches`` probe orientations per hole of every placement.
 
     Parameters
@@ -180,8 +180,10 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
     noise_mm : 1-sigma sphere-centre noise per axis used for the predicted accuracy.
     random_plans : random feasible plans to compare with.
     min_angle_deg : minimum angle between the stylus directions of one hole's touches.
-    free, scales : identifiable parameter indices and column scales (default: API A on the
-        candidates, then only the columns well conditioned at the nominal robot).
+    free, scales : identifiable parameter indices and column scales (default: API A,
+        ``optcal.identifiability.analyse``, on all the candidates).
+    at : parameter vector (P,) where the Jacobians are taken (default: the nominal slightly
+        perturbed, as ``analyse`` does, seed 0).
     progress : optional callable(done, total) over the stages.
     """
     crit = criterion if isinstance(criterion, Criterion) else Criterion(str(criterion).upper())
@@ -193,18 +195,24 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
     t1 = time.perf_counter()
     if progress is not None:
         progress(1, stages)
+    # Linearise where the identifiability analysis does (the nominal slightly perturbed):
+    # the exact nominal hides parameters every real robot shows.
+    at = perturbed_parameters(robot, np.random.default_rng(0)) if at is None else at
     D, grp = nuisance_jacobians(Elimination.HOLE_POINT, cand.seated[cand.group],
+                                cand.placement, cand.hole)
+    Dp, gp = nuisance_jacobians(Elimination.PLATE_POSE, cand.seated[cand.group],
                                 cand.placement, cand.hole)
     if free is None or scales is None:
         free, scales = identifiable_set(robot, cand.q, cand.group)
-        J = scaled_jacobians(robot, cand.q, free, scales)
-        keep = well_conditioned(J, D, grp)
-        free, J = free[keep], J[:, :, keep]
-    else:
-        free = np.asarray(free, dtype=int)
-        J = scaled_jacobians(robot, cand.q, free, scales)
+    free = np.asarray(free, dtype=int)
+    free_pat, _ = identifiable_set(robot, cand.q, cand.group, Elimination.PLATE_POSE, plate,
+                                   cand.placement, cand.hole)
+    J = scaled_jacobians(robot, cand.q, free, scales, at=at)
     blocks = GroupBlocks.build(J, D, grp)
-    predictor = Predictor.build(robot, free, scales, cand.q)
+    predictor = Predictor.build(robot, free, scales, cand.q, at=at)
+    J_pat = scaled_jacobians(robot, cand.q, free_pat, scales, at=at)
+    blocks_pat = GroupBlocks.build(J_pat, Dp, gp)
+    predictor_pat = Predictor.build(robot, free_pat, scales, cand.q, at=at)
     t2 = time.perf_counter()
     if progress is not None:
         progress(2, stages)
@@ -218,7 +226,11 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
     def indices_of(sel: np.ndarray) -> dict:
         w = np.zeros(len(cand))
         w[sel] = 1.0
-        return summary(blocks.information(w), n_touch, predictor, noise_mm)
+        out = summary(blocks.information(w), n_touch, predictor, noise_mm)
+        ws, pl = predictor_pat.std(blocks_pat.information(w), noise_mm)
+        out["pred_std_workspace_pattern_mm"] = ws
+        out["pred_std_plate_pattern_mm"] = pl
+        return out
 
     plan_idx = indices_of(result.selection)
     rand = [indices_of(s) for s in random_selections(cand, touches, random_plans, rng)]

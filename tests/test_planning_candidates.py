@@ -71,8 +71,9 @@ def test_guard_rejects_a_plate_above_the_arm(industrial, plate, rng):
 
 def test_base_fixed_frames_are_not_judged(industrial):
     mask = moving_frames(industrial)
-    assert not mask[0] and not mask[1]  # base and frame 1 (d1 along the first axis)
-    assert mask[2:].all()
+    # base, frame 1 (d1 along the first axis) and frame 2 (a2 = d2 = 0) stay put
+    assert not mask[:3].any()
+    assert mask[3:].all()
 
 
 def test_no_candidate_raises(industrial, plate, rng):

@@ -1,0 +1,105 @@
+"""planning.plan and ``optcal plan``: the plan file, schema C, closing the loop."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from optcal.kinematics import model_for
+from optcal.measurements import load_measurements
+from optcal.simulate import perturb_robot
+from planning.loop import calibrate_plan
+from planning.plan import make_plan, random_selections
+from tests.conftest import PLATE_PATH, robot_path
+
+
+@pytest.fixture(scope="module")
+def small_plan():
+    from optcal.plate import load_plate
+    from optcal.robot import load_robot
+
+    robot = load_robot(robot_path("industrial6r"))
+    plate = load_plate(PLATE_PATH)
+    return make_plan(robot, plate, touches=5, candidates=40, seed=3, random_plans=6)
+
+
+def test_plan_touches_reach_their_points(small_plan):
+    res = small_plan
+    robot, plate, c = res.robot, res.plate, res.candidates
+    assert len(res.selection) == 60
+    pos = model_for(robot).position(res.q, robot.parameters())
+    assert np.abs(pos - c.seated[c.group[res.selection]]).max() < 0.01
+    lo, hi = robot.joint_limits()
+    assert np.all(res.q >= lo) and np.all(res.q <= hi)
+    assert c.tilt[res.selection].max() <= plate.max_tilt + 1e-9
+    counts = np.bincount(c.group[res.selection])
+    assert np.all(counts == 5)
+
+
+def test_schema_c_and_prediction(small_plan):
+    d = small_plan.to_dict()
+    for key in ("touches", "indices", "relaxation", "timing_s", "joint_names", "noise_mm"):
+        assert key in d
+    assert len(d["touches"]) == 60 and len(d["touches"][0]["q"]) == 6
+    json.dumps(d)
+    plan, rand = d["indices"]["plan"], d["indices"]["random"]
+    assert plan["log_det"] > rand["median"]["log_det"]
+    assert plan["pred_std_workspace_mm"] < rand["median"]["pred_std_workspace_mm"]
+    r = d["relaxation"]
+    assert r["exchanged"] >= r["rounded"] - 1e-9
+
+
+def test_plan_csv_round_trips(small_plan, tmp_path):
+    path = tmp_path / "plan.csv"
+    small_plan.write_csv(path)
+    meas = load_measurements(path, small_plan.robot, small_plan.plate)
+    assert np.abs(meas.q - small_plan.q).max() < 1e-14  # exact floats (deg <-> rad aside)
+    text = path.read_text().splitlines()[0]
+    for col in ("tilt_deg", "axis_x", "axis_y", "axis_z"):
+        assert col in text
+
+
+def test_closing_the_loop_beats_random(small_plan):
+    res = small_plan
+    c = res.candidates
+
+    def as_plan(sel):
+        out = {}
+        for i in sel:
+            out.setdefault(c.groups[c.group[i]], []).append(c.q[i])
+        return {k: np.array(v) for k, v in out.items()}
+
+    rng = np.random.default_rng(11)
+    planned, randoms = [], []
+    for s in range(3):
+        truth = perturb_robot(res.robot, np.random.default_rng(500 + s))
+        planned.append(calibrate_plan(res.robot, truth, res.plate, res.plan_dict(),
+                                      np.random.default_rng(s)))
+        sel = random_selections(c, 5, 1, rng)[0]
+        randoms.append(calibrate_plan(res.robot, truth, res.plate, as_plan(sel),
+                                      np.random.default_rng(s)))
+    assert max(planned) < 1.0  # calibrated (the nominal is off by mm)
+    assert np.median(planned) < np.median(randoms)
+
+
+def test_cli_plan_then_simulate(cli, tmp_path):
+    out, js = tmp_path / "plan.csv", tmp_path / "plan.json"
+    proc = cli("plan", robot_path("ur5"), PLATE_PATH, "--out", out, "--candidates", "30",
+               "--json", js, "--random-plans", "3", "--seed", "2")
+    assert proc.returncode == 0, proc.stderr
+    assert "pred_std_workspace_mm" in proc.stdout and "relaxation" in proc.stdout
+    assert json.loads(js.read_text())["touches_per_hole"] == 5
+    data, truth = tmp_path / "data.csv", tmp_path / "true.yaml"
+    proc = cli("simulate", robot_path("ur5"), PLATE_PATH, "--out", data, "--truth", truth,
+               "--plan", out)
+    assert proc.returncode == 0, proc.stderr
+    assert len(data.read_text().splitlines()) == 61
+
+
+def test_cli_plan_bad_input(cli, tmp_path):
+    proc = cli("plan", robot_path("ur5"), PLATE_PATH, "--out", tmp_path / "p.csv",
+               "--touches", "0")
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "p.csv").exists()
