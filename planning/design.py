@@ -502,7 +502,6 @@ def design(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: Criterion =
     t2 = time.perf_counter()
     w = np.zeros(N)
     w[sub] = w_sub
-    bound_screened = bound
     bound_all = math.nan
     lowrank_ok = np.allclose(blocks.DD, np.eye(3)) if blocks.DD.shape[1] == 3 else False
     if criterion is Criterion.D and lowrank_ok and math.isfinite(bound):
