@@ -61,9 +61,23 @@ def test_plan_csv_round_trips(small_plan, tmp_path):
         assert col in text
 
 
-def test_closing_the_loop_beats_random(small_plan):
-    res = small_plan
+@pytest.fixture(scope="module")
+def i_plan():
+    from optcal.plate import load_plate
+    from optcal.robot import load_robot
+
+    robot = load_robot(robot_path("industrial6r"))
+    return make_plan(robot, load_plate(PLATE_PATH), touches=5, criterion="I", candidates=40,
+                     seed=4, random_plans=6)
+
+
+def test_closing_the_loop_beats_random(i_plan):
+    """Simulate touches at the planned orientations on true robots, identify with the
+    plate pattern, compare with random feasible plans of the same size on the same truths."""
+    res = i_plan
     c = res.candidates
+    assert res.indices["pred_std_workspace_pattern_mm"] < \
+        0.75 * res.random_indices["median"]["pred_std_workspace_pattern_mm"]
 
     def as_plan(sel):
         out = {}
@@ -73,7 +87,7 @@ def test_closing_the_loop_beats_random(small_plan):
 
     rng = np.random.default_rng(11)
     planned, randoms = [], []
-    for s in range(3):
+    for s in range(5):
         truth = perturb_robot(res.robot, np.random.default_rng(500 + s))
         planned.append(calibrate_plan(res.robot, truth, res.plate, res.plan_dict(),
                                       np.random.default_rng(s)))
