@@ -374,7 +374,7 @@ def _parameters_section(result: dict, st: dict) -> list:
                      at_bound, status])
     header = ["parameter", "unit", "nominal", "correction", "calibrated", "1 sigma",
               "at bound", "status / why fixed"]
-    story.append(table(rows, header, [18, 9, 21, 20, 22, 17, 17, 54],
+    story.append(table(rows, header, [18, 9, 21, 20, 22, 17, 22, 49],
                        align_right=(2, 3, 4, 5), highlight=highlight))
     n_ident = sum(1 for p in params if p.get("status") == "identified")
     story.append(Paragraph(f"{n_ident} of {len(params)} parameters identified.", st["small"]))

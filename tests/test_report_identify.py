@@ -200,3 +200,25 @@ def test_extra_keys_of_the_identify_command(result6, tmp_path):
     assert "sqrt(trace(J C J^T))" in text
     pair = result["validation"]["pairs"][0]
     assert f"{mm(pair['after_mean_mm'])} {mm(pair['leave_one_out_third_mm'])}" in text
+
+
+def test_parameter_table_split_over_pages_repeats_its_header(result7, tmp_path):
+    """With two-line rows (every identified parameter at a bound) the 44 rows need two pages."""
+    result = copy.deepcopy(result7)
+    for p in result["parameters"]:
+        if p["status"] == "identified":
+            p["at_bound"] = True
+    path = tmp_path / "split.pdf"
+    write_identify_report(result, path)
+    texts = page_texts(path)
+    header = "parameter unit nominal correction calibrated 1 sigma at bound status / why fixed"
+    table_pages = [k for k, t in enumerate(texts) if header in t]
+    assert len(table_pages) >= 2 and table_pages == list(range(table_pages[0],
+                                                                 table_pages[-1] + 1))
+    for p in result["parameters"]:  # each row exactly once, on one of the table's pages
+        row = f" {p['name']} {p['unit']} {format_param(p['nominal'], p['unit'])} "
+        assert sum(t.count(row) for t in texts) == 1, p["name"]
+    assert " alpha1 deg " in texts[table_pages[0]] and " base_yaw deg " in texts[table_pages[-1]]
+    assert "YES [-20.000, 20.000]" in " ".join(texts)
+    pngs = render_pages(path, tmp_path / "png")
+    assert not any(ink_in_side_margins(p) for p in pngs)
