@@ -15,17 +15,19 @@ HERE = Path(__file__).resolve().parent
 
 # Every notebook starts with this: run from the repository (its root or notebooks/) without
 # installing, or anywhere with optcal installed.
-SETUP = '''\
+PATH_CELL = '''\
 import sys
 from pathlib import Path
 
 for root in (Path.cwd(), Path.cwd().parent):  # the repository, when run from it
     if (root / "optcal" / "__init__.py").is_file():
         sys.path.insert(0, str(root))
-        break
+        break'''
 
+IMPORTS_CELL = '''\
 import warnings
 from importlib import resources
+from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -48,7 +50,8 @@ This notebook runs the whole workflow from Python on the bundled UR5 and six-hol
 A simulated "true" robot stands in for the real one, so that the result can be checked
 against the truth. The command line does the same in the same steps (`optcal plan`,
 `optcal simulate`, `optcal identify`, `optcal report`)."""),
-    new_code_cell(SETUP),
+    new_code_cell(PATH_CELL),
+    new_code_cell(IMPORTS_CELL),
     new_markdown_cell("""\
 ## 1. The robot and the plate
 
@@ -176,7 +179,8 @@ touch against the known spacing) going from 5.47 mm to 1.58 mm.
 Here the same experiment is simulated on the bundled `paper-p5r` robot (a robot like theirs),
 with errors of the contract's `paper` preset (3 mm, 1.5 deg), and their method
 (`optcal.paper_method`) is compared with ours (`optcal.identify`) on the same touches."""),
-    new_code_cell(SETUP),
+    new_code_cell(PATH_CELL),
+    new_code_cell(IMPORTS_CELL),
     new_markdown_cell("""\
 ## Their data: Table 1
 
@@ -298,12 +302,12 @@ and the predicted 1-sigma position error over the workspace and the plate region
 Here the optimised plan is compared with random feasible plans drawn from the same
 candidates (uniform stylus directions in the tilt cone, uniform spin), first by the
 indices, then by simulated calibrations. Robot: the bundled UR5."""),
-    new_code_cell(SETUP),
+    new_code_cell(PATH_CELL),
+    new_code_cell(IMPORTS_CELL),
     new_code_cell('''\
-from planning.plan import make_plan, random_selections
-
 from optcal.plate import load_plate
 from optcal.robot import load_robot
+from planning.plan import make_plan, random_selections
 
 robot = load_robot(DATA / "robots" / "ur5.yaml")
 plate = load_plate(DATA / "plates" / "six_hole.yaml")
@@ -320,7 +324,7 @@ the optimised plan against the spread of 30 random plans."""),
 keys = ["O1", "O2", "O3", "O5", "pred_std_workspace_mm", "pred_std_plate_mm"]
 rand = plan.random_indices
 fig, axes = plt.subplots(1, len(keys), figsize=(12, 2.8))
-for ax, key in zip(axes, keys):
+for ax, key in zip(axes, keys, strict=True):
     ax.bar([0], [plan.indices[key]], color="tab:green", label="plan")
     ax.bar([1], [rand["median"][key]], color="tab:grey", label="random median")
     ax.errorbar([1], [rand["median"][key]], fmt="none", ecolor="k",
@@ -340,9 +344,8 @@ within the joint limits (the whole workspace), after the best rigid alignment.""
     new_code_cell('''\
 from dataclasses import replace
 
-from planning.loop import calibrate_plan
-
 from optcal.simulate import ErrorPreset, perturb_robot
+from planning.loop import calibrate_plan
 
 rng = np.random.default_rng(7)
 randoms = random_selections(plan.candidates, 5, 3, rng)
