@@ -1,0 +1,58 @@
+"""The README: the Quick start block is exactly the two lines CI and users run, and the
+workflow shows every command of the contract, each with options its parser accepts."""
+
+from __future__ import annotations
+
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+from optcal.cli import COMMANDS, build_parser
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+QUICK_START = [
+    "python -m venv .venv && . .venv/bin/activate && pip install . && optcal demo",
+    "python -m venv .venv && . .venv/bin/activate && pip install '.[test]' && python -m pytest -q",
+]
+CONTRACT = ("plan", "simulate", "identify", "evaluate", "compensate", "report", "fk",
+            "export-urdf", "import-urdf", "demo")
+
+
+def _section(text: str, heading: str) -> str:
+    start = text.index(f"## {heading}\n")
+    end = text.find("\n## ", start + 1)
+    return text[start:end if end > 0 else None]
+
+
+def _workflow_lines() -> list[str]:
+    block = re.findall(r"```\n(.*?)```", _section(README.read_text(), "The workflow"), re.S)[0]
+    joined = block.replace("\\\n", " ")
+    return [line.strip() for line in joined.splitlines() if line.strip().startswith("optcal ")]
+
+
+def test_quick_start_is_one_block_with_the_two_lines():
+    section = _section(README.read_text(), "Quick start")
+    blocks = re.findall(r"```[a-z]*\n(.*?)```", section, re.S)
+    assert len(blocks) == 1
+    assert blocks[0].splitlines() == QUICK_START
+
+
+def test_workflow_shows_every_contract_command():
+    shown = {line.split()[1] for line in _workflow_lines()}
+    assert set(CONTRACT) <= shown <= set(COMMANDS)
+
+
+@pytest.mark.parametrize("line", _workflow_lines())
+def test_workflow_lines_parse(line):
+    words = shlex.split(line.replace("$R", "robot.yaml").replace("$P", "plate.yaml"))
+    build_parser().parse_args(words[1:])  # exits (SystemExit) on an unknown option
+
+
+def test_pictures_exist_and_are_small():
+    names = re.findall(r"\]\((docs/[^)]+\.png)\)", README.read_text())
+    assert names
+    for name in names:
+        path = README.parent / name
+        assert path.is_file() and path.stat().st_size < 300_000, name
