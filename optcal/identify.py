@@ -48,12 +48,11 @@ from optcal.identifiability import (
     eliminate_poses,
     rigid_fit,
 )
-from optcal.kinematics import model_for
 from optcal.measurements import Measurements
 from optcal.params import layout_for
 from optcal.plate import Plate
 from optcal.robot import Robot
-from optcal.sphere import sphere_position_expr
+from optcal.sphere import sphere_jacobian, sphere_position_expr
 
 log = logging.getLogger(__name__)
 
@@ -62,6 +61,9 @@ DEFAULT_ANGLE_BOUND_DEG = 10.0
 COARSE_SCALE_MM = 1.0  # loss scale of the first fit, before the noise is known
 NOISE_FLOOR_MM = 1e-4  # the loss scale never goes below huber_k times this
 OUTLIER_FLOOR_MM = 1e-3  # a touch closer than this to its point is never an outlier
+EXACT_HESSIAN_MAX_TOUCHES = 2000  # above: Gauss-Newton Hessian for IPOPT (hessian='auto')
+SUBSAMPLE_TOUCHES = 1500  # above: the first (coarse) stage and the rank analysis use at most
+#                           about this many touches, every hole kept (evenly thinned)
 
 
 class Method(enum.Enum):
@@ -134,6 +136,7 @@ class IdentifyOptions:
     seed: int = 0
     max_iter: int = 300
     tol: float = 1e-10
+    hessian: str = "auto"  # "exact" | "gauss-newton" | "auto" (exact up to 2000 touches)
 
 
 def make_options(**kwargs) -> IdentifyOptions:
@@ -214,6 +217,27 @@ def touch_functions(robot: Robot, free: np.ndarray, scales: np.ndarray, p0: np.n
     lq = pose_loss(q, x, v, t, a, w, s)
     pose_hess = ca.Function("pose_hess", [q, x, v, t, a, w, s], [ca.hessian(lq, z_pose)[0]],
                             ["q", "x", "v", "t", "a", "w", "s"], ["H"])
+    # Gauss-Newton Hessians (exact loss curvature, residual second derivatives dropped):
+    # the Hessian given to IPOPT for large data sets.
+    for name, r_loc, z in (("point_gn_hess", pos - c, z_point), ("pose_gn_hess", pos - world,
+                                                                  z_pose)):
+        u = r_loc / s
+        match loss:
+            case Loss.SQUARED:
+                kappa = ca.SX.ones(3)
+            case Loss.HUBER:
+                kappa = (1 + u * u) ** -1.5
+            case Loss.SOFT_L1:
+                kappa = ca.SX.ones(3) / ca.sqrt(1 + ca.sumsqr(u))
+        Jz = ca.jacobian(r_loc, z)
+        H_gn = w * ca.mtimes(Jz.T, ca.mtimes(ca.diag(kappa), Jz))
+        ins = [q, x, c, w, s] if name == "point_gn_hess" else [q, x, v, t, a, w, s]
+        names = ["q", "x", "c", "w", "s"] if name == "point_gn_hess" else \
+            ["q", "x", "v", "t", "a", "w", "s"]
+        if name == "point_gn_hess":
+            point_gn_hess = ca.Function(name, ins, [H_gn], names, ["H"])
+        else:
+            pose_gn_hess = ca.Function(name, ins, [H_gn], names, ["H"])
     # Residuals and their Jacobians (Gauss-Newton / LM path, optcal.lm).
     point_res_jac = ca.Function("point_res_jac", [q, x, c],
                                 [ca.densify(pos - c), ca.densify(ca.jacobian(pos, x))],
@@ -224,6 +248,7 @@ def touch_functions(robot: Robot, free: np.ndarray, scales: np.ndarray, p0: np.n
                                ["q", "x", "v", "t", "a"], ["r", "Jx", "Jv"])
     return {"point_loss": point_loss, "pose_loss": pose_loss, "residual": residual,
             "point_hess": point_hess, "pose_hess": pose_hess,
+            "point_gn_hess": point_gn_hess, "pose_gn_hess": pose_gn_hess,
             "point_res_jac": point_res_jac, "pose_res_jac": pose_res_jac}
 
 
@@ -406,6 +431,32 @@ def _groups(meas: Measurements, plate: Plate | None):
             dropped)
 
 
+def thin_rows(group: np.ndarray, limit: int = SUBSAMPLE_TOUCHES) -> np.ndarray:
+    """Indices of at most about ``limit`` touches, every group (hole) kept with at least 2 of
+    its touches (or all it has), evenly spaced within the group; all rows when few."""
+    group = np.asarray(group)
+    if len(group) <= limit:
+        return np.arange(len(group))
+    labels = np.unique(group)
+    per = max(2, int(math.ceil(limit / len(labels))))
+    keep = []
+    for g in labels:
+        rows = np.flatnonzero(group == g)
+        if len(rows) > per:
+            rows = rows[np.unique(np.linspace(0, len(rows) - 1, per).round().astype(int))]
+        keep.append(rows)
+    return np.sort(np.concatenate(keep))
+
+
+def subproblem(problem: IdentificationProblem, rows: np.ndarray) -> IdentificationProblem:
+    """The same problem (identifiable set, bounds, nuisance layout) on a subset of its
+    touches that keeps every hole / placement: its NLP variables are the full problem's."""
+    return replace(problem, rows=problem.rows[rows], q=problem.q[rows],
+                   group=problem.group[rows], placement_index=problem.placement_index[rows],
+                   plate_points=None if problem.plate_points is None
+                   else problem.plate_points[rows], nlp=None)
+
+
 def build_problem(robot: Robot, meas: Measurements, plate: Plate | None = None,
                   options: IdentifyOptions | None = None, *, build_nlp: bool = True
                   ) -> IdentificationProblem:
@@ -438,8 +489,10 @@ def build_problem(robot: Robot, meas: Measurements, plate: Plate | None = None,
     placement_names = tuple(dict.fromkeys(meas.placement[rows].tolist()))
     placement_index = np.array([placement_names.index(v) for v in meas.placement[rows]])
     holes = meas.hole[rows]
-    ident = analyse(robot, q, group, plate=plate, placement=meas.placement[rows] if plate
-                    else None, hole=holes if plate else None,
+    few = thin_rows(group)  # the rank decision needs the geometry, not every touch
+    ident = analyse(robot, q[few], group[few], plate=plate,
+                    placement=meas.placement[rows][few] if plate else None,
+                    hole=holes[few] if plate else None,
                     rng=np.random.default_rng(options.seed), fixed=options.fixed,
                     free=options.free, tolerance=options.rank_tolerance)
     free = ident.free
@@ -461,8 +514,7 @@ def build_problem(robot: Robot, meas: Measurements, plate: Plate | None = None,
         k = layout.index(name)
         if k in free:
             precision[list(free).index(k)] = (scales[list(free).index(k)] / float(sig)) ** 2
-    model = model_for(robot)
-    pos0 = model.position(q, p0)
+    pos0 = sphere_jacobian(robot, q, p0)[0]
     H = len(keys)
     means = np.zeros((H, 3))
     np.add.at(means, group, pos0)
@@ -505,11 +557,27 @@ def build_problem(robot: Robot, meas: Measurements, plate: Plate | None = None,
     return problem
 
 
+def exact_hessian(problem: IdentificationProblem) -> bool:
+    """Whether IPOPT gets the exact Hessian of the Lagrangian (``hessian='exact'``, or
+    'auto' up to EXACT_HESSIAN_MAX_TOUCHES touches) or its Gauss-Newton part (exact loss
+    curvature times J^T J; the gradient is exact either way, so is the optimum)."""
+    match problem.options.hessian:
+        case "exact":
+            return True
+        case "gauss-newton":
+            return False
+        case "auto":
+            return problem.n_touches <= EXACT_HESSIAN_MAX_TOUCHES
+        case other:
+            raise ModelError(f"hessian must be 'auto', 'exact' or 'gauss-newton', not {other!r}")
+
+
 def nlp_for(problem: IdentificationProblem) -> NLPSolver:
     """The (cached) IPOPT solver of the problem's shape: robot (structure and the fixed
     parameters' values), loss, free set, touches per hole/placement, nuisance kind."""
     robot, opts = problem.robot, problem.options
     key = (tuple(j.type for j in robot.joints), tuple(problem.p0.tolist()), opts.loss,
+           exact_hessian(problem),
            problem.uses_plate, tuple(problem.free.tolist()), tuple(problem.scales.tolist()),
            problem.n_touches, tuple(problem.group.tolist()) if not problem.uses_plate
            else tuple(problem.placement_index.tolist()), opts.max_iter, opts.tol)
@@ -519,6 +587,7 @@ def nlp_for(problem: IdentificationProblem) -> NLPSolver:
     t0 = time.perf_counter()
     N, n, m = problem.n_touches, robot.n_joints, len(problem.free)
     fun = touch_functions_for(problem)
+    hess_kind = "hess" if exact_hessian(problem) else "gn_hess"
     x_d = ca.MX.sym("x", m)
     Q = ca.MX.sym("q", n, N)
     W = ca.MX.sym("w", N)
@@ -531,7 +600,7 @@ def nlp_for(problem: IdentificationProblem) -> NLPSolver:
                     [1.0] * N)
         Ct = ca.mtimes(C, sel)
         losses = fun["point_loss"].map(N, "serial")(Q, x_d, Ct, W.T, s)
-        H_local = fun["point_hess"].map(N, "serial")(Q, x_d, Ct, W.T, s)
+        H_local = fun["point_" + hess_kind].map(N, "serial")(Q, x_d, Ct, W.T, s)
         hess = _assemble_hessian(H_local, sel, m, 3, H)
         nuis = ca.vec(C)
         params = [ca.vec(Q), W, s, prior]
@@ -544,7 +613,8 @@ def nlp_for(problem: IdentificationProblem) -> NLPSolver:
         Aplate = ca.MX.sym("plate_points", 3, N)
         losses = fun["pose_loss"].map(N, "serial")(Q, x_d, Vt[0:3, :], Vt[3:6, :], Aplate,
                                                    W.T, s)
-        H_local = fun["pose_hess"].map(N, "serial")(Q, x_d, Vt[0:3, :], Vt[3:6, :], Aplate,
+        H_local = fun["pose_" + hess_kind].map(N, "serial")(Q, x_d, Vt[0:3, :], Vt[3:6, :],
+                                                           Aplate,
                                                     W.T, s)
         hess = _assemble_hessian(H_local, sel, m, 6, K)
         nuis = ca.vec(V)
@@ -660,8 +730,10 @@ def fit(problem: IdentificationProblem, stage_solver=None) -> FitOutcome:
     N = problem.n_touches
     weights = np.ones(N)
     stages = []
-    stage, lam = solve_stage(problem, problem.x0, weights, COARSE_SCALE_MM, COARSE_SCALE_MM,
-                             None)
+    few = thin_rows(problem.group if not problem.uses_plate else problem.group)
+    first = problem if len(few) == N else subproblem(problem, few)
+    stage, lam = solve_stage(first, problem.x0, np.ones(len(few)), COARSE_SCALE_MM,
+                             COARSE_SCALE_MM, None)
     stages.append(stage)
     x = stage.x
     dof = noise_dof(problem, N)
@@ -810,10 +882,10 @@ def information_jacobian(problem: IdentificationProblem, x: np.ndarray,
                          rows: np.ndarray | None = None) -> np.ndarray:
     """The nuisance-eliminated Jacobian (3N', m) of the used touches w.r.t. the internal
     corrections of the free parameters (mm per mm / rad), at NLP variables x."""
+    from optcal.result import position_jacobian
+
     rows = np.arange(problem.n_touches) if rows is None else rows
-    model = model_for(problem.robot)
-    p = problem.parameters_of(x)
-    J = model.jacobian_p(problem.q[rows], p)[:, :, problem.free]
+    pos, J = position_jacobian(problem, x, problem.q[rows])
     if problem.uses_plate:
         A = eliminate_poses(J, problem.placement_index[rows], problem.points_of(x)[rows])
     else:

@@ -22,10 +22,8 @@ from optcal.identifiability import (
     analyse,
     column_scales,
     eliminate_poses,
-    eliminated_jacobian,
     observability_indices,
 )
-from optcal.kinematics import model_for
 from optcal.params import layout_for
 from optcal.robot import Robot, robot_from_dict, robot_to_dict
 from optcal.simulate import random_configurations
@@ -364,19 +362,19 @@ def assemble_result(problem, outcome, total_time_s: float = 0.0) -> Identificati
                      "deviations use its pseudo-inverse")
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     # identifiability checked again at the solution
-    at_solution = analyse(robot, problem.q, problem.group, plate=problem.plate,
-                          placement=meas.placement[problem.rows] if problem.plate else None,
-                          hole=meas.hole[problem.rows] if problem.plate else None,
-                          fixed=opts.fixed, free=opts.free, tolerance=opts.rank_tolerance,
-                          at=p_hat)
+    from optcal.identify import thin_rows
+
+    few = thin_rows(problem.group)
+    at_solution = analyse(robot, problem.q[few], problem.group[few], plate=problem.plate,
+                          placement=meas.placement[problem.rows][few] if problem.plate
+                          else None, hole=meas.hole[problem.rows][few] if problem.plate
+                          else None, fixed=opts.fixed, free=opts.free,
+                          tolerance=opts.rank_tolerance, at=p_hat)
     if at_solution.rank != ident.rank:
         notes.append(f"the rank at the solution ({at_solution.rank}) differs from the rank "
                      f"at the perturbed nominal ({ident.rank})")
-    A_scaled = eliminated_jacobian(robot, problem.q[used], problem.group[used], p_hat,
-                                   plate=problem.plate,
-                                   placement=meas.placement[problem.rows][used]
-                                   if problem.plate else None)[:, problem.free]
-    sv_free = np.linalg.svd(A_scaled, compute_uv=False) if A_scaled.size else np.zeros(0)
+    sv_free = np.linalg.svd(A * column_scales(robot)[problem.free], compute_uv=False) \
+        if A.size else np.zeros(0)
     # parameters
     delta = np.zeros(len(layout))
     delta[problem.free] = p_hat[problem.free] - problem.p0[problem.free]
@@ -409,7 +407,7 @@ def assemble_result(problem, outcome, total_time_s: float = 0.0) -> Identificati
                      "NAME=VALUE if the robot really is that far from its nominal)")
     # touches and outliers
     limit = max(opts.outlier_sigma * outcome.sigma * math.sqrt(3.0), 1e-3)
-    pos_after = model_for(robot).position(problem.q, p_hat)
+    pos_after = res_after + problem.points_of(x)
     touch_rows = []
     outliers = []
     row_of = {int(r): k for k, r in enumerate(problem.rows)}

@@ -362,3 +362,23 @@ def test_measurements_helper_round_trip():
     nominal, plate, truth, exp, meas = data()
     again = as_measurements(nominal, exp, plate)
     assert np.array_equal(again.q, meas.q)
+
+
+def test_gauss_newton_hessian_reaches_the_same_optimum():
+    nominal, plate, truth, exp, meas = data()
+    exact = quiet(identify, nominal, meas, plate, validation=False, hessian="exact")
+    gn = quiet(identify, nominal, meas, plate, validation=False, hessian="gauss-newton")
+    q_ws = random_configurations(nominal, 200, np.random.default_rng(3))
+    pa = model_for(nominal).position(q_ws, exact.robot.parameters())
+    pb = model_for(nominal).position(q_ws, gn.robot.parameters())
+    assert np.linalg.norm(pa - pb, axis=1).max() < 1e-4
+
+
+def test_thinning_keeps_every_hole():
+    from optcal.identify import thin_rows
+
+    group = np.repeat(np.arange(12), 900)
+    rows = thin_rows(group, limit=1500)
+    assert len(rows) <= 1500 + 12 and set(group[rows]) == set(range(12))
+    assert np.all(np.bincount(group[rows]) >= 2)
+    assert np.array_equal(thin_rows(group[:50], limit=1500), np.arange(50))
