@@ -455,15 +455,21 @@ def speed_section(plate: Plate, quick: bool) -> list[tuple[str, bool]]:
     try:
         done = subprocess.run([sys.executable, __file__, "--big", str(big_touches)], env=env,
                               capture_output=True, text=True, timeout=limit)
-        fields = done.stdout.split()
+        fields = next(line for line in done.stdout.splitlines()
+                      if line.startswith("BIG")).split()
         touches, t_big, status = int(fields[1]), float(fields[2]), " ".join(fields[3:])
         print(f"{touches} touches, --plate: identify() {t_big:.3f} s (first call at this "
               f"size, model built: includes building the problem's functions; solver "
               f"{status})")
-    except subprocess.TimeoutExpired:
+    except subprocess.TimeoutExpired as exc:
         t_big, touches = math.inf, 12 * big_touches
-        print(f"{touches} touches, --plate: simulation + identify() stopped after {limit:.0f} s")
-    except (IndexError, ValueError):
+        partial = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
+        sim = next((line.split()[2] for line in partial.splitlines()
+                    if line.startswith("SIM")), None)
+        where = (f"simulating took {float(sim):.1f} s, identify() did not finish"
+                 if sim else "still simulating")
+        print(f"{touches} touches, --plate: stopped after {limit:.0f} s ({where})")
+    except (IndexError, ValueError, StopIteration):
         t_big, touches = math.inf, 12 * big_touches
         print(f"{touches} touches: the run failed: {done.stderr.strip()[-300:]}")
     if not quick:
@@ -568,8 +574,10 @@ def big_identify(plate: Plate, touches: int) -> int:
     rng = np.random.default_rng(6)
     small = simulate(nominal, plate, rng, ErrorPreset.INDUSTRIAL)
     identify(nominal, small.meas, plate)  # the model's functions are built
+    t0 = time.perf_counter()
     big = simulate(nominal, plate, rng, ErrorPreset.INDUSTRIAL, touches=touches,
                    truth=small.truth)
+    print(f"SIM {len(big.meas)} {time.perf_counter() - t0:.3f}", flush=True)
     t0 = time.perf_counter()
     result = identify(nominal, big.meas, plate)
     elapsed = time.perf_counter() - t0
