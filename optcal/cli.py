@@ -21,6 +21,10 @@ COMMANDS = {
     "simulate": "optcal.commands.simulate",
     "identify": "optcal.commands.identify",
     "evaluate": "optcal.commands.evaluate",
+    "compensate": "optcal.commands.compensate",
+    "report": "optcal.commands.report",
+    "export-urdf": "optcal.commands.export_urdf",
+    "import-urdf": "optcal.commands.import_urdf",
 }
 
 
@@ -66,6 +70,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.debug:
             raise
         sys.stderr.write(f"optcal {args.command}: error: {_one_line(exc)}\n")
+        return 2
+    except OSError as exc:  # a path that cannot be read or written: bad input too
+        if args.debug:
+            raise
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        sys.stderr.write(f"optcal {args.command}: error: {where}{exc.strerror or exc}\n")
         return 2
     except KeyboardInterrupt:
         sys.stderr.write(f"optcal {args.command}: interrupted\n")
