@@ -17,15 +17,15 @@ from optcal import __version__
 
 # Subcommand name -> module (in the order ``--help`` lists them).
 COMMANDS = {
-    "fk": "optcal.commands.fk",
+    "plan": "optcal.commands.plan",
     "simulate": "optcal.commands.simulate",
-    "compensate": "optcal.commands.compensate",
-    "report": "optcal.commands.report",
-    "export-urdf": "optcal.commands.export_urdf",
-    "import-urdf": "optcal.commands.import_urdf",
     "identify": "optcal.commands.identify",
     "evaluate": "optcal.commands.evaluate",
-    "plan": "optcal.commands.plan",
+    "compensate": "optcal.commands.compensate",
+    "report": "optcal.commands.report",
+    "fk": "optcal.commands.fk",
+    "export-urdf": "optcal.commands.export_urdf",
+    "import-urdf": "optcal.commands.import_urdf",
     "demo": "optcal.commands.demo",
 }
 
