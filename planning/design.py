@@ -475,7 +475,7 @@ def gap_of(bound: float, value: float, criterion: Criterion) -> float:
 
 def design(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: Criterion = Criterion.D,
            gram: np.ndarray | None = None, direction: np.ndarray | None = None,
-           min_angle: float = 0.0, solver: str = "CLARABEL", keep: int | None = 30
+           min_angle: float = 0.0, solver: str = "CLARABEL", keep: int | None = 15
            ) -> DesignResult:
     """Relaxation, rounding and exchange: K candidates per hole.
 

@@ -40,6 +40,7 @@ def run(args) -> int:
     from optcal.robot import load_robot
 
     t0 = time.perf_counter()
+    cpu0 = time.process_time()
     robot = load_robot(args.robot)
     plate = load_plate(args.plate)
     if args.touches < 1:
@@ -89,7 +90,8 @@ def run(args) -> int:
     timing["load_and_imports"] = t_load
     timing["write"] = t2 - t1
     timing["total"] = t2 - t0
-    print("time (s): " + ", ".join(f"{k} {v:.2f}" for k, v in timing.items()))
+    print("time (s): " + ", ".join(f"{k} {v:.2f}" for k, v in timing.items())
+          + f" (CPU time of this process {time.process_time() - cpu0:.2f} s)")
     print(f"wrote {args.out}" + (f", {args.json}" if args.json else "")
           + (f", {args.report}" if args.report else ""))
     return 0

@@ -1,0 +1,162 @@
+"""Benchmark of pose planning (issue 4 targets), for the bundled robots and plate.
+
+    python benchmarks/bench_planning.py [--quick] [--robots ur5,industrial6r] [--seeds 8]
+
+For 2 placements x 6 holes x 5 touches and each robot: the planned configurations' checks
+(reach on the nominal within 0.01 mm, joint limits, tilt within max_tilt); the position
+error over the whole workspace (random configurations within the limits, after rigid
+alignment, calibration with the plate pattern) of the optimised plan against random feasible
+plans of the same size, predicted (1 sigma, 0.01 mm seating noise) and confirmed by simulated
+calibrations (median over seeds; seat noise 0.01 mm, joint noise 0.002 deg, industrial
+errors); the relaxation's bound and the rounded / exchanged values; and the wall time of
+``optcal plan`` with 200 candidates per hole (subprocess), with its breakdown, against
+``optcal simulate`` timed in the same run as a baseline.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+import numpy as np  # noqa: E402
+
+from optcal.kinematics import model_for  # noqa: E402
+from optcal.plate import load_plate  # noqa: E402
+from optcal.robot import load_robot  # noqa: E402
+from optcal.simulate import perturb_robot  # noqa: E402
+from planning.loop import calibrate_plan  # noqa: E402
+from planning.plan import make_plan, random_selections  # noqa: E402
+
+DATA = REPO / "optcal" / "data"
+PLATE = DATA / "plates" / "six_hole.yaml"
+RESULTS: list[tuple[str, bool, str]] = []
+
+
+def target(name: str, ok: bool, detail: str) -> None:
+    RESULTS.append((name, ok, detail))
+    print(f"  [{'PASS' if ok else 'FAIL'}] {name}: {detail}")
+
+
+def as_plan(cand, sel):
+    out: dict = {}
+    for i in sel:
+        out.setdefault(cand.groups[cand.group[i]], []).append(cand.q[i])
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def bench_robot(name: str, candidates: int, seeds: int) -> None:
+    robot = load_robot(DATA / "robots" / f"{name}.yaml")
+    plate = load_plate(PLATE)
+    print(f"\n== {name}: {candidates} candidates per hole")
+    for criterion in ("D", "I"):
+        t0 = time.perf_counter()
+        res = make_plan(robot, plate, touches=5, criterion=criterion, candidates=candidates,
+                        seed=0, random_plans=20)
+        wall = time.perf_counter() - t0
+        c, sel = res.candidates, res.selection
+        pos = model_for(robot).position(res.q, robot.parameters())
+        reach = float(np.abs(pos - c.seated[c.group[sel]]).max())
+        lo, hi = robot.joint_limits()
+        within = bool(np.all(res.q >= lo) and np.all(res.q <= hi))
+        tilt = float(np.degrees(c.tilt[sel].max()))
+        print(f" criterion {criterion}: {len(sel)} touches, make_plan {wall:.1f} s "
+              f"({', '.join(f'{k} {v:.2f}' for k, v in res.timing_s.items())})")
+        target(f"{name}/{criterion} planned configurations", reach < 0.01 and within
+               and tilt <= np.degrees(plate.max_tilt) + 1e-9,
+               f"max reach error {reach:.2e} mm, within limits {within}, max tilt "
+               f"{tilt:.2f} deg (max {np.degrees(plate.max_tilt):.0f})")
+        d = res.design
+        print(f"  relaxation ({criterion}) over {d.screened} screened candidates: bound "
+              f"{d.bound:.6g}, rounded {d.rounded:.6g}, exchanged {d.exchanged:.6g}, gap "
+              f"{d.gap:.4g} ({d.status}); Frank-Wolfe bound over all candidates "
+              f"{d.bound_all:.6g}")
+        target(f"{name}/{criterion} relaxation figures printed",
+               np.isfinite(d.bound) and np.isfinite(d.rounded) and np.isfinite(d.exchanged),
+               "bound, rounded and exchanged values above")
+        p_plan = res.indices["pred_std_workspace_pattern_mm"]
+        p_rand = res.random_indices["median"]["pred_std_workspace_pattern_mm"]
+        print(f"  predicted workspace error (pattern): plan {p_plan:.4f} mm, random median "
+              f"{p_rand:.4f} mm; hole-point elimination: plan "
+              f"{res.indices['pred_std_workspace_mm']:.4f}, random "
+              f"{res.random_indices['median']['pred_std_workspace_mm']:.4f}")
+        target(f"{name}/{criterion} predicted error <= 0.6 x random", p_plan <= 0.6 * p_rand,
+               f"ratio {p_plan / p_rand:.3f}")
+        rng = np.random.default_rng(77)
+        planned, randoms = [], []
+        for s in range(seeds):
+            truth = perturb_robot(robot, np.random.default_rng(1000 + s))
+            planned.append(calibrate_plan(robot, truth, plate, res.plan_dict(),
+                                          np.random.default_rng(s)))
+            rsel = random_selections(c, 5, 1, rng)[0]
+            randoms.append(calibrate_plan(robot, truth, plate, as_plan(c, rsel),
+                                          np.random.default_rng(s)))
+        mp, mr = float(np.median(planned)), float(np.median(randoms))
+        print(f"  confirmed over {seeds} simulated calibrations (median RMS workspace error): "
+              f"plan {mp:.4f} mm, random {mr:.4f} mm")
+        print(f"    plan   {np.round(planned, 4).tolist()}\n    random "
+              f"{np.round(randoms, 4).tolist()}")
+        target(f"{name}/{criterion} confirmed error <= 0.6 x random", mp <= 0.6 * mr,
+               f"ratio {mp / mr:.3f}")
+
+
+def bench_cli(name: str, candidates: int) -> None:
+    import tempfile
+
+    env = dict(os.environ, PYTHONPATH=str(REPO), OPTCAL_NO_PROGRESS="1")
+    robot = DATA / "robots" / f"{name}.yaml"
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        base = subprocess.run([sys.executable, "-m", "optcal", "simulate", robot, PLATE,
+                               "--out", f"{tmp}/d.csv", "--truth", f"{tmp}/t.yaml"],
+                              env=env, capture_output=True, text=True)
+        t_base = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-m", "optcal", "plan", robot, PLATE, "--out",
+                               f"{tmp}/plan.csv", "--candidates", str(candidates)],
+                              env=env, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+    print(f"\n== optcal plan {name} --candidates {candidates}: exit {proc.returncode}, "
+          f"wall {wall:.2f} s; baseline optcal simulate (random touches) {t_base:.2f} s "
+          f"(exit {base.returncode}), ratio plan/simulate {wall / t_base:.2f}")
+    for line in proc.stdout.splitlines():
+        if line.startswith("time (s)"):
+            print("  " + line)
+    if proc.returncode:
+        print(proc.stderr)
+    target(f"optcal plan {name} {candidates} candidates < 20 s", proc.returncode == 0
+           and wall < 20.0, f"{wall:.2f} s")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true",
+                        help="one robot, 60 candidates, 3 seeds (the CLI timing still uses "
+                        "200 candidates)")
+    parser.add_argument("--robots", default=None, help="comma-separated robot names")
+    parser.add_argument("--seeds", type=int, default=None)
+    args = parser.parse_args()
+    warnings.simplefilter("ignore")
+    robots = (args.robots.split(",") if args.robots else
+              (["industrial6r"] if args.quick else ["industrial6r", "ur5", "paper-p5r"]))
+    candidates = 60 if args.quick else 200
+    seeds = args.seeds or (3 if args.quick else 8)
+    t0 = time.perf_counter()
+    bench_cli("industrial6r", 200)
+    for name in robots:
+        bench_robot(name, candidates, seeds)
+    print(f"\nsummary ({time.perf_counter() - t0:.0f} s):")
+    for name, ok, detail in RESULTS:
+        print(f"  {'PASS' if ok else 'FAIL'}  {name}: {detail}")
+    return 0 if all(ok for _, ok, _ in RESULTS) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
