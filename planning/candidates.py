@@ -204,16 +204,14 @@ def frame_from_axis(tool_axis: np.ndarray, direction: np.ndarray, spin: np.ndarr
     perp /= np.linalg.norm(perp)
     flip = 2.0 * np.outer(perp, perp) - np.eye(3)
     out = np.empty((len(d), 3, 3))
-    for start, R0 in ((-a, flip), (a, np.eye(3))):
-        c = d @ start
-        rows = c > -0.5 if start is not a else c <= -0.5
-        rows = np.flatnonzero(rows) if start is not a else np.flatnonzero(~(d @ -a > -0.5))
+    near_minus_a = d @ -a > -0.5  # rotate from -a (after the half turn), else from a
+    for start, R0, mask in ((-a, flip, near_minus_a), (a, np.eye(3), ~near_minus_a)):
+        rows = np.flatnonzero(mask)
         if rows.size == 0:
             continue
-        v = np.cross(start, d[rows])
-        V = skew3(v)
-        R = np.eye(3) + V + (V @ V) / (1.0 + c[rows])[:, None, None]
-        out[rows] = R @ R0
+        V = skew3(np.cross(start, d[rows]))
+        c = d[rows] @ start
+        out[rows] = (np.eye(3) + V + (V @ V) / (1.0 + c)[:, None, None]) @ R0
     S = skew3(d)
     sp = np.asarray(spin, dtype=float)[:, None, None]
     R_spin = np.eye(3) + np.sin(sp) * S + (1.0 - np.cos(sp)) * (S @ S)
