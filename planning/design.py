@@ -475,15 +475,16 @@ def gap_of(bound: float, value: float, criterion: Criterion) -> float:
 
 def design(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: Criterion = Criterion.D,
            gram: np.ndarray | None = None, direction: np.ndarray | None = None,
-           min_angle: float = 0.0, solver: str = "CLARABEL", keep: int | None = 15
-           ) -> DesignResult:
+           min_angle: float = 0.0, solver: str = "CLARABEL", keep: int | None = 15,
+           screen_blocks: GroupBlocks | None = None) -> DesignResult:
     """Relaxation, rounding and exchange: K candidates per hole.
 
     ``keep``: the relaxation is solved on the ``keep`` candidates per hole of largest
     D-gradient at the uniform design (None: on all); its optimum bounds the plans made of
     those candidates; for D a Frank-Wolfe bound over ALL candidates (valid by concavity) is
     reported too. Rounding starts from the relaxed weights; the exchange searches every
-    candidate.
+    candidate. ``screen_blocks``: HOLE_POINT blocks to screen with when ``blocks`` eliminate
+    something else (the plate pose).
     """
     hole = np.asarray(hole)
     for h in np.unique(hole):
@@ -494,7 +495,12 @@ def design(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: Criterion =
     t0 = time.perf_counter()
     blocks, T = whiten(blocks, hole, K)
     N = len(hole)
-    sub = np.arange(N) if keep is None or keep >= N else screen(blocks, hole, K, keep)
+    if keep is None or keep >= N:
+        sub = np.arange(N)
+    elif screen_blocks is not None:
+        sub = screen(whiten(screen_blocks, hole, K)[0], hole, K, keep)
+    else:
+        sub = screen(blocks, hole, K, keep)
     sub_blocks = GroupBlocks(blocks.JJ[sub], blocks.JD[sub], blocks.DD[sub], blocks.group[sub])
     relax = build_relaxation(sub_blocks, hole[sub], K, criterion, gram, T)
     t1 = time.perf_counter()
