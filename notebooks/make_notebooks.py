@@ -319,19 +319,21 @@ print(plan.table())'''),
 ## The indices
 
 Larger is better for O1 to O5 and log det, smaller for the predicted errors. The bars show
-the optimised plan against the spread of 30 random plans."""),
+the optimised plan against the median of 30 random plans and the best and worst of them
+(ranked by the predicted workspace error)."""),
     new_code_cell('''\
 keys = ["O1", "O2", "O3", "O5", "pred_std_workspace_mm", "pred_std_plate_mm"]
 rand = plan.random_indices
+bars = {"plan": plan.indices, "random: best": rand["best"], "random: median": rand["median"],
+        "random: worst": rand["worst"]}
+colours = ["tab:green", "0.45", "0.65", "0.85"]
 fig, axes = plt.subplots(1, len(keys), figsize=(12, 2.8))
 for ax, key in zip(axes, keys, strict=True):
-    ax.bar([0], [plan.indices[key]], color="tab:green", label="plan")
-    ax.bar([1], [rand["median"][key]], color="tab:grey", label="random median")
-    ax.errorbar([1], [rand["median"][key]], fmt="none", ecolor="k",
-                yerr=[[rand["median"][key] - min(rand["best"][key], rand["worst"][key])],
-                      [max(rand["best"][key], rand["worst"][key]) - rand["median"][key]]])
-    ax.set_xticks([0, 1], ["plan", "random"])
+    ax.bar(range(len(bars)), [v[key] for v in bars.values()], color=colours)
+    ax.set_xticks(range(len(bars)), ["plan", "best", "median", "worst"], fontsize=7)
     ax.set_title(key, fontsize=9)
+fig.suptitle("plan vs random plans (best and worst by the predicted workspace error)",
+             fontsize=9)
 plt.tight_layout()
 plt.show()'''),
     new_markdown_cell("""\
