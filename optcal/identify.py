@@ -19,10 +19,12 @@ The NLP (IPOPT through CasADi, exact derivatives, sparse):
   component pseudo-Huber by default, ``s`` = ``huber_k`` times the estimated noise) plus an
   optional Gaussian prior ``sigma^2 / 2 sum (delta_k / prior_k)^2``.
 
-The fit runs in stages: a first robust fit at a coarse scale (1 mm) from the nominal, the noise
-estimate from its residuals, the fit at the noise's scale; then touches whose residual stays
-above ``outlier_sigma`` times the robust noise are flagged, excluded (weight 0) and the fit is
-repeated, until no new touch is flagged.
+The fit runs in stages: a first robust fit at a coarse scale (1 mm) from the nominal (by the
+Gauss-Newton path of ``optcal.lm`` unless ``first_stage='nlp'``: it only provides the noise
+scale and the starting point; on at most SUBSAMPLE_TOUCHES touches), the noise estimate from
+its residuals, the fit at the noise's scale (IPOPT, warm started); then touches whose residual
+stays above ``outlier_sigma`` times the robust noise are flagged, excluded (weight 0) and the
+fit is repeated, until no new touch is flagged.
 """
 
 from __future__ import annotations
@@ -137,6 +139,7 @@ class IdentifyOptions:
     max_iter: int = 300
     tol: float = 1e-10
     hessian: str = "auto"  # "exact" | "gauss-newton" | "auto" (exact up to 2000 touches)
+    first_stage: str = "lm"  # coarse first stage of method nlp: "lm" (Gauss-Newton) | "nlp"
 
 
 def make_options(**kwargs) -> IdentifyOptions:
@@ -730,10 +733,15 @@ def fit(problem: IdentificationProblem, stage_solver=None) -> FitOutcome:
     N = problem.n_touches
     weights = np.ones(N)
     stages = []
-    few = thin_rows(problem.group if not problem.uses_plate else problem.group)
+    few = thin_rows(problem.group)
     first = problem if len(few) == N else subproblem(problem, few)
-    stage, lam = solve_stage(first, problem.x0, np.ones(len(few)), COARSE_SCALE_MM,
-                             COARSE_SCALE_MM, None)
+    mixed = stage_solver is None and opts.first_stage == "lm"
+    first_solver = _lm_stage() if mixed else solve_stage
+    stage, lam = first_solver(first, problem.x0, np.ones(len(few)), COARSE_SCALE_MM,
+                              COARSE_SCALE_MM, None)
+    if mixed:  # IPOPT's warm start from the Gauss-Newton point: no active bound expected
+        lam = np.zeros(len(problem.x0))
+        stage = replace(stage, status="lm: " + stage.status)
     stages.append(stage)
     x = stage.x
     dof = noise_dof(problem, N)
@@ -848,9 +856,12 @@ def _held_out_refit(problem: IdentificationProblem, outcome: FitOutcome):
     def refit(subset: Measurements) -> Robot:
         kept = np.isin(lines, subset.lines)
         weights = outcome.weights * kept
-        solver = _solve_nlp if problem.options.method is Method.NLP else _lm_stage()
-        stage, _ = solver(problem, outcome.x, weights, outcome.loss_scale, outcome.sigma,
-                          None)
+        if problem.options.method is Method.NLP:  # warm: near the optimum, no active bound
+            stage, _ = _solve_nlp(problem, outcome.x, weights, outcome.loss_scale,
+                                  outcome.sigma, np.zeros(len(outcome.x)))
+        else:
+            stage, _ = _lm_stage()(problem, outcome.x, weights, outcome.loss_scale,
+                                   outcome.sigma, 1e-6)
         return problem.robot.with_parameters(problem.parameters_of(stage.x))
 
     return refit
