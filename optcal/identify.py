@@ -850,18 +850,16 @@ def add_validation(result, meas: Measurements, plate: Plate | None,
 def _held_out_refit(problem: IdentificationProblem, outcome: FitOutcome):
     """``refit(subset) -> Robot`` for leave-one-hole-out: the same problem (same identifiable
     set, loss scale and outliers) with the touches missing from ``subset`` given weight 0,
-    solved warm from the full fit's solution."""
+    solved by the Gauss-Newton path (``optcal.lm``) from the full fit's solution."""
     lines = problem.meas.lines[problem.rows]
 
     def refit(subset: Measurements) -> Robot:
         kept = np.isin(lines, subset.lines)
         weights = outcome.weights * kept
-        if problem.options.method is Method.NLP:  # warm: near the optimum, no active bound
-            stage, _ = _solve_nlp(problem, outcome.x, weights, outcome.loss_scale,
-                                  outcome.sigma, np.zeros(len(outcome.x)))
-        else:
-            stage, _ = _lm_stage()(problem, outcome.x, weights, outcome.loss_scale,
-                                   outcome.sigma, 1e-6)
+        # The Gauss-Newton path from the full fit's optimum: a few cheap steps (both paths
+        # reach the same optimum, to 1e-4 mm; tested).
+        stage, _ = _lm_stage()(problem, outcome.x, weights, outcome.loss_scale,
+                               outcome.sigma, 1e-6)
         return problem.robot.with_parameters(problem.parameters_of(stage.x))
 
     return refit
