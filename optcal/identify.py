@@ -36,6 +36,7 @@ import time
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+from functools import partial
 
 import casadi as ca
 import numpy as np
@@ -61,6 +62,7 @@ log = logging.getLogger(__name__)
 DEFAULT_LENGTH_BOUND_MM = 20.0
 DEFAULT_ANGLE_BOUND_DEG = 10.0
 COARSE_SCALE_MM = 1.0  # loss scale of the first fit, before the noise is known
+COARSE_COST_TOL = 1e-6  # relative decrease that ends the first (Gauss-Newton) stage of nlp
 NOISE_FLOOR_MM = 1e-4  # the loss scale never goes below huber_k times this
 OUTLIER_FLOOR_MM = 1e-3  # a touch closer than this to its point is never an outlier
 EXACT_HESSIAN_MAX_TOUCHES = 2000  # above: Gauss-Newton Hessian for IPOPT (hessian='auto')
@@ -736,7 +738,7 @@ def fit(problem: IdentificationProblem, stage_solver=None) -> FitOutcome:
     few = thin_rows(problem.group)
     first = problem if len(few) == N else subproblem(problem, few)
     mixed = stage_solver is None and opts.first_stage == "lm"
-    first_solver = _lm_stage() if mixed else solve_stage
+    first_solver = partial(_lm_stage(), cost_tol=COARSE_COST_TOL) if mixed else solve_stage
     stage, lam = first_solver(first, problem.x0, np.ones(len(few)), COARSE_SCALE_MM,
                               COARSE_SCALE_MM, None)
     if mixed:  # IPOPT's warm start from the Gauss-Newton point: no active bound expected

@@ -87,8 +87,13 @@ def _solve_box_qp(S: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray
 
 
 def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray,
-             loss_scale: float, sigma: float, lam=None) -> tuple[FitStage, float]:
-    """One stage of the fit (the interface of ``optcal.identify.fit``'s stage solver)."""
+             loss_scale: float, sigma: float, lam=None, cost_tol: float = COST_TOL
+             ) -> tuple[FitStage, float]:
+    """One stage of the fit (the interface of ``optcal.identify.fit``'s stage solver).
+
+    ``cost_tol``: the relative decrease of the objective below which a (nearly undamped)
+    step ends the iteration; the coarse first stage of method nlp uses a looser one, as IPOPT
+    finishes from its point."""
     t0 = time.perf_counter()
     opts = problem.options
     loss = opts.loss
@@ -166,7 +171,7 @@ def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray
             if lam_lm > 1e16:  # no decrease even for a tiny step: a minimum up to round-off
                 accepted = False
                 break
-        if not accepted or small or (decrease <= COST_TOL * max(cost, 1e-300)
+        if not accepted or small or (decrease <= cost_tol * max(cost, 1e-300)
                                      and lam_used <= 1e-2):
             status, success = "converged", True
             break
