@@ -198,10 +198,10 @@ class IdentificationResult:
                  f"(method {self.method}, solver {s.get('name')}: {s.get('status')}, "
                  f"{s.get('iterations')} iterations, {1e3 * float(s.get('time_s', 0)):.1f} ms)"]
         if f:
-            lines.append(f"residual RMS {f.get('rms_before_mm', float('nan')):.4f} mm -> "
-                         f"{f.get('rms_after_mm', float('nan')):.4f} mm (max "
-                         f"{f.get('max_after_mm', float('nan')):.4f}), noise "
-                         f"{f.get('noise_sigma_mm', float('nan')):.4f} mm per axis, "
+            what = f.get("residual", "touch residuals")
+            lines.append(f"{what} RMS {_num(f.get('rms_before_mm'))} mm -> "
+                         f"{_num(f.get('rms_after_mm'))} mm (max {_num(f.get('max_after_mm'))}),"
+                         f" noise {_num(f.get('noise_sigma_mm'))} mm per axis, "
                          f"{f.get('n_used')} touches used, loss {f.get('loss')}")
         ident = self.identifiability
         lines.append(f"identified {len(self.free_names)} of {ident.get('n_parameters')} "
@@ -255,6 +255,13 @@ class IdentificationResult:
         return "\n".join(lines)
 
     __str__ = table
+
+
+def _num(value, digits: int = 4) -> str:
+    """A number for the table, or '-' when there is none."""
+    if value is None or not isinstance(value, (int, float)) or not math.isfinite(value):
+        return "-"
+    return f"{value:.{digits}f}"
 
 
 def _now() -> str:
@@ -526,9 +533,12 @@ def paper_result(robot: Robot, meas, plate, options) -> IdentificationResult:
     notes = [f"the paper's method: one linear least-squares step on consecutive-touch "
              f"differences (rank {paper.rank} of {paper.n_parameters}); no bounds, no "
              "outlier handling, no uncertainty"]
-    if not robot.has_prismatic and plate is None:
-        notes.append("the overall scale is not observable without the plate pattern: the "
-                     "minimum-norm step may shrink the robot")
+    if plate is not None:
+        notes.append("the paper's method does not use the plate pattern (only the "
+                     "consecutive-touch differences)")
+    if not robot.has_prismatic:
+        notes.append("without a length reference the overall scale is not observable by the "
+                     "paper's equations: its minimum-norm step may shrink the robot")
     return IdentificationResult(
         robot=paper.robot, nominal=robot, parameters=estimates, free_names=tuple(paper.names),
         covariance=np.zeros((0, 0)), method="paper",

@@ -110,3 +110,17 @@ def test_report_without_the_report_module_is_a_clear_error(tmp_path, cli):
               tmp_path / "r.pdf")
     assert run.returncode == 2 and "report_identify" in run.stderr
     assert not out.exists()
+
+
+def test_paper_method_through_the_cli(tmp_path, cli):
+    data, true = _simulate(tmp_path, cli)
+    out, res = tmp_path / "cal.yaml", tmp_path / "r.json"
+    run = cli("identify", robot_path("industrial6r"), data, "--out", out, "--plate", PLATE_PATH,
+              "--method", "paper", "--json", res, "--truth", true)
+    assert run.returncode == 0, run.stderr
+    assert "paper's method" in run.stdout
+    d = json.loads(res.read_text())
+    assert d["method"] == "paper" and d["solver"]["iterations"] == 1
+    # on an all-revolute robot the paper's step shrinks the robot: far from the truth
+    assert d["truth"]["model"]["rms_mm"] > d["truth"]["nominal"]["rms_mm"]
+    assert load_robot(out).calibration["method"] == "paper"

@@ -115,15 +115,16 @@ def run(args) -> int:
         plate=None if plate is None else {"file": str(args.plate), "used_pattern": True},
         truth=None if result.truth is None else dict(result.truth, file=str(args.truth)))
     doc = result.to_dict()
+    table = result.table()  # before writing anything: nothing partial on failure
     if writer is not None:
         writer(doc, args.report)
     if args.json:
         atomic_write_text(args.json, json.dumps(to_plain(doc), indent=1) + "\n")
     atomic_write_text(args.out, robot_to_yaml(result.robot, result.calibration_section()))
-    print(result.table())
+    print(table)
     written = [args.out] + [p for p in (args.json, args.report) if p]
     print(f"wrote {', '.join(written)}")
-    if not result.scale_observable:
+    if not result.scale_observable and result.method != "paper":
         sys.stderr.write("optcal identify: warning: the overall scale is not observable "
                          "(no plate pattern, no prismatic joint moving within a hole): the "
                          "calibrated lengths keep the nominal's scale; use --plate\n")
