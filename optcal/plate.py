@@ -100,6 +100,13 @@ class Plate:
 
     def adjacent_pairs(self) -> list[tuple[str, str]]:
         """Neighbouring holes along a plate axis with no hole between them."""
+        cached = self.__dict__.get("_adjacent_pairs")  # the plate is immutable: compute once
+        if cached is None:
+            cached = self._find_adjacent_pairs()
+            object.__setattr__(self, "_adjacent_pairs", cached)
+        return list(cached)
+
+    def _find_adjacent_pairs(self) -> list[tuple[str, str]]:
         ids = self.hole_ids
         pts = np.array([self.holes[h] for h in ids], dtype=float)
         pairs = []
