@@ -152,6 +152,45 @@ def renoise(ds: Dataset, plate: Plate, rng: np.random.Generator,
     return Dataset(ds.nominal, truth, sol.q, q_rec, ds.placement, ds.hole, ds.touch, meas)
 
 
+def densify(ds: Dataset, plate: Plate, rng: np.random.Generator, copies: int,
+            spread_deg: float = 3.0) -> Dataset:
+    """A large data set from a small one, cheaply: every touch repeated ``copies`` times,
+    each copy with its flange orientation turned by a random rotation of up to
+    ``spread_deg`` (kept only within the tilt cone) and new seating and joint noise, solved
+    by inverse kinematics from the original touch (a few iterations)."""
+    from scipy.spatial.transform import Rotation
+
+    from optcal.simulate import tilt_of
+
+    truth = ds.truth
+    model, p = model_for(truth), truth.parameters()
+    seated = {n: dict(zip(plate.hole_ids, plate.seated_points_world(n), strict=True))
+              for n in plate.placements}
+    rep = np.repeat(np.arange(len(ds.q_true)), copies)
+    placement, hole, q0 = ds.placement[rep], ds.hole[rep], ds.q_true[rep]
+    points = np.array([seated[pl][h] for pl, h in zip(placement, hole, strict=True)])
+    target = points + SEAT_NOISE * rng.normal(size=points.shape)
+    turn = Rotation.from_rotvec(math.radians(spread_deg) * rng.uniform(-1, 1, (len(rep), 3)))
+    R = turn.as_matrix() @ model.pose(q0, p)[:, :3, :3]
+    lo, hi = truth.joint_limits()
+    sol = solve_ik(model, p, target, q0, lo, hi, target_rot=R, revolute=truth.revolute_mask,
+                   max_iter=30, tol_pos=1e-10)
+    axis = R @ truth.tool_axis_unit()
+    tilt = np.zeros(len(rep))
+    for name in plate.placements:
+        rows = placement == name
+        tilt[rows] = tilt_of(plate, name, axis[rows])
+    keep = sol.converged & sol.within_limits & (tilt <= plate.max_tilt)
+    scale = np.where(truth.revolute_mask, math.radians(JOINT_NOISE), JOINT_NOISE)
+    q_true = sol.q[keep]
+    q_rec = q_true + scale * rng.normal(size=q_true.shape)
+    touch = np.concatenate([np.arange(1, np.sum((placement[keep] == pl) & (hole[keep] == h))
+                                      + 1) for pl, h in dict.fromkeys(
+        zip(placement[keep], hole[keep], strict=True))])
+    meas = as_measurements(ds.nominal, placement[keep], hole[keep], touch, q_rec, plate)
+    return Dataset(ds.nominal, truth, q_true, q_rec, placement[keep], hole[keep], touch, meas)
+
+
 # --------------------------------------------------------------------- Cramer-Rao bound
 def _skew(v: np.ndarray) -> np.ndarray:
     """(N, 3) -> (N, 3, 3) cross-product matrices."""
@@ -449,8 +488,8 @@ def speed_section(plate: Plate, quick: bool) -> list[tuple[str, bool]]:
           f"{solver['iterations']} iterations, {solver['refits']} refits)")
     checks.append((f"60-touch identify < 50 ms ({1e3 * t60:.1f} ms)", t60 < 0.05))
 
-    big_touches = 84 if quick else 834
-    limit = 120.0
+    big_touches = 17 if quick else 180  # copies of each of the 60 touches
+    limit = 180.0
     env = dict(os.environ, PYTHONPATH=str(ROOT), OPTCAL_NO_PROGRESS="1")
     try:
         done = subprocess.run([sys.executable, __file__, "--big", str(big_touches)], env=env,
@@ -462,7 +501,7 @@ def speed_section(plate: Plate, quick: bool) -> list[tuple[str, bool]]:
               f"size, model built: includes building the problem's functions; solver "
               f"{status})")
     except subprocess.TimeoutExpired as exc:
-        t_big, touches = math.inf, 12 * big_touches
+        t_big, touches = math.inf, 60 * big_touches
         partial = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
         sim = next((line.split()[2] for line in partial.splitlines()
                     if line.startswith("SIM")), None)
@@ -470,7 +509,7 @@ def speed_section(plate: Plate, quick: bool) -> list[tuple[str, bool]]:
                  if sim else "still simulating")
         print(f"{touches} touches, --plate: stopped after {limit:.0f} s ({where})")
     except (IndexError, ValueError, StopIteration):
-        t_big, touches = math.inf, 12 * big_touches
+        t_big, touches = math.inf, 60 * big_touches
         print(f"{touches} touches: the run failed: {done.stderr.strip()[-300:]}")
     if not quick:
         checks.append((f"10k-touch identify < 2 s ({t_big:.3f} s)", t_big < 2.0))
@@ -575,8 +614,9 @@ def big_identify(plate: Plate, touches: int) -> int:
     small = simulate(nominal, plate, rng, ErrorPreset.INDUSTRIAL)
     identify(nominal, small.meas, plate)  # the model's functions are built
     t0 = time.perf_counter()
-    big = simulate(nominal, plate, rng, ErrorPreset.INDUSTRIAL, touches=touches,
-                   truth=small.truth)
+    base = simulate(nominal, plate, rng, ErrorPreset.INDUSTRIAL, touches=5,
+                    truth=small.truth)
+    big = densify(base, plate, rng, copies=touches)
     print(f"SIM {len(big.meas)} {time.perf_counter() - t0:.3f}", flush=True)
     t0 = time.perf_counter()
     result = identify(nominal, big.meas, plate)
