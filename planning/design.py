@@ -110,8 +110,7 @@ def whiten(blocks: GroupBlocks, hole: np.ndarray, K: int) -> tuple[GroupBlocks, 
         raise PlanningError(None, "the candidates cannot identify the chosen parameters "
                             "(their pooled information is singular)")
     T = vecs / np.sqrt(vals)
-    return GroupBlocks(JJ=np.einsum("ai,nab,bj->nij", T, blocks.JJ, T),
-                       JD=np.einsum("ai,nak->nik", T, blocks.JD), DD=blocks.DD,
+    return GroupBlocks(JJ=T.T @ blocks.JJ @ T, JD=T.T @ blocks.JD, DD=blocks.DD,
                        group=blocks.group), T
 
 
@@ -227,7 +226,8 @@ def solve_relaxation(relax: Relaxation, solver: str = "CLARABEL") -> tuple[np.nd
     """Solve; returns (weights (N,), bound in the criterion's natural units, status)."""
     import cvxpy as cp
 
-    options = {"max_iter": 60, "equilibrate_enable": False} if solver == "CLARABEL" else {}
+    options = ({"max_iter": 60, "equilibrate_enable": False, "tol_gap_abs": 1e-6,
+                "tol_gap_rel": 1e-6, "tol_feas": 1e-7} if solver == "CLARABEL" else {})
     try:  # (CLARABEL's equilibration stalls on these LMIs: off)
         relax.problem.solve(solver=solver, **options)
     except cp.error.SolverError:
