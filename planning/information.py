@@ -226,22 +226,3 @@ def identifiable_set(robot: Robot, q: np.ndarray, group: np.ndarray,
             ident = analyse(robot, q, group, plate=plate, placement=placement, hole=hole)
     return np.asarray(ident.free, dtype=int), np.asarray(ident.scales, dtype=float)
 
-
-def well_conditioned(J: np.ndarray, D: np.ndarray, group: np.ndarray, tolerance: float = 1e-6
-                     ) -> np.ndarray:
-    """Mask (m,) of the columns to keep so that the eliminated information of touches with
-    Jacobians J (N, 3, m) is well conditioned at the nominal robot: pivoted QR of its square
-    root keeps a column while its residual exceeds ``tolerance`` times the largest singular
-    value (a parameter identifiable only through the tiny offsets of a real robot from the
-    nominal, say a probe exactly on the last axis, is dropped)."""
-    import scipy.linalg
-
-    M = information_matrix(J, D, group)
-    vals, vecs = np.linalg.eigh(0.5 * (M + M.T))
-    root = np.sqrt(np.maximum(vals, 0.0))[:, None] * vecs.T  # root^T root = M
-    _, R, piv = scipy.linalg.qr(root, mode="economic", pivoting=True)
-    diag = np.abs(np.diag(R))
-    count = int(np.sum(diag > tolerance * diag[0])) if diag.size and diag[0] > 0 else 0
-    keep = np.zeros(J.shape[2], dtype=bool)
-    keep[piv[:count]] = True
-    return keep
