@@ -25,7 +25,7 @@ from optcal.measurements import write_table
 from optcal.plate import Plate
 from optcal.robot import Robot
 from planning.candidates import CandidateOptions, CandidateSet, generate_candidates
-from planning.design import Criterion, DesignResult, design
+from planning.design import Criterion, DesignResult, design, exchange, round_weights, whiten
 from planning.information import (
     Elimination,
     GroupBlocks,
@@ -59,6 +59,7 @@ class PlanResult:
     timing_s: dict
     robot_file: str | None = None
     plate_file: str | None = None
+    branches: dict = field(default_factory=dict)
     created: str = field(default_factory=lambda: datetime.now(UTC).strftime(
         "%Y-%m-%dT%H:%M:%SZ"))
 
@@ -128,6 +129,7 @@ class PlanResult:
                                "status": d.status, "bound_all_candidates": d.bound_all,
                                "screened_candidates": d.screened,
                                "swaps": d.exchange.swaps},
+                "branches": self.branches,
                 "noise_mm": self.noise_mm, "timing_s": self.timing_s}
 
     def table(self) -> str:
@@ -137,11 +139,53 @@ class PlanResult:
         for key in INDEX_KEYS:
             lines.append(f"{key:<24}{self.indices[key]:>12.5g}{r['median'][key]:>15.5g}"
                          f"{r['best'][key]:>12.5g}{r['worst'][key]:>12.5g}")
+        b = self.branches
+        if b:
+            lines.append(f"arm branches: the plan uses {b['plan_branches']} (per hole up to "
+                         f"{b['plan_branches_per_hole_max']}); keeping each hole on its most "
+                         f"common branch: {self.criterion.value} {b['single_branch_value']:.6g}"
+                         f" vs {b['mixed_value']:.6g}, predicted workspace error "
+                         f"{b['single_branch_pred_std_workspace_mm']:.4g} mm vs "
+                         f"{self.indices['pred_std_workspace_mm']:.4g} mm")
         d = self.design
         lines.append(f"relaxation ({d.criterion.value}): bound {d.bound:.6g}, rounded "
                      f"{d.rounded:.6g}, exchanged {d.exchanged:.6g}, gap {d.gap:.4g} "
                      f"({d.status}, {d.exchange.swaps} swaps)")
         return "\n".join(lines)
+
+
+def single_branch_comparison(blocks: GroupBlocks, cand: CandidateSet, K: int,
+                             criterion: Criterion, predictor: Predictor, result: DesignResult,
+                             indices_of) -> dict:
+    """The same exchange restricted to each hole's most common arm branch, to show what
+    mixing branches gains (values of the exact criterion, natural units)."""
+    allowed = np.zeros(len(cand), dtype=bool)
+    for g in range(len(cand.groups)):
+        rows = cand.members(g)
+        labels, counts = np.unique(cand.branch[rows].astype(str), return_counts=True)
+        if counts.max() >= K:
+            allowed[rows[cand.branch[rows].astype(str) == labels[np.argmax(counts)]]] = True
+        else:
+            allowed[rows] = True
+    sub = np.flatnonzero(allowed)
+    wb, T = whiten(blocks, cand.group, K)
+    sb = GroupBlocks(wb.JJ[sub], wb.JD[sub], wb.DD[sub], wb.group[sub])
+    w = result.weights[sub]
+    start = round_weights(w + 1e-9 * np.arange(len(sub))[::-1], cand.group[sub], K,
+                          cand.direction[sub])
+    ex = exchange(sb, cand.group[sub], start, K, criterion, predictor.gram_workspace,
+                  cand.direction[sub], T=T)
+    sel = sub[ex.selection]
+    used = cand.branch[result.selection].astype(str)
+    per_hole = [len(set(used[cand.group[result.selection] == g]))
+                for g in range(len(cand.groups))]
+    return {"plan_branches": int(len(set(used))), "plan_branches_per_hole_max":
+            int(max(per_hole)), "mixed_value": float(result.exchanged),
+            "single_branch_value": float(ex.value),
+            "single_branch_pred_std_workspace_mm":
+                float(indices_of(sel)["pred_std_workspace_mm"]),
+            "single_branch_pred_std_workspace_pattern_mm":
+                float(indices_of(sel)["pred_std_workspace_pattern_mm"])}
 
 
 def random_selections(candidates: CandidateSet, K: int, count: int,
@@ -233,6 +277,8 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
         return out
 
     plan_idx = indices_of(result.selection)
+    branches = single_branch_comparison(blocks, cand, touches, crit, predictor, result,
+                                        indices_of)
     rand = [indices_of(s) for s in random_selections(cand, touches, random_plans, rng)]
     t4 = time.perf_counter()
     if progress is not None:
@@ -249,4 +295,5 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
                       criterion=crit, touches_per_hole=touches, seed=seed,
                       free_names=tuple(names[k] for k in free), indices=plan_idx,
                       random_indices=_stats(rand), design=result, noise_mm=noise_mm,
-                      timing_s=timing, robot_file=robot_file, plate_file=plate_file)
+                      timing_s=timing, robot_file=robot_file, plate_file=plate_file,
+                      branches=branches)
