@@ -49,6 +49,8 @@ def test_schema_c_and_prediction(small_plan):
     assert plan["pred_std_workspace_mm"] < rand["median"]["pred_std_workspace_mm"]
     r = d["relaxation"]
     assert r["exchanged"] >= r["rounded"] - 1e-9
+    b = d["branches"]
+    assert b["plan_branches"] >= 1 and np.isfinite(b["single_branch_value"])
 
 
 def test_plan_csv_round_trips(small_plan, tmp_path):
