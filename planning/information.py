@@ -181,14 +181,21 @@ class Predictor:
               at: np.ndarray | None = None) -> Predictor:
         """Sample ``samples`` configurations (fixed seed: the same for every plan); the
         Jacobians are taken at the parameters ``at`` (default nominal)."""
+        return cls.build_many(robot, [free], scales, q_plate, samples, seed, at)[0]
+
+    @classmethod
+    def build_many(cls, robot: Robot, frees: list[np.ndarray], scales: np.ndarray,
+                   q_plate: np.ndarray, samples: int = 400, seed: int = 2026,
+                   at: np.ndarray | None = None) -> list[Predictor]:
+        """One predictor per parameter set in ``frees``, the Jacobians computed once."""
         p = robot.parameters() if at is None else at
         model = model_for(robot)
         q_ws = random_configurations(robot, samples, np.random.default_rng(seed))
-        grams = []
-        for q in (q_ws, q_plate):
-            G = scaled_jacobians(robot, q, free, scales, at=p)
-            grams.append(rigid_free_gram(G, model.position(q, p)))
-        return cls(*grams)
+        every = np.arange(model.n_params)
+        full = [(scaled_jacobians(robot, q, every, scales, at=p), model.position(q, p))
+                for q in (q_ws, q_plate)]
+        return [cls(*(rigid_free_gram(G[:, :, np.asarray(free, dtype=int)], x)
+                      for G, x in full)) for free in frees]
 
     def std(self, M: np.ndarray, noise_mm: float) -> tuple[float, float]:
         """(workspace, plate) predicted RMS 3-D position error, mm, for noise ``noise_mm``."""

@@ -253,10 +253,10 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
                                    cand.placement, cand.hole)
     J = scaled_jacobians(robot, cand.q, free, scales, at=at)
     blocks = GroupBlocks.build(J, D, grp)
-    predictor = Predictor.build(robot, free, scales, cand.q, at=at)
     J_pat = scaled_jacobians(robot, cand.q, free_pat, scales, at=at)
     blocks_pat = GroupBlocks.build(J_pat, Dp, gp)
-    predictor_pat = Predictor.build(robot, free_pat, scales, cand.q, at=at)
+    predictor, predictor_pat = Predictor.build_many(robot, [free, free_pat], scales, cand.q,
+                                                    at=at)
     t2 = time.perf_counter()
     if progress is not None:
         progress(2, stages)
