@@ -181,14 +181,21 @@ class Predictor:
               at: np.ndarray | None = None) -> Predictor:
         """Sample ``samples`` configurations (fixed seed: the same for every plan); the
         Jacobians are taken at the parameters ``at`` (default nominal)."""
+        return cls.build_many(robot, [free], scales, q_plate, samples, seed, at)[0]
+
+    @classmethod
+    def build_many(cls, robot: Robot, frees: list[np.ndarray], scales: np.ndarray,
+                   q_plate: np.ndarray, samples: int = 400, seed: int = 2026,
+                   at: np.ndarray | None = None) -> list[Predictor]:
+        """One predictor per parameter set in ``frees``, the Jacobians computed once."""
         p = robot.parameters() if at is None else at
         model = model_for(robot)
         q_ws = random_configurations(robot, samples, np.random.default_rng(seed))
-        grams = []
-        for q in (q_ws, q_plate):
-            G = scaled_jacobians(robot, q, free, scales, at=p)
-            grams.append(rigid_free_gram(G, model.position(q, p)))
-        return cls(*grams)
+        every = np.arange(model.n_params)
+        full = [(scaled_jacobians(robot, q, every, scales, at=p), model.position(q, p))
+                for q in (q_ws, q_plate)]
+        return [cls(*(rigid_free_gram(G[:, :, np.asarray(free, dtype=int)], x)
+                      for G, x in full)) for free in frees]
 
     def std(self, M: np.ndarray, noise_mm: float) -> tuple[float, float]:
         """(workspace, plate) predicted RMS 3-D position error, mm, for noise ``noise_mm``."""
@@ -226,22 +233,3 @@ def identifiable_set(robot: Robot, q: np.ndarray, group: np.ndarray,
             ident = analyse(robot, q, group, plate=plate, placement=placement, hole=hole)
     return np.asarray(ident.free, dtype=int), np.asarray(ident.scales, dtype=float)
 
-
-def well_conditioned(J: np.ndarray, D: np.ndarray, group: np.ndarray, tolerance: float = 1e-6
-                     ) -> np.ndarray:
-    """Mask (m,) of the columns to keep so that the eliminated information of touches with
-    Jacobians J (N, 3, m) is well conditioned at the nominal robot: pivoted QR of its square
-    root keeps a column while its residual exceeds ``tolerance`` times the largest singular
-    value (a parameter identifiable only through the tiny offsets of a real robot from the
-    nominal, say a probe exactly on the last axis, is dropped)."""
-    import scipy.linalg
-
-    M = information_matrix(J, D, group)
-    vals, vecs = np.linalg.eigh(0.5 * (M + M.T))
-    root = np.sqrt(np.maximum(vals, 0.0))[:, None] * vecs.T  # root^T root = M
-    _, R, piv = scipy.linalg.qr(root, mode="economic", pivoting=True)
-    diag = np.abs(np.diag(R))
-    count = int(np.sum(diag > tolerance * diag[0])) if diag.size and diag[0] > 0 else 0
-    keep = np.zeros(J.shape[2], dtype=bool)
-    keep[piv[:count]] = True
-    return keep
