@@ -191,7 +191,7 @@ def run(args) -> int:
                            "time_s": time.perf_counter() - t0}
     free = sum(1 for p in doc["parameters"] if p["status"] == "identified")
     print(f"[3/4] identify: {free} of {len(doc['parameters'])} parameters identified with "
-          f"the plate pattern (IPOPT: {doc['solver']['status']})")
+          f"the plate pattern (solver {doc['solver']['name']}: {doc['solver']['status']})")
     print(f"      hole-spacing error (3rd touch, as the seed paper): mean "
           f"{before['mean']:.4f} -> {after['mean']:.4f} mm, max {before['max']:.4f} -> "
           f"{after['max']:.4f} mm")
