@@ -164,3 +164,19 @@ def test_bad_robot_is_one_line_error(tmp_path):
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and "no-such-robot" in proc.stderr
     assert not (tmp_path / "r").exists()
+
+
+def test_same_seed_same_files(demo, tmp_path):
+    """A second run with the same seed writes the same plan, data and calibrated robot."""
+    out, _ = demo
+    proc = run_cli("demo", "--seed", "3", "--out", tmp_path / "again")
+    assert proc.returncode == 0, proc.stderr
+    for name in ("plan.csv", "data.csv", "targets.csv"):
+        assert (tmp_path / "again" / name).read_text() == (out / name).read_text(), name
+    assert np.array_equal(load_robot(tmp_path / "again" / "true.yaml").parameters(),
+                          load_robot(out / "true.yaml").parameters())
+    first = json.loads((out / "result.json").read_text())
+    second = json.loads((tmp_path / "again" / "result.json").read_text())
+    a = np.array([p["calibrated"] for p in first["parameters"]])
+    b = np.array([p["calibrated"] for p in second["parameters"]])
+    assert np.abs(a - b).max() < 1e-9
