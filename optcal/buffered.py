@@ -32,11 +32,12 @@ class Buffered:
             self._buffer.set_res(k, memoryview(arr))
             self._out.append(arr)
         self._args: list[np.ndarray] = []
+        self._sizes = [self.fun.size_in(k) for k in range(self.fun.n_in())]
 
     def __call__(self, *args) -> list[np.ndarray]:
         self._args = []
         for k, a in enumerate(args):
-            rows, cols = self.fun.size_in(k)
+            rows, cols = self._sizes[k]
             a = np.asarray(a, dtype=float)
             if a.size * self.count == rows * cols:  # one column for all: repeat it
                 a = np.broadcast_to(a.reshape(1, -1), (self.count, a.size))
