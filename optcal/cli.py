@@ -19,6 +19,9 @@ from optcal import __version__
 COMMANDS = {
     "fk": "optcal.commands.fk",
     "simulate": "optcal.commands.simulate",
+    "plan": "optcal.commands.plan",
+    "identify": "optcal.commands.identify",
+    "evaluate": "optcal.commands.evaluate",
     "compensate": "optcal.commands.compensate",
     "report": "optcal.commands.report",
     "export-urdf": "optcal.commands.export_urdf",
