@@ -17,13 +17,13 @@ from optcal import __version__
 
 # Subcommand name -> module (in the order ``--help`` lists them).
 COMMANDS = {
-    "plan": "optcal.commands.plan",
+    "fk": "optcal.commands.fk",
     "simulate": "optcal.commands.simulate",
+    "plan": "optcal.commands.plan",
     "identify": "optcal.commands.identify",
     "evaluate": "optcal.commands.evaluate",
     "compensate": "optcal.commands.compensate",
     "report": "optcal.commands.report",
-    "fk": "optcal.commands.fk",
     "export-urdf": "optcal.commands.export_urdf",
     "import-urdf": "optcal.commands.import_urdf",
     "demo": "optcal.commands.demo",
