@@ -136,7 +136,7 @@ ax.bar(x + 0.2, [p["after_third_mm"] for p in pairs], 0.4, label="calibrated")
 ax.set_xticks(x, labels, rotation=45)
 ax.set_yscale("log")
 ax.set_ylabel("|distance - spacing| (mm)")
-ax.legend()
+ax.legend(ncol=2, loc="lower center", bbox_to_anchor=(0.5, 1.0))
 plt.tight_layout()
 plt.show()
 summary = doc["validation"]["summary"]
@@ -330,7 +330,8 @@ colours = ["tab:green", "0.45", "0.65", "0.85"]
 fig, axes = plt.subplots(1, len(keys), figsize=(12, 2.8))
 for ax, key in zip(axes, keys, strict=True):
     ax.bar(range(len(bars)), [v[key] for v in bars.values()], color=colours)
-    ax.set_xticks(range(len(bars)), ["plan", "best", "median", "worst"], fontsize=7)
+    ax.set_xticks(range(len(bars)), ["plan", "best", "median", "worst"], fontsize=7,
+                  rotation=45)
     ax.set_title(key, fontsize=9)
 fig.suptitle("plan vs random plans (best and worst by the predicted workspace error)",
              fontsize=9)
