@@ -36,7 +36,7 @@ from optcal.kinematics import model_for
 from optcal.plate import Plate
 from optcal.robot import Robot
 from optcal.simulate import random_configurations, sample_directions, tilt_of
-from planning.fastkin import NumpyKinematics
+from planning.fastkin import NumpyKinematics, _rx, _ry, _rz
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,7 @@ class CandidateOptions:
     guard_clearance_mm: float = 5.0
     discovery_samples: int = 24
     discovery_starts: int = 4
-    max_branches: int = 4
+    max_branches: int = 8
     oversample: float = 1.6
     max_rounds: int = 4
 
@@ -176,15 +176,36 @@ def branch_joints(robot: Robot) -> tuple[tuple[int, float], ...]:
     return _branch_joints_cached(robot)
 
 
+def shoulder_frame(robot: Robot) -> int | None:
+    """Frame index of the wrist centre (frame n-2) whose side of the first joint's axis
+    (front ``f`` / back ``b`` along frame 1's x axis) tells the two shoulder branches of a
+    revolute base joint apart (an arm reaching a point over its front or over its back);
+    None for arms with fewer than 5 joints or a prismatic first joint. On ur5 the
+    front/back sign with the elbow and wrist signs separates all 8 inverse-kinematics
+    solutions of a pose."""
+    if robot.n_joints < 5 or not robot.revolute_mask[0]:
+        return None
+    return robot.n_joints - 2
+
+
 def branch_labels(robot: Robot, q: np.ndarray) -> np.ndarray:
     """Text label (N,) of the arm branch of each configuration, e.g. ``"j3+ j5-"``."""
     q = np.atleast_2d(q)
     joints = branch_joints(robot)
-    if not joints:
-        return np.full(len(q), "single", dtype=object)
     names = robot.joint_names
     parts = [[f"{names[j]}{'+' if s >= 0 else '-'}" for s in np.sin(q[:, j] - phi)]
              for j, phi in joints]
+    wrist = shoulder_frame(robot)
+    if wrist is not None:
+        p = robot.parameters()
+        n = robot.n_joints
+        o = NumpyKinematics(robot).evaluate_all(q, p)["origins"]
+        roll, pitch, yaw = p[5 * n + 6:5 * n + 9]
+        R1 = (_rz(yaw) @ _ry(pitch) @ _rx(roll) @ _rx(p[0]))[None] @ _rz(p[2] + q[:, 0])
+        side = np.einsum("ni,ni->n", o[:, wrist] - o[:, 1], R1[:, :, 0])
+        parts.insert(0, [f"{names[0]}{'f' if s >= 0 else 'b'}" for s in side])
+    if not parts:
+        return np.full(len(q), "single", dtype=object)
     return np.array([" ".join(p) for p in zip(*parts, strict=True)], dtype=object)
 
 

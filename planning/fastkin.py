@@ -90,3 +90,7 @@ class NumpyKinematics:
         Jrot = np.einsum("nkij,njl->nilk", _skew(axes), R) * self.revolute[None, None, None]
         return {"pos": pos, "rot": R, "Jq": Jq, "Jrot_q": Jrot,
                 "origins": np.stack(origins, axis=1)}
+
+    def evaluate_joint(self, q: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
+        """As ``evaluate_all`` (the interface ``optcal.ik.solve_ik`` calls now)."""
+        return self.evaluate_all(q, p)
