@@ -92,5 +92,5 @@ class NumpyKinematics:
                 "origins": np.stack(origins, axis=1)}
 
     def evaluate_joint(self, q: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
-        """As ``evaluate_all`` (the name ``optcal.ik.solve_ik`` calls since main 28743ce)."""
+        """As ``evaluate_all`` (the interface ``optcal.ik.solve_ik`` calls now)."""
         return self.evaluate_all(q, p)
