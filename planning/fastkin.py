@@ -90,3 +90,6 @@ class NumpyKinematics:
         Jrot = np.einsum("nkij,njl->nilk", _skew(axes), R) * self.revolute[None, None, None]
         return {"pos": pos, "rot": R, "Jq": Jq, "Jrot_q": Jrot,
                 "origins": np.stack(origins, axis=1)}
+
+    # optcal.ik.solve_ik asks for the joint-only evaluation by this name.
+    evaluate_joint = evaluate_all
