@@ -19,10 +19,12 @@ The NLP (IPOPT through CasADi, exact derivatives, sparse):
   component pseudo-Huber by default, ``s`` = ``huber_k`` times the estimated noise) plus an
   optional Gaussian prior ``sigma^2 / 2 sum (delta_k / prior_k)^2``.
 
-The fit runs in stages: a first robust fit at a coarse scale (1 mm) from the nominal, the noise
-estimate from its residuals, the fit at the noise's scale; then touches whose residual stays
-above ``outlier_sigma`` times the robust noise are flagged, excluded (weight 0) and the fit is
-repeated, until no new touch is flagged.
+The fit runs in stages: a first robust fit at a coarse scale (1 mm) from the nominal (by the
+Gauss-Newton path of ``optcal.lm`` unless ``first_stage='nlp'``: it only provides the noise
+scale and the starting point; on at most SUBSAMPLE_TOUCHES touches), the noise estimate from
+its residuals, the fit at the noise's scale (IPOPT, warm started); then touches whose residual
+stays above ``outlier_sigma`` times the robust noise are flagged, excluded (weight 0) and the
+fit is repeated, until no new touch is flagged.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ import time
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+from functools import partial
 
 import casadi as ca
 import numpy as np
@@ -48,19 +51,23 @@ from optcal.identifiability import (
     eliminate_poses,
     rigid_fit,
 )
-from optcal.kinematics import model_for
 from optcal.measurements import Measurements
 from optcal.params import layout_for
 from optcal.plate import Plate
 from optcal.robot import Robot
+from optcal.sphere import sphere_jacobian, sphere_position_expr
 
 log = logging.getLogger(__name__)
 
 DEFAULT_LENGTH_BOUND_MM = 20.0
 DEFAULT_ANGLE_BOUND_DEG = 10.0
 COARSE_SCALE_MM = 1.0  # loss scale of the first fit, before the noise is known
+COARSE_COST_TOL = 1e-6  # relative decrease that ends the first (Gauss-Newton) stage of nlp
 NOISE_FLOOR_MM = 1e-4  # the loss scale never goes below huber_k times this
 OUTLIER_FLOOR_MM = 1e-3  # a touch closer than this to its point is never an outlier
+EXACT_HESSIAN_MAX_TOUCHES = 2000  # above: Gauss-Newton Hessian for IPOPT (hessian='auto')
+SUBSAMPLE_TOUCHES = 1500  # above: the first (coarse) stage and the rank analysis use at most
+#                           about this many touches, every hole kept (evenly thinned)
 
 
 class Method(enum.Enum):
@@ -133,6 +140,8 @@ class IdentifyOptions:
     seed: int = 0
     max_iter: int = 300
     tol: float = 1e-10
+    hessian: str = "auto"  # "exact" | "gauss-newton" | "auto" (exact up to 2000 touches)
+    first_stage: str = "lm"  # coarse first stage of method nlp: "lm" (Gauss-Newton) | "nlp"
 
 
 def make_options(**kwargs) -> IdentifyOptions:
@@ -176,44 +185,6 @@ def cayley_rotation_np(v: np.ndarray) -> np.ndarray:
     return np.eye(3) + 2 * (K + K @ K) / (1 + u @ u)
 
 
-def _rx(a, v):
-    c, s = ca.cos(a), ca.sin(a)
-    return ca.vertcat(v[0], c * v[1] - s * v[2], s * v[1] + c * v[2])
-
-
-def _ry(a, v):
-    c, s = ca.cos(a), ca.sin(a)
-    return ca.vertcat(c * v[0] + s * v[2], v[1], -s * v[0] + c * v[2])
-
-
-def _rz(a, v):
-    c, s = ca.cos(a), ca.sin(a)
-    return ca.vertcat(c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
-
-
-def sphere_position_expr(robot: Robot, q, p):
-    """The sphere centre p_world_sphere(q, p) as a CasADi expression, computed by applying the
-    MDH transforms to the tool point from the flange back to the world (a 3-vector at every
-    step: about a third of the operations of the 4x4 chain of ``optcal.kinematics``, with
-    which it agrees to round-off; tested)."""
-    n = robot.n_joints
-    v = p[5 * n:5 * n + 3]
-    for i in reversed(range(n)):
-        alpha, a, theta, d, beta = (p[5 * i + k] for k in range(5))
-        if robot.joints[i].is_revolute:
-            theta = theta + q[i]
-        else:
-            d = d + q[i]
-        v = _ry(beta, v)
-        v = ca.vertcat(v[0], v[1], v[2] + d)
-        v = _rz(theta, v)
-        v = ca.vertcat(v[0] + a, v[1], v[2])
-        v = _rx(alpha, v)
-    xyz, rpy = p[5 * n + 3:5 * n + 6], p[5 * n + 6:5 * n + 9]
-    v = _rz(rpy[2], _ry(rpy[1], _rx(rpy[0], v)))
-    return v + xyz
-
-
 def touch_functions(robot: Robot, free: np.ndarray, scales: np.ndarray, p0: np.ndarray,
                     loss: Loss) -> dict[str, ca.Function]:
     """Per-touch CasADi functions (SX) with the fixed parameters' values built in.
@@ -240,7 +211,8 @@ def touch_functions(robot: Robot, free: np.ndarray, scales: np.ndarray, p0: np.n
     pose_loss = ca.Function("pose_loss", [q, x, v, t, a, w, s],
                             [w * s * s * _rho_sx(loss, (pos - world) / s)],
                             ["q", "x", "v", "t", "a", "w", "s"], ["loss"])
-    residual = ca.Function("residual", [q, x, c], [pos - c], ["q", "x", "c"], ["r"])
+    residual = ca.Function("residual", [q, x, c], [ca.densify(pos - c)], ["q", "x", "c"],
+                           ["r"])
     # Exact Hessians of one touch's loss w.r.t. its local variables [x; c] or [x; v; t].
     z_point = ca.vertcat(x, c)
     lp = point_loss(q, x, c, w, s)
@@ -250,14 +222,38 @@ def touch_functions(robot: Robot, free: np.ndarray, scales: np.ndarray, p0: np.n
     lq = pose_loss(q, x, v, t, a, w, s)
     pose_hess = ca.Function("pose_hess", [q, x, v, t, a, w, s], [ca.hessian(lq, z_pose)[0]],
                             ["q", "x", "v", "t", "a", "w", "s"], ["H"])
+    # Gauss-Newton Hessians (exact loss curvature, residual second derivatives dropped):
+    # the Hessian given to IPOPT for large data sets.
+    for name, r_loc, z in (("point_gn_hess", pos - c, z_point), ("pose_gn_hess", pos - world,
+                                                                  z_pose)):
+        u = r_loc / s
+        match loss:
+            case Loss.SQUARED:
+                kappa = ca.SX.ones(3)
+            case Loss.HUBER:
+                kappa = (1 + u * u) ** -1.5
+            case Loss.SOFT_L1:
+                kappa = ca.SX.ones(3) / ca.sqrt(1 + ca.sumsqr(u))
+        Jz = ca.jacobian(r_loc, z)
+        H_gn = w * ca.mtimes(Jz.T, ca.mtimes(ca.diag(kappa), Jz))
+        ins = [q, x, c, w, s] if name == "point_gn_hess" else [q, x, v, t, a, w, s]
+        names = ["q", "x", "c", "w", "s"] if name == "point_gn_hess" else \
+            ["q", "x", "v", "t", "a", "w", "s"]
+        if name == "point_gn_hess":
+            point_gn_hess = ca.Function(name, ins, [H_gn], names, ["H"])
+        else:
+            pose_gn_hess = ca.Function(name, ins, [H_gn], names, ["H"])
     # Residuals and their Jacobians (Gauss-Newton / LM path, optcal.lm).
-    point_res_jac = ca.Function("point_res_jac", [q, x, c], [pos - c, ca.jacobian(pos, x)],
+    point_res_jac = ca.Function("point_res_jac", [q, x, c],
+                                [ca.densify(pos - c), ca.densify(ca.jacobian(pos, x))],
                                 ["q", "x", "c"], ["r", "Jx"])
     pose_res_jac = ca.Function("pose_res_jac", [q, x, v, t, a],
-                               [pos - world, ca.jacobian(pos, x), -ca.jacobian(world, v)],
+                               [ca.densify(pos - world), ca.densify(ca.jacobian(pos, x)),
+                                ca.densify(-ca.jacobian(world, v))],
                                ["q", "x", "v", "t", "a"], ["r", "Jx", "Jv"])
     return {"point_loss": point_loss, "pose_loss": pose_loss, "residual": residual,
             "point_hess": point_hess, "pose_hess": pose_hess,
+            "point_gn_hess": point_gn_hess, "pose_gn_hess": pose_gn_hess,
             "point_res_jac": point_res_jac, "pose_res_jac": pose_res_jac}
 
 
@@ -302,6 +298,7 @@ class NLPSolver:
 
     nlp: dict
     solver: ca.Function
+    warm_solver: ca.Function
     functions: dict
     n_delta: int
     n_nuisance: int
@@ -390,8 +387,11 @@ class IdentificationProblem:
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
         """Touch residuals (N, 3) mm: sphere centre minus its point."""
-        model = model_for(self.robot)
-        return model.position(self.q, self.parameters_of(x)) - self.points_of(x)
+        from optcal.buffered import buffered
+
+        fun = touch_functions_for(self)["residual"]
+        m = len(self.free)
+        return buffered(fun, self.n_touches)(self.q, np.asarray(x)[:m], self.points_of(x))[0]
 
     def nlp_parameters(self, weights: np.ndarray, loss_scale: float, sigma: float
                        ) -> np.ndarray:
@@ -436,6 +436,32 @@ def _groups(meas: Measurements, plate: Plate | None):
             dropped)
 
 
+def thin_rows(group: np.ndarray, limit: int = SUBSAMPLE_TOUCHES) -> np.ndarray:
+    """Indices of at most about ``limit`` touches, every group (hole) kept with at least 2 of
+    its touches (or all it has), evenly spaced within the group; all rows when few."""
+    group = np.asarray(group)
+    if len(group) <= limit:
+        return np.arange(len(group))
+    labels = np.unique(group)
+    per = max(2, int(math.ceil(limit / len(labels))))
+    keep = []
+    for g in labels:
+        rows = np.flatnonzero(group == g)
+        if len(rows) > per:
+            rows = rows[np.unique(np.linspace(0, len(rows) - 1, per).round().astype(int))]
+        keep.append(rows)
+    return np.sort(np.concatenate(keep))
+
+
+def subproblem(problem: IdentificationProblem, rows: np.ndarray) -> IdentificationProblem:
+    """The same problem (identifiable set, bounds, nuisance layout) on a subset of its
+    touches that keeps every hole / placement: its NLP variables are the full problem's."""
+    return replace(problem, rows=problem.rows[rows], q=problem.q[rows],
+                   group=problem.group[rows], placement_index=problem.placement_index[rows],
+                   plate_points=None if problem.plate_points is None
+                   else problem.plate_points[rows], nlp=None)
+
+
 def build_problem(robot: Robot, meas: Measurements, plate: Plate | None = None,
                   options: IdentifyOptions | None = None, *, build_nlp: bool = True
                   ) -> IdentificationProblem:
@@ -468,8 +494,10 @@ def build_problem(robot: Robot, meas: Measurements, plate: Plate | None = None,
     placement_names = tuple(dict.fromkeys(meas.placement[rows].tolist()))
     placement_index = np.array([placement_names.index(v) for v in meas.placement[rows]])
     holes = meas.hole[rows]
-    ident = analyse(robot, q, group, plate=plate, placement=meas.placement[rows] if plate
-                    else None, hole=holes if plate else None,
+    few = thin_rows(group)  # the rank decision needs the geometry, not every touch
+    ident = analyse(robot, q[few], group[few], plate=plate,
+                    placement=meas.placement[rows][few] if plate else None,
+                    hole=holes[few] if plate else None,
                     rng=np.random.default_rng(options.seed), fixed=options.fixed,
                     free=options.free, tolerance=options.rank_tolerance)
     free = ident.free
@@ -491,8 +519,7 @@ def build_problem(robot: Robot, meas: Measurements, plate: Plate | None = None,
         k = layout.index(name)
         if k in free:
             precision[list(free).index(k)] = (scales[list(free).index(k)] / float(sig)) ** 2
-    model = model_for(robot)
-    pos0 = model.position(q, p0)
+    pos0 = sphere_jacobian(robot, q, p0)[0]
     H = len(keys)
     means = np.zeros((H, 3))
     np.add.at(means, group, pos0)
@@ -535,11 +562,27 @@ def build_problem(robot: Robot, meas: Measurements, plate: Plate | None = None,
     return problem
 
 
+def exact_hessian(problem: IdentificationProblem) -> bool:
+    """Whether IPOPT gets the exact Hessian of the Lagrangian (``hessian='exact'``, or
+    'auto' up to EXACT_HESSIAN_MAX_TOUCHES touches) or its Gauss-Newton part (exact loss
+    curvature times J^T J; the gradient is exact either way, so is the optimum)."""
+    match problem.options.hessian:
+        case "exact":
+            return True
+        case "gauss-newton":
+            return False
+        case "auto":
+            return problem.n_touches <= EXACT_HESSIAN_MAX_TOUCHES
+        case other:
+            raise ModelError(f"hessian must be 'auto', 'exact' or 'gauss-newton', not {other!r}")
+
+
 def nlp_for(problem: IdentificationProblem) -> NLPSolver:
     """The (cached) IPOPT solver of the problem's shape: robot (structure and the fixed
     parameters' values), loss, free set, touches per hole/placement, nuisance kind."""
     robot, opts = problem.robot, problem.options
     key = (tuple(j.type for j in robot.joints), tuple(problem.p0.tolist()), opts.loss,
+           exact_hessian(problem),
            problem.uses_plate, tuple(problem.free.tolist()), tuple(problem.scales.tolist()),
            problem.n_touches, tuple(problem.group.tolist()) if not problem.uses_plate
            else tuple(problem.placement_index.tolist()), opts.max_iter, opts.tol)
@@ -549,6 +592,7 @@ def nlp_for(problem: IdentificationProblem) -> NLPSolver:
     t0 = time.perf_counter()
     N, n, m = problem.n_touches, robot.n_joints, len(problem.free)
     fun = touch_functions_for(problem)
+    hess_kind = "hess" if exact_hessian(problem) else "gn_hess"
     x_d = ca.MX.sym("x", m)
     Q = ca.MX.sym("q", n, N)
     W = ca.MX.sym("w", N)
@@ -561,7 +605,7 @@ def nlp_for(problem: IdentificationProblem) -> NLPSolver:
                     [1.0] * N)
         Ct = ca.mtimes(C, sel)
         losses = fun["point_loss"].map(N, "serial")(Q, x_d, Ct, W.T, s)
-        H_local = fun["point_hess"].map(N, "serial")(Q, x_d, Ct, W.T, s)
+        H_local = fun["point_" + hess_kind].map(N, "serial")(Q, x_d, Ct, W.T, s)
         hess = _assemble_hessian(H_local, sel, m, 3, H)
         nuis = ca.vec(C)
         params = [ca.vec(Q), W, s, prior]
@@ -574,7 +618,8 @@ def nlp_for(problem: IdentificationProblem) -> NLPSolver:
         Aplate = ca.MX.sym("plate_points", 3, N)
         losses = fun["pose_loss"].map(N, "serial")(Q, x_d, Vt[0:3, :], Vt[3:6, :], Aplate,
                                                    W.T, s)
-        H_local = fun["pose_hess"].map(N, "serial")(Q, x_d, Vt[0:3, :], Vt[3:6, :], Aplate,
+        H_local = fun["pose_" + hess_kind].map(N, "serial")(Q, x_d, Vt[0:3, :], Vt[3:6, :],
+                                                           Aplate,
                                                     W.T, s)
         hess = _assemble_hessian(H_local, sel, m, 6, K)
         nuis = ca.vec(V)
@@ -587,13 +632,21 @@ def nlp_for(problem: IdentificationProblem) -> NLPSolver:
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
     hess_lag = ca.Function("nlp_hess_l", [xv, pv, lam_f, lam_g], [ca.triu(lam_f * hess)],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
-    solver = ca.nlpsol("identify", "ipopt", nlp, {
-        "hess_lag": hess_lag, "print_time": False,
-        "ipopt": {"print_level": 0, "sb": "yes", "tol": opts.tol, "max_iter": opts.max_iter,
-                  "acceptable_tol": 1e-9, "acceptable_iter": 5,
-                  "mu_strategy": "adaptive", "hessian_approximation": "exact"}})
-    out = NLPSolver(nlp=nlp, solver=solver, functions=fun, n_delta=m,
-                    n_nuisance=int(nuis.numel()), build_time_s=time.perf_counter() - t0)
+    ipopt = {"print_level": 0, "sb": "yes", "tol": opts.tol, "max_iter": opts.max_iter,
+             "acceptable_tol": 1e-6, "acceptable_obj_change_tol": 1e-14, "acceptable_iter": 2,
+             "mu_strategy": "adaptive",
+             "hessian_approximation": "exact"}
+    solver = ca.nlpsol("identify", "ipopt", nlp, {"hess_lag": hess_lag, "print_time": False,
+                                                  "ipopt": ipopt})
+    # Later stages start at the previous solution with its multipliers: a small barrier
+    # parameter and no push away from the bounds (IPOPT's warm start).
+    warm = dict(ipopt, warm_start_init_point="yes", mu_init=1e-8, mu_strategy="monotone",
+                warm_start_bound_push=1e-9, warm_start_mult_bound_push=1e-9)
+    warm_solver = ca.nlpsol("identify_warm", "ipopt", nlp, {
+        "hess_lag": hess_lag, "print_time": False, "ipopt": warm})
+    out = NLPSolver(nlp=nlp, solver=solver, warm_solver=warm_solver, functions=fun,
+                    n_delta=m, n_nuisance=int(nuis.numel()),
+                    build_time_s=time.perf_counter() - t0)
     if len(_SOLVER_CACHE) > 32:
         _SOLVER_CACHE.clear()
     _SOLVER_CACHE[key] = out
@@ -619,12 +672,19 @@ def _solve_nlp(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarr
     nlp = problem.nlp if problem.nlp is not None else nlp_for(problem)
     args = {"x0": x0, "p": problem.nlp_parameters(weights, loss_scale, sigma),
             "lbx": problem.lbx, "ubx": problem.ubx}
+    solver = nlp.solver
     if lam_x0 is not None:
         args["lam_x0"] = lam_x0
+        solver = nlp.warm_solver
     t0 = time.perf_counter()
-    sol = nlp.solver(**args)
+    sol = solver(**args)
     elapsed = time.perf_counter() - t0
-    stats = nlp.solver.stats()
+    stats = solver.stats()
+    if lam_x0 is not None and not stats.get("success"):  # the warm start failed: cold
+        args.pop("lam_x0")
+        sol = nlp.solver(**args)
+        elapsed = time.perf_counter() - t0
+        stats = nlp.solver.stats()
     return FitStage(x=np.asarray(sol["x"]).ravel(), status=str(stats.get("return_status")),
                     success=bool(stats.get("success")), iterations=int(stats.get("iter_count",
                                                                                    0)),
@@ -675,8 +735,15 @@ def fit(problem: IdentificationProblem, stage_solver=None) -> FitOutcome:
     N = problem.n_touches
     weights = np.ones(N)
     stages = []
-    stage, lam = solve_stage(problem, problem.x0, weights, COARSE_SCALE_MM, COARSE_SCALE_MM,
-                             None)
+    few = thin_rows(problem.group)
+    first = problem if len(few) == N else subproblem(problem, few)
+    mixed = stage_solver is None and opts.first_stage == "lm"
+    first_solver = partial(_lm_stage(), cost_tol=COARSE_COST_TOL) if mixed else solve_stage
+    stage, lam = first_solver(first, problem.x0, np.ones(len(few)), COARSE_SCALE_MM,
+                              COARSE_SCALE_MM, None)
+    if mixed:  # IPOPT's warm start from the Gauss-Newton point: no active bound expected
+        lam = np.zeros(len(problem.x0))
+        stage = replace(stage, status="lm: " + stage.status)
     stages.append(stage)
     x = stage.x
     dof = noise_dof(problem, N)
@@ -785,15 +852,16 @@ def add_validation(result, meas: Measurements, plate: Plate | None,
 def _held_out_refit(problem: IdentificationProblem, outcome: FitOutcome):
     """``refit(subset) -> Robot`` for leave-one-hole-out: the same problem (same identifiable
     set, loss scale and outliers) with the touches missing from ``subset`` given weight 0,
-    solved warm from the full fit's solution."""
+    solved by the Gauss-Newton path (``optcal.lm``) from the full fit's solution."""
     lines = problem.meas.lines[problem.rows]
 
     def refit(subset: Measurements) -> Robot:
         kept = np.isin(lines, subset.lines)
         weights = outcome.weights * kept
-        solver = _solve_nlp if problem.options.method is Method.NLP else _lm_stage()
-        stage, _ = solver(problem, outcome.x, weights, outcome.loss_scale, outcome.sigma,
-                          None)
+        # The Gauss-Newton path from the full fit's optimum: a few cheap steps (both paths
+        # reach the same optimum, to 1e-4 mm; tested).
+        stage, _ = _lm_stage()(problem, outcome.x, weights, outcome.loss_scale,
+                               outcome.sigma, 1e-6)
         return problem.robot.with_parameters(problem.parameters_of(stage.x))
 
     return refit
@@ -825,10 +893,10 @@ def information_jacobian(problem: IdentificationProblem, x: np.ndarray,
                          rows: np.ndarray | None = None) -> np.ndarray:
     """The nuisance-eliminated Jacobian (3N', m) of the used touches w.r.t. the internal
     corrections of the free parameters (mm per mm / rad), at NLP variables x."""
+    from optcal.result import position_jacobian
+
     rows = np.arange(problem.n_touches) if rows is None else rows
-    model = model_for(problem.robot)
-    p = problem.parameters_of(x)
-    J = model.jacobian_p(problem.q[rows], p)[:, :, problem.free]
+    pos, J = position_jacobian(problem, x, problem.q[rows])
     if problem.uses_plate:
         A = eliminate_poses(J, problem.placement_index[rows], problem.points_of(x)[rows])
     else:
