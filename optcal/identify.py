@@ -22,7 +22,8 @@ The NLP (IPOPT through CasADi, exact derivatives, sparse):
 The fit runs in stages: a first robust fit at a coarse scale (1 mm) from the nominal (by the
 Gauss-Newton path of ``optcal.lm`` unless ``first_stage='nlp'``: it only provides the noise
 scale and the starting point; on at most SUBSAMPLE_TOUCHES touches), the noise estimate from
-its residuals, the fit at the noise's scale (IPOPT, warm started); then touches whose residual
+its residuals, the fit at the noise's scale (IPOPT, warm started from Gauss-Newton steps on
+the same problem; both are listed as stages in the result); then touches whose residual
 stays above ``outlier_sigma`` times the robust noise are flagged, excluded (weight 0) and the
 fit is repeated, until no new touch is flagged.
 """
@@ -753,6 +754,10 @@ def fit(problem: IdentificationProblem, stage_solver=None) -> FitOutcome:
     excluded = np.zeros(N, dtype=bool)
     while True:
         scale = opts.huber_k * sigma if opts.loss is not Loss.SQUARED else 1.0
+        if mixed:  # Gauss-Newton steps on this stage's problem first: IPOPT starts at its point
+            pre, _ = first_solver(problem, x, weights, scale, sigma, 1e-6)
+            stages.append(replace(pre, status="lm (warm start): " + pre.status))
+            x = pre.x
         stage, lam = solve_stage(problem, x, weights, scale, sigma, lam)
         stages.append(stage)
         x = stage.x
