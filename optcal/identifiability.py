@@ -300,8 +300,6 @@ def _rigid_columns(robot: Robot, q: np.ndarray, p: np.ndarray, base_idx: list[in
     """Parameters whose raw Jacobian column (all touches, no elimination) lies in the span of
     the base columns: a rigid motion of the world, whatever the data's residuals."""
     J = sphere_jacobian(robot, q, p)[1].reshape(-1, len(p)) * column_scales(robot)
-    if J.shape[0] > J.shape[1]:
-        J = np.linalg.qr(J, mode="r")
     Q = _orth(J[:, base_idx])
     rest = _project_out(Q, J)
     norms = np.linalg.norm(J, axis=0)

@@ -67,8 +67,9 @@ COARSE_COST_TOL = 1e-6  # relative decrease that ends the first (Gauss-Newton) s
 NOISE_FLOOR_MM = 1e-4  # the loss scale never goes below huber_k times this
 OUTLIER_FLOOR_MM = 1e-3  # a touch closer than this to its point is never an outlier
 EXACT_HESSIAN_MAX_TOUCHES = 2000  # above: Gauss-Newton Hessian for IPOPT (hessian='auto')
-SUBSAMPLE_TOUCHES = 1500  # above: the first (coarse) stage and the rank analysis use at most
-#                           about this many touches, every hole kept (evenly thinned)
+SUBSAMPLE_TOUCHES = 1500  # above: the first (coarse) stage uses at most about this many
+#                           touches, every hole kept (evenly thinned)
+ANALYSIS_TOUCHES = 600  # likewise for the rank analysis (at the perturbed point and the solution)
 
 
 class Method(enum.Enum):
@@ -495,7 +496,7 @@ def build_problem(robot: Robot, meas: Measurements, plate: Plate | None = None,
     placement_names = tuple(dict.fromkeys(meas.placement[rows].tolist()))
     placement_index = np.array([placement_names.index(v) for v in meas.placement[rows]])
     holes = meas.hole[rows]
-    few = thin_rows(group)  # the rank decision needs the geometry, not every touch
+    few = thin_rows(group, ANALYSIS_TOUCHES)  # the rank needs the geometry, not every touch
     ident = analyse(robot, q[few], group[few], plate=plate,
                     placement=meas.placement[rows][few] if plate else None,
                     hole=holes[few] if plate else None,

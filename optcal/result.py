@@ -369,9 +369,9 @@ def assemble_result(problem, outcome, total_time_s: float = 0.0) -> Identificati
                      "deviations use its pseudo-inverse")
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     # identifiability checked again at the solution
-    from optcal.identify import thin_rows
+    from optcal.identify import ANALYSIS_TOUCHES, thin_rows
 
-    few = thin_rows(problem.group)
+    few = thin_rows(problem.group, ANALYSIS_TOUCHES)
     at_solution = analyse(robot, problem.q[few], problem.group[few], plate=problem.plate,
                           placement=meas.placement[problem.rows][few] if problem.plate
                           else None, hole=meas.hole[problem.rows][few] if problem.plate
