@@ -22,7 +22,8 @@ The NLP (IPOPT through CasADi, exact derivatives, sparse):
 The fit runs in stages: a first robust fit at a coarse scale (1 mm) from the nominal (by the
 Gauss-Newton path of ``optcal.lm`` unless ``first_stage='nlp'``: it only provides the noise
 scale and the starting point; on at most SUBSAMPLE_TOUCHES touches), the noise estimate from
-its residuals, the fit at the noise's scale (IPOPT, warm started); then touches whose residual
+its residuals, the fit at the noise's scale (IPOPT, warm started from Gauss-Newton steps on
+the same problem; both are listed as stages in the result); then touches whose residual
 stays above ``outlier_sigma`` times the robust noise are flagged, excluded (weight 0) and the
 fit is repeated, until no new touch is flagged.
 """
@@ -66,8 +67,9 @@ COARSE_COST_TOL = 1e-6  # relative decrease that ends the first (Gauss-Newton) s
 NOISE_FLOOR_MM = 1e-4  # the loss scale never goes below huber_k times this
 OUTLIER_FLOOR_MM = 1e-3  # a touch closer than this to its point is never an outlier
 EXACT_HESSIAN_MAX_TOUCHES = 2000  # above: Gauss-Newton Hessian for IPOPT (hessian='auto')
-SUBSAMPLE_TOUCHES = 1500  # above: the first (coarse) stage and the rank analysis use at most
-#                           about this many touches, every hole kept (evenly thinned)
+SUBSAMPLE_TOUCHES = 1500  # above: the first (coarse) stage uses at most about this many
+#                           touches, every hole kept (evenly thinned)
+ANALYSIS_TOUCHES = 600  # likewise for the rank analysis (at the perturbed point and the solution)
 
 
 class Method(enum.Enum):
@@ -494,7 +496,7 @@ def build_problem(robot: Robot, meas: Measurements, plate: Plate | None = None,
     placement_names = tuple(dict.fromkeys(meas.placement[rows].tolist()))
     placement_index = np.array([placement_names.index(v) for v in meas.placement[rows]])
     holes = meas.hole[rows]
-    few = thin_rows(group)  # the rank decision needs the geometry, not every touch
+    few = thin_rows(group, ANALYSIS_TOUCHES)  # the rank needs the geometry, not every touch
     ident = analyse(robot, q[few], group[few], plate=plate,
                     placement=meas.placement[rows][few] if plate else None,
                     hole=holes[few] if plate else None,
@@ -753,6 +755,10 @@ def fit(problem: IdentificationProblem, stage_solver=None) -> FitOutcome:
     excluded = np.zeros(N, dtype=bool)
     while True:
         scale = opts.huber_k * sigma if opts.loss is not Loss.SQUARED else 1.0
+        if mixed:  # Gauss-Newton steps on this stage's problem first: IPOPT starts at its point
+            pre, _ = first_solver(problem, x, weights, scale, sigma, 1e-6)
+            stages.append(replace(pre, status="lm (warm start): " + pre.status))
+            x = pre.x
         stage, lam = solve_stage(problem, x, weights, scale, sigma, lam)
         stages.append(stage)
         x = stage.x
