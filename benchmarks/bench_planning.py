@@ -38,6 +38,7 @@ from planning.plan import make_plan, random_selections  # noqa: E402
 DATA = REPO / "optcal" / "data"
 PLATE = DATA / "plates" / "six_hole.yaml"
 RESULTS: list[tuple[str, bool, str]] = []
+JOINT_NOISE = 0.002  # deg, optcal.simulate's default joint reading noise
 
 
 def target(name: str, ok: bool, detail: str) -> None:
@@ -56,10 +57,15 @@ def bench_robot(name: str, candidates: int, seeds: int) -> None:
     robot = load_robot(DATA / "robots" / f"{name}.yaml")
     plate = load_plate(PLATE)
     print(f"\n== {name}: {candidates} candidates per hole")
-    for criterion in ("D", "I"):
+    # D: the contract's default design (each hole's point eliminated); I: the most direct
+    # design for the target, the predicted workspace error of a calibration WITH the plate
+    # pattern (plate pose eliminated). Both weigh simulate's joint noise into the
+    # information (per-touch covariance s^2 I + Jq Sq Jq^T), as the confirmation simulates.
+    for criterion, elimination in (("D", "hole point"), ("I", "plate pose")):
         t0 = time.perf_counter()
         res = make_plan(robot, plate, touches=5, criterion=criterion, candidates=candidates,
-                        seed=0, random_plans=20)
+                        seed=0, random_plans=20, elimination=elimination,
+                        joint_noise_deg=JOINT_NOISE)
         wall = time.perf_counter() - t0
         c, sel = res.candidates, res.selection
         pos = model_for(robot).position(res.q, robot.parameters())
@@ -67,7 +73,8 @@ def bench_robot(name: str, candidates: int, seeds: int) -> None:
         lo, hi = robot.joint_limits()
         within = bool(np.all(res.q >= lo) and np.all(res.q <= hi))
         tilt = float(np.degrees(c.tilt[sel].max()))
-        print(f" criterion {criterion}: {len(sel)} touches, make_plan {wall:.1f} s "
+        print(f" criterion {criterion} (design eliminates the {elimination}, joint noise "
+              f"{JOINT_NOISE} deg weighted in): {len(sel)} touches, make_plan {wall:.1f} s "
               f"({', '.join(f'{k} {v:.2f}' for k, v in res.timing_s.items())})")
         target(f"{name}/{criterion} planned configurations", reach < 0.01 and within
                and tilt <= np.degrees(plate.max_tilt) + 1e-9,
@@ -83,6 +90,8 @@ def bench_robot(name: str, candidates: int, seeds: int) -> None:
                "bound, rounded and exchanged values above")
         p_plan = res.indices["pred_std_workspace_pattern_mm"]
         p_rand = res.random_indices["median"]["pred_std_workspace_pattern_mm"]
+        print(f"  arm branches: {len(set(c.branch.astype(str)))} in the pool, "
+              f"{res.branches.get('plan_branches')} in the plan")
         print(f"  predicted workspace error (pattern): plan {p_plan:.4f} mm, random median "
               f"{p_rand:.4f} mm; hole-point elimination: plan "
               f"{res.indices['pred_std_workspace_mm']:.4f}, random "
@@ -94,13 +103,17 @@ def bench_robot(name: str, candidates: int, seeds: int) -> None:
         for s in range(seeds):
             truth = perturb_robot(robot, np.random.default_rng(1000 + s))
             planned.append(calibrate_plan(robot, truth, plate, res.plan_dict(),
-                                          np.random.default_rng(s)))
+                                          np.random.default_rng(s), joint_noise=JOINT_NOISE))
             rsel = random_selections(c, 5, 1, rng)[0]
             randoms.append(calibrate_plan(robot, truth, plate, as_plan(c, rsel),
-                                          np.random.default_rng(s)))
+                                          np.random.default_rng(s), joint_noise=JOINT_NOISE))
         mp, mr = float(np.median(planned)), float(np.median(randoms))
+        qp = float(np.sqrt(np.mean(np.square(planned))))
+        qr = float(np.sqrt(np.mean(np.square(randoms))))
         print(f"  confirmed over {seeds} simulated calibrations (median RMS workspace error): "
-              f"plan {mp:.4f} mm, random {mr:.4f} mm")
+              f"plan {mp:.4f} mm, random {mr:.4f} mm; root mean square over the seeds (what "
+              f"the prediction predicts): plan {qp:.4f}, random {qr:.4f}, ratio "
+              f"{qp / qr:.3f}")
         print(f"    plan   {np.round(planned, 4).tolist()}\n    random "
               f"{np.round(randoms, 4).tolist()}")
         target(f"{name}/{criterion} confirmed error <= 0.6 x random", mp <= 0.6 * mr,
@@ -147,7 +160,7 @@ def main() -> int:
     robots = (args.robots.split(",") if args.robots else
               (["industrial6r"] if args.quick else ["industrial6r", "ur5", "paper-p5r"]))
     candidates = 60 if args.quick else 200
-    seeds = args.seeds or (3 if args.quick else 8)
+    seeds = args.seeds or (3 if args.quick else 16)
     t0 = time.perf_counter()
     bench_cli("industrial6r", 200)
     for name in robots:

@@ -60,6 +60,8 @@ class PlanResult:
     robot_file: str | None = None
     plate_file: str | None = None
     branches: dict = field(default_factory=dict)
+    elimination: Elimination = Elimination.HOLE_POINT
+    joint_noise_deg: float = 0.0
     created: str = field(default_factory=lambda: datetime.now(UTC).strftime(
         "%Y-%m-%dT%H:%M:%SZ"))
 
@@ -130,6 +132,8 @@ class PlanResult:
                                "screened_candidates": d.screened,
                                "swaps": d.exchange.swaps},
                 "branches": self.branches,
+                "design_elimination": self.elimination.value,
+                "joint_noise_deg": self.joint_noise_deg,
                 "noise_mm": self.noise_mm, "timing_s": self.timing_s}
 
     def table(self) -> str:
@@ -188,6 +192,20 @@ def single_branch_comparison(blocks: GroupBlocks, cand: CandidateSet, K: int,
                 float(indices_of(sel)["pred_std_workspace_pattern_mm"])}
 
 
+def noise_whitening(robot: Robot, q: np.ndarray, at: np.ndarray, noise_mm: float,
+                    joint_noise_deg: float) -> np.ndarray:
+    """Per-touch whitening (N, 3, 3) ``noise_mm * L_i^-1`` with ``L_i L_i^T = noise_mm^2 I +
+    Jq_i Sq Jq_i^T`` (Sq: joint reading variances, ``joint_noise_deg`` deg for revolute and
+    mm for prismatic joints): touches whitened by it have the seating noise ``noise_mm``
+    per coordinate, so predicted errors stay ``noise_mm * sqrt(trace(Gram M^-1))``."""
+    from optcal.kinematics import model_for
+
+    sq = np.where(robot.revolute_mask, math.radians(joint_noise_deg), joint_noise_deg)
+    Jq = model_for(robot).jacobian_q(q, at) * sq
+    cov = noise_mm ** 2 * np.eye(3) + np.einsum("nij,nkj->nik", Jq, Jq)
+    return noise_mm * np.linalg.inv(np.linalg.cholesky(cov))
+
+
 def random_selections(candidates: CandidateSet, K: int, count: int,
                       rng: np.random.Generator) -> list[np.ndarray]:
     """``count`` random plans: K distinct candidates per hole drawn uniformly."""
@@ -212,7 +230,9 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
               min_angle_deg: float = 0.0, options: CandidateOptions | None = None,
               free: np.ndarray | None = None, scales: np.ndarray | None = None,
               robot_file: str | None = None, plate_file: str | None = None,
-              at: np.ndarray | None = None, progress=None) -> PlanResult:
+              at: np.ndarray | None = None, progress=None,
+              elimination: Elimination | str = Elimination.HOLE_POINT,
+              joint_noise_deg: float = 0.0, screen_keep: int | None = 15) -> PlanResult:
     """Plan ``touches`` probe orientations per hole of every placement.
 
     Parameters
@@ -229,6 +249,17 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
     at : parameter vector (P,) where the Jacobians are taken (default: the nominal slightly
         perturbed, as ``analyse`` does, seed 0).
     progress : optional callable(done, total) over the stages.
+    elimination : the nuisance the DESIGN eliminates: HOLE_POINT (default, each hole's point
+        unknown) or PLATE_POSE (the known hole pattern, one unknown pose per placement: the
+        information of a calibration with the plate pattern; with criterion I the design then
+        minimises the predicted workspace error of exactly that calibration). The indices
+        are reported for both.
+    joint_noise_deg : 1-sigma joint reading noise (deg; mm for prismatic joints) weighted
+        into the information with the seating noise: per-touch covariance
+        ``noise_mm^2 I + Jq Sq Jq^T``, touches whitened by it (0: seating noise only, the
+        fast low-rank exchange; > 0: the exchange recomputes Schur complements).
+    screen_keep : candidates per hole the relaxation is solved on (None: all of them, so
+        that its bound holds for every plan made of the candidates; slow).
     """
     crit = criterion if isinstance(criterion, Criterion) else Criterion(str(criterion).upper())
     rng = np.random.default_rng(seed) if rng is None else rng
@@ -252,16 +283,30 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
     free_pat, _ = identifiable_set(robot, cand.q, cand.group, Elimination.PLATE_POSE, plate,
                                    cand.placement, cand.hole)
     J = scaled_jacobians(robot, cand.q, free, scales, at=at)
-    blocks = GroupBlocks.build(J, D, grp)
+    blocks_plain = GroupBlocks.build(J, D, grp)
     J_pat = scaled_jacobians(robot, cand.q, free_pat, scales, at=at)
+    if joint_noise_deg > 0.0:
+        Wh = noise_whitening(robot, cand.q, at, noise_mm, joint_noise_deg)
+        J, D, J_pat, Dp = Wh @ J, Wh @ D, Wh @ J_pat, Wh @ Dp
+    blocks = GroupBlocks.build(J, D, grp)
     blocks_pat = GroupBlocks.build(J_pat, Dp, gp)
     predictor, predictor_pat = Predictor.build_many(robot, [free, free_pat], scales, cand.q,
                                                     at=at)
     t2 = time.perf_counter()
     if progress is not None:
         progress(2, stages)
-    result = design(blocks, cand.group, touches, crit, gram=predictor.gram_workspace,
-                    direction=cand.direction, min_angle=math.radians(min_angle_deg))
+    elim = elimination if isinstance(elimination, Elimination) else \
+        Elimination(str(elimination))
+    if elim is Elimination.PLATE_POSE:
+        result = design(blocks_pat, cand.group, touches, crit,
+                        gram=predictor_pat.gram_workspace, direction=cand.direction,
+                        min_angle=math.radians(min_angle_deg), screen_blocks=blocks_plain,
+                        keep=screen_keep)
+    else:
+        result = design(blocks, cand.group, touches, crit, gram=predictor.gram_workspace,
+                        direction=cand.direction, min_angle=math.radians(min_angle_deg),
+                        screen_blocks=blocks_plain if joint_noise_deg > 0.0 else None,
+                        keep=screen_keep)
     t3 = time.perf_counter()
     if progress is not None:
         progress(3, stages)
@@ -277,8 +322,12 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
         return out
 
     plan_idx = indices_of(result.selection)
-    branches = single_branch_comparison(blocks, cand, touches, crit, predictor, result,
-                                        indices_of)
+    if elim is Elimination.PLATE_POSE:
+        branches = single_branch_comparison(blocks_pat, cand, touches, crit, predictor_pat,
+                                            result, indices_of)
+    else:
+        branches = single_branch_comparison(blocks, cand, touches, crit, predictor, result,
+                                            indices_of)
     rand = [indices_of(s) for s in random_selections(cand, touches, random_plans, rng)]
     t4 = time.perf_counter()
     if progress is not None:
@@ -296,4 +345,5 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
                       free_names=tuple(names[k] for k in free), indices=plan_idx,
                       random_indices=_stats(rand), design=result, noise_mm=noise_mm,
                       timing_s=timing, robot_file=robot_file, plate_file=plate_file,
-                      branches=branches)
+                      branches=branches, elimination=elim,
+                      joint_noise_deg=float(joint_noise_deg))

@@ -24,6 +24,13 @@ def add_arguments(parser) -> None:
                         help="minimum angle between the touches of one hole (default 0)")
     parser.add_argument("--random-plans", type=int, default=20, metavar="N",
                         help="random feasible plans to compare with (default 20)")
+    parser.add_argument("--pattern", action="store_true",
+                        help="design for a calibration with the plate pattern (eliminate "
+                        "one plate pose per placement instead of each hole's point; with "
+                        "--criterion I: the smallest predicted workspace error)")
+    parser.add_argument("--joint-noise", type=float, default=0.0, metavar="DEG",
+                        help="1-sigma joint reading noise weighted into the information "
+                        "with --noise (default 0: seating noise only; slower exchange)")
     parser.add_argument("--json", metavar="PLAN.json", help="also write the plan as JSON")
     parser.add_argument("--report", metavar="PLAN.pdf", help="also write the plan report")
 
@@ -50,6 +57,8 @@ def run(args) -> int:
                         f"({args.touches})")
     if not (math.isfinite(args.noise) and args.noise > 0):
         raise DataError(None, f"--noise must be a positive number, got {args.noise}")
+    if not (math.isfinite(args.joint_noise) and args.joint_noise >= 0):
+        raise DataError(None, f"--joint-noise must be a number >= 0, got {args.joint_noise}")
     if args.random_plans < 1:
         raise DataError(None, f"--random-plans must be at least 1, got {args.random_plans}")
     write_plan_report = None
@@ -67,7 +76,8 @@ def run(args) -> int:
                            candidates=args.candidates, seed=args.seed, noise_mm=args.noise,
                            random_plans=args.random_plans, min_angle_deg=args.min_angle,
                            robot_file=str(args.robot), plate_file=str(args.plate),
-                           progress=bar)
+                           progress=bar, joint_noise_deg=args.joint_noise,
+                           elimination="plate pose" if args.pattern else "hole point")
     t1 = time.perf_counter()
     result.write_csv(args.out)
     plan = result.to_dict()
