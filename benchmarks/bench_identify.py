@@ -446,36 +446,87 @@ def _base(v: np.ndarray) -> np.ndarray:
     return pose_matrix(v[:3], v[3:])
 
 
-def scipy_baseline(ds: Dataset, free: list[str]):
-    """scipy.optimize.least_squares (trf, 2-point) on the hole-point problem."""
+def scipy_like_for_like(problem, residuals, x0: np.ndarray, loss: str, f_scale: float):
+    """scipy.optimize.least_squares (trf, 2-point, default tolerances) on ``residuals`` over
+    ALL of the problem's NLP variables (the same free corrections in the same scaled units,
+    and the same nuisance unknowns), from the same start ``x0`` and with the same box."""
     from scipy.optimize import least_squares
 
-    nominal, meas = ds.nominal, ds.meas
-    idx = layout_for(nominal.n_joints).indices(free)
-    p0 = nominal.parameters()
-    rev = nominal.revolute_mask
-    keys = list(dict.fromkeys(zip(meas.placement, meas.hole, strict=True)))
-    group = np.array([keys.index(k) for k in zip(meas.placement, meas.hole, strict=True)])
-    start = numpy_positions(rev, meas.q, p0)
-    c0 = np.array([start[group == g].mean(axis=0) for g in range(len(keys))])
+    t0 = time.perf_counter()
+    sol = least_squares(lambda x: residuals(x).ravel(), x0, method="trf", jac="2-point",
+                        bounds=(problem.lbx, problem.ubx), loss=loss, f_scale=f_scale)
+    return time.perf_counter() - t0, sol
+
+
+def numpy_residuals(problem):
+    """The problem's touch residuals (N, 3) in plain numpy (an independent implementation
+    of ``IdentificationProblem.residuals``)."""
+    rev = problem.robot.revolute_mask
 
     def residuals(x):
-        p = p0.copy()
-        p[idx] += x[:len(idx)]
-        c = x[len(idx):].reshape(-1, 3)
-        return (numpy_positions(rev, meas.q, p) - c[group]).ravel()
+        return numpy_positions(rev, problem.q, problem.parameters_of(x)) - problem.points_of(x)
 
-    x0 = np.concatenate([np.zeros(len(idx)), c0.ravel()])
-    t0 = time.perf_counter()
-    sol = least_squares(residuals, x0, method="trf", jac="2-point")
-    elapsed = time.perf_counter() - t0
-    p = p0.copy()
-    p[idx] += sol.x[:len(idx)]
-    return elapsed, nominal.with_parameters(p), sol
+    return residuals
+
+
+def like_for_like(nominal: Robot, meas: Measurements, quick: bool) -> list[tuple[str, bool]]:
+    """Ours against scipy least_squares on ONE fixed problem: the hole-point problem of these
+    touches (identifiable set, scaled variables, bounds and start of ``build_problem``),
+    weights 1, no outlier stage; squared loss, and the robust pseudo-Huber loss at a fixed
+    scale s (= scipy's 'soft_l1' with f_scale=s, the same minimiser)."""
+    from optcal.identify import _solve_nlp, build_problem, make_options
+    from optcal.lm import lm_stage
+
+    checks = []
+    repeat = 3 if quick else 5
+    for loss, scipy_loss, s in (("squared", "linear", 1.0), ("huber", "soft_l1", 0.03)):
+        problem = build_problem(nominal, meas, None, make_options(loss=loss))
+        N, m = problem.n_touches, len(problem.free)
+        w = np.ones(N)
+        x0 = problem.x0
+        args = (problem, x0, w, s, s, None)
+
+        def lm(args=args):
+            return lm_stage(*args)[0]
+
+        def ip(args=args):
+            return _solve_nlp(*args)[0]
+
+        lm(), ip()  # functions built
+        t_lm, st_lm = median_time(lm, repeat)
+        t_ip, st_ip = median_time(ip, repeat)
+        t_ca, sol_ca = scipy_like_for_like(problem, problem.residuals, x0, scipy_loss, s)
+        t_np, sol_np = scipy_like_for_like(problem, numpy_residuals(problem), x0, scipy_loss,
+                                           s)
+        gap = max(np.max(np.abs(problem.parameters_of(st_lm.x) - problem.parameters_of(x)))
+                  for x in (st_ip.x, sol_ca.x, sol_np.x))
+        print(f"like for like, {loss} loss{'' if loss == 'squared' else f' at s={s} mm'}: "
+              f"hole-point problem, {m} free corrections + {problem.n_nuisance} point "
+              f"coordinates, {N} touches, same start (build_problem's x0), same box, weights "
+              f"1, one solve (no staging/outliers/uncertainty); load {load()}")
+        print(f"  ours LM/OSQP path (lm_stage) {1e3 * t_lm:.2f} ms ({st_lm.iterations} "
+              f"iterations), ours IPOPT (_solve_nlp) {1e3 * t_ip:.2f} ms "
+              f"({st_ip.iterations} iterations) [medians of {repeat}]")
+        print(f"  scipy least_squares(trf, 2-point, default tol, loss={scipy_loss!r}) on "
+              f"IdentificationProblem.residuals (CasADi): {1e3 * t_ca:.1f} ms "
+              f"({sol_ca.nfev} evaluations, status {sol_ca.status}); on the numpy residuals: "
+              f"{1e3 * t_np:.1f} ms ({sol_np.nfev} evaluations, status {sol_np.status})")
+        print(f"  ratios scipy/ours: LM {t_ca / t_lm:.1f}x (CasADi residuals), "
+              f"{t_np / t_lm:.1f}x (numpy); IPOPT {t_ca / t_ip:.1f}x / {t_np / t_ip:.1f}x; "
+              f"largest parameter difference from our LM solution {gap:.1e} (mm / rad)")
+        checks.append((f"speed ratio vs scipy >= 50x, {loss} loss, like for like (LM path: "
+                       f"{t_ca / t_lm:.1f}x on the CasADi residuals, {t_np / t_lm:.1f}x on "
+                       f"numpy; IPOPT {t_ca / t_ip:.1f}x / {t_np / t_ip:.1f}x)",
+                       min(t_ca, t_np) / t_lm >= 50))
+    return checks
+
+
+def load() -> str:
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
 def speed_section(plate: Plate, quick: bool) -> list[tuple[str, bool]]:
-    print("\n== Speed (industrial6r, industrial preset) ==")
+    print(f"\n== Speed (industrial6r, industrial preset; load average {load()}) ==")
     checks = []
     nominal = load_robot(robot_path("industrial6r"))
     ds = simulate(nominal, plate, np.random.default_rng(5), ErrorPreset.INDUSTRIAL)
@@ -534,24 +585,7 @@ def speed_section(plate: Plate, quick: bool) -> list[tuple[str, bool]]:
               f"(median of {len(times)}: process start to exit)")
         checks.append((f"60-touch CLI < 3 s ({t_cli:.2f} s)", t_cli < 3.0))
 
-    # the hole-point problem (no plate): ours vs scipy's least_squares on the same residuals
-    identify(nominal, ds.meas)
-    t_ours, res_free = median_time(lambda: identify(nominal, ds.meas), 3 if quick else 5)
-    free = identified_names(res_free)
-    t_scipy, scipy_robot, sol = scipy_baseline(ds, free)
-    q_pl = plate_configurations(ds.truth, plate, REGION_COUNT, np.random.default_rng(1))
-    gap = region_errors("plate", "", q_pl, nominal, res_free.robot, scipy_robot)
-    ratio = t_scipy / t_ours
-    scipy_rms = math.sqrt(2.0 * sol.cost / len(ds.meas))
-    ours_rms = res_free.to_dict()["fit"]["rms_after_mm"]
-    print(f"hole points as unknowns, {len(free)} parameters + {3 * 12} point coordinates: "
-          f"ours {1e3 * t_ours:.1f} ms (median), scipy least_squares(trf, 2-point, default "
-          f"tolerances) {1e3 * t_scipy:.1f} ms ({sol.nfev} evaluations, status {sol.status}"
-          f"): ratio {ratio:.1f}x")
-    print(f"  touch RMS residual: ours {ours_rms:.5f} mm (robust loss), scipy "
-          f"{scipy_rms:.5f} mm; the two models differ by {gap.model_rms_mm:.2e} mm RMS, "
-          f"{gap.model_max_mm:.2e} max over the plate region (after alignment)")
-    checks.append((f"speed ratio vs scipy >= 50x ({ratio:.1f}x)", ratio >= 50))
+    checks += like_for_like(nominal, ds.meas, quick)
     return checks
 
 
@@ -633,6 +667,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=None, help="number of seeds (default 5)")
     parser.add_argument("--draws", type=int, default=None,
                         help="noise draws per seed (default 3, quick 2)")
+    parser.add_argument("--speed-only", action="store_true",
+                        help="run only the speed section")
     parser.add_argument("--big", type=int, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     os.environ.setdefault("OPTCAL_NO_PROGRESS", "1")
@@ -644,9 +680,10 @@ def main(argv: list[str] | None = None) -> int:
     draws = args.draws or (2 if args.quick else 3)
     t0 = time.perf_counter()
     checks = []
-    checks += accuracy_section(seeds, draws, plate)
-    checks += zero_noise_section(plate)
-    checks += outlier_section(seeds, plate)
+    if not args.speed_only:
+        checks += accuracy_section(seeds, draws, plate)
+        checks += zero_noise_section(plate)
+        checks += outlier_section(seeds, plate)
     checks += speed_section(plate, args.quick)
     print("\n== Targets ==")
     for text, ok in checks:
