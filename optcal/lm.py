@@ -109,6 +109,7 @@ def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray
 
     summer = sp.csr_matrix((np.ones(len(group)), (group, np.arange(len(group)))),
                            shape=(G, len(group)))  # sums touches per hole / placement
+    points = not problem.uses_plate
     r, Jx, Jn = linearise(problem, x)
     cost = _objective(problem, r, x, w_touch, s, prior)
     lam_lm, nu = (LAMBDA0 if lam is None else float(lam)), 2.0
@@ -124,34 +125,50 @@ def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray
         Hxx = KJx.reshape(3 * N, m).T @ Jx.reshape(3 * N, m) + np.diag(prior)
         gx = Jx.reshape(3 * N, m).T @ grad_r.reshape(3 * N) + prior * x[:m]
         l = Jn.shape[2]
-        Hxn = (summer @ np.matmul(KJx.transpose(0, 2, 1), Jn).reshape(N, m * l)
-               ).reshape(G, m, l)
-        Hnn = (summer @ np.matmul(KJn.transpose(0, 2, 1), Jn).reshape(N, l * l)
-               ).reshape(G, l, l)
-        gn = summer @ np.matmul(Jn.transpose(0, 2, 1), grad_r[:, :, None])[:, :, 0]
+        if points:  # Jn = -I: the nuisance block is diagonal per hole
+            Hxn = -(summer @ KJx.transpose(0, 2, 1).reshape(N, m * 3)).reshape(G, m, 3)
+            Hnn_diag = summer @ K  # (G, 3)
+            gn = -(summer @ grad_r)
+        else:
+            Hxn = (summer @ np.matmul(KJx.transpose(0, 2, 1), Jn).reshape(N, m * l)
+                   ).reshape(G, m, l)
+            Hnn = (summer @ np.matmul(KJn.transpose(0, 2, 1), Jn).reshape(N, l * l)
+                   ).reshape(G, l, l)
+            Hnn_diag = np.einsum("gii->gi", Hnn)
+            gn = summer @ np.matmul(Jn.transpose(0, 2, 1), grad_r[:, :, None])[:, :, 0]
+        Hxn_flat = Hxn.transpose(1, 0, 2).reshape(m, G * l)
         # Levenberg damping, uniform in the scaled corrections (weak directions at the
         # nominal, e.g. a probe on the last axis, are held back until the model is good).
         dx_diag = np.full(m, max(float(np.mean(np.diag(Hxx))), 1e-12))
-        dn_diag = np.maximum(np.einsum("gii->gi", Hnn), 1e-12)
+        dn_diag = np.maximum(Hnn_diag, 1e-12)
         while True:
             Hxx_d = Hxx + lam_lm * np.diag(dx_diag)
-            Hnn_d = Hnn + lam_lm * dn_diag[:, :, None] * np.eye(l)
-            Hnn_d = Hnn_d + 1e-12 * np.trace(Hnn_d, axis1=1, axis2=2)[:, None, None] \
-                * np.eye(l)
-            inv = np.linalg.inv(Hnn_d)
-            HxnInv = np.einsum("gij,gjk->gik", Hxn, inv)
-            S = Hxx_d - np.einsum("gij,gkj->ik", HxnInv, Hxn)
+            if points:
+                Dd = Hnn_diag + lam_lm * dn_diag
+                Dd = Dd + 1e-12 * np.sum(Dd, axis=1, keepdims=True)
+                inv_d = 1.0 / Dd  # (G, 3)
+                HxnInv = Hxn * inv_d[:, None, :]
+                inv_gn = inv_d * gn
+            else:
+                Hnn_d = Hnn + lam_lm * dn_diag[:, :, None] * np.eye(l)
+                Hnn_d = Hnn_d + 1e-12 * np.trace(Hnn_d, axis1=1, axis2=2)[:, None, None] \
+                    * np.eye(l)
+                inv = np.linalg.inv(Hnn_d)
+                HxnInv = np.matmul(Hxn, inv)
+                inv_gn = np.matmul(inv, gn[:, :, None])[:, :, 0]
+            HxnInv_flat = HxnInv.transpose(1, 0, 2).reshape(m, G * l)
+            S = Hxx_d - HxnInv_flat @ Hxn_flat.T
             S = 0.5 * (S + S.T)
-            b = gx - np.einsum("gij,gj->i", HxnInv, gn)
+            b = gx - HxnInv_flat @ gn.ravel()
             lo = problem.lbx[:m] - x[:m]
             hi = problem.ubx[:m] - x[:m]
             dx, used_qp = _solve_box_qp(S, b, lo, hi)
             qp_calls += int(used_qp)
-            dn = -np.einsum("gij,gj->gi", inv, gn + np.einsum("gij,i->gj", Hxn, dx))
+            # dn = -Hnn^-1 (gn + Hxn^T dx), per hole / placement
+            dn = -inv_gn - np.matmul(dx, HxnInv)
             step = np.concatenate([dx, dn.ravel()])
             # decrease of the (damped) model, nuisance minimised out
-            predicted = -(b @ dx + 0.5 * dx @ S @ dx) + 0.5 * np.einsum(
-                "gi,gij,gj->", gn, inv, gn)
+            predicted = -(b @ dx + 0.5 * dx @ S @ dx) + 0.5 * float(np.sum(gn * inv_gn))
             x_new = x + step
             r_new, Jx_new, Jn_new = linearise(problem, x_new)
             cost_new = _objective(problem, r_new, x_new, w_touch, s, prior)
