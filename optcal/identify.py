@@ -69,6 +69,8 @@ OUTLIER_FLOOR_MM = 1e-3  # a touch closer than this to its point is never an out
 EXACT_HESSIAN_MAX_TOUCHES = 2000  # above: Gauss-Newton Hessian for IPOPT (hessian='auto')
 SUBSAMPLE_TOUCHES = 1500  # above: the first (coarse) stage uses at most about this many
 #                           touches, every hole kept (evenly thinned)
+AUTO_LM_TOUCHES = EXACT_HESSIAN_MAX_TOUCHES  # above: method nlp with hessian='auto' is solved
+#                           by the Gauss-Newton / LM path (linear in N), IPOPT took 4x longer
 ANALYSIS_TOUCHES = 600  # likewise for the rank analysis (at the perturbed point and the solution)
 
 
@@ -142,7 +144,8 @@ class IdentifyOptions:
     seed: int = 0
     max_iter: int = 300
     tol: float = 1e-10
-    hessian: str = "auto"  # "exact" | "gauss-newton" | "auto" (exact up to 2000 touches)
+    hessian: str = "auto"  # "exact" | "gauss-newton" | "auto" (exact up to 2000 touches;
+    #                        above, method nlp is solved by the LM path, said in the result)
     first_stage: str = "lm"  # coarse first stage of method nlp: "lm" (Gauss-Newton) | "nlp"
 
 
@@ -724,6 +727,7 @@ class FitOutcome:
     stages: tuple[FitStage, ...]
     refits: int
     solver_name: str
+    choice: str = ""  # why this solver, when it was chosen automatically
 
 
 def fit(problem: IdentificationProblem, stage_solver=None) -> FitOutcome:
@@ -799,6 +803,14 @@ def solve(problem: IdentificationProblem):
 
     t0 = time.perf_counter()
     match problem.options.method:
+        case Method.NLP if (problem.options.hessian == "auto"
+                            and problem.n_touches > AUTO_LM_TOUCHES):
+            from optcal.lm import lm_stage
+
+            outcome = replace(fit(problem, stage_solver=lm_stage), choice=(
+                f"lm-osqp chosen automatically: {problem.n_touches} touches > "
+                f"{AUTO_LM_TOUCHES} with method nlp and hessian 'auto' (the same objective and "
+                "optimum; hessian='gauss-newton' or 'exact' keeps IPOPT)"))
         case Method.NLP:
             outcome = fit(problem)
         case Method.LM:
@@ -808,6 +820,26 @@ def solve(problem: IdentificationProblem):
         case Method.PAPER:
             raise ModelError("the paper method is run by identify(), not solve()")
     return assemble_result(problem, outcome, total_time_s=time.perf_counter() - t0)
+
+
+_BLAS = None
+
+
+def one_blas_thread():
+    """A context with BLAS/LAPACK limited to one thread. The dense algebra here is on tall,
+    thin matrices (at most a few 10k x 40): threads give nothing, and on a busy machine
+    OpenBLAS's threads made an SVD or QR 10x slower (0.03 s single-threaded against 0.3-0.5 s
+    for a 30000 x 20 SVD on 2 loaded cores)."""
+    global _BLAS
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:  # pragma: no cover - a declared dependency
+        import contextlib
+
+        return contextlib.nullcontext()
+    if _BLAS is None:
+        _BLAS = ThreadpoolController()
+    return _BLAS.limit(limits=1, user_api="blas")
 
 
 def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
@@ -822,6 +854,13 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
     simulations: errors after rigid alignment, ``optcal.alignment``).
     Returns an ``optcal.result.IdentificationResult`` (``.robot`` the calibrated robot).
     """
+    with one_blas_thread():
+        return _identify(robot, meas, plate, validation=validation,
+                         leave_one_out=leave_one_out, truth=truth, **options)
+
+
+def _identify(robot: Robot, meas: Measurements, plate: Plate | None, *, validation: bool,
+              leave_one_out: bool, truth: Robot | None, **options):
     opts = make_options(**options)
     if opts.method is Method.PAPER:
         from optcal.result import paper_result

@@ -18,8 +18,9 @@ import numpy as np
 
 from optcal import __version__
 from optcal.identifiability import (
+    ABSOLUTE_FLOOR,
+    DEFAULT_TOLERANCE,
     Reason,
-    analyse,
     column_scales,
     eliminate_poses,
     observability_indices,
@@ -368,20 +369,17 @@ def assemble_result(problem, outcome, total_time_s: float = 0.0) -> Identificati
         notes.append("the information matrix is singular at the solution; the standard "
                      "deviations use its pseudo-inverse")
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    # identifiability checked again at the solution
-    from optcal.identify import ANALYSIS_TOUCHES, thin_rows
-
-    few = thin_rows(problem.group, ANALYSIS_TOUCHES)
-    at_solution = analyse(robot, problem.q[few], problem.group[few], plate=problem.plate,
-                          placement=meas.placement[problem.rows][few] if problem.plate
-                          else None, hole=meas.hole[problem.rows][few] if problem.plate
-                          else None, fixed=opts.fixed, free=opts.free,
-                          tolerance=opts.rank_tolerance, at=p_hat)
-    if at_solution.rank != ident.rank:
-        notes.append(f"the rank at the solution ({at_solution.rank}) differs from the rank "
-                     f"at the perturbed nominal ({ident.rank})")
+    # identifiability checked again at the solution: the numerical rank of the free,
+    # nuisance-eliminated, column-scaled Jacobian of the covariance above (the same
+    # tolerances as optcal.identifiability; no second full analysis)
     sv_free = np.linalg.svd(A * column_scales(robot)[problem.free], compute_uv=False) \
         if A.size else np.zeros(0)
+    tol = DEFAULT_TOLERANCE if opts.rank_tolerance is None else float(opts.rank_tolerance)
+    rank_at_solution = int(np.sum(sv_free > max(tol * sv_free[0], ABSOLUTE_FLOOR))) \
+        if sv_free.size else 0
+    if rank_at_solution != ident.rank:
+        notes.append(f"the rank at the solution ({rank_at_solution}) differs from the rank "
+                     f"at the perturbed nominal ({ident.rank})")
     # parameters
     delta = np.zeros(len(layout))
     delta[problem.free] = p_hat[problem.free] - problem.p0[problem.free]
@@ -454,6 +452,8 @@ def assemble_result(problem, outcome, total_time_s: float = 0.0) -> Identificati
               "total_time_s": float(total_time_s), "refits": int(outcome.refits),
               "stages": [{"status": s.status, "iterations": s.iterations, "time_s": s.time_s,
                           "objective": s.objective} for s in stages]}
+    if outcome.choice:
+        solver["choice"] = outcome.choice
     if not solver["success"]:
         notes.append(f"the solver did not converge ({solver['status']})")
     for w in notes:
@@ -463,7 +463,7 @@ def assemble_result(problem, outcome, total_time_s: float = 0.0) -> Identificati
                   "singular_values": [float(v) for v in ident.singular_values],
                   "scale_observable": bool(ident.scale_observable),
                   "observability": observability_indices(sv_free, int(used.sum())),
-                  "rank_at_solution": int(at_solution.rank),
+                  "rank_at_solution": rank_at_solution,
                   "column_length_mm": float(1.0 / column_scales(robot)[0])
                   if layout.is_angle()[0] else None}
     fit = {"loss": opts.loss.value, "noise_sigma_mm": sigma,
