@@ -525,7 +525,7 @@ def load() -> str:
     return " ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
-def speed_section(plate: Plate, quick: bool) -> list[tuple[str, bool]]:
+def speed_section(plate: Plate, quick: bool, full_big: bool = False) -> list[tuple[str, bool]]:
     print(f"\n== Speed (industrial6r, industrial preset; load average {load()}) ==")
     checks = []
     nominal = load_robot(robot_path("industrial6r"))
@@ -536,10 +536,10 @@ def speed_section(plate: Plate, quick: bool) -> list[tuple[str, bool]]:
     print(f"60 touches, --plate: identify() {1e3 * t60:.1f} ms (median, whole call after a "
           f"first call on the same data: identifiability, NLP build, fits, refits, "
           f"uncertainty, validation; solver time {1e3 * solver['time_s']:.1f} ms, "
-          f"{solver['iterations']} iterations, {solver['refits']} refits)")
+          f"{solver['iterations']} iterations, {solver['refits']} refits; load {load()})")
     checks.append((f"60-touch identify < 50 ms ({1e3 * t60:.1f} ms)", t60 < 0.05))
 
-    big_touches = 17 if quick else 180  # copies of each of the 60 touches
+    big_touches = 180 if full_big or not quick else 17  # copies of each of the 60 touches
     limit = 180.0
     env = dict(os.environ, PYTHONPATH=str(ROOT), OPTCAL_NO_PROGRESS="1")
     try:
@@ -550,7 +550,7 @@ def speed_section(plate: Plate, quick: bool) -> list[tuple[str, bool]]:
         touches, t_big, status = int(fields[1]), float(fields[2]), " ".join(fields[3:])
         print(f"{touches} touches, --plate: identify() {t_big:.3f} s (first call at this "
               f"size, model built: includes building the problem's functions; solver "
-              f"{status})")
+              f"{status}; load {load()})")
     except subprocess.TimeoutExpired as exc:
         t_big, touches = math.inf, 60 * big_touches
         partial = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
@@ -562,7 +562,7 @@ def speed_section(plate: Plate, quick: bool) -> list[tuple[str, bool]]:
     except (IndexError, ValueError, StopIteration):
         t_big, touches = math.inf, 60 * big_touches
         print(f"{touches} touches: the run failed: {done.stderr.strip()[-300:]}")
-    if not quick:
+    if big_touches == 180:
         checks.append((f"10k-touch identify < 2 s ({t_big:.3f} s)", t_big < 2.0))
 
     with tempfile.TemporaryDirectory() as folder:
@@ -582,7 +582,7 @@ def speed_section(plate: Plate, quick: bool) -> list[tuple[str, bool]]:
                 times[-1] = math.inf
         t_cli = statistics.median(times)
         print(f"60-touch `python -m optcal identify ... --plate` end to end: {t_cli:.2f} s "
-              f"(median of {len(times)}: process start to exit)")
+              f"(median of {len(times)}: process start to exit; load {load()})")
         checks.append((f"60-touch CLI < 3 s ({t_cli:.2f} s)", t_cli < 3.0))
 
     checks += like_for_like(nominal, ds.meas, quick)
@@ -656,8 +656,9 @@ def big_identify(plate: Plate, touches: int) -> int:
     result = identify(nominal, big.meas, plate)
     elapsed = time.perf_counter() - t0
     solver = result.to_dict()["solver"]
-    print(f"BIG {len(big.meas)} {elapsed:.6f} {solver['status']}, {solver['iterations']} "
-          f"iterations")
+    print(f"BIG {len(big.meas)} {elapsed:.6f} {solver['name']} {solver['status']}, "
+          f"{solver['iterations']} iterations, {1e3 * solver['time_s']:.0f} ms in the solver"
+          f"{'; ' + solver['choice'] if 'choice' in solver else ''}")
     return 0
 
 
@@ -668,7 +669,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--draws", type=int, default=None,
                         help="noise draws per seed (default 3, quick 2)")
     parser.add_argument("--speed-only", action="store_true",
-                        help="run only the speed section")
+                        help="only the speed section (with the 10k run even with --quick)")
     parser.add_argument("--big", type=int, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     os.environ.setdefault("OPTCAL_NO_PROGRESS", "1")
@@ -684,7 +685,7 @@ def main(argv: list[str] | None = None) -> int:
         checks += accuracy_section(seeds, draws, plate)
         checks += zero_noise_section(plate)
         checks += outlier_section(seeds, plate)
-    checks += speed_section(plate, args.quick)
+    checks += speed_section(plate, args.quick, full_big=args.speed_only)
     print("\n== Targets ==")
     for text, ok in checks:
         print(f"{verdict(ok)}  {text}")
