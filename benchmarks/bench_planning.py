@@ -98,6 +98,11 @@ def bench_robot(name: str, candidates: int, seeds: int) -> None:
               f"{res.random_indices['median']['pred_std_workspace_mm']:.4f}")
         target(f"{name}/{criterion} predicted error <= 0.6 x random", p_plan <= 0.6 * p_rand,
                f"ratio {p_plan / p_rand:.3f}")
+        m_plan = res.indices["pred_median_workspace_pattern_mm"]
+        m_rand = res.random_indices["median"]["pred_median_workspace_pattern_mm"]
+        print(f"  predicted MEDIAN over calibrations (Monte Carlo of the linear model): plan "
+              f"{m_plan:.4f} mm, random plans' median {m_rand:.4f} mm, ratio "
+              f"{m_plan / m_rand:.3f}")
         rng = np.random.default_rng(77)
         planned, randoms = [], []
         for s in range(seeds):

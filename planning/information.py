@@ -207,6 +207,23 @@ class Predictor:
                 noise_mm * math.sqrt(max(float(np.trace(self.gram_plate @ Minv)), 0.0)))
 
 
+    def median_workspace(self, M: np.ndarray, noise_mm: float, samples: int = 4000,
+                         seed: int = 0) -> float:
+        """Predicted MEDIAN (over calibrations) of the workspace RMS position error, mm.
+
+        One calibration's squared workspace error is ``noise^2 sum_k l_k z_k^2`` with
+        ``l_k`` the eigenvalues of ``Gram M^-1`` and ``z_k`` standard normal: its mean is
+        the predicted 1-sigma figure squared, its median smaller, the more so the fewer
+        directions dominate. Monte Carlo with a fixed seed (the same draws for every plan).
+        """
+        try:
+            lam = np.linalg.eigvals(self.gram_workspace @ np.linalg.inv(M)).real
+        except np.linalg.LinAlgError:
+            return math.inf
+        z = np.random.default_rng(seed).standard_normal((samples, len(lam)))
+        return float(noise_mm * np.median(np.sqrt(np.maximum(z ** 2 @ lam, 0.0))))
+
+
 def summary(M: np.ndarray, n_touches: int, predictor: Predictor, noise_mm: float
             ) -> dict[str, float]:
     """The indices of schema C: O1..O5, log_det, pred_std_workspace_mm, pred_std_plate_mm."""

@@ -37,7 +37,8 @@ from planning.information import (
 )
 
 INDEX_KEYS = ("O1", "O2", "O3", "O4", "O5", "log_det", "pred_std_workspace_mm",
-              "pred_std_plate_mm", "pred_std_workspace_pattern_mm", "pred_std_plate_pattern_mm")
+              "pred_std_plate_mm", "pred_std_workspace_pattern_mm", "pred_std_plate_pattern_mm",
+              "pred_median_workspace_pattern_mm")
 
 
 @dataclass(frozen=True)
@@ -319,6 +320,8 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
         ws, pl = predictor_pat.std(blocks_pat.information(w), noise_mm)
         out["pred_std_workspace_pattern_mm"] = ws
         out["pred_std_plate_pattern_mm"] = pl
+        out["pred_median_workspace_pattern_mm"] = predictor_pat.median_workspace(
+            blocks_pat.information(w), noise_mm)
         return out
 
     plan_idx = indices_of(result.selection)
