@@ -82,6 +82,33 @@ def criterion_value(M: np.ndarray, criterion: Criterion, gram: np.ndarray | None
     raise ValueError(criterion)
 
 
+def criterion_values(Mc: np.ndarray, criterion: Criterion, gram: np.ndarray | None = None,
+                     T: np.ndarray | None = None) -> np.ndarray:
+    """``criterion_value`` of a stack of information matrices (c, m, m), vectorised."""
+    Mc = 0.5 * (Mc + Mc.transpose(0, 2, 1))
+    m = Mc.shape[1]
+    T = np.eye(m) if T is None else T
+    match criterion:
+        case Criterion.D:
+            sign, logdet = np.linalg.slogdet(Mc)
+            return np.where(sign > 0, logdet - 2.0 * np.linalg.slogdet(T)[1], -np.inf)
+        case Criterion.E:
+            Tinv = np.linalg.inv(T)
+            Mo = Tinv.T[None] @ Mc @ Tinv[None]
+            return np.linalg.eigvalsh(0.5 * (Mo + Mo.transpose(0, 2, 1)))[:, 0]
+        case Criterion.A | Criterion.I:
+            try:
+                L = np.linalg.cholesky(Mc)
+            except np.linalg.LinAlgError:
+                return np.array([criterion_value(x, criterion, gram, T) for x in Mc])
+            Linv = np.linalg.inv(L)
+            G = np.eye(m) if criterion is Criterion.A else _need_gram(gram)
+            H = T.T @ G @ T
+            # trace(H Linv^T Linv) = sum over (Linv H Linv^T) diagonal
+            return np.einsum("cij,jk,cik->c", Linv, H, Linv)
+    raise ValueError(criterion)
+
+
 def _need_gram(gram: np.ndarray | None) -> np.ndarray:
     if gram is None:
         raise ValueError("the I criterion needs the workspace Gram matrix")
@@ -332,8 +359,7 @@ def _scores_explicit(blocks: GroupBlocks, M: np.ndarray, members: np.ndarray, ol
     B2 = B[None] - blocks.JD[old] + blocks.JD[cands]
     C2 = C[None] - blocks.DD[old] + blocks.DD[cands]
     S2 = A2 - B2 @ np.linalg.pinv(C2, hermitian=True) @ B2.transpose(0, 2, 1)
-    Mc = M[None] - S_old + S2
-    return np.array([criterion_value(x, criterion, gram, T) for x in Mc])
+    return criterion_values(M[None] - S_old + S2, criterion, gram, T)
 
 
 @dataclass(frozen=True)

@@ -81,3 +81,15 @@ def test_cli_pattern_and_joint_noise(cli, tmp_path):
     bad = cli("plan", robot_path("paper-p5r"), PLATE_PATH, "--out", tmp_path / "q.csv",
               "--joint-noise", "-1")
     assert bad.returncode == 2 and "--joint-noise" in bad.stderr
+
+
+def test_batched_criterion_values_equal_the_single_ones(rng):
+    from planning.design import Criterion, criterion_value, criterion_values
+
+    A = rng.normal(size=(6, 5, 9))
+    Mc = A @ A.transpose(0, 2, 1)
+    G = np.cov(rng.normal(size=(5, 20)))
+    T = 2.0 * np.linalg.qr(rng.normal(size=(5, 5)))[0]
+    for c in Criterion:
+        single = [criterion_value(x, c, G, T) for x in Mc]
+        assert np.allclose(criterion_values(Mc, c, G, T), single, rtol=1e-10, atol=1e-12)
