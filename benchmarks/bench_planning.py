@@ -121,8 +121,16 @@ def bench_robot(name: str, candidates: int, seeds: int) -> None:
               f"{qp / qr:.3f}")
         print(f"    plan   {np.round(planned, 4).tolist()}\n    random "
               f"{np.round(randoms, 4).tolist()}")
+        boot = np.random.default_rng(5)
+        ratios = []
+        for _ in range(2000):
+            k = boot.integers(0, seeds, seeds)
+            ratios.append(np.median(np.asarray(planned)[k]) / np.median(np.asarray(randoms)[k]))
+        lo, hi = np.percentile(ratios, [5, 95])
+        print(f"  median ratio's bootstrap 90% interval over the {seeds} seeds: "
+              f"{lo:.3f} .. {hi:.3f}")
         target(f"{name}/{criterion} confirmed error <= 0.6 x random", mp <= 0.6 * mr,
-               f"ratio {mp / mr:.3f}")
+               f"ratio {mp / mr:.3f} (bootstrap 90% {lo:.2f}..{hi:.2f})")
 
 
 def bench_cli(name: str, candidates: int) -> None:
