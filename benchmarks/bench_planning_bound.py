@@ -29,6 +29,57 @@ from planning.plan import make_plan  # noqa: E402
 DATA = REPO / "optcal" / "data"
 
 
+def floor(robot, plate, res) -> None:
+    """Where the plan's predicted error goes: the eigen-direction of M carrying the largest
+    share of trace(Gram M^-1), its main parameters, and the information along it in the plan
+    and in random plans (equal information = a part of the error no choice of orientations
+    reduces)."""
+    import numpy as np
+
+    from optcal.identifiability import perturbed_parameters
+    from optcal.params import layout_for
+    from planning.information import (
+        Elimination,
+        GroupBlocks,
+        Predictor,
+        identifiable_set,
+        nuisance_jacobians,
+        scaled_jacobians,
+    )
+    from planning.plan import noise_whitening, random_selections
+
+    c = res.candidates
+    at = perturbed_parameters(robot, np.random.default_rng(0))
+    _, scales = identifiable_set(robot, c.q, c.group)
+    free, _ = identifiable_set(robot, c.q, c.group, Elimination.PLATE_POSE, plate,
+                               c.placement, c.hole)
+    D, grp = nuisance_jacobians(Elimination.PLATE_POSE, c.seated[c.group], c.placement,
+                                c.hole)
+    W = noise_whitening(robot, c.q, at, res.noise_mm, res.joint_noise_deg)
+    blocks = GroupBlocks.build(W @ scaled_jacobians(robot, c.q, free, scales, at=at), W @ D,
+                               grp)
+    (pred,) = Predictor.build_many(robot, [free], scales, c.q, at=at)
+
+    def info(sel):
+        w = np.zeros(len(c))
+        w[sel] = 1.0
+        return blocks.information(w)
+
+    M = info(res.selection)
+    ev, V = np.linalg.eigh(M)
+    share = np.einsum("ik,ij,jk->k", V, pred.gram_workspace, V) / ev
+    k = int(np.argmax(share))
+    u = V[:, k]
+    names = layout_for(robot.n_joints).names
+    top = np.argsort(-np.abs(u))[:4]
+    rand = [float(u @ info(s) @ u) for s in random_selections(c, res.touches_per_hole, 20,
+                                                               np.random.default_rng(9))]
+    print(f"  the plan's largest error direction carries {share[k] / share.sum():.0%} of its "
+          f"predicted variance: {', '.join(f'{names[free[j]]} {u[j]:+.2f}' for j in top)}; "
+          f"information along it: plan {ev[k]:.4g}, random plans median "
+          f"{np.median(rand):.4g} (best {max(rand):.4g})")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--candidates", type=int, default=60)
@@ -53,6 +104,7 @@ def main() -> int:
               f"{rand:.4f} mm, best any plan can reach >= {bound:.4f} mm (ratio >= "
               f"{bound / rand:.3f}), the exchanged plan {plan:.4f} mm (ratio "
               f"{plan / rand:.3f}); target 0.6 {verdict}")
+        floor(robot, plate, res)
     return 0
 
 
