@@ -1,6 +1,6 @@
 """Benchmark of pose planning (issue 4 targets), for the bundled robots and plate.
 
-    python benchmarks/bench_planning.py [--quick] [--robots ur5,industrial6r] [--seeds 8]
+    python benchmarks/bench_planning.py [--quick] [--robots ur5,industrial6r] [--seeds 16]
 
 For 2 placements x 6 holes x 5 touches and each robot: the planned configurations' checks
 (reach on the nominal within 0.01 mm, joint limits, tilt within max_tilt); the position
@@ -98,6 +98,11 @@ def bench_robot(name: str, candidates: int, seeds: int) -> None:
               f"{res.random_indices['median']['pred_std_workspace_mm']:.4f}")
         target(f"{name}/{criterion} predicted error <= 0.6 x random", p_plan <= 0.6 * p_rand,
                f"ratio {p_plan / p_rand:.3f}")
+        m_plan = res.indices["pred_median_workspace_pattern_mm"]
+        m_rand = res.random_indices["median"]["pred_median_workspace_pattern_mm"]
+        print(f"  predicted MEDIAN over calibrations (Monte Carlo of the linear model): plan "
+              f"{m_plan:.4f} mm, random plans' median {m_rand:.4f} mm, ratio "
+              f"{m_plan / m_rand:.3f}")
         rng = np.random.default_rng(77)
         planned, randoms = [], []
         for s in range(seeds):
@@ -116,8 +121,16 @@ def bench_robot(name: str, candidates: int, seeds: int) -> None:
               f"{qp / qr:.3f}")
         print(f"    plan   {np.round(planned, 4).tolist()}\n    random "
               f"{np.round(randoms, 4).tolist()}")
+        boot = np.random.default_rng(5)
+        ratios = []
+        for _ in range(2000):
+            k = boot.integers(0, seeds, seeds)
+            ratios.append(np.median(np.asarray(planned)[k]) / np.median(np.asarray(randoms)[k]))
+        lo, hi = np.percentile(ratios, [5, 95])
+        print(f"  median ratio's bootstrap 90% interval over the {seeds} seeds: "
+              f"{lo:.3f} .. {hi:.3f}")
         target(f"{name}/{criterion} confirmed error <= 0.6 x random", mp <= 0.6 * mr,
-               f"ratio {mp / mr:.3f}")
+               f"ratio {mp / mr:.3f} (bootstrap 90% {lo:.2f}..{hi:.2f})")
 
 
 def bench_cli(name: str, candidates: int) -> None:
@@ -151,7 +164,7 @@ def bench_cli(name: str, candidates: int) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
-                        help="one robot, 60 candidates, 3 seeds (the CLI timing still uses "
+                        help="one robot, 60 candidates, 8 seeds (the CLI timing still uses "
                         "200 candidates)")
     parser.add_argument("--robots", default=None, help="comma-separated robot names")
     parser.add_argument("--seeds", type=int, default=None)
@@ -160,7 +173,7 @@ def main() -> int:
     robots = (args.robots.split(",") if args.robots else
               (["industrial6r"] if args.quick else ["industrial6r", "ur5", "paper-p5r"]))
     candidates = 60 if args.quick else 200
-    seeds = args.seeds or (3 if args.quick else 16)
+    seeds = args.seeds or (8 if args.quick else 16)
     t0 = time.perf_counter()
     bench_cli("industrial6r", 200)
     for name in robots:
