@@ -48,16 +48,60 @@ class Buffered:
         return [o.copy() for o in self._out]
 
 
-_CACHE: dict[tuple[int, int], tuple[ca.Function, Buffered]] = {}
+CHUNK = 1024  # above this many columns, evaluate in chunks of this size
 
 
-def buffered(fun: ca.Function, count: int) -> Buffered:
-    """The (cached) ``Buffered`` of ``fun`` over ``count`` columns."""
+class Chunked:
+    """``fun`` over ``count`` > CHUNK columns, as ``Buffered`` (same arguments and outputs),
+    evaluated CHUNK columns at a time by one cached ``Buffered`` (the last chunk padded by
+    repeating its last column). Building ``fun.map(count)`` for every new data size cost
+    about 60 ms per function at 10k touches; the chunk's map is built once."""
+
+    def __init__(self, fun: ca.Function, count: int):
+        self.count = count
+        self.inner = buffered(fun, CHUNK)
+        self._in = [fun.size_in(k) for k in range(fun.n_in())]
+        self._out = [fun.size_out(k) for k in range(fun.n_out())]
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        N = self.count
+        per = []
+        for k, a in enumerate(args):
+            rows, cols = self._in[k]
+            a = np.asarray(a, dtype=float)
+            per.append(a.size != rows * cols)  # False: one column for all
+            if per[-1]:
+                args = args[:k] + (a.reshape(N, rows * cols),) + args[k + 1:]
+        outs: list[list[np.ndarray]] = [[] for _ in self._out]
+        for start in range(0, N, CHUNK):
+            stop = min(start + CHUNK, N)
+            part = []
+            for a, p in zip(args, per, strict=True):
+                if not p:
+                    part.append(a)
+                    continue
+                block = a[start:stop]
+                if stop - start < CHUNK:
+                    block = np.concatenate([block, np.repeat(block[-1:], CHUNK - len(block),
+                                                             axis=0)])
+                part.append(block)
+            for k, o in enumerate(self.inner(*part)):
+                cols = self._out[k][1]
+                outs[k].append(o[:cols * (stop - start)])
+        return [np.concatenate(o, axis=0) for o in outs]
+
+
+_CACHE: dict[tuple[int, int], tuple[ca.Function, Buffered | Chunked]] = {}
+
+
+def buffered(fun: ca.Function, count: int) -> Buffered | Chunked:
+    """The (cached) ``Buffered`` of ``fun`` over ``count`` columns (``Chunked`` above
+    CHUNK columns)."""
     key = (id(fun), count)
     hit = _CACHE.get(key)
     if hit is None:
         if len(_CACHE) > 64:
             _CACHE.clear()
-        hit = (fun, Buffered(fun, count))
+        hit = (fun, Buffered(fun, count) if count <= CHUNK else Chunked(fun, count))
         _CACHE[key] = hit
     return hit[1]

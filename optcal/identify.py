@@ -562,9 +562,16 @@ def build_problem(robot: Robot, meas: Measurements, plate: Plate | None = None,
         identifiability=ident, free=free, p0=p0, scales=scales, bound_internal=bound,
         lbx=lbx, ubx=ubx, x0=x0, prior_precision=precision, plate_points=plate_points,
         R0=R0, dropped_holes=tuple(dropped), warnings=tuple(notes), nlp=None)
-    if build_nlp and options.method is Method.NLP:
+    if build_nlp and options.method is Method.NLP and not auto_lm(problem):
         problem = replace(problem, nlp=nlp_for(problem))
     return problem
+
+
+def auto_lm(problem: IdentificationProblem) -> bool:
+    """Whether method nlp is solved by the LM path: hessian 'auto' and more than
+    AUTO_LM_TOUCHES touches (the IPOPT NLP is then not built at all)."""
+    return (problem.options.method is Method.NLP and problem.options.hessian == "auto"
+            and problem.n_touches > AUTO_LM_TOUCHES)
 
 
 def exact_hessian(problem: IdentificationProblem) -> bool:
@@ -803,8 +810,7 @@ def solve(problem: IdentificationProblem):
 
     t0 = time.perf_counter()
     match problem.options.method:
-        case Method.NLP if (problem.options.hessian == "auto"
-                            and problem.n_touches > AUTO_LM_TOUCHES):
+        case Method.NLP if auto_lm(problem):
             from optcal.lm import lm_stage
 
             outcome = replace(fit(problem, stage_solver=lm_stage), choice=(
