@@ -474,6 +474,14 @@ def like_for_like(nominal: Robot, meas: Measurements, quick: bool) -> list[tuple
     touches (identifiable set, scaled variables, bounds and start of ``build_problem``),
     weights 1, no outlier stage; squared loss, and the robust pseudo-Huber loss at a fixed
     scale s (= scipy's 'soft_l1' with f_scale=s, the same minimiser)."""
+    from optcal.identify import one_blas_thread
+
+    print("  (ours and scipy both timed with BLAS limited to one thread, as identify() runs)")
+    with one_blas_thread():
+        return _like_for_like(nominal, meas, quick)
+
+
+def _like_for_like(nominal: Robot, meas: Measurements, quick: bool) -> list[tuple[str, bool]]:
     from optcal.identify import _solve_nlp, build_problem, make_options
     from optcal.lm import lm_stage
 
