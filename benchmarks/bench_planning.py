@@ -1,6 +1,6 @@
 """Benchmark of pose planning (issue 4 targets), for the bundled robots and plate.
 
-    python benchmarks/bench_planning.py [--quick] [--robots ur5,industrial6r] [--seeds 16]
+    python benchmarks/bench_planning.py [--quick] [--robots ur5,industrial6r] [--seeds 32]
 
 For 2 placements x 6 holes x 5 touches and each robot: the planned configurations' checks
 (reach on the nominal within 0.01 mm, joint limits, tilt within max_tilt); the position
@@ -173,7 +173,7 @@ def main() -> int:
     robots = (args.robots.split(",") if args.robots else
               (["industrial6r"] if args.quick else ["industrial6r", "ur5", "paper-p5r"]))
     candidates = 60 if args.quick else 200
-    seeds = args.seeds or (8 if args.quick else 16)
+    seeds = args.seeds or (8 if args.quick else 32)
     t0 = time.perf_counter()
     bench_cli("industrial6r", 200)
     for name in robots:
