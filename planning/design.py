@@ -232,6 +232,46 @@ def frank_wolfe_bound(blocks: GroupBlocks, hole: np.ndarray, w: np.ndarray, K: i
     return float(f + best - g @ w)
 
 
+def schur_gradient(blocks: GroupBlocks, w: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """``trace(X dM/dw_i)`` (N,) for the eliminated information M(w) of any nuisance:
+    with ``E_i = J_i - D_i C_g^-1 B_g^T`` (the touch's Jacobian after the group's nuisance
+    fit), ``dM/dw_i = E_i^T E_i``, expanded in the stored blocks."""
+    g = np.einsum("ij,nji->n", X, blocks.JJ)
+    for grp in np.unique(blocks.group):
+        rows = np.flatnonzero(blocks.group == grp)
+        B = np.einsum("n,nij->ij", w[rows], blocks.JD[rows])
+        C = np.einsum("n,nij->ij", w[rows], blocks.DD[rows])
+        F = B @ np.linalg.pinv(C, hermitian=True)  # m x k: B C^-1
+        g[rows] += -2.0 * np.einsum("ij,jk,nik->n", X, F, blocks.JD[rows]) \
+            + np.einsum("ij,nji->n", F.T @ X @ F, blocks.DD[rows])
+    return g
+
+
+def screen_for(blocks: GroupBlocks, hole: np.ndarray, K: int, keep: int,
+               criterion: Criterion, gram: np.ndarray | None = None) -> np.ndarray:
+    """Indices of the ``keep`` candidates per hole with the most promising gradient of the
+    criterion at the uniform design: ``trace(M^-1 dM/dw)`` for D and E, ``trace(M^-1 H M^-1
+    dM/dw)`` (H = Gram, or I for A) for A and I (blocks in whitened coordinates ``T``: H is
+    then ``T^T Gram T``, passed as ``gram``)."""
+    hole = np.asarray(hole)
+    uniform = np.zeros(len(hole))
+    for h in np.unique(hole):
+        rows = hole == h
+        uniform[rows] = K / rows.sum()
+    Minv = np.linalg.inv(blocks.information(uniform))
+    if criterion in (Criterion.A, Criterion.I):
+        H = np.eye(len(Minv)) if gram is None else gram
+        X = Minv @ H @ Minv
+    else:
+        X = Minv
+    g = schur_gradient(blocks, uniform, 0.5 * (X + X.T))
+    out = []
+    for h in np.unique(hole):
+        rows = np.flatnonzero(hole == h)
+        out.append(rows[np.argsort(-g[rows])[:keep]])
+    return np.sort(np.concatenate(out))
+
+
 def screen(blocks: GroupBlocks, hole: np.ndarray, K: int, keep: int) -> np.ndarray:
     """Indices of the ``keep`` candidates per hole with the largest D-gradient at the uniform
     design (the first Frank-Wolfe direction): the relaxation is solved on those."""
@@ -523,6 +563,11 @@ def design(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: Criterion =
     N = len(hole)
     if keep is None or keep >= N:
         sub = np.arange(N)
+    elif criterion in (Criterion.A, Criterion.I):
+        # screen by the criterion's own gradient on the design's own blocks
+        H = None if criterion is Criterion.A else T.T @ _need_gram(gram) @ T
+        sub = screen_for(blocks, hole, K, keep, criterion,
+                         H if H is not None else T.T @ T)
     elif screen_blocks is not None:
         sub = screen(whiten(screen_blocks, hole, K)[0], hole, K, keep)
     else:

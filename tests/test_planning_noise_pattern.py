@@ -93,3 +93,21 @@ def test_batched_criterion_values_equal_the_single_ones(rng):
     for c in Criterion:
         single = [criterion_value(x, c, G, T) for x in Mc]
         assert np.allclose(criterion_values(Mc, c, G, T), single, rtol=1e-10, atol=1e-12)
+
+
+def test_schur_gradient_matches_finite_differences(rng):
+    from planning.design import schur_gradient
+    from planning.information import GroupBlocks
+
+    J = rng.normal(size=(12, 3, 5))
+    D = rng.normal(size=(12, 3, 6))
+    blocks = GroupBlocks.build(J, D, np.repeat([0, 1], 6))
+    w = rng.uniform(0.5, 1.0, 12)
+    X = np.cov(rng.normal(size=(5, 9)))
+    fd = []
+    for i in range(12):
+        e = np.zeros(12)
+        e[i] = 1e-6
+        fd.append((np.trace(X @ blocks.information(w + e))
+                   - np.trace(X @ blocks.information(w - e))) / 2e-6)
+    assert np.allclose(schur_gradient(blocks, w, X), fd, rtol=1e-6, atol=1e-6)
