@@ -382,3 +382,42 @@ def test_thinning_keeps_every_hole():
     assert len(rows) <= 1500 + 12 and set(group[rows]) == set(range(12))
     assert np.all(np.bincount(group[rows]) >= 2)
     assert np.array_equal(thin_rows(group[:50], limit=1500), np.arange(50))
+
+
+def test_chunked_evaluation_equals_one_map():
+    from optcal.buffered import CHUNK, Buffered, Chunked, buffered
+
+    q, x = ca.SX.sym("q", 3), ca.SX.sym("x", 2)
+    f = ca.Function("f", [q, x], [ca.densify(q * x[0] + x[1]),
+                                  ca.densify(ca.jacobian(q * x[0] ** 2, x))])
+    rng = np.random.default_rng(3)
+    N = 2 * CHUNK + 37  # a padded last chunk
+    Q = rng.normal(size=(N, 3))
+    assert isinstance(buffered(f, N), Chunked)
+    for X in (np.array([1.5, -2.0]), rng.normal(size=(N, 2))):  # shared / per column
+        for got, ref in zip(Chunked(f, N)(Q, X), Buffered(f, N)(Q, X), strict=True):
+            assert got.shape == ref.shape
+            np.testing.assert_array_equal(got, ref)
+
+
+def test_large_data_sets_use_the_lm_path_and_say_so():
+    from optcal.identify import AUTO_LM_TOUCHES, auto_lm, build_problem, make_options
+
+    nominal, plate, truth, exp, meas = data(seed=12)
+    copies = AUTO_LM_TOUCHES // len(meas) + 1
+    big = meas.subset(np.tile(np.arange(len(meas)), copies))
+    assert len(big) > AUTO_LM_TOUCHES
+    problem = quiet(build_problem, nominal, big, plate)
+    assert auto_lm(problem) and problem.nlp is None  # no IPOPT NLP built
+    kept = quiet(build_problem, nominal, big, plate, make_options(hessian="gauss-newton"),
+                 build_nlp=False)
+    assert not auto_lm(kept)
+    result = quiet(identify, nominal, big, plate, validation=False)
+    solver = result.to_dict()["solver"]
+    assert solver["name"] == "lm-osqp" and "automatically" in solver["choice"]
+    ipopt = quiet(identify, nominal, big, plate, validation=False, hessian="gauss-newton")
+    assert ipopt.to_dict()["solver"]["name"] == "ipopt"
+    assert "choice" not in ipopt.to_dict()["solver"]
+    q = random_configurations(nominal, 200, np.random.default_rng(0))
+    # the same objective, so the same optimum (the paths' agreement target)
+    assert np.max(errors_against_truth(result.robot, ipopt.robot, q)) < 1e-4
