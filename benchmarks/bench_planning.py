@@ -1,6 +1,6 @@
 """Benchmark of pose planning (issue 4 targets), for the bundled robots and plate.
 
-    python benchmarks/bench_planning.py [--quick] [--robots ur5,industrial6r] [--seeds 8]
+    python benchmarks/bench_planning.py [--quick] [--robots ur5,industrial6r] [--seeds 32]
 
 For 2 placements x 6 holes x 5 touches and each robot: the planned configurations' checks
 (reach on the nominal within 0.01 mm, joint limits, tilt within max_tilt); the position
@@ -38,6 +38,7 @@ from planning.plan import make_plan, random_selections  # noqa: E402
 DATA = REPO / "optcal" / "data"
 PLATE = DATA / "plates" / "six_hole.yaml"
 RESULTS: list[tuple[str, bool, str]] = []
+JOINT_NOISE = 0.002  # deg, optcal.simulate's default joint reading noise
 
 
 def target(name: str, ok: bool, detail: str) -> None:
@@ -56,10 +57,15 @@ def bench_robot(name: str, candidates: int, seeds: int) -> None:
     robot = load_robot(DATA / "robots" / f"{name}.yaml")
     plate = load_plate(PLATE)
     print(f"\n== {name}: {candidates} candidates per hole")
-    for criterion in ("D", "I"):
+    # D: the contract's default design (each hole's point eliminated); I: the most direct
+    # design for the target, the predicted workspace error of a calibration WITH the plate
+    # pattern (plate pose eliminated). Both weigh simulate's joint noise into the
+    # information (per-touch covariance s^2 I + Jq Sq Jq^T), as the confirmation simulates.
+    for criterion, elimination in (("D", "hole point"), ("I", "plate pose")):
         t0 = time.perf_counter()
         res = make_plan(robot, plate, touches=5, criterion=criterion, candidates=candidates,
-                        seed=0, random_plans=20)
+                        seed=0, random_plans=20, elimination=elimination,
+                        joint_noise_deg=JOINT_NOISE)
         wall = time.perf_counter() - t0
         c, sel = res.candidates, res.selection
         pos = model_for(robot).position(res.q, robot.parameters())
@@ -67,7 +73,8 @@ def bench_robot(name: str, candidates: int, seeds: int) -> None:
         lo, hi = robot.joint_limits()
         within = bool(np.all(res.q >= lo) and np.all(res.q <= hi))
         tilt = float(np.degrees(c.tilt[sel].max()))
-        print(f" criterion {criterion}: {len(sel)} touches, make_plan {wall:.1f} s "
+        print(f" criterion {criterion} (design eliminates the {elimination}, joint noise "
+              f"{JOINT_NOISE} deg weighted in): {len(sel)} touches, make_plan {wall:.1f} s "
               f"({', '.join(f'{k} {v:.2f}' for k, v in res.timing_s.items())})")
         target(f"{name}/{criterion} planned configurations", reach < 0.01 and within
                and tilt <= np.degrees(plate.max_tilt) + 1e-9,
@@ -83,28 +90,47 @@ def bench_robot(name: str, candidates: int, seeds: int) -> None:
                "bound, rounded and exchanged values above")
         p_plan = res.indices["pred_std_workspace_pattern_mm"]
         p_rand = res.random_indices["median"]["pred_std_workspace_pattern_mm"]
+        print(f"  arm branches: {len(set(c.branch.astype(str)))} in the pool, "
+              f"{res.branches.get('plan_branches')} in the plan")
         print(f"  predicted workspace error (pattern): plan {p_plan:.4f} mm, random median "
               f"{p_rand:.4f} mm; hole-point elimination: plan "
               f"{res.indices['pred_std_workspace_mm']:.4f}, random "
               f"{res.random_indices['median']['pred_std_workspace_mm']:.4f}")
         target(f"{name}/{criterion} predicted error <= 0.6 x random", p_plan <= 0.6 * p_rand,
                f"ratio {p_plan / p_rand:.3f}")
+        m_plan = res.indices["pred_median_workspace_pattern_mm"]
+        m_rand = res.random_indices["median"]["pred_median_workspace_pattern_mm"]
+        print(f"  predicted MEDIAN over calibrations (Monte Carlo of the linear model): plan "
+              f"{m_plan:.4f} mm, random plans' median {m_rand:.4f} mm, ratio "
+              f"{m_plan / m_rand:.3f}")
         rng = np.random.default_rng(77)
         planned, randoms = [], []
         for s in range(seeds):
             truth = perturb_robot(robot, np.random.default_rng(1000 + s))
             planned.append(calibrate_plan(robot, truth, plate, res.plan_dict(),
-                                          np.random.default_rng(s)))
+                                          np.random.default_rng(s), joint_noise=JOINT_NOISE))
             rsel = random_selections(c, 5, 1, rng)[0]
             randoms.append(calibrate_plan(robot, truth, plate, as_plan(c, rsel),
-                                          np.random.default_rng(s)))
+                                          np.random.default_rng(s), joint_noise=JOINT_NOISE))
         mp, mr = float(np.median(planned)), float(np.median(randoms))
+        qp = float(np.sqrt(np.mean(np.square(planned))))
+        qr = float(np.sqrt(np.mean(np.square(randoms))))
         print(f"  confirmed over {seeds} simulated calibrations (median RMS workspace error): "
-              f"plan {mp:.4f} mm, random {mr:.4f} mm")
+              f"plan {mp:.4f} mm, random {mr:.4f} mm; root mean square over the seeds (what "
+              f"the prediction predicts): plan {qp:.4f}, random {qr:.4f}, ratio "
+              f"{qp / qr:.3f}")
         print(f"    plan   {np.round(planned, 4).tolist()}\n    random "
               f"{np.round(randoms, 4).tolist()}")
+        boot = np.random.default_rng(5)
+        ratios = []
+        for _ in range(2000):
+            k = boot.integers(0, seeds, seeds)
+            ratios.append(np.median(np.asarray(planned)[k]) / np.median(np.asarray(randoms)[k]))
+        lo, hi = np.percentile(ratios, [5, 95])
+        print(f"  median ratio's bootstrap 90% interval over the {seeds} seeds: "
+              f"{lo:.3f} .. {hi:.3f}")
         target(f"{name}/{criterion} confirmed error <= 0.6 x random", mp <= 0.6 * mr,
-               f"ratio {mp / mr:.3f}")
+               f"ratio {mp / mr:.3f} (bootstrap 90% {lo:.2f}..{hi:.2f})")
 
 
 def bench_cli(name: str, candidates: int) -> None:
@@ -138,7 +164,7 @@ def bench_cli(name: str, candidates: int) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
-                        help="one robot, 60 candidates, 3 seeds (the CLI timing still uses "
+                        help="one robot, 60 candidates, 8 seeds (the CLI timing still uses "
                         "200 candidates)")
     parser.add_argument("--robots", default=None, help="comma-separated robot names")
     parser.add_argument("--seeds", type=int, default=None)
@@ -147,7 +173,7 @@ def main() -> int:
     robots = (args.robots.split(",") if args.robots else
               (["industrial6r"] if args.quick else ["industrial6r", "ur5", "paper-p5r"]))
     candidates = 60 if args.quick else 200
-    seeds = args.seeds or (3 if args.quick else 8)
+    seeds = args.seeds or (8 if args.quick else 32)
     t0 = time.perf_counter()
     bench_cli("industrial6r", 200)
     for name in robots:

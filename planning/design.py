@@ -82,6 +82,33 @@ def criterion_value(M: np.ndarray, criterion: Criterion, gram: np.ndarray | None
     raise ValueError(criterion)
 
 
+def criterion_values(Mc: np.ndarray, criterion: Criterion, gram: np.ndarray | None = None,
+                     T: np.ndarray | None = None) -> np.ndarray:
+    """``criterion_value`` of a stack of information matrices (c, m, m), vectorised."""
+    Mc = 0.5 * (Mc + Mc.transpose(0, 2, 1))
+    m = Mc.shape[1]
+    T = np.eye(m) if T is None else T
+    match criterion:
+        case Criterion.D:
+            sign, logdet = np.linalg.slogdet(Mc)
+            return np.where(sign > 0, logdet - 2.0 * np.linalg.slogdet(T)[1], -np.inf)
+        case Criterion.E:
+            Tinv = np.linalg.inv(T)
+            Mo = Tinv.T[None] @ Mc @ Tinv[None]
+            return np.linalg.eigvalsh(0.5 * (Mo + Mo.transpose(0, 2, 1)))[:, 0]
+        case Criterion.A | Criterion.I:
+            try:
+                L = np.linalg.cholesky(Mc)
+            except np.linalg.LinAlgError:
+                return np.array([criterion_value(x, criterion, gram, T) for x in Mc])
+            Linv = np.linalg.inv(L)
+            G = np.eye(m) if criterion is Criterion.A else _need_gram(gram)
+            H = T.T @ G @ T
+            # trace(H Linv^T Linv) = sum over (Linv H Linv^T) diagonal
+            return np.einsum("cij,jk,cik->c", Linv, H, Linv)
+    raise ValueError(criterion)
+
+
 def _need_gram(gram: np.ndarray | None) -> np.ndarray:
     if gram is None:
         raise ValueError("the I criterion needs the workspace Gram matrix")
@@ -203,6 +230,46 @@ def frank_wolfe_bound(blocks: GroupBlocks, hole: np.ndarray, w: np.ndarray, K: i
     g = d_gradient(blocks, hole, w, K)
     best = sum(np.sort(g[hole == h])[-K:].sum() for h in np.unique(hole))
     return float(f + best - g @ w)
+
+
+def schur_gradient(blocks: GroupBlocks, w: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """``trace(X dM/dw_i)`` (N,) for the eliminated information M(w) of any nuisance:
+    with ``E_i = J_i - D_i C_g^-1 B_g^T`` (the touch's Jacobian after the group's nuisance
+    fit), ``dM/dw_i = E_i^T E_i``, expanded in the stored blocks."""
+    g = np.einsum("ij,nji->n", X, blocks.JJ)
+    for grp in np.unique(blocks.group):
+        rows = np.flatnonzero(blocks.group == grp)
+        B = np.einsum("n,nij->ij", w[rows], blocks.JD[rows])
+        C = np.einsum("n,nij->ij", w[rows], blocks.DD[rows])
+        F = B @ np.linalg.pinv(C, hermitian=True)  # m x k: B C^-1
+        g[rows] += -2.0 * np.einsum("ij,jk,nik->n", X, F, blocks.JD[rows]) \
+            + np.einsum("ij,nji->n", F.T @ X @ F, blocks.DD[rows])
+    return g
+
+
+def screen_for(blocks: GroupBlocks, hole: np.ndarray, K: int, keep: int,
+               criterion: Criterion, gram: np.ndarray | None = None) -> np.ndarray:
+    """Indices of the ``keep`` candidates per hole with the most promising gradient of the
+    criterion at the uniform design: ``trace(M^-1 dM/dw)`` for D and E, ``trace(M^-1 H M^-1
+    dM/dw)`` (H = Gram, or I for A) for A and I (blocks in whitened coordinates ``T``: H is
+    then ``T^T Gram T``, passed as ``gram``)."""
+    hole = np.asarray(hole)
+    uniform = np.zeros(len(hole))
+    for h in np.unique(hole):
+        rows = hole == h
+        uniform[rows] = K / rows.sum()
+    Minv = np.linalg.inv(blocks.information(uniform))
+    if criterion in (Criterion.A, Criterion.I):
+        H = np.eye(len(Minv)) if gram is None else gram
+        X = Minv @ H @ Minv
+    else:
+        X = Minv
+    g = schur_gradient(blocks, uniform, 0.5 * (X + X.T))
+    out = []
+    for h in np.unique(hole):
+        rows = np.flatnonzero(hole == h)
+        out.append(rows[np.argsort(-g[rows])[:keep]])
+    return np.sort(np.concatenate(out))
 
 
 def screen(blocks: GroupBlocks, hole: np.ndarray, K: int, keep: int) -> np.ndarray:
@@ -332,8 +399,7 @@ def _scores_explicit(blocks: GroupBlocks, M: np.ndarray, members: np.ndarray, ol
     B2 = B[None] - blocks.JD[old] + blocks.JD[cands]
     C2 = C[None] - blocks.DD[old] + blocks.DD[cands]
     S2 = A2 - B2 @ np.linalg.pinv(C2, hermitian=True) @ B2.transpose(0, 2, 1)
-    Mc = M[None] - S_old + S2
-    return np.array([criterion_value(x, criterion, gram, T) for x in Mc])
+    return criterion_values(M[None] - S_old + S2, criterion, gram, T)
 
 
 @dataclass(frozen=True)
@@ -497,6 +563,11 @@ def design(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: Criterion =
     N = len(hole)
     if keep is None or keep >= N:
         sub = np.arange(N)
+    elif criterion in (Criterion.A, Criterion.I):
+        # screen by the criterion's own gradient on the design's own blocks
+        H = None if criterion is Criterion.A else T.T @ _need_gram(gram) @ T
+        sub = screen_for(blocks, hole, K, keep, criterion,
+                         H if H is not None else T.T @ T)
     elif screen_blocks is not None:
         sub = screen(whiten(screen_blocks, hole, K)[0], hole, K, keep)
     else:

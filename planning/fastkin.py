@@ -91,5 +91,6 @@ class NumpyKinematics:
         return {"pos": pos, "rot": R, "Jq": Jq, "Jrot_q": Jrot,
                 "origins": np.stack(origins, axis=1)}
 
-    # optcal.ik.solve_ik asks for the joint-only evaluation by this name.
-    evaluate_joint = evaluate_all
+    def evaluate_joint(self, q: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
+        """As ``evaluate_all`` (the interface ``optcal.ik.solve_ik`` calls now)."""
+        return self.evaluate_all(q, p)
