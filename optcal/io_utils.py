@@ -25,6 +25,13 @@ def _temporary_beside(path: Path) -> tuple[int, str]:
         raise DataError(str(path), f"cannot write here ({exc.strerror or exc})") from None
 
 
+def _umask_mode() -> int:
+    """The mode a plain ``open()`` would give a new file (0o666 minus the umask)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def atomic_write_text(path: str | Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
     atomic_write_texts({path: text})
@@ -41,6 +48,7 @@ def atomic_write_texts(files: dict[str | Path, str]) -> None:
             temps.append((tmp, path))
             with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
                 fh.write(text)
+            os.chmod(tmp, _umask_mode())  # mkstemp makes 0600 files
         for tmp, path in temps:
             os.replace(tmp, path)
     finally:
@@ -56,6 +64,7 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+        os.chmod(tmp, _umask_mode())  # mkstemp makes 0600 files
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

@@ -148,3 +148,19 @@ def test_simulate_writes_both_files_or_neither(cli, tmp_path):
     assert len(proc.stderr.splitlines()) == 1, proc.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["truth"]
     assert list((tmp_path / "truth").iterdir()) == []
+
+
+def test_written_files_get_the_usual_permissions(tmp_path):
+    import os
+    import stat
+
+    from optcal.io_utils import atomic_write_bytes, atomic_write_text
+
+    mask = os.umask(0o022)
+    try:
+        atomic_write_text(tmp_path / "a.txt", "x")
+        atomic_write_bytes(tmp_path / "b.pdf", b"x")
+    finally:
+        os.umask(mask)
+    for name in ("a.txt", "b.pdf"):
+        assert stat.S_IMODE((tmp_path / name).stat().st_mode) == 0o644
