@@ -80,8 +80,8 @@ def _solve_box_qp(S: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray
     solver = osqp.OSQP()
     solver.setup(P=sp.csc_matrix(np.triu(Ss)), q=b / scale, A=sp.identity(len(b),
                  format="csc"), l=lo * scale, u=hi * scale, eps_abs=1e-12, eps_rel=1e-12,
-                 polish=True, verbose=False, max_iter=50000)
-    out = solver.solve()
+                 polishing=True, verbose=False, max_iter=50000)
+    out = solver.solve(raise_error=False)
     d = np.asarray(out.x, dtype=float) / scale
     return np.clip(d, lo, hi), True
 
