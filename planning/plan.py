@@ -153,9 +153,13 @@ class PlanResult:
                          f"{b['single_branch_pred_std_workspace_mm']:.4g} mm vs "
                          f"{self.indices['pred_std_workspace_mm']:.4g} mm")
         d = self.design
-        lines.append(f"relaxation ({d.criterion.value}): bound {d.bound:.6g}, rounded "
-                     f"{d.rounded:.6g}, exchanged {d.exchanged:.6g}, gap {d.gap:.4g} "
-                     f"({d.status}, {d.exchange.swaps} swaps)")
+        lines.append(f"relaxation ({d.criterion.value}) over the {d.screened} screened "
+                     f"candidates: bound {d.bound:.6g}, rounded {d.rounded:.6g}; exchange over "
+                     f"all candidates: {d.exchanged:.6g}, gap {d.gap:.4g} to the screened "
+                     f"bound (negative: the exchange found better candidates outside the "
+                     f"screen; {d.status}, {d.exchange.swaps} swaps)"
+                     + (f"; bound over all candidates {d.bound_all:.6g}"
+                        if math.isfinite(d.bound_all) else ""))
         return "\n".join(lines)
 
 
