@@ -45,14 +45,14 @@ import numpy as np
 
 from optcal.alignment import plate_configurations, region_errors
 from optcal.identify import identify
-from optcal.ik import frame_from_axis, solve_ik
+from optcal.ik import solve_ik
 from optcal.kinematics import model_for
 from optcal.measurements import Measurements, measurements_frame, parse_measurements, write_table
 from optcal.paper_method import identify_paper
 from optcal.params import layout_for
 from optcal.plate import Plate, load_plate
 from optcal.robot import Robot, load_robot
-from optcal.simulate import ErrorPreset, perturb_robot, reference_configuration, sample_directions
+from optcal.simulate import ErrorPreset, perturb_robot, reference_configuration, seat_from_reference
 from optcal.validation import ValidationWarning, validate
 
 DATA = ROOT / "optcal" / "data"
@@ -90,9 +90,6 @@ def simulate(nominal: Robot, plate: Plate, rng: np.random.Generator, preset: Err
              joint_noise: float = JOINT_NOISE, truth: Robot | None = None) -> Dataset:
     """A true robot and its recorded touches of every hole of every placement."""
     truth = perturb_robot(nominal, rng, preset) if truth is None else truth
-    model, p = model_for(truth), truth.parameters()
-    lo, hi = truth.joint_limits()
-    axis = truth.tool_axis_unit()
     rows = {"placement": [], "hole": [], "touch": [], "q": []}
     for name in plate.placements:
         seated = plate.seated_points_world(name)
@@ -100,21 +97,10 @@ def simulate(nominal: Robot, plate: Plate, rng: np.random.Generator, preset: Err
         count = len(seated) * touches
         hole_of = np.repeat(np.arange(len(seated)), touches)
         target = seated[hole_of] + seat_noise * rng.normal(size=(count, 3))
-        q = np.full((count, truth.n_joints), np.nan)
-        todo = np.arange(count)
-        for _ in range(30):
-            d, spin = sample_directions(plate, name, todo.size, rng)
-            sol = solve_ik(model, p, target[todo], np.repeat(q_ref[None], todo.size, 0), lo,
-                           hi, target_rot=frame_from_axis(axis, d, spin),
-                           revolute=truth.revolute_mask, max_iter=60, tol_pos=1e-10)
-            good = (sol.position_error < 1e-7) & (sol.orientation_error < 1e-8) \
-                & sol.within_limits
-            q[todo[good]] = sol.q[good]
-            todo = todo[~good]
-            if todo.size == 0:
-                break
-        if todo.size:
-            raise RuntimeError(f"{truth.name}: {todo.size} touches unreachable on {name}")
+        q = seat_from_reference(truth, plate, name, target, q_ref, rng, rounds=30)
+        unreached = int(np.sum(~np.all(np.isfinite(q), axis=1)))
+        if unreached:
+            raise RuntimeError(f"{truth.name}: {unreached} touches unreachable on {name}")
         rows["placement"] += [name] * count
         rows["hole"] += [plate.hole_ids[h] for h in hole_of]
         rows["touch"] += list(np.tile(np.arange(1, touches + 1), len(seated)))

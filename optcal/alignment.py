@@ -24,11 +24,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from optcal.exceptions import ModelError, PlanningError
-from optcal.ik import frame_from_axis, solve_ik
-from optcal.kinematics import model_for, sphere_positions
+from optcal.kinematics import sphere_positions
 from optcal.plate import Plate
 from optcal.robot import Robot
-from optcal.simulate import random_configurations, reference_configuration, sample_directions
+from optcal.simulate import random_configurations, reference_configuration, seat_from_reference
 
 DEFAULT_COUNT = 300
 
@@ -104,10 +103,7 @@ def plate_configurations(robot: Robot, plate: Plate, count: int, rng: np.random.
     if count < len(names):
         raise ModelError(f"count must be at least the number of placements ({len(names)}), "
                          f"got {count}")
-    model, p = model_for(robot), robot.parameters()
-    lo, hi = robot.joint_limits()
     out = []
-    axis = robot.tool_axis_unit()
     for k, name in enumerate(names):
         share = count // len(names) + (1 if k < count % len(names) else 0)
         if share == 0:
@@ -115,20 +111,7 @@ def plate_configurations(robot: Robot, plate: Plate, count: int, rng: np.random.
         seated = plate.seated_points_world(name)
         targets = seated[np.arange(share) % len(seated)]
         q_ref = reference_configuration(robot, plate, name, rng)
-        q = np.full((share, robot.n_joints), np.nan)
-        todo = np.arange(share)
-        for _ in range(rounds):
-            directions, spins = sample_directions(plate, name, todo.size, rng)
-            R = frame_from_axis(axis, directions, spins)
-            sol = solve_ik(model, p, targets[todo], np.repeat(q_ref[None], todo.size, 0), lo,
-                           hi, target_rot=R, revolute=robot.revolute_mask, max_iter=60,
-                           tol_pos=1e-10)
-            good = (sol.position_error < 1e-7) & (sol.orientation_error < 1e-8) \
-                & sol.within_limits
-            q[todo[good]] = sol.q[good]
-            todo = todo[~good]
-            if todo.size == 0:
-                break
+        q = seat_from_reference(robot, plate, name, targets, q_ref, rng, rounds=rounds)
         out.append(q[np.all(np.isfinite(q), axis=1)])
     q = np.concatenate(out)
     if len(q) < 3:

@@ -172,6 +172,32 @@ def reference_configuration(robot: Robot, plate: Plate, placement: str,
     return result.q[int(np.argmin(margin))]
 
 
+def seat_from_reference(robot: Robot, plate: Plate, placement: str, targets: np.ndarray,
+                        q_ref: np.ndarray, rng: np.random.Generator, rounds: int = 4,
+                        max_iter: int = 60) -> np.ndarray:
+    """Joint values (N, n) seating the sphere centre at ``targets`` (N, 3) with stylus
+    directions drawn uniformly in the tilt cone and random spins, by IK from ``q_ref`` only
+    (so on its arm branch; quicker than ``reach``). A direction that cannot be reached is
+    drawn again, up to ``rounds`` times; rows still unreached are NaN."""
+    model, p = model_for(robot), robot.parameters()
+    lo, hi = robot.joint_limits()
+    axis = robot.tool_axis_unit()
+    q = np.full((len(targets), robot.n_joints), np.nan)
+    todo = np.arange(len(targets))
+    for _ in range(rounds):
+        directions, spins = sample_directions(plate, placement, todo.size, rng)
+        sol = solve_ik(model, p, targets[todo], np.repeat(q_ref[None], todo.size, 0), lo, hi,
+                       target_rot=frame_from_axis(axis, directions, spins),
+                       revolute=robot.revolute_mask, max_iter=max_iter, tol_pos=1e-10)
+        good = (sol.position_error < 1e-7) & (sol.orientation_error < 1e-8) \
+            & sol.within_limits
+        q[todo[good]] = sol.q[good]
+        todo = todo[~good]
+        if todo.size == 0:
+            break
+    return q
+
+
 @dataclass(frozen=True)
 class Experiment:
     """A simulated data set: per touch placement, hole, touch number, recorded joint values

@@ -93,3 +93,18 @@ def test_same_seed_same_files(cli, tmp_path):
         outs.append((data.read_text(), truth.read_text()))
     assert outs[0] == outs[1]
     assert set(pd.read_csv(tmp_path / "d0.csv")["placement"]) == {"A"}
+
+
+def test_seat_from_reference_seats_on_the_reference_branch(industrial, plate):
+    from optcal.simulate import reference_configuration, seat_from_reference
+
+    rng = np.random.default_rng(4)
+    targets = np.repeat(plate.seated_points_world("A"), 4, axis=0)
+    q_ref = reference_configuration(industrial, plate, "A", rng)
+    q = seat_from_reference(industrial, plate, "A", targets, q_ref, rng)
+    reached = np.all(np.isfinite(q), axis=1)
+    assert reached.mean() > 0.8
+    pos = sphere_positions(industrial, q[reached])
+    assert np.abs(pos - targets[reached]).max() < 1e-7
+    tilt = tilt_of(plate, "A", stylus_directions(industrial, q[reached]))
+    assert tilt.max() <= plate.max_tilt + 1e-9
