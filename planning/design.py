@@ -137,8 +137,7 @@ def whiten(blocks: GroupBlocks, hole: np.ndarray, K: int) -> tuple[GroupBlocks, 
         raise PlanningError(None, "the candidates cannot identify the chosen parameters "
                             "(their pooled information is singular)")
     T = vecs / np.sqrt(vals)
-    return GroupBlocks(JJ=T.T @ blocks.JJ @ T, JD=T.T @ blocks.JD, DD=blocks.DD,
-                       group=blocks.group), T
+    return blocks.transformed(T), T
 
 
 @dataclass(frozen=True)
@@ -343,46 +342,91 @@ def round_weights(w: np.ndarray, hole: np.ndarray, K: int, direction: np.ndarray
 
 
 # --------------------------------------------------------------------- exchange
-def _swap_matrix(K: int) -> np.ndarray:
-    """W (9 x 9) with S_h' - S_h = U W U^T, U = [J_new^T, J_old^T, B_h], B_h = sum J_i^T."""
-    I3 = np.eye(3)
-    c = 1.0 / K
-    blocks = [[(1 - c) * I3, c * I3, -c * I3],
-              [c * I3, -(1 + c) * I3, c * I3],
-              [-c * I3, c * I3, 0 * I3]]
-    return np.block(blocks)
+@dataclass(frozen=True)
+class SwapState:
+    """What scoring a swap needs about the current plan (whitened coordinates): the
+    information ``M`` and its inverse ``P``, and per elimination group ``g`` the nuisance
+    block ``C_g = sum D_i^T D_i``, its inverse and ``Q_g = C_g^-1 B_g^T`` (k x m)."""
+
+    M: np.ndarray
+    P: np.ndarray
+    logdet_M: float
+    C: dict
+    C_inv: dict
+    logdet_C: dict
+    Q: dict
+
+    @classmethod
+    def of(cls, blocks: GroupBlocks, selection: np.ndarray) -> SwapState | None:
+        """The state of the plan ``selection``; None when M or a group's C is singular
+        (the exchange then recomputes Schur complements explicitly)."""
+        sel = np.asarray(selection, dtype=int)
+        C, C_inv, logdet_C, Q = {}, {}, {}, {}
+        M = np.zeros(blocks.JJ.shape[1:])
+        for g in np.unique(blocks.group[sel]):
+            rows = sel[blocks.group[sel] == g]
+            A, B, Cg = blocks.JJ[rows].sum(0), blocks.JD[rows].sum(0), blocks.DD[rows].sum(0)
+            sign, ld = np.linalg.slogdet(Cg)
+            if sign <= 0 or np.linalg.cond(Cg) > 1e12:
+                return None
+            Ci = np.linalg.inv(Cg)
+            C[g], C_inv[g], logdet_C[g], Q[g] = Cg, Ci, ld, Ci @ B.T
+            M += A - B @ Ci @ B.T
+        M = 0.5 * (M + M.T)
+        sign, ld = np.linalg.slogdet(M)
+        if sign <= 0:
+            return None
+        return cls(M, np.linalg.inv(M), float(ld), C, C_inv, logdet_C, Q)
 
 
-def _scores_lowrank(M: np.ndarray, U: np.ndarray, W: np.ndarray, criterion: Criterion,
-                    gram: np.ndarray | None, T: np.ndarray) -> np.ndarray:
-    """Criterion (natural units) of M + U_c W U_c^T for a stack U (c, m, 9) (whitened by T)."""
-    Minv = np.linalg.inv(M)
-    Ut = U.transpose(0, 2, 1)
-    Z = Ut @ (Minv @ U)
-    I9 = np.eye(W.shape[0])
-    Q = I9 + W @ Z  # (c, 9, 9)
+_SIGMA = np.array([1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
+
+
+def _scores_woodbury(blocks: GroupBlocks, state: SwapState, old: int, cands: np.ndarray,
+                     criterion: Criterion, gram: np.ndarray | None, T: np.ndarray
+                     ) -> np.ndarray:
+    """Criterion (natural units) after swapping touch ``old`` for each of ``cands`` (all in
+    ``old``'s elimination group), for any nuisance, from 6 x 6 matrices per candidate.
+
+    With ``F`` the full information of the parameters and every group's nuisance, a swap is
+    ``F' = F + V Sigma V^T``, ``V = [[J_new^T, J_old^T], [D_new^T, D_old^T]]``, ``Sigma =
+    diag(I3, -I3)``, and ``M^-1`` is the parameter block of ``F^-1``. With ``E_i = J_i -
+    D_i Q_g`` (the touch's Jacobian after the group's nuisance fit), ``Z = V^T F^-1 V =
+    E P E^T + D C_g^-1 D^T``; then ``det M' = det M det(I + Sigma Z) det C_g / det C_g'``
+    and ``M'^-1 = P - R (Sigma + Z)^-1 R^T`` with ``R = P E^T`` (Woodbury)."""
+    g = blocks.group[old]
+    Jn, Dn = blocks.J[cands], blocks.D[cands]
+    Q, Ci, P = state.Q[g], state.C_inv[g], state.P
+    c = len(cands)
+    E = np.concatenate([Jn - Dn @ Q, np.broadcast_to(blocks.J[old] - blocks.D[old] @ Q,
+                                                     (c,) + Jn.shape[1:])], axis=1)
+    Dd = np.concatenate([Dn, np.broadcast_to(blocks.D[old], (c,) + Dn.shape[1:])], axis=1)
+    R = P @ E.transpose(0, 2, 1)  # (c, m, 6)
+    Z = E @ R + Dd @ Ci @ Dd.transpose(0, 2, 1)
+    Z = 0.5 * (Z + Z.transpose(0, 2, 1))
+    sign, logdet_q = np.linalg.slogdet(np.eye(6) + _SIGMA[:, None] * Z)
+    C2 = state.C[g] + blocks.DD[cands] - blocks.DD[old]
+    sign_c, logdet_c2 = np.linalg.slogdet(C2)
+    ok = (sign > 0) & (sign_c > 0)
+    logdet_M2 = state.logdet_M + logdet_q + state.logdet_C[g] - logdet_c2
+    ok &= logdet_M2 > state.logdet_M - 60.0  # (a numerically singular M')
     match criterion:
         case Criterion.D:
-            sign, logdet = np.linalg.slogdet(Q)
-            base = np.linalg.slogdet(M)[1] - 2.0 * np.linalg.slogdet(T)[1]
-            return np.where(sign > 0, base + logdet, -np.inf)
+            return np.where(ok, logdet_M2 - 2.0 * np.linalg.slogdet(T)[1], -np.inf)
         case Criterion.A | Criterion.I:
-            G = np.eye(len(M)) if criterion is Criterion.A else _need_gram(gram)
-            G = T.T @ G @ T
-            H = Minv @ G @ Minv
-            V = Ut @ (H @ U)  # U^T Minv G Minv U
-            try:
-                X = np.linalg.solve(Q, W @ V)
-            except np.linalg.LinAlgError:
-                return np.full(len(U), np.inf)
-            vals = np.trace(G @ Minv) - np.einsum("cii->c", X)
-            sign, _ = np.linalg.slogdet(Q)
-            return np.where(sign > 0, vals, np.inf)
+            G = np.eye(len(P)) if criterion is Criterion.A else _need_gram(gram)
+            H = T.T @ G @ T
+            S = np.diag(_SIGMA)[None] + Z
+            X = np.linalg.solve(np.where(ok[:, None, None], S, np.eye(6)),
+                                R.transpose(0, 2, 1) @ H @ R)
+            vals = float(np.trace(H @ P)) - np.einsum("cii->c", X)
+            return np.where(ok, vals, np.inf)
         case Criterion.E:
-            Tinv = np.linalg.inv(T)
-            Mc = M[None] + U @ W @ Ut
-            Mo = Tinv.T[None] @ Mc @ Tinv[None]
-            return np.linalg.eigvalsh(0.5 * (Mo + Mo.transpose(0, 2, 1)))[:, 0]
+            S = np.where(ok[:, None, None], np.diag(_SIGMA)[None] + Z, np.eye(6))
+            P2 = P[None] - R @ np.linalg.solve(S, R.transpose(0, 2, 1))
+            Po = T[None] @ P2 @ T.T[None]  # the inverse information, original coordinates
+            top = np.linalg.eigvalsh(0.5 * (Po + Po.transpose(0, 2, 1)))[:, -1]
+            return np.where(ok & (top > 0), 1.0 / np.where(top > 0, top, 1.0), -np.inf)
     raise ValueError(criterion)
 
 
@@ -418,27 +462,23 @@ def exchange(blocks: GroupBlocks, hole: np.ndarray, selection: np.ndarray, K: in
              T: np.ndarray | None = None) -> ExchangeResult:
     """Refine a plan (``selection``: K candidate indices per hole) by single swaps.
 
-    ``lowrank`` (default: when every elimination group is one hole with D_i = I3) scores a
-    hole's candidates by the 9 x 9 update; otherwise the group's Schur complement is
-    recomputed for every candidate. Each sweep visits every touch of every hole once and
-    makes the best improving swap for it.
+    ``lowrank`` (default: when the blocks keep J and D and every hole lies in one
+    elimination group) scores all of a hole's candidates at once by the Woodbury /
+    determinant-lemma update of ``_scores_woodbury``; otherwise (or where a group's nuisance
+    block is singular) the group's Schur complement is recomputed for every candidate. Each
+    sweep visits every touch of every hole once and makes the best improving swap for it.
     """
     hole = np.asarray(hole)
     T = np.eye(blocks.JJ.shape[1]) if T is None else T
     sel = [int(i) for i in selection]
     if lowrank is None:
-        same = all(len(np.unique(blocks.group[hole == h])) == 1 for h in np.unique(hole)) and \
-            all(len(np.unique(hole[blocks.group == g])) == 1 for g in np.unique(blocks.group))
-        lowrank = same and blocks.DD.shape[1] == 3 and np.allclose(blocks.DD, np.eye(3))
-    J_T = None
-    if lowrank:
-        # J_i^T (m x 3) recovered from the blocks: JD = J^T D with D = I3
-        J_T = blocks.JD
-    W = _swap_matrix(K)
+        lowrank = blocks.J is not None and blocks.D is not None and all(
+            len(np.unique(blocks.group[hole == h])) == 1 for h in np.unique(hole))
     weights = np.zeros(len(hole))
     weights[sel] = 1.0
     M = blocks.information(weights)
     value = criterion_value(M, criterion, gram, T)
+    state = SwapState.of(blocks, np.array(sel)) if lowrank else None
     history = [value]
     swaps = 0
     sweeps = 0
@@ -460,12 +500,8 @@ def exchange(blocks: GroupBlocks, hole: np.ndarray, selection: np.ndarray, K: in
                 cands = rows[allowed]
                 if cands.size == 0:
                     continue
-                if lowrank:
-                    b = J_T[[*others, old]].sum(0)  # m x 3, the hole's current B_h
-                    U = np.concatenate([J_T[cands],
-                                        np.broadcast_to(J_T[old], (len(cands),) + b.shape),
-                                        np.broadcast_to(b, (len(cands),) + b.shape)], axis=2)
-                    vals = _scores_lowrank(M, U, W, criterion, gram, T)
+                if state is not None:
+                    vals = _scores_woodbury(blocks, state, old, cands, criterion, gram, T)
                 else:
                     g = blocks.group[old]
                     members = np.array([i for i in sel if blocks.group[i] == g])
@@ -476,17 +512,12 @@ def exchange(blocks: GroupBlocks, hole: np.ndarray, selection: np.ndarray, K: in
                 if scores[best] > _score(value, criterion) + rtol * max(1.0, abs(value)):
                     sel[pos] = int(cands[best])
                     weights[old], weights[cands[best]] = 0.0, 1.0
+                    M = blocks.information(weights)
                     if lowrank:
-                        Ub = U[best]
-                        M = M + Ub @ W @ Ub.T
-                        M = 0.5 * (M + M.T)
-                    else:
-                        M = blocks.information(weights)
-                    value = float(vals[best])
+                        state = SwapState.of(blocks, np.array(sel))
+                    value = criterion_value(M, criterion, gram, T)
                     swaps += 1
                     improved = True
-        M = blocks.information(weights)  # no drift from the updates
-        value = criterion_value(M, criterion, gram, T)
         history.append(value)
         if not improved:
             break
@@ -572,7 +603,7 @@ def design(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: Criterion =
         sub = screen(whiten(screen_blocks, hole, K)[0], hole, K, keep)
     else:
         sub = screen(blocks, hole, K, keep)
-    sub_blocks = GroupBlocks(blocks.JJ[sub], blocks.JD[sub], blocks.DD[sub], blocks.group[sub])
+    sub_blocks = blocks.subset(sub)
     relax = build_relaxation(sub_blocks, hole[sub], K, criterion, gram, T)
     t1 = time.perf_counter()
     w_sub, bound, status = solve_relaxation(relax, solver)

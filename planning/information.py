@@ -90,17 +90,33 @@ def nuisance_jacobians(elimination: Elimination, points: np.ndarray, placement: 
 @dataclass(frozen=True)
 class GroupBlocks:
     """Per-touch blocks ``J_i^T J_i`` (N, m, m), ``J_i^T D_i`` (N, m, k), ``D_i^T D_i``
-    (N, k, k): the information of any subset of touches is built from sums of them."""
+    (N, k, k): the information of any subset of touches is built from sums of them.
+    ``J`` (N, 3, m) and ``D`` (N, 3, k) themselves are kept too (the exchange's low-rank
+    updates need them)."""
 
     JJ: np.ndarray
     JD: np.ndarray
     DD: np.ndarray
     group: np.ndarray
+    J: np.ndarray | None = None
+    D: np.ndarray | None = None
 
     @classmethod
     def build(cls, J: np.ndarray, D: np.ndarray, group: np.ndarray) -> GroupBlocks:
         return cls(np.einsum("nki,nkj->nij", J, J), np.einsum("nki,nkj->nij", J, D),
-                   np.einsum("nki,nkj->nij", D, D), np.asarray(group))
+                   np.einsum("nki,nkj->nij", D, D), np.asarray(group), J, D)
+
+    def subset(self, rows: np.ndarray) -> GroupBlocks:
+        """The blocks of the touches ``rows`` only."""
+        rows = np.asarray(rows, dtype=int)
+        return GroupBlocks(self.JJ[rows], self.JD[rows], self.DD[rows], self.group[rows],
+                           None if self.J is None else self.J[rows],
+                           None if self.D is None else self.D[rows])
+
+    def transformed(self, T: np.ndarray) -> GroupBlocks:
+        """The blocks in the coordinates ``theta = T theta'`` (Jacobians ``J T``)."""
+        return GroupBlocks(T.T @ self.JJ @ T, T.T @ self.JD, self.DD, self.group,
+                           None if self.J is None else self.J @ T, self.D)
 
     def information(self, weights: np.ndarray | None = None) -> np.ndarray:
         """M (m, m) = sum over groups of the Schur complement, touches weighted (default 1;

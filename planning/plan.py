@@ -178,7 +178,7 @@ def single_branch_comparison(blocks: GroupBlocks, cand: CandidateSet, K: int,
             allowed[rows] = True
     sub = np.flatnonzero(allowed)
     wb, T = whiten(blocks, cand.group, K)
-    sb = GroupBlocks(wb.JJ[sub], wb.JD[sub], wb.DD[sub], wb.group[sub])
+    sb = wb.subset(sub)
     w = result.weights[sub]
     start = round_weights(w + 1e-9 * np.arange(len(sub))[::-1], cand.group[sub], K,
                           cand.direction[sub])

@@ -7,9 +7,9 @@ import pytest
 
 from planning.design import (
     Criterion,
+    SwapState,
     _scores_explicit,
-    _scores_lowrank,
-    _swap_matrix,
+    _scores_woodbury,
     build_relaxation,
     criterion_value,
     design,
@@ -53,22 +53,33 @@ def test_exchange_improves_a_bad_start(rng):
     assert ex.value > before + 0.1 and ex.swaps > 0
 
 
+@pytest.mark.parametrize("nuisance", ["hole point", "plate pose", "whitened"])
 @pytest.mark.parametrize("criterion", list(Criterion))
-def test_lowrank_scores_equal_explicit(rng, criterion):
-    blocks, hole = _blocks(rng)
-    sel = np.array([0, 1, 2, 3, 12, 13, 14, 15, 24, 25, 26, 27])
-    w = np.zeros(36)
+def test_lowrank_scores_equal_explicit(rng, criterion, nuisance):
+    holes, per, m = 6, 10, 7
+    J = rng.normal(size=(holes * per, 3, m))
+    hole = np.repeat(np.arange(holes), per)
+    placement = np.where(hole < 3, "A", "B")
+    points = rng.normal(scale=50.0, size=(holes, 3))[hole]
+    elim = Elimination.PLATE_POSE if nuisance == "plate pose" else Elimination.HOLE_POINT
+    D, group = nuisance_jacobians(elim, points, placement, hole.astype(str))
+    if nuisance == "whitened":  # per-touch noise whitening: D_i no longer I3
+        W = np.eye(3) + 0.3 * rng.normal(size=(holes * per, 3, 3))
+        J, D = W @ J, W @ D
+    blocks = GroupBlocks.build(J, D, group)
+    sel = np.concatenate([np.arange(h * per, h * per + 3) for h in range(holes)])
+    w = np.zeros(len(hole))
     w[sel] = 1.0
     M = blocks.information(w)
-    old, others = 2, [0, 1, 3]
-    cands = np.arange(4, 12)
-    b = blocks.JD[[*others, old]].sum(0)
-    U = np.concatenate([blocks.JD[cands], np.broadcast_to(blocks.JD[old], (8, 6, 3)),
-                        np.broadcast_to(b, (8, 6, 3))], axis=2)
-    gram = np.eye(6) * 2.0
-    T = np.eye(6)
-    fast = _scores_lowrank(M, U, _swap_matrix(4), criterion, gram, T)
-    slow = _scores_explicit(blocks, M, np.array(sel[:4]), old, cands, criterion, gram, T)
+    old = 11  # hole 1 (placement A)
+    cands = np.arange(13, 20)
+    gram = np.cov(rng.normal(size=(m, 30)))
+    T = np.linalg.qr(rng.normal(size=(m, m)))[0] * 1.5
+    state = SwapState.of(blocks, sel)
+    fast = _scores_woodbury(blocks, state, old, cands, criterion, gram, T)
+    members = sel[group[sel] == group[old]]
+    slow = _scores_explicit(blocks, M, members, old, cands, criterion, gram, T)
+    assert np.all(np.isfinite(slow))
     assert np.allclose(fast, slow, rtol=1e-8, atol=1e-9)
 
 
