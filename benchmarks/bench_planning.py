@@ -81,13 +81,14 @@ def bench_robot(name: str, candidates: int, seeds: int) -> None:
                f"max reach error {reach:.2e} mm, within limits {within}, max tilt "
                f"{tilt:.2f} deg (max {np.degrees(plate.max_tilt):.0f})")
         d = res.design
-        print(f"  relaxation ({criterion}) over {d.screened} screened candidates: bound "
-              f"{d.bound:.6g}, rounded {d.rounded:.6g}, exchanged {d.exchanged:.6g}, gap "
-              f"{d.gap:.4g} ({d.status}); Frank-Wolfe bound over all candidates "
-              f"{d.bound_all:.6g}")
+        print(f"  relaxation ({criterion}) over {d.screened} of the {len(c)} candidates "
+              f"({d.status}): bound {d.bound:.6g}; bound over all candidates "
+              f"{d.bound_all:.6g}; first exchange {d.first:.6g}, rounded {d.rounded:.6g}, "
+              f"exchanged {d.exchanged:.6g}, gap to the all-candidate bound {d.gap:.4g}")
         target(f"{name}/{criterion} relaxation figures printed",
-               np.isfinite(d.bound) and np.isfinite(d.rounded) and np.isfinite(d.exchanged),
-               "bound, rounded and exchanged values above")
+               np.isfinite(d.bound_all) and np.isfinite(d.rounded)
+               and np.isfinite(d.exchanged) and d.gap >= -1e-6,
+               "bound over all candidates, rounded and exchanged values above, gap >= 0")
         p_plan = res.indices["pred_std_workspace_pattern_mm"]
         p_rand = res.random_indices["median"]["pred_std_workspace_pattern_mm"]
         print(f"  arm branches: {len(set(c.branch.astype(str)))} in the pool, "

@@ -53,6 +53,12 @@ class CandidateOptions:
     max_branches : at most this many branches per hole are started from in the main pass.
     oversample : orientations per hole in the main pass = oversample * count / branches.
     max_rounds : main passes before giving up on a hole with too few candidates.
+    extra : candidates per hole drawn IN ADDITION to the ``count`` uniform ones, as a
+        multiple of ``count``, from the design sampling: stylus directions near the rim of
+        the tilt cap (tilt uniform in angle over the outer ``rim_band_deg``), uniform
+        azimuth and spin. Informative designs sit near the rim; random baseline plans are
+        drawn from the uniform candidates only (``CandidateSet.uniform``).
+    rim_band_deg : width of the rim band of the extra candidates, deg (at most max_tilt).
     """
 
     limit_margin_deg: float = 5.0
@@ -65,6 +71,8 @@ class CandidateOptions:
     max_branches: int = 8
     oversample: float = 1.6
     max_rounds: int = 4
+    extra: float = 0.0
+    rim_band_deg: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -75,7 +83,10 @@ class CandidateSet:
     candidate; ``q`` (M, n) nominal joint values (internal rad / mm); ``direction`` (M, 3)
     unit stylus direction (world, towards the tip); ``tilt`` (M,) rad; ``sphere`` (M, 3)
     sphere centre of the nominal robot (world, mm); ``seated`` (G, 3) the seated points;
-    ``branch`` (M,) text label; ``singular_ratio`` (M,) the conditioning figure.
+    ``branch`` (M,) text label; ``singular_ratio`` (M,) the conditioning figure;
+    ``uniform`` (M,) bool: drawn uniformly on the tilt cap with a uniform spin (the
+    population random baseline plans come from), False for the extra rim candidates
+    (``CandidateOptions.extra``); None means all uniform.
     """
 
     groups: tuple[tuple[str, str], ...]
@@ -89,6 +100,7 @@ class CandidateSet:
     singular_ratio: np.ndarray
     branch_joints: tuple[int, ...] = ()
     stats: dict = field(default_factory=dict, compare=False)
+    uniform: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.q)
@@ -96,6 +108,15 @@ class CandidateSet:
     def members(self, g: int) -> np.ndarray:
         """Indices of the candidates of group ``g``."""
         return np.flatnonzero(self.group == g)
+
+    @property
+    def is_uniform(self) -> np.ndarray:
+        """(M,) bool: the candidates drawn uniformly on the tilt cap."""
+        return np.ones(len(self.q), dtype=bool) if self.uniform is None else self.uniform
+
+    def uniform_members(self, g: int) -> np.ndarray:
+        """Indices of the uniformly drawn candidates of group ``g``."""
+        return np.flatnonzero((self.group == g) & self.is_uniform)
 
     @property
     def placement(self) -> np.ndarray:
@@ -110,7 +131,7 @@ class CandidateSet:
         return CandidateSet(self.groups, self.group[rows], self.q[rows], self.direction[rows],
                             self.tilt[rows], self.sphere[rows], self.seated,
                             self.branch[rows], self.singular_ratio[rows], self.branch_joints,
-                            self.stats)
+                            self.stats, None if self.uniform is None else self.uniform[rows])
 
 
 # --------------------------------------------------------------------- Jacobians
@@ -348,50 +369,30 @@ def _dedupe(q: np.ndarray, key: np.ndarray, rev: np.ndarray) -> np.ndarray:
     return np.array(sorted(keep), dtype=int)
 
 
-def generate_candidates(robot: Robot, plate: Plate, count: int, rng: np.random.Generator,
-                        placements: list[str] | None = None,
-                        options: CandidateOptions = CandidateOptions(),
-                        progress=None) -> CandidateSet:
-    """``count`` feasible candidates per (placement, hole) on the nominal ``robot``.
+def rim_directions(plate: Plate, placement: str, count: int, rng: np.random.Generator,
+                   band: float) -> tuple[np.ndarray, np.ndarray]:
+    """Stylus directions (count, 3), world, near the rim of the tilt cap: tilt uniform in
+    angle over [max_tilt - band, max_tilt] (rad), azimuth and spin (count,) uniform."""
+    R = plate.placements[placement].T_world_plate()[:3, :3]
+    band = min(max(band, 0.0), plate.max_tilt)
+    tilt = plate.max_tilt - rng.random(count) * band
+    azimuth = rng.random(count) * 2.0 * math.pi
+    d_plate = np.stack([np.sin(tilt) * np.cos(azimuth), np.sin(tilt) * np.sin(azimuth),
+                        -np.cos(tilt)], 1)
+    spin = rng.random(count) * 2.0 * math.pi
+    return d_plate @ R.T, spin
 
-    Parameters
-    ----------
-    robot, plate : the nominal robot and the plate (all its placements by default).
-    count : candidates per hole (fewer are returned, with a warning, where the robot's reach
-        does not allow ``count``; PlanningError where a hole has none).
-    rng : random generator (directions, spins, starts, subsampling).
-    progress : optional callable(done, total) per pass.
-    """
-    names = list(plate.placements) if placements is None else list(placements)
-    groups = tuple((pl, h) for pl in names for h in plate.hole_ids)
-    seated = np.concatenate([plate.seated_points_world(pl) for pl in names])
+
+def _main_passes(robot: Robot, plate: Plate, groups, seated: np.ndarray, reps: dict,
+                 R_found: np.ndarray, found_q: np.ndarray, count: int,
+                 rng: np.random.Generator, options: CandidateOptions, sampler,
+                 progress=None, pass_offset: int = 0, total_passes: int = 0
+                 ) -> tuple[dict, int]:
+    """Orientations from ``sampler(placement, n, rng)`` started from every branch found at
+    their hole, until each hole has ``count`` feasible ones (or ``max_rounds`` passes)."""
     G = len(groups)
     axis = robot.tool_axis_unit()
     rev = robot.revolute_mask
-    model, p = model_for(robot), robot.parameters()
-    total_passes = 1 + options.max_rounds
-    # ---- discovery: random starts
-    S, K0 = options.discovery_samples, options.discovery_starts
-    g_idx = np.repeat(np.arange(G), S)
-    dirs = np.zeros((G * S, 3))
-    spins = np.zeros(G * S)
-    for g, (pl, _) in enumerate(groups):
-        d, s = sample_directions(plate, pl, S, rng)
-        dirs[g * S:(g + 1) * S], spins[g * S:(g + 1) * S] = d, s
-    R = frame_from_axis(axis, dirs, spins)
-    rep = np.tile(np.arange(G * S), K0)
-    q0 = random_configurations(robot, len(rep), rng)
-    q, ok = _solve(robot, seated[g_idx[rep]], R[rep], q0)
-    found_rows = rep[ok]
-    found_q = q[ok]
-    found_labels = branch_labels(robot, found_q)
-    if progress is not None:
-        progress(1, total_passes)
-    # representatives per group and branch: all discovery solutions, by label
-    reps: dict[int, dict[str, list[int]]] = {g: {} for g in range(G)}
-    for k, (row, lab) in enumerate(zip(found_rows, found_labels, strict=True)):
-        reps[g_idx[row]].setdefault(lab, []).append(k)
-    # ---- main passes
     pool: dict[str, list[np.ndarray]] = {k: [] for k in ("g", "q", "dir", "sample")}
     have = np.zeros(G, dtype=int)
     sample_base = 0
@@ -408,12 +409,11 @@ def generate_candidates(robot: Robot, plate: Plate, count: int, rng: np.random.G
             need = count - have[g]
             n_samples = int(math.ceil(options.oversample * (2 ** round_) * need
                                       / len(branches)))
-            d, s = sample_directions(plate, groups[g][0], n_samples, rng)
+            d, s = sampler(groups[g][0], n_samples, rng)
             Rg = frame_from_axis(axis, d, s)
             for _label, members in branches:
                 if members:
-                    R_rep = R[found_rows[members]]
-                    nearest = np.argmin(_orientation_distance(Rg, R_rep), axis=1)
+                    nearest = np.argmin(_orientation_distance(Rg, R_found[members]), axis=1)
                     starts = found_q[np.array(members)[nearest]]
                 else:
                     starts = random_configurations(robot, n_samples, rng)
@@ -438,25 +438,99 @@ def generate_candidates(robot: Robot, plate: Plate, count: int, rng: np.random.G
         pool["sample"].append(si[rows])
         have += np.bincount(gi[rows], minlength=G)
         if progress is not None:
-            progress(2 + round_, total_passes)
-    gall = np.concatenate(pool["g"]) if pool["g"] else np.zeros(0, int)
-    qall = np.concatenate(pool["q"]) if pool["q"] else np.zeros((0, robot.n_joints))
-    dall = np.concatenate(pool["dir"]) if pool["dir"] else np.zeros((0, 3))
+            progress(pass_offset + round_ + 1, total_passes)
+    n = robot.n_joints
+    out = {"g": np.concatenate(pool["g"]) if pool["g"] else np.zeros(0, int),
+           "q": np.concatenate(pool["q"]) if pool["q"] else np.zeros((0, n)),
+           "dir": np.concatenate(pool["dir"]) if pool["dir"] else np.zeros((0, 3))}
+    return out, sample_base
+
+
+def _subsample(groups, gall: np.ndarray, count: int, rng: np.random.Generator,
+               required: bool) -> np.ndarray:
+    """``count`` rows per group (all where fewer: a warning, or PlanningError for none
+    when ``required``)."""
     chosen = []
-    for g in range(G):
+    for g in range(len(groups)):
         rows = np.flatnonzero(gall == g)
-        if rows.size == 0:
+        if rows.size == 0 and required:
             raise PlanningError(groups[g][1], f"placement {groups[g][0]}: no feasible "
                                 "stylus orientation (reach, joint limits, singularities or "
                                 "the plate guard)")
-        if rows.size < count:
+        if rows.size < count and required:
             warnings.warn(f"placement {groups[g][0]} hole {groups[g][1]}: only {rows.size} "
-                          f"feasible candidates of {count}", stacklevel=2)
+                          f"feasible candidates of {count}", stacklevel=3)
         elif rows.size > count:
             rows = np.sort(rng.choice(rows, size=count, replace=False))
         chosen.append(rows)
-    chosen = np.concatenate(chosen)
-    gall, qall, dall = gall[chosen], qall[chosen], dall[chosen]
+    return np.concatenate(chosen)
+
+
+def generate_candidates(robot: Robot, plate: Plate, count: int, rng: np.random.Generator,
+                        placements: list[str] | None = None,
+                        options: CandidateOptions = CandidateOptions(),
+                        progress=None) -> CandidateSet:
+    """``count`` feasible candidates per (placement, hole) on the nominal ``robot``, drawn
+    uniformly on the tilt cap, plus ``options.extra * count`` rim candidates per hole.
+
+    Parameters
+    ----------
+    robot, plate : the nominal robot and the plate (all its placements by default).
+    count : uniform candidates per hole (fewer are returned, with a warning, where the
+        robot's reach does not allow ``count``; PlanningError where a hole has none).
+    rng : random generator (directions, spins, starts, subsampling).
+    progress : optional callable(done, total) per pass.
+    """
+    names = list(plate.placements) if placements is None else list(placements)
+    groups = tuple((pl, h) for pl in names for h in plate.hole_ids)
+    seated = np.concatenate([plate.seated_points_world(pl) for pl in names])
+    G = len(groups)
+    axis = robot.tool_axis_unit()
+    model, p = model_for(robot), robot.parameters()
+    n_extra = int(round(options.extra * count))
+    total_passes = 1 + options.max_rounds * (2 if n_extra > 0 else 1)
+    # ---- discovery: random starts
+    S, K0 = options.discovery_samples, options.discovery_starts
+    g_idx = np.repeat(np.arange(G), S)
+    dirs = np.zeros((G * S, 3))
+    spins = np.zeros(G * S)
+    for g, (pl, _) in enumerate(groups):
+        d, s = sample_directions(plate, pl, S, rng)
+        dirs[g * S:(g + 1) * S], spins[g * S:(g + 1) * S] = d, s
+    R = frame_from_axis(axis, dirs, spins)
+    rep = np.tile(np.arange(G * S), K0)
+    q0 = random_configurations(robot, len(rep), rng)
+    q, ok = _solve(robot, seated[g_idx[rep]], R[rep], q0)
+    found_rows = rep[ok]
+    found_q = q[ok]
+    found_labels = branch_labels(robot, found_q)
+    if progress is not None:
+        progress(1, total_passes)
+    # representatives per group and branch: all discovery solutions, by label
+    reps: dict[int, dict[str, list[int]]] = {g: {} for g in range(G)}
+    for k, (row, lab) in enumerate(zip(found_rows, found_labels, strict=True)):
+        reps[g_idx[row]].setdefault(lab, []).append(k)
+    R_found = R[found_rows]
+    # ---- main passes: the uniform candidates, then the rim ones
+    pool, problems = _main_passes(
+        robot, plate, groups, seated, reps, R_found, found_q, count, rng, options,
+        lambda pl, n, r: sample_directions(plate, pl, n, r), progress, 1, total_passes)
+    chosen = _subsample(groups, pool["g"], count, rng, required=True)
+    parts = [{k: v[chosen] for k, v in pool.items()}]
+    parts[0]["uniform"] = np.ones(len(chosen), dtype=bool)
+    if n_extra > 0:
+        band = math.radians(options.rim_band_deg)
+        rim, more = _main_passes(
+            robot, plate, groups, seated, reps, R_found, found_q, n_extra, rng, options,
+            lambda pl, n, r: rim_directions(plate, pl, n, r, band), progress,
+            1 + options.max_rounds, total_passes)
+        problems += more
+        chosen = _subsample(groups, rim["g"], n_extra, rng, required=False)
+        parts.append({k: v[chosen] for k, v in rim.items()})
+        parts[1]["uniform"] = np.zeros(len(chosen), dtype=bool)
+    allp = {k: np.concatenate([pt[k] for pt in parts]) for k in parts[0]}
+    order = np.argsort(allp["g"], kind="stable")  # group by hole, uniform ones first
+    gall, qall, dall, uni = (allp[k][order] for k in ("g", "q", "dir", "uniform"))
     tilt = np.zeros(len(gall))
     for name in names:
         rows = np.flatnonzero(np.array([groups[g][0] == name for g in gall]))
@@ -467,4 +541,6 @@ def generate_candidates(robot: Robot, plate: Plate, count: int, rng: np.random.G
                         branch=branch_labels(robot, qall), singular_ratio=ratio,
                         branch_joints=tuple(j for j, _ in branch_joints(robot)),
                         stats={"discovery_solutions": int(len(found_q)),
-                               "problems_main": int(sample_base)})
+                               "problems_main": int(problems),
+                               "extra_per_hole": n_extra},
+                        uniform=uni)

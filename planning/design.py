@@ -198,39 +198,6 @@ def build_relaxation(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: C
     return Relaxation(cp.Problem(objective, cons), w, tuple(S), criterion, T)
 
 
-def d_gradient(blocks: GroupBlocks, hole: np.ndarray, w: np.ndarray, K: int) -> np.ndarray:
-    """Gradient (N,) of log det(sum_h A_h(w) - B_h(w) B_h(w)^T / K) w.r.t. the weights
-    (HOLE_POINT blocks: B_h(w) = sum w_i J_i^T)."""
-    M = np.zeros(blocks.JJ.shape[1:])
-    b = {}
-    for h in np.unique(hole):
-        rows = hole == h
-        b[h] = np.einsum("n,nij->ij", w[rows], blocks.JD[rows])
-        M += np.einsum("n,nij->ij", w[rows], blocks.JJ[rows]) - b[h] @ b[h].T / K
-    Minv = np.linalg.inv(0.5 * (M + M.T))
-    g = np.einsum("ij,nji->n", Minv, blocks.JJ)
-    for h in np.unique(hole):
-        rows = np.flatnonzero(hole == h)
-        g[rows] -= 2.0 / K * np.einsum("ij,jk,nik->n", Minv, b[h], blocks.JD[rows])
-    return g
-
-
-def frank_wolfe_bound(blocks: GroupBlocks, hole: np.ndarray, w: np.ndarray, K: int) -> float:
-    """Upper bound on the D relaxation over ALL candidates from any feasible weights w:
-    f(w) + max_v grad^T (v - w) (concavity), in whitened log det units."""
-    Mw = np.zeros(blocks.JJ.shape[1:])
-    for h in np.unique(hole):
-        rows = hole == h
-        bh = np.einsum("n,nij->ij", w[rows], blocks.JD[rows])
-        Mw += np.einsum("n,nij->ij", w[rows], blocks.JJ[rows]) - bh @ bh.T / K
-    sign, f = np.linalg.slogdet(0.5 * (Mw + Mw.T))
-    if sign <= 0:
-        return math.inf
-    g = d_gradient(blocks, hole, w, K)
-    best = sum(np.sort(g[hole == h])[-K:].sum() for h in np.unique(hole))
-    return float(f + best - g @ w)
-
-
 def schur_gradient(blocks: GroupBlocks, w: np.ndarray, X: np.ndarray) -> np.ndarray:
     """``trace(X dM/dw_i)`` (N,) for the eliminated information M(w) of any nuisance:
     with ``E_i = J_i - D_i C_g^-1 B_g^T`` (the touch's Jacobian after the group's nuisance
@@ -246,44 +213,81 @@ def schur_gradient(blocks: GroupBlocks, w: np.ndarray, X: np.ndarray) -> np.ndar
     return g
 
 
+def _uniform_weights(hole: np.ndarray, K: int) -> np.ndarray:
+    hole = np.asarray(hole)
+    w = np.zeros(len(hole))
+    for h in np.unique(hole):
+        rows = hole == h
+        w[rows] = K / rows.sum()
+    return w
+
+
+def _gradient_weight(blocks: GroupBlocks, w: np.ndarray, criterion: Criterion,
+                     gram: np.ndarray | None, T: np.ndarray) -> np.ndarray:
+    """X (m x m) with ``trace(X dM/dw_i)`` the derivative of the criterion (natural units)
+    w.r.t. w_i at the weights w (blocks whitened by T); for E a supergradient."""
+    M = blocks.information(w)
+    Minv = np.linalg.inv(M)
+    match criterion:
+        case Criterion.D:
+            X = Minv
+        case Criterion.A | Criterion.I:
+            G = np.eye(len(M)) if criterion is Criterion.A else _need_gram(gram)
+            X = -Minv @ (T.T @ G @ T) @ Minv
+        case Criterion.E:
+            Tinv = np.linalg.inv(T)
+            Mo = Tinv.T @ M @ Tinv
+            _, vecs = np.linalg.eigh(0.5 * (Mo + Mo.T))
+            y = Tinv @ vecs[:, 0]
+            X = np.outer(y, y)
+        case _:
+            raise ValueError(criterion)
+    return 0.5 * (X + X.T)
+
+
+def linear_bound(blocks: GroupBlocks, hole: np.ndarray, w: np.ndarray, K: int,
+                 criterion: Criterion, gram: np.ndarray | None = None,
+                 T: np.ndarray | None = None) -> float:
+    """Bound on the relaxation over EVERY candidate (hence on every plan of K touches per
+    hole), from any feasible weights ``w`` (N,) (in [0, 1], K per hole), in the criterion's
+    natural units: the relaxation's objective f is concave (D, E) or convex (A, I) in w, so
+    ``f(v) <= f(w) + g^T (v - w)`` (>= for A, I) for its (super)gradient g, and the linear
+    term is extreme at the K best candidates of each hole (the Frank-Wolfe gap). Tight when
+    w is the relaxation's optimum over all candidates."""
+    hole = np.asarray(hole)
+    T = np.eye(blocks.JJ.shape[1]) if T is None else T
+    f = criterion_value(blocks.information(w), criterion, gram, T)
+    if not math.isfinite(f):
+        return math.inf if criterion.maximise else 0.0
+    g = schur_gradient(blocks, w, _gradient_weight(blocks, w, criterion, gram, T))
+    sign = 1.0 if criterion.maximise else -1.0
+    best = sum(np.sort(sign * g[hole == h])[-K:].sum() for h in np.unique(hole))
+    return float(f + sign * best - g @ w)
+
+
 def screen_for(blocks: GroupBlocks, hole: np.ndarray, K: int, keep: int,
-               criterion: Criterion, gram: np.ndarray | None = None) -> np.ndarray:
-    """Indices of the ``keep`` candidates per hole with the most promising gradient of the
-    criterion at the uniform design: ``trace(M^-1 dM/dw)`` for D and E, ``trace(M^-1 H M^-1
-    dM/dw)`` (H = Gram, or I for A) for A and I (blocks in whitened coordinates ``T``: H is
-    then ``T^T Gram T``, passed as ``gram``)."""
+               criterion: Criterion, gram: np.ndarray | None = None,
+               T: np.ndarray | None = None, selection: np.ndarray | None = None
+               ) -> np.ndarray:
+    """Indices of ``keep`` candidates per hole for the relaxation: those of a plan
+    ``selection`` (K per hole, optional) and the ones whose criterion gradient is the most
+    promising at the design half-way between that plan and the uniform design (the uniform
+    design without a plan). Any nuisance; blocks whitened by ``T``."""
     hole = np.asarray(hole)
-    uniform = np.zeros(len(hole))
-    for h in np.unique(hole):
-        rows = hole == h
-        uniform[rows] = K / rows.sum()
-    Minv = np.linalg.inv(blocks.information(uniform))
-    if criterion in (Criterion.A, Criterion.I):
-        H = np.eye(len(Minv)) if gram is None else gram
-        X = Minv @ H @ Minv
-    else:
-        X = Minv
-    g = schur_gradient(blocks, uniform, 0.5 * (X + X.T))
+    T = np.eye(blocks.JJ.shape[1]) if T is None else T
+    w = _uniform_weights(hole, K)
+    if selection is not None:
+        plan = np.zeros(len(hole))
+        plan[np.asarray(selection, dtype=int)] = 1.0
+        w = 0.5 * (w + plan)
+    g = schur_gradient(blocks, w, _gradient_weight(blocks, w, criterion, gram, T))
+    g = g if criterion.maximise else -g
+    if selection is not None:
+        g[np.asarray(selection, dtype=int)] = np.inf
     out = []
     for h in np.unique(hole):
         rows = np.flatnonzero(hole == h)
-        out.append(rows[np.argsort(-g[rows])[:keep]])
-    return np.sort(np.concatenate(out))
-
-
-def screen(blocks: GroupBlocks, hole: np.ndarray, K: int, keep: int) -> np.ndarray:
-    """Indices of the ``keep`` candidates per hole with the largest D-gradient at the uniform
-    design (the first Frank-Wolfe direction): the relaxation is solved on those."""
-    hole = np.asarray(hole)
-    uniform = np.zeros(len(hole))
-    for h in np.unique(hole):
-        rows = hole == h
-        uniform[rows] = K / rows.sum()
-    g = d_gradient(blocks, hole, uniform, K)
-    out = []
-    for h in np.unique(hole):
-        rows = np.flatnonzero(hole == h)
-        out.append(rows[np.argsort(-g[rows])[:keep]])
+        out.append(rows[np.argsort(-g[rows], kind="stable")[:keep]])
     return np.sort(np.concatenate(out))
 
 
@@ -529,11 +533,14 @@ def exchange(blocks: GroupBlocks, hole: np.ndarray, selection: np.ndarray, K: in
 class DesignResult:
     """The chosen candidates (K per hole) and the figures of the relaxation.
 
-    ``bound`` the relaxation's optimum over the screened candidates (``screened`` of them),
-    ``bound_all`` (D only) a Frank-Wolfe bound over every candidate, ``rounded`` and
-    ``exchanged`` the exact criterion of the rounded and of the final plan (natural units);
-    ``gap`` = bound - exchanged (D: log det units; others relative), negative when the
-    exchange, which searches every candidate, beats the screened relaxation.
+    ``bound`` the relaxation's optimum over the screened candidates (``screened`` of them);
+    ``bound_all`` a bound over EVERY candidate (``linear_bound`` at the relaxation's
+    weights, or the relaxation itself when nothing was screened, whichever is tighter), so
+    that it bounds every plan; ``rounded`` and ``exchanged`` the exact criterion of the
+    rounded relaxation and of the final plan (natural units); ``gap`` = the final plan's
+    distance from ``bound_all`` (D: log det units; others relative; >= 0): how close to
+    optimal the plan is at worst. ``first`` the value of the exchange run before the
+    relaxation (from the gradient screen), which chose the screened candidates.
     """
 
     selection: np.ndarray
@@ -548,13 +555,14 @@ class DesignResult:
     bound_all: float
     screened: int
     timing_s: dict
+    first: float = math.nan
 
     def to_dict(self) -> dict:
-        return {"criterion": self.criterion.value, "bound": self.bound,
-                "bound_all_candidates": self.bound_all, "screened_candidates": self.screened,
+        return {"criterion": self.criterion.value, "bound": self.bound_all,
+                "bound_screened": self.bound, "screened_candidates": self.screened,
                 "rounded": self.rounded, "exchanged": self.exchanged, "gap": self.gap,
-                "status": self.status, "swaps": self.exchange.swaps,
-                "sweeps": self.exchange.sweeps}
+                "first_exchange": self.first, "status": self.status,
+                "swaps": self.exchange.swaps, "sweeps": self.exchange.sweeps}
 
 
 def gap_of(bound: float, value: float, criterion: Criterion) -> float:
@@ -572,16 +580,18 @@ def gap_of(bound: float, value: float, criterion: Criterion) -> float:
 
 def design(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: Criterion = Criterion.D,
            gram: np.ndarray | None = None, direction: np.ndarray | None = None,
-           min_angle: float = 0.0, solver: str = "CLARABEL", keep: int | None = 15,
-           screen_blocks: GroupBlocks | None = None) -> DesignResult:
-    """Relaxation, rounding and exchange: K candidates per hole.
+           min_angle: float = 0.0, solver: str = "CLARABEL", keep: int | None = 20
+           ) -> DesignResult:
+    """Exchange, relaxation, rounding and exchange again: K candidates per hole.
 
-    ``keep``: the relaxation is solved on the ``keep`` candidates per hole of largest
-    D-gradient at the uniform design (None: on all); its optimum bounds the plans made of
-    those candidates; for D a Frank-Wolfe bound over ALL candidates (valid by concavity) is
-    reported too. Rounding starts from the relaxed weights; the exchange searches every
-    candidate. ``screen_blocks``: HOLE_POINT blocks to screen with when ``blocks`` eliminate
-    something else (the plate pose).
+    1. A first plan: the K candidates per hole of most promising criterion gradient at the
+       uniform design, refined by the exchange over every candidate.
+    2. The relaxation (cvxpy) on ``keep`` candidates per hole (None: all): the first plan's
+       and those of most promising gradient half-way between it and the uniform design.
+       Its optimum bounds the plans made of those candidates; ``linear_bound`` at its
+       weights bounds every plan of every candidate.
+    3. Its weights rounded (the K largest per hole) and refined by the exchange; the better
+       of this plan and the first one is returned.
     """
     hole = np.asarray(hole)
     for h in np.unique(hole):
@@ -592,39 +602,41 @@ def design(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: Criterion =
     t0 = time.perf_counter()
     blocks, T = whiten(blocks, hole, K)
     N = len(hole)
+    direction = np.zeros((N, 3)) if direction is None else direction
+    start = screen_for(blocks, hole, K, K, criterion, gram, T)
+    first = exchange(blocks, hole, round_weights(np.isin(np.arange(N), start).astype(float),
+                                                 hole, K, direction, min_angle),
+                     K, criterion, gram, direction, min_angle, T=T)
     if keep is None or keep >= N:
         sub = np.arange(N)
-    elif criterion in (Criterion.A, Criterion.I):
-        # screen by the criterion's own gradient on the design's own blocks
-        H = None if criterion is Criterion.A else T.T @ _need_gram(gram) @ T
-        sub = screen_for(blocks, hole, K, keep, criterion,
-                         H if H is not None else T.T @ T)
-    elif screen_blocks is not None:
-        sub = screen(whiten(screen_blocks, hole, K)[0], hole, K, keep)
     else:
-        sub = screen(blocks, hole, K, keep)
-    sub_blocks = blocks.subset(sub)
-    relax = build_relaxation(sub_blocks, hole[sub], K, criterion, gram, T)
+        sub = screen_for(blocks, hole, K, max(keep, K), criterion, gram, T, first.selection)
+    relax = build_relaxation(blocks.subset(sub), hole[sub], K, criterion, gram, T)
     t1 = time.perf_counter()
     w_sub, bound, status = solve_relaxation(relax, solver)
     t2 = time.perf_counter()
     w = np.zeros(N)
     w[sub] = w_sub
+    for h in np.unique(hole):  # exactly K per hole (solver accuracy) for the linear bound
+        rows = hole == h
+        if w[rows].sum() > 0:
+            w[rows] = np.clip(w[rows] * K / w[rows].sum(), 0.0, 1.0)
     bound_all = math.nan
-    lowrank_ok = np.allclose(blocks.DD, np.eye(3)) if blocks.DD.shape[1] == 3 else False
-    if criterion is Criterion.D and lowrank_ok and math.isfinite(bound):
-        # a valid bound over every candidate, from the screened relaxation's weights
-        bound_all = frank_wolfe_bound(blocks, hole, w, K) - 2.0 * float(np.linalg.slogdet(T)[1])
-    direction = np.zeros((len(hole), 3)) if direction is None else direction
+    if math.isfinite(bound):
+        bound_all = linear_bound(blocks, hole, w, K, criterion, gram, T)
+        if len(sub) == N:
+            bound_all = min(bound_all, bound) if criterion.maximise else max(bound_all, bound)
     rounded_sel = round_weights(w, hole, K, direction, min_angle)
-    weights = np.zeros(len(hole))
+    weights = np.zeros(N)
     weights[rounded_sel] = 1.0
     rounded = criterion_value(blocks.information(weights), criterion, gram, T)
     ex = exchange(blocks, hole, rounded_sel, K, criterion, gram, direction, min_angle, T=T)
+    if _score(first.value, criterion) > _score(ex.value, criterion):
+        ex = first
     t3 = time.perf_counter()
     return DesignResult(selection=ex.selection, criterion=criterion, bound=bound,
                         rounded=rounded, exchanged=ex.value,
-                        gap=gap_of(bound, ex.value, criterion), status=status, weights=w,
+                        gap=gap_of(bound_all, ex.value, criterion), status=status, weights=w,
                         exchange=ex, bound_all=bound_all, screened=len(sub),
                         timing_s={"relaxation_build": t1 - t0, "relaxation": t2 - t1,
-                                  "exchange": t3 - t2})
+                                  "exchange": t3 - t2}, first=first.value)

@@ -122,16 +122,18 @@ class PlanResult:
                 "robot": {"name": self.robot.name, "file": self.robot_file},
                 "plate": {"name": self.plate.name, "file": self.plate_file},
                 "criterion": self.criterion.value, "touches_per_hole": self.touches_per_hole,
-                "candidates_per_hole": int(np.bincount(c.group).max()), "seed": self.seed,
+                "candidates_per_hole": int(np.bincount(c.group[c.is_uniform]).max()),
+                "extra_candidates_per_hole": int((~c.is_uniform).sum() // len(c.groups)),
+                "seed": self.seed,
                 "joint_names": list(self.robot.joint_names), "joint_units": units,
                 "identified_parameters": list(self.free_names),
                 "touches": touches,
                 "indices": {"plan": self.indices, "random": self.random_indices},
-                "relaxation": {"criterion": d.criterion.value, "bound": d.bound,
-                               "rounded": d.rounded, "exchanged": d.exchanged, "gap": d.gap,
-                               "status": d.status, "bound_all_candidates": d.bound_all,
+                "relaxation": {"criterion": d.criterion.value, "bound": d.bound_all,
+                               "bound_screened": d.bound, "rounded": d.rounded,
+                               "exchanged": d.exchanged, "gap": d.gap, "status": d.status,
                                "screened_candidates": d.screened,
-                               "swaps": d.exchange.swaps},
+                               "first_exchange": d.first, "swaps": d.exchange.swaps},
                 "branches": self.branches,
                 "design_elimination": self.elimination.value,
                 "joint_noise_deg": self.joint_noise_deg,
@@ -153,13 +155,13 @@ class PlanResult:
                          f"{b['single_branch_pred_std_workspace_mm']:.4g} mm vs "
                          f"{self.indices['pred_std_workspace_mm']:.4g} mm")
         d = self.design
-        lines.append(f"relaxation ({d.criterion.value}) over the {d.screened} screened "
-                     f"candidates: bound {d.bound:.6g}, rounded {d.rounded:.6g}; exchange over "
-                     f"all candidates: {d.exchanged:.6g}, gap {d.gap:.4g} to the screened "
-                     f"bound (negative: the exchange found better candidates outside the "
-                     f"screen; {d.status}, {d.exchange.swaps} swaps)"
-                     + (f"; bound over all candidates {d.bound_all:.6g}"
-                        if math.isfinite(d.bound_all) else ""))
+        n_all = len(self.candidates)
+        lines.append(f"relaxation ({d.criterion.value}) over {d.screened} of the {n_all} "
+                     f"candidates (cvxpy: {d.status}): bound {d.bound:.6g}; bound over "
+                     f"all {n_all} candidates {d.bound_all:.6g}; plan: rounded "
+                     f"{d.rounded:.6g}, exchanged {d.exchanged:.6g} ({d.exchange.swaps} "
+                     f"swaps), gap to the all-candidate bound {d.gap:.4g}"
+                     + (" (log det)" if d.criterion is Criterion.D else " (relative)"))
         return "\n".join(lines)
 
 
@@ -213,10 +215,13 @@ def noise_whitening(robot: Robot, q: np.ndarray, at: np.ndarray, noise_mm: float
 
 def random_selections(candidates: CandidateSet, K: int, count: int,
                       rng: np.random.Generator) -> list[np.ndarray]:
-    """``count`` random plans: K distinct candidates per hole drawn uniformly."""
+    """``count`` random plans: K distinct candidates per hole drawn uniformly from the
+    uniformly sampled candidates (``CandidateSet.uniform``: stylus directions uniform on the
+    tilt cap, uniform spin, never the planner's extra rim candidates)."""
     out = []
     for _ in range(count):
-        out.append(np.concatenate([rng.choice(candidates.members(g), K, replace=False)
+        out.append(np.concatenate([rng.choice(candidates.uniform_members(g), K,
+                                              replace=False)
                                    for g in range(len(candidates.groups))]))
     return out
 
@@ -237,7 +242,7 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
               robot_file: str | None = None, plate_file: str | None = None,
               at: np.ndarray | None = None, progress=None,
               elimination: Elimination | str = Elimination.HOLE_POINT,
-              joint_noise_deg: float = 0.0, screen_keep: int | None = 15) -> PlanResult:
+              joint_noise_deg: float = 0.0, screen_keep: int | None = 20) -> PlanResult:
     """Plan ``touches`` probe orientations per hole of every placement.
 
     Parameters
@@ -261,10 +266,10 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
         are reported for both.
     joint_noise_deg : 1-sigma joint reading noise (deg; mm for prismatic joints) weighted
         into the information with the seating noise: per-touch covariance
-        ``noise_mm^2 I + Jq Sq Jq^T``, touches whitened by it (0: seating noise only, the
-        fast low-rank exchange; > 0: the exchange recomputes Schur complements).
-    screen_keep : candidates per hole the relaxation is solved on (None: all of them, so
-        that its bound holds for every plan made of the candidates; slow).
+        ``noise_mm^2 I + Jq Sq Jq^T``, touches whitened by it (0: seating noise only).
+    screen_keep : candidates per hole the relaxation is solved on (None: all of them; slow
+        with the plate pose eliminated). The bound over all candidates is reported either
+        way (``planning.design.linear_bound``).
     """
     crit = criterion if isinstance(criterion, Criterion) else Criterion(str(criterion).upper())
     rng = np.random.default_rng(seed) if rng is None else rng
@@ -282,21 +287,22 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
                                 cand.placement, cand.hole)
     Dp, gp = nuisance_jacobians(Elimination.PLATE_POSE, cand.seated[cand.group],
                                 cand.placement, cand.hole)
+    uni = cand.is_uniform  # the identifiable set and the plate figure: uniform candidates
     if free is None or scales is None:
-        free, scales = identifiable_set(robot, cand.q, cand.group)
+        free, scales = identifiable_set(robot, cand.q[uni], cand.group[uni])
     free = np.asarray(free, dtype=int)
-    free_pat, _ = identifiable_set(robot, cand.q, cand.group, Elimination.PLATE_POSE, plate,
-                                   cand.placement, cand.hole)
+    free_pat, _ = identifiable_set(robot, cand.q[uni], cand.group[uni],
+                                   Elimination.PLATE_POSE, plate, cand.placement[uni],
+                                   cand.hole[uni])
     J = scaled_jacobians(robot, cand.q, free, scales, at=at)
-    blocks_plain = GroupBlocks.build(J, D, grp)
     J_pat = scaled_jacobians(robot, cand.q, free_pat, scales, at=at)
     if joint_noise_deg > 0.0:
         Wh = noise_whitening(robot, cand.q, at, noise_mm, joint_noise_deg)
         J, D, J_pat, Dp = Wh @ J, Wh @ D, Wh @ J_pat, Wh @ Dp
     blocks = GroupBlocks.build(J, D, grp)
     blocks_pat = GroupBlocks.build(J_pat, Dp, gp)
-    predictor, predictor_pat = Predictor.build_many(robot, [free, free_pat], scales, cand.q,
-                                                    at=at)
+    predictor, predictor_pat = Predictor.build_many(robot, [free, free_pat], scales,
+                                                    cand.q[uni], at=at)
     t2 = time.perf_counter()
     if progress is not None:
         progress(2, stages)
@@ -305,12 +311,10 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
     if elim is Elimination.PLATE_POSE:
         result = design(blocks_pat, cand.group, touches, crit,
                         gram=predictor_pat.gram_workspace, direction=cand.direction,
-                        min_angle=math.radians(min_angle_deg), screen_blocks=blocks_plain,
-                        keep=screen_keep)
+                        min_angle=math.radians(min_angle_deg), keep=screen_keep)
     else:
         result = design(blocks, cand.group, touches, crit, gram=predictor.gram_workspace,
                         direction=cand.direction, min_angle=math.radians(min_angle_deg),
-                        screen_blocks=blocks_plain if joint_noise_deg > 0.0 else None,
                         keep=screen_keep)
     t3 = time.perf_counter()
     if progress is not None:

@@ -14,6 +14,7 @@ from planning.design import (
     criterion_value,
     design,
     exchange,
+    linear_bound,
     round_weights,
 )
 from planning.information import Elimination, GroupBlocks, nuisance_jacobians
@@ -41,6 +42,32 @@ def test_bound_exchanged_rounded(rng, criterion):
     w = np.zeros(len(hole))
     w[res.selection] = 1.0
     assert np.isclose(criterion_value(blocks.information(w), criterion, gram), res.exchanged)
+
+
+@pytest.mark.parametrize("criterion", list(Criterion))
+def test_bound_over_all_candidates_holds_when_screened(rng, criterion):
+    blocks, hole = _blocks(rng, holes=3, per=14)
+    gram = np.eye(6) + 0.3 * np.ones((6, 6))
+    full = design(blocks, hole, 4, criterion, gram=gram, keep=None)
+    screened = design(blocks, hole, 4, criterion, gram=gram, keep=6)
+    assert screened.screened == 18 and full.screened == 42
+    sign = 1.0 if criterion.maximise else -1.0
+    tol = 1e-4 * max(1.0, abs(full.bound))
+    # the linear bound at the screened relaxation's weights bounds the relaxation over ALL
+    assert sign * (screened.bound_all - full.bound) >= -tol
+    assert screened.gap >= -1e-6
+    # ... so every plan: random ones and the two designs
+    for _ in range(20):
+        sel = np.concatenate([rng.choice(np.flatnonzero(hole == h), 4, replace=False)
+                              for h in range(3)])
+        w = np.zeros(len(hole))
+        w[sel] = 1.0
+        value = criterion_value(blocks.information(w), criterion, gram)
+        assert sign * (screened.bound_all - value) >= -tol
+    # at ANY feasible weights (here the uniform design) it is a bound too
+    uniform = np.full(len(hole), 4 / 14)
+    lb = linear_bound(blocks, hole, uniform, 4, criterion, gram)
+    assert sign * (lb - full.bound) >= -tol
 
 
 def test_exchange_improves_a_bad_start(rng):
