@@ -296,9 +296,12 @@ def solve_relaxation(relax: Relaxation, solver: str = "CLARABEL") -> tuple[np.nd
     """Solve; returns (weights (N,), bound in the criterion's natural units, status)."""
     import cvxpy as cp
 
+    # CLARABEL: equilibration stalls on these LMIs (off); one thread (its two-thread
+    # factorisation is no faster on these sizes and much slower on a shared machine)
     options = ({"max_iter": 60, "equilibrate_enable": False, "tol_gap_abs": 1e-6,
-                "tol_gap_rel": 1e-6, "tol_feas": 1e-7} if solver == "CLARABEL" else {})
-    try:  # (CLARABEL's equilibration stalls on these LMIs: off)
+                "tol_gap_rel": 1e-6, "tol_feas": 1e-7, "max_threads": 1}
+               if solver == "CLARABEL" else {})
+    try:
         relax.problem.solve(solver=solver, **options)
     except cp.error.SolverError:
         try:
@@ -580,7 +583,7 @@ def gap_of(bound: float, value: float, criterion: Criterion) -> float:
 
 def design(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: Criterion = Criterion.D,
            gram: np.ndarray | None = None, direction: np.ndarray | None = None,
-           min_angle: float = 0.0, solver: str = "CLARABEL", keep: int | None = 20
+           min_angle: float = 0.0, solver: str = "CLARABEL", keep: int | None = 15
            ) -> DesignResult:
     """Exchange, relaxation, rounding and exchange again: K candidates per hole.
 

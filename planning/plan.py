@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -242,14 +242,18 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
               robot_file: str | None = None, plate_file: str | None = None,
               at: np.ndarray | None = None, progress=None,
               elimination: Elimination | str = Elimination.HOLE_POINT,
-              joint_noise_deg: float = 0.0, screen_keep: int | None = 20) -> PlanResult:
+              joint_noise_deg: float = 0.0, screen_keep: int | None = 15,
+              rim_candidates: int | None = None) -> PlanResult:
     """Plan ``touches`` probe orientations per hole of every placement.
 
     Parameters
     ----------
     robot, plate : nominal robot and plate.
     touches : K touches per hole. criterion : D, A, E or I.
-    candidates : feasible candidates per hole.
+    candidates : feasible candidates per hole drawn uniformly on the tilt cap (the random
+        plans' population).
+    rim_candidates : extra candidates per hole near the rim of the tilt cap, for the design
+        only (default: ``options.extra * candidates``; 0: none).
     rng : random generator (default: ``numpy.random.default_rng(seed)``).
     noise_mm : 1-sigma sphere-centre noise per axis used for the predicted accuracy.
     random_plans : random feasible plans to compare with.
@@ -275,8 +279,10 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
     rng = np.random.default_rng(seed) if rng is None else rng
     stages = 5
     t0 = time.perf_counter()
-    cand = generate_candidates(robot, plate, candidates, rng,
-                               options=CandidateOptions() if options is None else options)
+    options = CandidateOptions() if options is None else options
+    if rim_candidates is not None:
+        options = replace(options, extra=max(int(rim_candidates), 0) / max(candidates, 1))
+    cand = generate_candidates(robot, plate, candidates, rng, options=options)
     t1 = time.perf_counter()
     if progress is not None:
         progress(1, stages)

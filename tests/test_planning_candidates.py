@@ -41,7 +41,11 @@ def test_frame_from_axis_points_the_stylus(rng):
 
 def test_candidates_are_feasible(robot, plate, rng):
     cand = generate_candidates(robot, plate, 20, rng)
-    assert np.bincount(cand.group).min() == 20
+    uni = cand.is_uniform
+    assert np.bincount(cand.group[uni]).min() == 20  # the uniform ones
+    assert np.bincount(cand.group[~uni]).max() <= 20  # the extra rim ones
+    band = math.radians(CandidateOptions().rim_band_deg)
+    assert (~uni).sum() > 0 and cand.tilt[~uni].min() >= plate.max_tilt - band - 1e-9
     seated = cand.seated[cand.group]
     pos = model_for(robot).position(cand.q, robot.parameters())
     assert np.abs(pos - seated).max() < 0.01
@@ -88,3 +92,9 @@ def test_no_candidate_raises(industrial, plate, rng):
                             placements=["A"],
                             options=CandidateOptions(discovery_samples=4, max_rounds=1))
     assert math.isfinite(plate.max_tilt)
+
+
+def test_no_extra_rim_candidates(industrial, plate, rng):
+    cand = generate_candidates(industrial, plate, 10, rng, placements=["A"],
+                               options=CandidateOptions(extra=0.0))
+    assert cand.is_uniform.all() and np.bincount(cand.group).min() == 10

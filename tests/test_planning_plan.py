@@ -49,8 +49,17 @@ def test_schema_c_and_prediction(small_plan):
     assert plan["pred_std_workspace_mm"] < rand["median"]["pred_std_workspace_mm"]
     r = d["relaxation"]
     assert r["exchanged"] >= r["rounded"] - 1e-9
+    assert r["bound"] >= r["exchanged"] - 1e-6 and r["gap"] >= -1e-6  # over ALL candidates
+    assert d["candidates_per_hole"] == 40 and d["extra_candidates_per_hole"] > 0
     b = d["branches"]
     assert b["plan_branches"] >= 1 and np.isfinite(b["single_branch_value"])
+
+
+def test_random_plans_come_from_the_uniform_candidates(small_plan):
+    c = small_plan.candidates
+    assert not c.is_uniform.all()  # the planner had extra rim candidates
+    for sel in random_selections(c, 5, 10, np.random.default_rng(0)):
+        assert c.is_uniform[sel].all() and np.all(np.bincount(c.group[sel]) == 5)
 
 
 def test_plan_csv_round_trips(small_plan, tmp_path):

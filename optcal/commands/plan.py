@@ -16,6 +16,10 @@ def add_arguments(parser) -> None:
                         "eigenvalue), I (mean predicted variance over the workspace)")
     parser.add_argument("--candidates", type=int, default=200,
                         help="feasible candidates per hole (default 200)")
+    parser.add_argument("--rim-candidates", type=int, default=None, metavar="N",
+                        help="extra candidates per hole near the rim of the tilt cap, for "
+                        "the design only (random plans use the uniform ones; default: as "
+                        "many as --candidates; 0: none)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--noise", type=float, default=0.01, metavar="MM",
                         help="1-sigma sphere-centre noise per axis for the predicted "
@@ -59,6 +63,8 @@ def run(args) -> int:
         raise DataError(None, f"--noise must be a positive number, got {args.noise}")
     if not (math.isfinite(args.joint_noise) and args.joint_noise >= 0):
         raise DataError(None, f"--joint-noise must be a number >= 0, got {args.joint_noise}")
+    if args.rim_candidates is not None and args.rim_candidates < 0:
+        raise DataError(None, f"--rim-candidates must be at least 0, got {args.rim_candidates}")
     if args.random_plans < 1:
         raise DataError(None, f"--random-plans must be at least 1, got {args.random_plans}")
     write_plan_report = None
@@ -77,6 +83,8 @@ def run(args) -> int:
                            random_plans=args.random_plans, min_angle_deg=args.min_angle,
                            robot_file=str(args.robot), plate_file=str(args.plate),
                            progress=bar, joint_noise_deg=args.joint_noise,
+                           rim_candidates=(args.candidates if args.rim_candidates is None
+                                           else args.rim_candidates),
                            elimination="plate pose" if args.pattern else "hole point")
     t1 = time.perf_counter()
     result.write_csv(args.out)
@@ -89,8 +97,9 @@ def run(args) -> int:
     n = len(result.selection)
     print(f"planned {n} touches ({len(result.candidates.groups)} holes x "
           f"{args.touches}) for {robot.name}, criterion {args.criterion}, from "
-          f"{len(result.candidates)} feasible candidates; {len(result.free_names)} "
-          "identified parameters")
+          f"{len(result.candidates)} feasible candidates "
+          f"({int(result.candidates.is_uniform.sum())} uniform on the tilt cap, the rest near "
+          f"its rim); {len(result.free_names)} identified parameters")
     print(result.table())
     print(f"predicted 1-sigma position error at {args.noise:g} mm noise: workspace "
           f"{result.indices['pred_std_workspace_mm']:.4g} mm (random plans: median "
