@@ -151,6 +151,7 @@ class Relaxation:
     S: tuple
     criterion: Criterion
     T: np.ndarray
+    scale: float = 1.0  # criterion value = problem value * scale (A, I)
 
 
 def build_relaxation(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: Criterion,
@@ -169,6 +170,7 @@ def build_relaxation(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: C
     for h in np.unique(hole):
         cons.append(cp.sum(w[np.flatnonzero(hole == h)]) == K)
     S = []
+    scale = 1.0
     for g in np.unique(blocks.group):
         rows = np.flatnonzero(blocks.group == g)
         wg = w[rows]
@@ -188,14 +190,18 @@ def build_relaxation(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: C
             Q = T.T @ T
             cons.append(M - t * 0.5 * (Q + Q.T) >> 0)
             objective = cp.Maximize(t)
-        case Criterion.A:
-            objective = cp.Minimize(cp.matrix_frac(T.T, M))
-        case Criterion.I:
-            G = _need_gram(gram)
-            vals, vecs = np.linalg.eigh(0.5 * (G + G.T))
-            L = vecs * np.sqrt(np.maximum(vals, 0.0))
-            objective = cp.Minimize(cp.matrix_frac(T.T @ L, M))
-    return Relaxation(cp.Problem(objective, cons), w, tuple(S), criterion, T)
+        case Criterion.A | Criterion.I:
+            if criterion is Criterion.A:
+                X = T.T
+            else:
+                G = _need_gram(gram)
+                vals, vecs = np.linalg.eigh(0.5 * (G + G.T))
+                X = T.T @ (vecs * np.sqrt(np.maximum(vals, 0.0)))
+            # trace(X^T M^-1 X), divided by its value at the uniform design (M = I in the
+            # whitened coordinates) so that the solver sees a value of order one
+            scale = float(np.sum(X ** 2))
+            objective = cp.Minimize(cp.matrix_frac(X / math.sqrt(scale), M))
+    return Relaxation(cp.Problem(objective, cons), w, tuple(S), criterion, T, scale)
 
 
 def schur_gradient(blocks: GroupBlocks, w: np.ndarray, X: np.ndarray) -> np.ndarray:
@@ -311,7 +317,7 @@ def solve_relaxation(relax: Relaxation, solver: str = "CLARABEL") -> tuple[np.nd
     status = str(relax.problem.status)
     if relax.w.value is None:
         return np.zeros(relax.w.shape[0]), math.nan, status
-    value = float(relax.problem.value)
+    value = float(relax.problem.value) * relax.scale
     if relax.criterion is Criterion.D:
         value -= 2.0 * float(np.linalg.slogdet(relax.T)[1])
     return np.clip(np.asarray(relax.w.value, dtype=float), 0.0, 1.0), value, status
