@@ -430,8 +430,9 @@ def _scores_woodbury(blocks: GroupBlocks, state: SwapState, old: int, cands: np.
             G = np.eye(len(P)) if criterion is Criterion.A else _need_gram(gram)
             H = T.T @ G @ T
             S = np.diag(_SIGMA)[None] + Z
+            PHP = P @ H @ P
             X = np.linalg.solve(np.where(ok[:, None, None], S, np.eye(6)),
-                                R.transpose(0, 2, 1) @ H @ R)
+                                E @ PHP @ E.transpose(0, 2, 1))
             vals = float(np.trace(H @ P)) - np.einsum("cii->c", X)
             return np.where(ok, vals, np.inf)
         case Criterion.E:
@@ -525,9 +526,8 @@ def exchange(blocks: GroupBlocks, hole: np.ndarray, selection: np.ndarray, K: in
                 if scores[best] > _score(value, criterion) + rtol * max(1.0, abs(value)):
                     sel[pos] = int(cands[best])
                     weights[old], weights[cands[best]] = 0.0, 1.0
-                    M = blocks.information(weights)
-                    if lowrank:
-                        state = SwapState.of(blocks, np.array(sel))
+                    state = SwapState.of(blocks, np.array(sel)) if lowrank else None
+                    M = blocks.information(weights) if state is None else state.M
                     value = criterion_value(M, criterion, gram, T)
                     swaps += 1
                     improved = True
