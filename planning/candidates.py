@@ -71,7 +71,7 @@ class CandidateOptions:
     max_branches: int = 8
     oversample: float = 1.6
     max_rounds: int = 4
-    extra: float = 1.0
+    extra: float = 0.5
     rim_band_deg: float = 10.0
 
 

@@ -259,7 +259,7 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
     random_plans : random feasible plans to compare with.
     min_angle_deg : minimum angle between the stylus directions of one hole's touches.
     free, scales : identifiable parameter indices and column scales (default: API A,
-        ``optcal.identifiability.analyse``, on all the candidates).
+        ``optcal.identifiability.analyse``, on 50 uniform candidates per hole).
     at : parameter vector (P,) where the Jacobians are taken (default: the nominal slightly
         perturbed, as ``analyse`` does, seed 0).
     progress : optional callable(done, total) over the stages.
@@ -293,13 +293,17 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
                                 cand.placement, cand.hole)
     Dp, gp = nuisance_jacobians(Elimination.PLATE_POSE, cand.seated[cand.group],
                                 cand.placement, cand.hole)
-    uni = cand.is_uniform  # the identifiable set and the plate figure: uniform candidates
+    uni = cand.is_uniform  # the plate figure: the uniform candidates
+    # the identifiable sets: from at most 50 uniform candidates per hole (fixed draw; as
+    # many as that already give the rank of all of them, at a fraction of the cost)
+    pick = np.concatenate([np.random.default_rng(1).permutation(cand.uniform_members(g))[:50]
+                           for g in range(len(cand.groups))])
     if free is None or scales is None:
-        free, scales = identifiable_set(robot, cand.q[uni], cand.group[uni])
+        free, scales = identifiable_set(robot, cand.q[pick], cand.group[pick])
     free = np.asarray(free, dtype=int)
-    free_pat, _ = identifiable_set(robot, cand.q[uni], cand.group[uni],
-                                   Elimination.PLATE_POSE, plate, cand.placement[uni],
-                                   cand.hole[uni])
+    free_pat, _ = identifiable_set(robot, cand.q[pick], cand.group[pick],
+                                   Elimination.PLATE_POSE, plate, cand.placement[pick],
+                                   cand.hole[pick])
     J = scaled_jacobians(robot, cand.q, free, scales, at=at)
     J_pat = scaled_jacobians(robot, cand.q, free_pat, scales, at=at)
     if joint_noise_deg > 0.0:

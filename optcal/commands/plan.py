@@ -18,8 +18,8 @@ def add_arguments(parser) -> None:
                         help="feasible candidates per hole (default 200)")
     parser.add_argument("--rim-candidates", type=int, default=None, metavar="N",
                         help="extra candidates per hole near the rim of the tilt cap, for "
-                        "the design only (random plans use the uniform ones; default: as "
-                        "many as --candidates; 0: none)")
+                        "the design only (random plans use the uniform ones; default: half "
+                        "as many as --candidates; 0: none)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--noise", type=float, default=0.01, metavar="MM",
                         help="1-sigma sphere-centre noise per axis for the predicted "
@@ -83,8 +83,7 @@ def run(args) -> int:
                            random_plans=args.random_plans, min_angle_deg=args.min_angle,
                            robot_file=str(args.robot), plate_file=str(args.plate),
                            progress=bar, joint_noise_deg=args.joint_noise,
-                           rim_candidates=(args.candidates if args.rim_candidates is None
-                                           else args.rim_candidates),
+                           rim_candidates=args.rim_candidates,
                            elimination="plate pose" if args.pattern else "hole point")
     t1 = time.perf_counter()
     result.write_csv(args.out)
