@@ -1,13 +1,18 @@
-"""How far can ANY plan go? The I relaxation over every candidate, plate pattern eliminated.
+"""How far can ANY plan go? The I relaxation's bound over every candidate, plate pattern.
 
-    python benchmarks/bench_planning_bound.py [--candidates 60] [--robots ur5,industrial6r]
+    python benchmarks/bench_planning_bound.py [--candidates 200] [--robots ur5,industrial6r]
+                                              [--all]
 
 For each bundled robot: the I-optimal design for a calibration with the plate pattern
-(plate pose eliminated, simulate's joint noise weighted in), its relaxation solved on ALL
-candidates (no screening). By convexity the relaxation's optimum is a lower bound on
-trace(Gram M^-1) for every plan of K touches per hole made of these candidates, so
-``noise * sqrt(bound)`` over the random plans' median predicted error bounds the ratio the
-issue's 0.6 target asks for (predicted, this candidate pool).
+(plate pose eliminated, simulate's joint noise weighted in) from the default candidate pool
+(``--candidates`` uniform per hole plus half as many near the rim). Its criterion is the
+predicted squared workspace error over noise^2, and the design reports a lower bound on it
+over EVERY candidate (``planning.design.linear_bound`` at the relaxation's weights; with
+``--all`` the relaxation is solved on all candidates, slow, and its own optimum is used
+too). So ``noise * sqrt(bound)`` over the random plans' median predicted error bounds the
+ratio the issue's 0.6 target asks for (predicted, this candidate pool). Then where the
+plan's error goes: the direction carrying most of it, and the information along it in the
+plan and in random plans.
 """
 
 from __future__ import annotations
@@ -50,9 +55,10 @@ def floor(robot, plate, res) -> None:
 
     c = res.candidates
     at = perturbed_parameters(robot, np.random.default_rng(0))
-    _, scales = identifiable_set(robot, c.q, c.group)
-    free, _ = identifiable_set(robot, c.q, c.group, Elimination.PLATE_POSE, plate,
-                               c.placement, c.hole)
+    u = c.is_uniform
+    _, scales = identifiable_set(robot, c.q[u], c.group[u])
+    free, _ = identifiable_set(robot, c.q[u], c.group[u], Elimination.PLATE_POSE, plate,
+                               c.placement[u], c.hole[u])
     D, grp = nuisance_jacobians(Elimination.PLATE_POSE, c.seated[c.group], c.placement,
                                 c.hole)
     W = noise_whitening(robot, c.q, at, res.noise_mm, res.joint_noise_deg)
@@ -82,7 +88,9 @@ def floor(robot, plate, res) -> None:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--candidates", type=int, default=60)
+    parser.add_argument("--candidates", type=int, default=200)
+    parser.add_argument("--all", action="store_true",
+                        help="solve the relaxation on every candidate (slow)")
     parser.add_argument("--robots", default="industrial6r,ur5,paper-p5r")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
@@ -91,15 +99,16 @@ def main() -> int:
         robot = load_robot(DATA / "robots" / f"{name}.yaml")
         t0 = time.perf_counter()
         res = make_plan(robot, plate, criterion="I", candidates=args.candidates, seed=0,
-                        random_plans=20, elimination="plate pose", joint_noise_deg=0.002,
-                        screen_keep=None)
+                        random_plans=100, elimination="plate pose", joint_noise_deg=0.002,
+                        screen_keep=None if args.all else 15)
         d = res.design
         rand = res.random_indices["median"]["pred_std_workspace_pattern_mm"]
         plan = res.indices["pred_std_workspace_pattern_mm"]
-        bound = res.noise_mm * math.sqrt(max(d.bound, 0.0))
+        bound = res.noise_mm * math.sqrt(max(d.bound_all, 0.0))
         verdict = "reachable" if bound / rand <= 0.6 else "UNREACHABLE with this pool"
-        print(f"{name}: {len(res.candidates)} candidates ({args.candidates} per hole), "
-              f"relaxation on all ({d.status}), {time.perf_counter() - t0:.1f} s")
+        print(f"{name}: {len(res.candidates)} candidates ({args.candidates} uniform per hole "
+              f"and the rim ones), relaxation on {d.screened} ({d.status}), "
+              f"{time.perf_counter() - t0:.1f} s")
         print(f"  predicted workspace error (pattern, 0.01 mm + 0.002 deg): random median "
               f"{rand:.4f} mm, best any plan can reach >= {bound:.4f} mm (ratio >= "
               f"{bound / rand:.3f}), the exchanged plan {plan:.4f} mm (ratio "
