@@ -1,7 +1,7 @@
 """Benchmark of pose planning (issue 4 targets), for the bundled robots and plate.
 
     python benchmarks/bench_planning.py [--quick] [--robots ur5,industrial6r] [--seeds 32]
-                                        [--cli default|all|none]
+                                        [--cli default|all|none] [--cli-only]
 
 For 2 placements x 6 holes x 5 touches and each robot: the planned configurations' checks
 (reach on the nominal within 0.01 mm, joint limits, tilt within max_tilt); the position
@@ -202,6 +202,8 @@ def main() -> int:
     parser.add_argument("--cli", default="default", choices=["default", "all", "none"],
                         help="optcal plan timings: D and I --pattern per robot (default), "
                         "every criterion with and without --pattern (all), or none")
+    parser.add_argument("--cli-only", action="store_true",
+                        help="only the optcal plan timings")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
     robots = (args.robots.split(",") if args.robots else
@@ -215,7 +217,7 @@ def main() -> int:
                         "--criterion I --pattern"], "none": []}[args.cli]
     if variants:
         bench_cli(robots, 200, variants)
-    for name in robots:
+    for name in robots if not args.cli_only else []:
         bench_robot(name, candidates, seeds)
     print("\nworkspace error (plate pattern calibration) of the plan / random plans' median:")
     print(f"  {'robot':<14}{'design':<14}{'predicted':>10}{'confirmed':>11}{'RMS':>8}")

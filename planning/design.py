@@ -186,10 +186,15 @@ def build_relaxation(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: C
         case Criterion.D:
             objective = cp.Maximize(cp.log_det(M))
         case Criterion.E:
+            # lambda_min(T^-T M T^-1) >= t  <=>  M >> t T^T T; with T^T T divided by its
+            # largest eigenvalue q, t is relative to the uniform design's lambda_min (order
+            # one for the solver); the value is t / q
             t = cp.Variable(name="t")
-            Q = T.T @ T
-            cons.append(M - t * 0.5 * (Q + Q.T) >> 0)
+            Q = 0.5 * (T.T @ T + (T.T @ T).T)
+            q = float(np.linalg.eigvalsh(Q)[-1])
+            cons.append(M - t * (Q / q) >> 0)
             objective = cp.Maximize(t)
+            scale = 1.0 / q
         case Criterion.A | Criterion.I:
             if criterion is Criterion.A:
                 X = T.T
@@ -392,6 +397,7 @@ class SwapState:
         return cls(M, np.linalg.inv(M), float(ld), C, C_inv, logdet_C, Q)
 
 
+FIRST_SWEEPS = 3  # sweeps of the exchange before the relaxation (it only picks the screen)
 _SIGMA = np.array([1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
 
 
@@ -615,7 +621,8 @@ def design(blocks: GroupBlocks, hole: np.ndarray, K: int, criterion: Criterion =
     start = screen_for(blocks, hole, K, K, criterion, gram, T)
     first = exchange(blocks, hole, round_weights(np.isin(np.arange(N), start).astype(float),
                                                  hole, K, direction, min_angle),
-                     K, criterion, gram, direction, min_angle, T=T)
+                     K, criterion, gram, direction, min_angle, T=T,
+                     max_sweeps=FIRST_SWEEPS)
     if keep is None or keep >= N:
         sub = np.arange(N)
     else:
