@@ -3,7 +3,11 @@
 For every placement and hole, stylus directions are drawn uniformly on the plate's tilt cap
 (``optcal.simulate.sample_directions``) with a uniform spin about the stylus, and inverse
 kinematics on the NOMINAL robot (``optcal.ik.solve_ik``, batched over every hole at once)
-seats the sphere centre at the hole's seated point with that flange orientation.
+seats the sphere centre at the hole's seated point with that flange orientation. These
+uniform candidates are the population random baseline plans are drawn from. For the design
+only, extra candidates are drawn near the rim of the cap (``CandidateOptions.extra``,
+``rim_directions``: informative designs sit near the rim), through the same branches and
+filters; ``CandidateSet.uniform`` tells the two apart.
 
 Arm branches: a short discovery pass starts every problem from random configurations; the
 solutions found are labelled by the signs of the robot's *branch joints* (the joints whose

@@ -12,12 +12,16 @@ HOLE_POINT ``C_g = K I``). The information is ``M = sum_g S_g`` and the objectiv
   with ``Gram = L L^T``), the mean predicted variance over the workspace.
 
 For binary weights the LMI is exact, so the relaxation's optimum bounds every plan: for D and
-E from above, for A and I from below. The weights are rounded (the K largest per hole, keeping
-a minimum angle between touches when asked), then refined by an exchange algorithm (Fedorov /
-DETMAX style: swap one touch of one hole for the candidate that improves the exact criterion
-most, until no swap helps). With HOLE_POINT a swap changes M by ``U W U^T`` with
-``U = [J_new^T, J_old^T, B_h]`` (m x 9) and a constant 9 x 9 ``W``, so every candidate of a
-hole is scored at once by the determinant lemma / Woodbury identity on 9 x 9 matrices.
+E from above, for A and I from below. The relaxation is solved on a screen of candidates per
+hole (those of a first exchanged plan and those of most promising criterion gradient near
+it); ``linear_bound`` turns its weights into a bound over EVERY candidate (the objective is
+concave / convex in w, so its linearisation bounds it; the Frank-Wolfe gap), which is the
+bound reported. The weights are rounded (the K largest per hole, keeping a minimum angle
+between touches when asked), then refined by an exchange algorithm (Fedorov / DETMAX style:
+swap one touch of one hole for the candidate that improves the exact criterion most, until
+no swap helps). A swap changes the full information of the parameters and nuisances by
+``V Sigma V^T`` (rank 6), so every candidate of a hole is scored at once, for any nuisance,
+by the determinant lemma / Woodbury identity on 6 x 6 matrices (``_scores_woodbury``).
 
 Values are those of the information built from the scaled Jacobians (``planning.information``).
 """

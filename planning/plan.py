@@ -3,9 +3,9 @@
 ``make_plan`` = candidates (``planning.candidates``) -> identifiable set (API A,
 ``optcal.identifiability.analyse``) -> information (``planning.information``) -> design
 (``planning.design``) -> ``PlanResult`` (schema C of notes/INTERFACES.md via ``to_dict``),
-compared with random feasible plans (K candidates per hole drawn uniformly from the same
-feasible candidates: uniform stylus directions on the tilt cap, uniform spin, the same
-branch rule and filters).
+compared with random feasible plans (K candidates per hole drawn uniformly from the
+uniformly sampled feasible candidates: uniform stylus directions on the tilt cap, uniform
+spin, the same branch rule and filters; never from the design's extra rim candidates).
 """
 
 from __future__ import annotations
