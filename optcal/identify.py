@@ -98,8 +98,8 @@ class Loss(enum.Enum):
 
     def curvature(self, u: np.ndarray) -> np.ndarray:
         """(N, 3) second derivative of s^2 rho(r/s) w.r.t. each residual component (the
-        exact loss curvature for SQUARED and HUBER; the IRLS weight for SOFT_L1, whose
-        curvature can be negative)."""
+        exact loss curvature for SQUARED and HUBER; for SOFT_L1, whose Hessian per touch is
+        not diagonal, its IRLS weight; ``optcal.lm`` uses the full 3 x 3 block)."""
         match self:
             case Loss.SQUARED:
                 return np.ones_like(u)

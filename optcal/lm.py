@@ -1,33 +1,61 @@
 """The second solver path: bounded Gauss-Newton / Levenberg-Marquardt with OSQP steps.
 
 It minimises exactly the objective of the NLP of ``optcal.identify`` (same variables, loss,
-weights, prior and bounds), by iteratively reweighted Gauss-Newton: at the current point the
-robust loss is replaced by the weighted least squares with weights ``rho'(u)/u`` (same
-gradient), the residuals are linearised (exact CasADi Jacobians, one mapped call for all
-touches), and the step minimises the damped model
+weights, prior and bounds). At the current point the residuals are linearised (exact CasADi
+Jacobians, all touches in one call) and the loss is replaced by its quadratic model: its
+exact gradient and its exact curvature w.r.t. the residuals ``K_i`` (per component for the
+squared and pseudo-Huber losses, a 3 x 3 block per touch for soft-L1), the residuals'
+second derivatives dropped (Gauss-Newton); the step minimises the damped model
 
-    1/2 sum_i |W_i^(1/2) (r_i + J_i dz)|^2 + 1/2 lambda dz^T diag(H) dz  s.t.  box on x.
+    sum_i [g_i^T J_i dz + 1/2 dz^T J_i^T K_i J_i dz] + 1/2 lambda dz^T D dz
+    s.t.  box on the corrections.
 
 The nuisance unknowns (hole points or placement poses) are unbounded, so they are eliminated
 exactly by their Schur complement; what remains is an m-variable box-constrained
 least-squares QP. When its unconstrained minimiser already lies in the box it is the QP's
 solution; otherwise the QP is solved by OSQP (polished). ``lambda`` follows Nielsen's rule.
+
+Speed (60 touches take about a millisecond): the Jacobian of the sphere centre w.r.t. all
+parameters is a CasADi function compiled to C (``optcal.compiled``; the CasADi virtual
+machine with the free columns only when compilation is off or fails); the touches are sorted
+by hole / placement once, so the per-hole sums are ``numpy.add.reduceat``; the iteration
+stops when the model's predicted decrease (lambda small) is at round-off level, without a
+confirming evaluation; and a robust loss started far from its solution (most residuals in
+the loss's linear part) first runs Gauss-Newton on the squared loss, whose iterations are
+the fast ones there, then continues with the robust loss from that point (the minimiser is
+the robust loss's either way).
 """
 
 from __future__ import annotations
 
+import logging
 import time
 
+import casadi as ca
 import numpy as np
 
 from optcal.buffered import buffered
-from optcal.identify import FitStage, IdentificationProblem, Loss, touch_functions_for
+from optcal.identify import (
+    FitStage,
+    IdentificationProblem,
+    Loss,
+    cayley_rotation,
+    cayley_rotation_np,
+    touch_functions_for,
+)
+
+log = logging.getLogger(__name__)
 
 MAX_ITER = 100
 STEP_TOL = 1e-10  # mm (scaled units): a step this small ends the iteration
 COST_TOL = 1e-13  # relative decrease of the objective that ends the iteration
-LAMBDA0 = 1e-1
-LAMBDA_DROP = 0.03  # smallest factor of lambda after a good step (Nielsen uses 1/3)
+PREDICTED_TOL = 1e-12  # relative predicted decrease (lambda small) that ends it unevaluated
+LAMBDA_CONVERGED = 1e-6  # damping at most this (relative) for the stops above
+LAMBDA0 = 1e-5  # first damping, relative to the mean curvature of the corrections
+LAMBDA_DROP = 0.01  # smallest factor of lambda after a good step (Nielsen uses 1/3)
+LAMBDA_NEXT_MAX = 0.1  # the damping handed to the next stage is at most this
+FAR_U = 3.0  # robust loss: median |r|/s above this at the start -> squared-loss phase first
+SQUARED_PHASE_TOL = 1e-2  # relative predicted decrease that ends the squared-loss phase
 
 
 def _weights(loss: Loss, r: np.ndarray, s: float, w: np.ndarray) -> np.ndarray:
@@ -35,34 +63,88 @@ def _weights(loss: Loss, r: np.ndarray, s: float, w: np.ndarray) -> np.ndarray:
     return w[:, None] * loss.weight(r / s)
 
 
-def _objective(problem: IdentificationProblem, r: np.ndarray, x: np.ndarray, w: np.ndarray,
-               s: float, prior: np.ndarray) -> float:
-    loss = problem.options.loss
-    m = len(problem.free)
-    return float(np.sum(w * s * s * loss.rho(r / s)) + 0.5 * np.dot(prior, x[:m] ** 2))
+# --------------------------------------------------------------------- evaluation
+_CAYLEY: ca.Function | None = None
+
+
+def _cayley_jacobian(v: np.ndarray) -> np.ndarray:
+    """dR/dv (3, 3, 3) of the Cayley rotation R(v), [j] = dR/dv_j (CasADi AD)."""
+    global _CAYLEY
+    if _CAYLEY is None:
+        vs = ca.SX.sym("v", 3)
+        _CAYLEY = ca.Function("cayley_jac", [vs], [ca.jacobian(ca.vec(cayley_rotation(vs)),
+                                                                vs)], ["v"], ["dR"])
+    d = np.asarray(_CAYLEY(v), dtype=float)  # (9, 3), column-major vec(R)
+    return d.T.reshape(3, 3, 3).transpose(0, 2, 1)
+
+
+class Linearisation:
+    """Residuals and Jacobians of a problem's touches, sorted by hole / placement.
+
+    ``order`` (N,) the problem's touch indices in sorted order, ``starts`` (G,) the first
+    sorted row of each group (hole, or placement with the plate), ``compiled`` whether the
+    compiled Jacobian is used."""
+
+    def __init__(self, problem: IdentificationProblem):
+        from optcal.sphere import compiled_jacobian
+
+        self.problem = problem
+        group = problem.placement_index if problem.uses_plate else problem.group
+        self.order = np.argsort(group, kind="stable")
+        g = group[self.order]
+        self.starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+        self.group = g
+        self.q = np.ascontiguousarray(problem.q[self.order])
+        self.m = m = len(problem.free)
+        self.plate_points = (None if problem.plate_points is None
+                             else problem.plate_points[self.order])
+        self.jac = compiled_jacobian(problem.robot)
+        self.compiled = self.jac is not None
+        # the compiled J row holds d pos / d p column by column (P x 3): the free columns,
+        # row-major (3, m), and their scales
+        self._take = (3 * problem.free[None, :] + np.arange(3)[:, None]).ravel()
+        self._scale = np.tile(problem.scales, 3)
+        N = len(self.q)
+        self._eye = np.broadcast_to(-np.eye(3), (N, 3, 3))
+        self.local = 6 if problem.uses_plate else 3
+        self._shape = (N, 3, m)
+
+    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Residuals r (N, 3), d r / d corrections (N, 3, m) and d r_i / d (its group's
+        nuisance variables) (N, 3, l), l = 3 (point: -I) or 6 (pose: v, t), sorted."""
+        problem, m = self.problem, self.m
+        if problem.uses_plate:
+            poses = x[m:].reshape(-1, 6)
+            R = np.stack([cayley_rotation_np(v) for v in poses[:, :3]])
+            dR = np.stack([_cayley_jacobian(v) for v in poses[:, :3]])  # (K, 3, 3, 3)
+            k = self.group
+            world = np.einsum("nij,nj->ni", R[k], self.plate_points) + poses[k, 3:]
+            Jv = -np.einsum("nvij,nj->niv", dR[k], self.plate_points)
+            Jn = np.concatenate([Jv, self._eye], axis=2)
+        else:
+            world = x[m:].reshape(-1, 3)[self.group]
+            Jn = self._eye
+        if self.compiled:
+            pos, J = self.jac(self.q, problem.parameters_of(x))
+            Jx = (np.take(J, self._take, axis=1) * self._scale).reshape(self._shape)
+        else:
+            fun = touch_functions_for(problem)["point_res_jac"]
+            pos, J = buffered(fun, len(self.q))(self.q, x[:m], np.zeros((len(self.q), 3)))
+            Jx = np.ascontiguousarray(J.reshape(len(self.q), m, 3).transpose(0, 2, 1))
+        return pos - world, Jx, Jn
 
 
 def linearise(problem: IdentificationProblem, x: np.ndarray
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Residuals (N, 3), their Jacobians w.r.t. the corrections (N, 3, m) and w.r.t. each
-    touch's own nuisance variables (N, 3, l), l = 3 (hole point) or 6 (pose: v, t)."""
-    N, m = problem.n_touches, len(problem.free)
-    xd = x[:m]
-    fun = touch_functions_for(problem)
-    if not problem.uses_plate:
-        r, Jx = buffered(fun["point_res_jac"], N)(problem.q, xd, problem.points_of(x))
-        Jn = np.broadcast_to(-np.eye(3), (N, 3, 3))
-    else:
-        poses = x[m:].reshape(-1, 6)[problem.placement_index]
-        r, Jx, Jv = buffered(fun["pose_res_jac"], N)(problem.q, xd, poses[:, :3],
-                                                     poses[:, 3:], problem.plate_points)
-        Jv = Jv.reshape(N, 3, 3).transpose(0, 2, 1)  # (N, columns, rows) -> (N, rows, cols)
-        Jn = np.concatenate([Jv, np.broadcast_to(-np.eye(3), (N, 3, 3))], axis=2)
-    Jx = Jx.reshape(N, m, 3).transpose(0, 2, 1)
-    return r, Jx, np.ascontiguousarray(Jn)
+    touch's own nuisance variables (N, 3, l), l = 3 (hole point) or 6 (pose: v, t), in the
+    problem's touch order."""
+    lin = Linearisation(problem)
+    back = np.argsort(lin.order)
+    return tuple(a[back] for a in lin(np.asarray(x, dtype=float)))
 
 
-
+# --------------------------------------------------------------------- the QP step
 def _solve_box_qp(S: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray
                   ) -> tuple[np.ndarray, bool]:
     """min 1/2 d^T S d + b^T d, lo <= d <= hi. Returns (d, used OSQP)."""
@@ -86,6 +168,93 @@ def _solve_box_qp(S: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray
     return np.clip(d, lo, hi), True
 
 
+class _Model:
+    """The Gauss-Newton model at one point: gradient and Hessian blocks, nuisance
+    eliminated per group, for any damping ``lam``. With hole points the nuisance block of a
+    hole is diagonal (``Jn = -I``) and is kept as its diagonal (G, 3)."""
+
+    def __init__(self, lin: Linearisation, loss: Loss, r, Jx, Jn, x, w, s, prior):
+        m, N = lin.m, len(r)
+        K3 = None  # (N, 3, 3) full curvature per touch (soft-L1), else K (N, 3) diagonal
+        match loss:
+            case Loss.SQUARED:
+                K = np.repeat(w[:, None], 3, axis=1)
+                grad_r = K * r  # (N, 3) d loss / d r
+            case Loss.HUBER:
+                u = r / s
+                grad_r = w[:, None] * loss.weight(u) * r
+                K = w[:, None] * loss.curvature(u)
+            case Loss.SOFT_L1:  # s^2 (sqrt(1 + |u|^2) - 1): Hessian c (I - u u^T / (1 + z))
+                u = r / s
+                z = np.sum(u * u, axis=1)
+                c = w / np.sqrt(1.0 + z)
+                grad_r = c[:, None] * r
+                K3 = c[:, None, None] * (np.eye(3) - u[:, :, None] * u[:, None, :]
+                                         / (1.0 + z)[:, None, None])
+        A = Jx.reshape(3 * N, m)
+        KJx = K[:, :, None] * Jx if K3 is None else K3 @ Jx  # (N, 3, m)
+        self.Hxx = A.T @ KJx.reshape(3 * N, m)
+        self.Hxx[np.diag_indices(m)] += prior
+        self.gx = A.T @ grad_r.reshape(3 * N) + prior * x[:m]
+        self.diagonal = not lin.problem.uses_plate and K3 is None
+        if self.diagonal:  # Jn = -I and a diagonal curvature: diagonal nuisance blocks
+            self.Hxn = -np.add.reduceat(KJx, lin.starts, axis=0)  # (G, 3, m)
+            self.Hnn = np.add.reduceat(K, lin.starts, axis=0)  # (G, 3): the diagonal
+            self.gn = -np.add.reduceat(grad_r, lin.starts, axis=0)
+            self.dn_diag = np.maximum(self.Hnn, 1e-12)
+        else:
+            if K3 is None:
+                K3 = K[:, :, None] * np.eye(3)
+            JnT = Jn.transpose(0, 2, 1)
+            self.Hxn = np.add.reduceat(JnT @ KJx, lin.starts, axis=0)  # (G, l, m)
+            self.Hnn = np.add.reduceat(JnT @ (K3 @ Jn), lin.starts, axis=0)  # (G, l, l)
+            self.gn = np.add.reduceat((JnT @ grad_r[:, :, None])[:, :, 0], lin.starts,
+                                      axis=0)
+            self.dn_diag = np.maximum(np.einsum("gii->gi", self.Hnn), 1e-12)  # (G, l)
+        # Levenberg damping, uniform in the scaled corrections (weak directions at the
+        # nominal, e.g. a probe on the last axis, are held back until the model is good).
+        self.dx_diag = max(float(np.mean(np.diag(self.Hxx))), 1e-12)
+        self.m = m
+
+    def step(self, lam: float, lo: np.ndarray, hi: np.ndarray
+             ) -> tuple[np.ndarray, float, bool]:
+        """(step over all variables, predicted decrease, used OSQP) at damping lam."""
+        m = self.m
+        # With Hnn_d = L L^T per group: Y = L^-1 Hxn, y = L^-1 gn, S = Hxx_d - Y^T Y.
+        if self.diagonal:
+            Dd = self.Hnn + lam * self.dn_diag
+            Linv = 1.0 / np.sqrt(Dd + 1e-12 * np.sum(Dd, axis=1, keepdims=True))  # (G, 3)
+            Y = self.Hxn * Linv[:, :, None]
+            y = self.gn * Linv
+        else:
+            l = self.Hnn.shape[1]
+            eye = np.eye(l)
+            Hnn = self.Hnn + (lam * self.dn_diag)[:, :, None] * eye
+            Hnn += 1e-12 * np.trace(Hnn, axis1=1, axis2=2)[:, None, None] * eye
+            Linv = np.linalg.inv(np.linalg.cholesky(Hnn))  # (G, l, l)
+            Y = Linv @ self.Hxn
+            y = (Linv @ self.gn[:, :, None])[:, :, 0]
+        Yf = Y.reshape(-1, m)
+        S = self.Hxx - Yf.T @ Yf
+        S[np.diag_indices(m)] += lam * self.dx_diag
+        b = self.gx - Yf.T @ y.ravel()
+        dx, used_qp = _solve_box_qp(S, b, lo, hi)
+        z = y + Y @ dx  # dn = -Hnn_d^-1 (gn + Hxn dx) = -L^-T z, per group
+        if self.diagonal:
+            dn = -z * Linv
+        else:
+            dn = -(Linv.transpose(0, 2, 1) @ z[:, :, None])[:, :, 0]
+        predicted = -(b @ dx + 0.5 * dx @ S @ dx) + 0.5 * float(np.sum(y * y))
+        return np.concatenate([dx, dn.ravel()]), predicted, used_qp
+
+
+# --------------------------------------------------------------------- the iteration
+def _objective(loss: Loss, r: np.ndarray, x: np.ndarray, w: np.ndarray, s: float,
+               prior: np.ndarray) -> float:
+    m = len(prior)
+    return float(np.dot(w, s * s * loss.rho(r / s)) + 0.5 * np.dot(prior, x[:m] ** 2))
+
+
 def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray,
              loss_scale: float, sigma: float, lam=None, cost_tol: float = COST_TOL
              ) -> tuple[FitStage, float]:
@@ -95,85 +264,44 @@ def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray
     step ends the iteration; the coarse first stage of method nlp uses a looser one, as IPOPT
     finishes from its point."""
     t0 = time.perf_counter()
-    opts = problem.options
-    loss = opts.loss
+    loss = problem.options.loss
     m = len(problem.free)
     prior = sigma ** 2 * problem.prior_precision
     x = np.array(x0, dtype=float)
     x[:m] = np.clip(x[:m], problem.lbx[:m], problem.ubx[:m])
     s = float(loss_scale)
-    w_touch = np.asarray(weights, dtype=float)
-    group = problem.placement_index if problem.uses_plate else problem.group
-    G = len(problem.placements) if problem.uses_plate else len(problem.hole_keys)
-    import scipy.sparse as sp
-
-    summer = sp.csr_matrix((np.ones(len(group)), (group, np.arange(len(group)))),
-                           shape=(G, len(group)))  # sums touches per hole / placement
-    points = not problem.uses_plate
-    r, Jx, Jn = linearise(problem, x)
-    cost = _objective(problem, r, x, w_touch, s, prior)
+    lin = Linearisation(problem)
+    w = np.asarray(weights, dtype=float)[lin.order]
+    r, Jx, Jn = lin(x)
+    phase = loss
+    if loss is not Loss.SQUARED:
+        used = w > 0
+        if used.any() and np.median(np.abs(r[used])) > FAR_U * s:
+            phase = Loss.SQUARED
+    cost = _objective(phase, r, x, w, s, prior)
     lam_lm, nu = (LAMBDA0 if lam is None else float(lam)), 2.0
-    status, success, iterations, qp_calls = "max_iter", False, 0, 0
+    status, success, iterations, evaluations, qp_calls = "max_iter", False, 0, 1, 0
     lam_used = lam_lm
+    lo_x, hi_x = problem.lbx[:m], problem.ubx[:m]
     for _ in range(MAX_ITER):
         iterations += 1
-        grad_r = _weights(loss, r, s, w_touch) * r  # (N, 3) d loss / d r
-        K = w_touch[:, None] * loss.curvature(r / s)  # (N, 3) loss curvature
-        KJx = K[:, :, None] * Jx
-        KJn = K[:, :, None] * Jn
-        N = len(r)
-        Hxx = KJx.reshape(3 * N, m).T @ Jx.reshape(3 * N, m) + np.diag(prior)
-        gx = Jx.reshape(3 * N, m).T @ grad_r.reshape(3 * N) + prior * x[:m]
-        l = Jn.shape[2]
-        if points:  # Jn = -I: the nuisance block is diagonal per hole
-            Hxn = -(summer @ KJx.transpose(0, 2, 1).reshape(N, m * 3)).reshape(G, m, 3)
-            Hnn_diag = summer @ K  # (G, 3)
-            gn = -(summer @ grad_r)
-        else:
-            Hxn = (summer @ np.matmul(KJx.transpose(0, 2, 1), Jn).reshape(N, m * l)
-                   ).reshape(G, m, l)
-            Hnn = (summer @ np.matmul(KJn.transpose(0, 2, 1), Jn).reshape(N, l * l)
-                   ).reshape(G, l, l)
-            Hnn_diag = np.einsum("gii->gi", Hnn)
-            gn = summer @ np.matmul(Jn.transpose(0, 2, 1), grad_r[:, :, None])[:, :, 0]
-        Hxn_flat = Hxn.transpose(1, 0, 2).reshape(m, G * l)
-        # Levenberg damping, uniform in the scaled corrections (weak directions at the
-        # nominal, e.g. a probe on the last axis, are held back until the model is good).
-        dx_diag = np.full(m, max(float(np.mean(np.diag(Hxx))), 1e-12))
-        dn_diag = np.maximum(Hnn_diag, 1e-12)
+        model = _Model(lin, phase, r, Jx, Jn, x, w, s, prior)
         while True:
-            Hxx_d = Hxx + lam_lm * np.diag(dx_diag)
-            if points:
-                Dd = Hnn_diag + lam_lm * dn_diag
-                Dd = Dd + 1e-12 * np.sum(Dd, axis=1, keepdims=True)
-                inv_d = 1.0 / Dd  # (G, 3)
-                HxnInv = Hxn * inv_d[:, None, :]
-                inv_gn = inv_d * gn
-            else:
-                Hnn_d = Hnn + lam_lm * dn_diag[:, :, None] * np.eye(l)
-                Hnn_d = Hnn_d + 1e-12 * np.trace(Hnn_d, axis1=1, axis2=2)[:, None, None] \
-                    * np.eye(l)
-                inv = np.linalg.inv(Hnn_d)
-                HxnInv = np.matmul(Hxn, inv)
-                inv_gn = np.matmul(inv, gn[:, :, None])[:, :, 0]
-            HxnInv_flat = HxnInv.transpose(1, 0, 2).reshape(m, G * l)
-            S = Hxx_d - HxnInv_flat @ Hxn_flat.T
-            S = 0.5 * (S + S.T)
-            b = gx - HxnInv_flat @ gn.ravel()
-            lo = problem.lbx[:m] - x[:m]
-            hi = problem.ubx[:m] - x[:m]
-            dx, used_qp = _solve_box_qp(S, b, lo, hi)
+            step, predicted, used_qp = model.step(lam_lm, lo_x - x[:m], hi_x - x[:m])
             qp_calls += int(used_qp)
-            # dn = -Hnn^-1 (gn + Hxn^T dx), per hole / placement
-            dn = -inv_gn - np.matmul(dx, HxnInv)
-            step = np.concatenate([dx, dn.ravel()])
-            # decrease of the (damped) model, nuisance minimised out
-            predicted = -(b @ dx + 0.5 * dx @ S @ dx) + 0.5 * float(np.sum(gn * inv_gn))
-            x_new = x + step
-            r_new, Jx_new, Jn_new = linearise(problem, x_new)
-            cost_new = _objective(problem, r_new, x_new, w_touch, s, prior)
             small = np.max(np.abs(step)) <= STEP_TOL * (1.0 + np.max(np.abs(x)))
-            if cost_new <= cost or small:
+            tol = SQUARED_PHASE_TOL if phase is not loss else PREDICTED_TOL
+            if lam_lm <= LAMBDA_CONVERGED and (predicted <= tol * cost or small):
+                accepted, decrease = False, 0.0  # at the minimum: nothing left to gain
+                break
+            x_new = x + step
+            r_new, Jx_new, Jn_new = lin(x_new)
+            evaluations += 1
+            cost_new = _objective(phase, r_new, x_new, w, s, prior)
+            log.debug("lm %s: lambda %.1e, step %.2e, predicted %.3e, actual %.3e, cost %.9g",
+                      phase.value, lam_lm, np.max(np.abs(step)), predicted, cost - cost_new,
+                      cost_new)
+            if cost_new <= cost:
                 rho_ratio = (cost - cost_new) / predicted if predicted > 0 else 1.0
                 lam_used = lam_lm
                 lam_lm *= max(LAMBDA_DROP, 1.0 - (2.0 * rho_ratio - 1.0) ** 3)
@@ -188,11 +316,19 @@ def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray
             if lam_lm > 1e16:  # no decrease even for a tiny step: a minimum up to round-off
                 accepted = False
                 break
-        if not accepted or small or (decrease <= cost_tol * max(cost, 1e-300)
-                                     and lam_used <= 1e-2):
+        done = (not accepted or small or (decrease <= cost_tol * max(cost, 1e-300)
+                                          and lam_used <= 1e-2))
+        if done and phase is not loss:  # the squared-loss phase is over: the robust loss
+            phase = loss
+            cost = _objective(phase, r, x, w, s, prior)
+            lam_lm, nu = max(lam_lm, 1e-6), 2.0
+            continue
+        if done:
             status, success = "converged", True
             break
     stage = FitStage(x=x, status=status + (f" ({qp_calls} OSQP steps)" if qp_calls else ""),
                      success=success, iterations=iterations, time_s=time.perf_counter() - t0,
                      objective=cost)
-    return stage, min(max(lam_used, 1e-12), LAMBDA0)  # the next stage's first damping
+    log.debug("lm_stage: %d iterations, %d evaluations, compiled %s", iterations,
+              evaluations, lin.compiled)
+    return stage, min(max(lam_used, 1e-12), LAMBDA_NEXT_MAX)  # the next stage's damping
