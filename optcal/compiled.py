@@ -155,6 +155,24 @@ def source_of(fun: ca.Function) -> str:
         sz_w=max(fun.sz_w(), 1))
 
 
+_BY_FUNCTION: dict[tuple[int, tuple[int, ...]], tuple[ca.Function, Compiled | None]] = {}
+
+
+def compiled_for(fun: ca.Function, shared: Sequence[int] = ()) -> Compiled | None:
+    """``compiled(fun, shared)``, kept per function object (generating the C source takes
+    a few milliseconds; callers keep their CasADi functions, so does this cache)."""
+    if not enabled():
+        return None
+    key = (id(fun), tuple(shared))
+    hit = _BY_FUNCTION.get(key)
+    if hit is None or hit[0] is not fun:
+        if len(_BY_FUNCTION) > 64:
+            _BY_FUNCTION.clear()
+        hit = (fun, compiled(fun, shared))
+        _BY_FUNCTION[key] = hit
+    return hit[1]
+
+
 def compiled(fun: ca.Function, shared: Sequence[int] = ()) -> Compiled | None:
     """``fun`` compiled (from the disk cache when it was compiled before), or None when
     compilation is off (``OPTCAL_JIT=0``), no compiler is found or it fails (logged)."""

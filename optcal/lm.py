@@ -15,15 +15,17 @@ exactly by their Schur complement; what remains is an m-variable box-constrained
 least-squares QP. When its unconstrained minimiser already lies in the box it is the QP's
 solution; otherwise the QP is solved by OSQP (polished). ``lambda`` follows Nielsen's rule.
 
-Speed (60 touches take about a millisecond): the Jacobian of the sphere centre w.r.t. all
-parameters is a CasADi function compiled to C (``optcal.compiled``; the CasADi virtual
-machine with the free columns only when compilation is off or fails); the touches are sorted
-by hole / placement once, so the per-hole sums are ``numpy.add.reduceat``; the iteration
-stops when the model's predicted decrease (lambda small) is at round-off level, without a
-confirming evaluation; and a robust loss started far from its solution (most residuals in
-the loss's linear part) first runs Gauss-Newton on the squared loss, whose iterations are
-the fast ones there, then continues with the robust loss from that point (the minimiser is
-the robust loss's either way).
+Speed (60 touches take about a millisecond): the residuals and their Jacobian w.r.t. the
+free corrections (``res_jac_t`` of ``optcal.identify.touch_functions``, the fixed
+parameters' values built in) run compiled to C (``optcal.compiled``; the same function in
+the CasADi virtual machine when compilation is off or fails); the touches are sorted by
+hole / placement once, so the per-hole sums are ``numpy.add.reduceat``; hole points enter
+the residuals linearly and are eliminated undamped, so one Schur complement serves every
+damping tried at a point; the iteration stops when the model's predicted decrease (lambda
+small) is at round-off level, without a confirming evaluation; and a robust loss started
+far from its solution (most residuals in the loss's linear part) first runs Gauss-Newton on
+the squared loss, whose steps are the good ones there, then continues with the robust loss
+from that point (the minimiser is the robust loss's either way).
 """
 
 from __future__ import annotations
@@ -86,24 +88,23 @@ class Linearisation:
     compiled Jacobian is used."""
 
     def __init__(self, problem: IdentificationProblem):
-        from optcal.sphere import compiled_jacobian
+        from optcal.compiled import compiled_for
 
         self.problem = problem
         group = problem.placement_index if problem.uses_plate else problem.group
         self.order = np.argsort(group, kind="stable")
         g = group[self.order]
-        self.starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+        self.starts = np.flatnonzero(np.concatenate([[True], g[1:] != g[:-1]]))
+        self.counts = np.repeat(np.diff(np.append(self.starts, len(g)))[:, None], 3,
+                                axis=1).astype(float)  # (G, 3) touches per group
         self.group = g
         self.q = np.ascontiguousarray(problem.q[self.order])
         self.m = m = len(problem.free)
         self.plate_points = (None if problem.plate_points is None
                              else problem.plate_points[self.order])
-        self.jac = compiled_jacobian(problem.robot)
+        self.fun = touch_functions_for(problem)["res_jac_t"]
+        self.jac = compiled_for(self.fun, shared=(1,))
         self.compiled = self.jac is not None
-        # the compiled J row holds d pos / d p column by column (P x 3): the free columns,
-        # row-major (3, m), and their scales
-        self._take = (3 * problem.free[None, :] + np.arange(3)[:, None]).ravel()
-        self._scale = np.tile(problem.scales, 3)
         N = len(self.q)
         self._eye = np.broadcast_to(-np.eye(3), (N, 3, 3))
         self.local = 6 if problem.uses_plate else 3
@@ -125,13 +126,10 @@ class Linearisation:
             world = x[m:].reshape(-1, 3)[self.group]
             Jn = self._eye
         if self.compiled:
-            pos, J = self.jac(self.q, problem.parameters_of(x))
-            Jx = (np.take(J, self._take, axis=1) * self._scale).reshape(self._shape)
+            r, J = self.jac(self.q, x[:m], world)
         else:
-            fun = touch_functions_for(problem)["point_res_jac"]
-            pos, J = buffered(fun, len(self.q))(self.q, x[:m], np.zeros((len(self.q), 3)))
-            Jx = np.ascontiguousarray(J.reshape(len(self.q), m, 3).transpose(0, 2, 1))
-        return pos - world, Jx, Jn
+            r, J = buffered(self.fun, len(self.q))(self.q, x[:m], world)
+        return r, J.reshape(self._shape), Jn
 
 
 def linearise(problem: IdentificationProblem, x: np.ndarray
@@ -173,10 +171,14 @@ class _Model:
     eliminated per group, for any damping ``lam``. With hole points the nuisance block of a
     hole is diagonal (``Jn = -I``) and is kept as its diagonal (G, 3)."""
 
-    def __init__(self, lin: Linearisation, loss: Loss, r, Jx, Jn, x, w, s, prior):
+    def __init__(self, lin: Linearisation, loss: Loss, r, Jx, Jn, x, w, s, prior,
+                 unit: bool = False):
         m, N = lin.m, len(r)
-        K3 = None  # (N, 3, 3) full curvature per touch (soft-L1), else K (N, 3) diagonal
+        # the loss curvature: K (N, 3) per component (None: all 1), or K3 (N, 3, 3) per touch
+        K = K3 = None
         match loss:
+            case Loss.SQUARED if unit:  # all weights 1
+                K, grad_r = None, r  # K = 1
             case Loss.SQUARED:
                 K = np.repeat(w[:, None], 3, axis=1)
                 grad_r = K * r  # (N, 3) d loss / d r
@@ -192,15 +194,22 @@ class _Model:
                 K3 = c[:, None, None] * (np.eye(3) - u[:, :, None] * u[:, None, :]
                                          / (1.0 + z)[:, None, None])
         A = Jx.reshape(3 * N, m)
-        KJx = K[:, :, None] * Jx if K3 is None else K3 @ Jx  # (N, 3, m)
+        if K3 is not None:
+            KJx = K3 @ Jx  # (N, 3, m)
+        else:
+            KJx = Jx if K is None else K[:, :, None] * Jx
         self.Hxx = A.T @ KJx.reshape(3 * N, m)
-        self.Hxx[np.diag_indices(m)] += prior
+        self.Hxx.flat[::m + 1] += prior
         self.gx = A.T @ grad_r.reshape(3 * N) + prior * x[:m]
         self.diagonal = not lin.problem.uses_plate and K3 is None
+        if K is None and K3 is None and not self.diagonal:
+            K = np.ones_like(r)
         if self.diagonal:  # Jn = -I and a diagonal curvature: diagonal nuisance blocks
-            self.Hxn = -np.add.reduceat(KJx, lin.starts, axis=0)  # (G, 3, m)
-            self.Hnn = np.add.reduceat(K, lin.starts, axis=0)  # (G, 3): the diagonal
-            self.gn = -np.add.reduceat(grad_r, lin.starts, axis=0)
+            # (Hxn and gn with the sign of Jn left out: -Hxn and -gn; see step)
+            self.Hxn = np.add.reduceat(KJx, lin.starts, axis=0)  # (G, 3, m)
+            self.Hnn = (lin.counts if K is None  # (G, 3): the diagonal
+                        else np.add.reduceat(K, lin.starts, axis=0))
+            self.gn = np.add.reduceat(grad_r, lin.starts, axis=0)
             self.dn_diag = np.maximum(self.Hnn, 1e-12)
         else:
             if K3 is None:
@@ -213,14 +222,19 @@ class _Model:
             self.dn_diag = np.maximum(np.einsum("gii->gi", self.Hnn), 1e-12)  # (G, l)
         # Levenberg damping, uniform in the scaled corrections (weak directions at the
         # nominal, e.g. a probe on the last axis, are held back until the model is good).
-        self.dx_diag = max(float(np.mean(np.diag(self.Hxx))), 1e-12)
+        self.dx_diag = max(float(np.trace(self.Hxx)) / m, 1e-12)
         self.m = m
+        # Hole points enter the residuals linearly: they are eliminated undamped (the step
+        # is Levenberg-Marquardt's on the corrections alone), so the Schur complement does
+        # not depend on lambda. Placement poses (rotations) are damped like the corrections.
+        self.damp_nuisance = lin.problem.uses_plate
+        if not self.damp_nuisance:
+            self._eliminate(0.0)
 
-    def step(self, lam: float, lo: np.ndarray, hi: np.ndarray
-             ) -> tuple[np.ndarray, float, bool]:
-        """(step over all variables, predicted decrease, used OSQP) at damping lam."""
+    def _eliminate(self, lam: float) -> None:
+        """The Schur complement S (m, m) and b (m,) of the nuisance block damped by lam,
+        with Hnn_d = L L^T per group: Y = L^-1 Hxn, y = L^-1 gn, S = Hxx - Y^T Y."""
         m = self.m
-        # With Hnn_d = L L^T per group: Y = L^-1 Hxn, y = L^-1 gn, S = Hxx_d - Y^T Y.
         if self.diagonal:
             Dd = self.Hnn + lam * self.dn_diag
             Linv = 1.0 / np.sqrt(Dd + 1e-12 * np.sum(Dd, axis=1, keepdims=True))  # (G, 3)
@@ -235,16 +249,32 @@ class _Model:
             Y = Linv @ self.Hxn
             y = (Linv @ self.gn[:, :, None])[:, :, 0]
         Yf = Y.reshape(-1, m)
-        S = self.Hxx - Yf.T @ Yf
-        S[np.diag_indices(m)] += lam * self.dx_diag
-        b = self.gx - Yf.T @ y.ravel()
+        self.S = self.Hxx - Yf.T @ Yf
+        self.b = self.gx - Yf.T @ y.ravel()
+        self.Linv, self.Y, self.y = Linv, Y, y
+        self.yy = float(y.ravel() @ y.ravel())
+
+    def step(self, lam: float, lo: np.ndarray, hi: np.ndarray
+             ) -> tuple[np.ndarray, float, bool]:
+        """(step over all variables, predicted decrease, used OSQP) at damping lam."""
+        if self.damp_nuisance:
+            self._eliminate(lam)
+        S = self.S.copy()
+        S.flat[::self.m + 1] += lam * self.dx_diag
+        b = self.b
         dx, used_qp = _solve_box_qp(S, b, lo, hi)
-        z = y + Y @ dx  # dn = -Hnn_d^-1 (gn + Hxn dx) = -L^-T z, per group
-        if self.diagonal:
-            dn = -z * Linv
+        z = self.y + self.Y @ dx  # dn = -Hnn_d^-1 (gn + Hxn dx) = -L^-T z, per group
+        if self.diagonal:  # Hxn, gn held with the opposite sign
+            dn = z * self.Linv
         else:
-            dn = -(Linv.transpose(0, 2, 1) @ z[:, :, None])[:, :, 0]
-        predicted = -(b @ dx + 0.5 * dx @ S @ dx) + 0.5 * float(np.sum(y * y))
+            dn = -(self.Linv.transpose(0, 2, 1) @ z[:, :, None])[:, :, 0]
+        # predicted decrease of the model; at the unconstrained minimiser
+        # b.dx + dx.S.dx / 2 = b.dx / 2
+        bdx = float(b @ dx)
+        if used_qp:
+            predicted = 0.5 * self.yy - (bdx + 0.5 * float(dx @ S @ dx))
+        else:
+            predicted = 0.5 * (self.yy - bdx)
         return np.concatenate([dx, dn.ravel()]), predicted, used_qp
 
 
@@ -252,7 +282,12 @@ class _Model:
 def _objective(loss: Loss, r: np.ndarray, x: np.ndarray, w: np.ndarray, s: float,
                prior: np.ndarray) -> float:
     m = len(prior)
-    return float(np.dot(w, s * s * loss.rho(r / s)) + 0.5 * np.dot(prior, x[:m] ** 2))
+    xm = x[:m]
+    if loss is Loss.SQUARED:
+        fit = 0.5 * float(np.einsum("i,ij,ij->", w, r, r))
+    else:
+        fit = float(np.dot(w, s * s * loss.rho(r / s)))
+    return fit + 0.5 * float(prior @ (xm * xm))
 
 
 def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray,
@@ -283,13 +318,17 @@ def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray
     status, success, iterations, evaluations, qp_calls = "max_iter", False, 0, 1, 0
     lam_used = lam_lm
     lo_x, hi_x = problem.lbx[:m], problem.ubx[:m]
+    unit = bool(np.all(w == 1.0))
+    debug = log.isEnabledFor(logging.DEBUG)
     for _ in range(MAX_ITER):
         iterations += 1
-        model = _Model(lin, phase, r, Jx, Jn, x, w, s, prior)
+        model = _Model(lin, phase, r, Jx, Jn, x, w, s, prior, unit)
+        lo, hi = lo_x - x[:m], hi_x - x[:m]
+        step_tol = STEP_TOL * (1.0 + float(np.abs(x).max()))
         while True:
-            step, predicted, used_qp = model.step(lam_lm, lo_x - x[:m], hi_x - x[:m])
+            step, predicted, used_qp = model.step(lam_lm, lo, hi)
             qp_calls += int(used_qp)
-            small = np.max(np.abs(step)) <= STEP_TOL * (1.0 + np.max(np.abs(x)))
+            small = float(np.abs(step).max()) <= step_tol
             tol = SQUARED_PHASE_TOL if phase is not loss else PREDICTED_TOL
             if lam_lm <= LAMBDA_CONVERGED and (predicted <= tol * cost or small):
                 accepted, decrease = False, 0.0  # at the minimum: nothing left to gain
@@ -298,9 +337,10 @@ def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray
             r_new, Jx_new, Jn_new = lin(x_new)
             evaluations += 1
             cost_new = _objective(phase, r_new, x_new, w, s, prior)
-            log.debug("lm %s: lambda %.1e, step %.2e, predicted %.3e, actual %.3e, cost %.9g",
-                      phase.value, lam_lm, np.max(np.abs(step)), predicted, cost - cost_new,
-                      cost_new)
+            if debug:
+                log.debug("lm %s: lambda %.1e, step %.2e, predicted %.3e, actual %.3e, "
+                          "cost %.9g", phase.value, lam_lm, np.max(np.abs(step)), predicted,
+                          cost - cost_new, cost_new)
             if cost_new <= cost:
                 rho_ratio = (cost - cost_new) / predicted if predicted > 0 else 1.0
                 lam_used = lam_lm

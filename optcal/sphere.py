@@ -69,24 +69,6 @@ def _position(joint_types, q, p):
     return v + xyz
 
 
-_COMPILED: dict[tuple[JointType, ...], object] = {}
-
-
-def compiled_jacobian(robot: Robot):
-    """The sphere centre and its Jacobian w.r.t. all parameters compiled to C
-    (``optcal.compiled.Compiled``: ``(q (N, n), p (P,)) -> (pos (N, 3), J (N, 3 P))``, J
-    stored column-major per row, so ``J.reshape(N, P, 3)``), or None when compilation is off
-    or fails (then use the CasADi virtual machine). Compiled once per joint structure."""
-    from optcal.compiled import compiled, enabled
-
-    if not enabled():
-        return None
-    key = tuple(j.type for j in robot.joints)
-    if key not in _COMPILED:
-        _COMPILED[key] = compiled(_jacobian_function(key), shared=(1,))
-    return _COMPILED[key]
-
-
 def sphere_jacobian(robot: Robot, q: np.ndarray, p: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray]:
     """Sphere centres (N, 3) mm and d pos / d p (N, 3, P) at q (N, n), parameters p (P,)."""

@@ -11,9 +11,10 @@ import pytest
 
 import optcal.compiled as compiled_mod
 from optcal.buffered import buffered
-from optcal.compiled import compiled
+from optcal.compiled import compiled, compiled_for
+from optcal.identify import Loss, touch_functions
 from optcal.simulate import random_configurations
-from optcal.sphere import _jacobian_function, compiled_jacobian
+from optcal.sphere import sphere_jacobian
 
 
 def _small_function(name="optcal_test_f"):
@@ -23,18 +24,31 @@ def _small_function(name="optcal_test_f"):
                        ["y", "J"])
 
 
-def test_sphere_jacobian_matches_the_virtual_machine(any_robot):
+def test_residual_jacobian_matches_the_virtual_machine(any_robot):
+    """The LM path's res_jac_t compiled: the numbers of the CasADi virtual machine, and of
+    the plain 4x4-free chain of optcal.sphere."""
     rng = np.random.default_rng(3)
-    q = random_configurations(any_robot, 50, rng)
-    p = any_robot.parameters() + 1e-3 * rng.normal(size=len(any_robot.parameters()))
-    fun = compiled_jacobian(any_robot)
-    if fun is None:
+    N, P = 50, len(any_robot.parameters())
+    q = random_configurations(any_robot, N, rng)
+    free = np.arange(0, P - 6, 2)  # every other parameter up to the base
+    p0 = any_robot.parameters()
+    scales, x = rng.uniform(0.5, 2.0, len(free)), 0.1 * rng.normal(size=len(free))
+    c = rng.normal(size=(N, 3))
+    fun = touch_functions(any_robot, free, scales, p0, Loss.SQUARED)["res_jac_t"]
+    fast = compiled_for(fun, shared=(1,))
+    if fast is None:
         pytest.skip("no C compiler here")
-    pos, J = fun(q, p)
-    vm = _jacobian_function(tuple(j.type for j in any_robot.joints))
-    pos_vm, J_vm = buffered(vm, len(q))(q, p)
-    np.testing.assert_allclose(pos, pos_vm, rtol=0, atol=1e-10)
+    assert compiled_for(fun, shared=(1,)) is fast  # kept per function
+    r, J = fast(q, x, c)
+    r_vm, J_vm = buffered(fun, N)(q, x, c)
+    np.testing.assert_allclose(r, r_vm, rtol=0, atol=1e-10)
     np.testing.assert_allclose(J, J_vm.reshape(J.shape), rtol=0, atol=1e-10)
+    p = p0.copy()
+    p[free] += scales * x
+    pos, J_all = sphere_jacobian(any_robot, q, p)
+    np.testing.assert_allclose(r, pos - c, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(J, (J_all[:, :, free] * scales).reshape(N, -1), rtol=0,
+                               atol=1e-9)
     assert np.max(np.abs(J)) > 1.0  # not a trivially zero Jacobian
 
 
@@ -65,10 +79,7 @@ def test_cache_on_disk_is_reused(tmp_path, monkeypatch):
 def test_switched_off_by_the_environment(monkeypatch):
     monkeypatch.setenv("OPTCAL_JIT", "0")
     assert compiled(_small_function()) is None
-    from optcal.robot import load_robot
-    from tests.conftest import robot_path
-
-    assert compiled_jacobian(load_robot(robot_path("ur5"))) is None
+    assert compiled_for(_small_function()) is None
 
 
 def test_failing_compiler_falls_back(tmp_path, monkeypatch, caplog):
