@@ -107,37 +107,45 @@ class Compiled:
         self._in_step = (ctypes.c_longlong * fun.n_in())(
             *[0 if k in self.shared else s for k, s in enumerate(self._in_size)])
         self._out_step = (ctypes.c_longlong * fun.n_out())(*self._out_size)
+        self._keep: list[np.ndarray | None] = [None] * fun.n_in()  # the inputs last passed
 
     def __call__(self, *args, outputs: Sequence[int] | None = None) -> list[np.ndarray]:
         """Outputs (N, size) for inputs (N, size) (shared: (size,)). ``outputs``: only these
         outputs are written and returned (default all)."""
         n = None
-        keep = []
+        keep = self._keep
         for k, a in enumerate(args):
-            a = np.ascontiguousarray(a, dtype=float)
-            if k in self.shared:
-                if a.size != self._in_size[k]:
-                    raise ValueError(f"input {k} of {self.fun.name()}: {a.size} values, "
-                                     f"expected {self._in_size[k]}")
-            else:
-                rows = a.size // max(self._in_size[k], 1)
-                if a.size != rows * self._in_size[k] or (n is not None and rows != n):
+            if a is not keep[k]:  # (the same array as last time is already checked)
+                a = np.ascontiguousarray(a, dtype=float)
+                size = self._in_size[k]
+                if k in self.shared:
+                    if a.size != size:
+                        raise ValueError(f"input {k} of {self.fun.name()}: {a.size} values, "
+                                         f"expected {size}")
+                elif a.size % max(size, 1) or (a.ndim > 1 and a.shape[-1] != size
+                                               and size > 1):
                     raise ValueError(f"input {k} of {self.fun.name()}: shape {a.shape} for "
-                                     f"rows of {self._in_size[k]}")
+                                     f"rows of {size}")
+                keep[k] = a
+                self._in[k] = a.__array_interface__["data"][0]
+            if k not in self.shared:
+                rows = a.size // max(self._in_size[k], 1)
+                if n is not None and rows != n:
+                    raise ValueError(f"input {k} of {self.fun.name()}: {rows} rows, "
+                                     f"expected {n}")
                 n = rows
-            keep.append(a)
-            self._in[k] = a.ctypes.data
         if n is None:
             n = 1
-        wanted = range(len(self._out_size)) if outputs is None else outputs
         result = []
+        out = self._out
         for k in range(len(self._out_size)):
-            self._out[k] = None
-        for k in wanted:
-            o = np.empty((n, self._out_size[k]))
-            self._out[k] = o.ctypes.data
-            result.append(o)
-        if self._entry(n, self._in, self._in_step, self._out, self._out_step):
+            if outputs is None or k in outputs:
+                o = np.empty((n, self._out_size[k]))
+                out[k] = o.__array_interface__["data"][0]
+                result.append(o)
+            else:
+                out[k] = None
+        if self._entry(n, self._in, self._in_step, out, self._out_step):
             raise RuntimeError(f"the compiled {self.fun.name()} failed")
         return result
 

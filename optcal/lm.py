@@ -19,7 +19,8 @@ Speed (60 touches take about a millisecond): the residuals and their Jacobian w.
 free corrections (``res_jac_t`` of ``optcal.identify.touch_functions``, the fixed
 parameters' values built in) run compiled to C (``optcal.compiled``; the same function in
 the CasADi virtual machine when compilation is off or fails); the touches are sorted by
-hole / placement once, so the per-hole sums are ``numpy.add.reduceat``; hole points enter
+hole / placement once, so the per-hole sums are one small matrix product (``numpy.add.reduceat`` for
+large data); hole points enter
 the residuals linearly and are eliminated undamped, so one Schur complement serves every
 damping tried at a point; the iteration stops when the model's predicted decrease (lambda
 small) is at round-off level, without a confirming evaluation; and a robust loss started
@@ -35,6 +36,7 @@ import time
 
 import casadi as ca
 import numpy as np
+from scipy.linalg import lapack
 
 from optcal.buffered import buffered
 from optcal.identify import (
@@ -51,18 +53,14 @@ log = logging.getLogger(__name__)
 MAX_ITER = 100
 STEP_TOL = 1e-10  # mm (scaled units): a step this small ends the iteration
 COST_TOL = 1e-13  # relative decrease of the objective that ends the iteration
-PREDICTED_TOL = 1e-12  # relative predicted decrease (lambda small) that ends it unevaluated
+PREDICTED_TOL = 1e-11  # relative predicted decrease (lambda small) that ends it unevaluated
 LAMBDA_CONVERGED = 1e-6  # damping at most this (relative) for the stops above
 LAMBDA0 = 1e-5  # first damping, relative to the mean curvature of the corrections
 LAMBDA_DROP = 0.01  # smallest factor of lambda after a good step (Nielsen uses 1/3)
 LAMBDA_NEXT_MAX = 0.1  # the damping handed to the next stage is at most this
 FAR_U = 3.0  # robust loss: median |r|/s above this at the start -> squared-loss phase first
 SQUARED_PHASE_TOL = 1e-2  # relative predicted decrease that ends the squared-loss phase
-
-
-def _weights(loss: Loss, r: np.ndarray, s: float, w: np.ndarray) -> np.ndarray:
-    """(N, 3) IRLS weights w_i rho'(u)/u, u = r / s (times r: the loss gradient)."""
-    return w[:, None] * loss.weight(r / s)
+ONEHOT_MAX = 200_000  # groups x touches up to which group sums are a dense matrix product
 
 
 # --------------------------------------------------------------------- evaluation
@@ -98,6 +96,13 @@ class Linearisation:
         self.counts = np.repeat(np.diff(np.append(self.starts, len(g)))[:, None], 3,
                                 axis=1).astype(float)  # (G, 3) touches per group
         self.group = g
+        G = len(self.starts)
+        # per-group sums: a one-hot matrix product when small, else numpy.add.reduceat
+        self._onehot = None
+        if G * len(g) <= ONEHOT_MAX:
+            rank = np.cumsum(np.concatenate([[0], g[1:] != g[:-1]]))  # group number 0..G-1
+            self._onehot = np.zeros((G, len(g)))
+            self._onehot[rank, np.arange(len(g))] = 1.0
         self.q = np.ascontiguousarray(problem.q[self.order])
         self.m = m = len(problem.free)
         self.plate_points = (None if problem.plate_points is None
@@ -132,6 +137,13 @@ class Linearisation:
         return r, J.reshape(self._shape), Jn
 
 
+    def group_sum(self, a: np.ndarray) -> np.ndarray:
+        """Sums (G, ...) over each group's rows of a (N, ...) in sorted order."""
+        if self._onehot is None:
+            return np.add.reduceat(a, self.starts, axis=0)
+        return (self._onehot @ a.reshape(len(a), -1)).reshape((-1,) + a.shape[1:])
+
+
 def linearise(problem: IdentificationProblem, x: np.ndarray
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Residuals (N, 3), their Jacobians w.r.t. the corrections (N, 3, m) and w.r.t. each
@@ -146,11 +158,11 @@ def linearise(problem: IdentificationProblem, x: np.ndarray
 def _solve_box_qp(S: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray
                   ) -> tuple[np.ndarray, bool]:
     """min 1/2 d^T S d + b^T d, lo <= d <= hi. Returns (d, used OSQP)."""
-    try:
-        d = -np.linalg.solve(S, b)
-    except np.linalg.LinAlgError:
-        d = -np.linalg.lstsq(S, b, rcond=None)[0]
-    if np.all(d >= lo) and np.all(d <= hi):
+    _, d, info = lapack.dposv(S, b)  # Cholesky (S is positive definite but at round-off)
+    if info != 0:
+        d = np.linalg.lstsq(S, b, rcond=None)[0]
+    d = -d
+    if (d >= lo).all() and (d <= hi).all():
         return d, False
     import osqp
     import scipy.sparse as sp
@@ -206,23 +218,22 @@ class _Model:
             K = np.ones_like(r)
         if self.diagonal:  # Jn = -I and a diagonal curvature: diagonal nuisance blocks
             # (Hxn and gn with the sign of Jn left out: -Hxn and -gn; see step)
-            self.Hxn = np.add.reduceat(KJx, lin.starts, axis=0)  # (G, 3, m)
+            self.Hxn = lin.group_sum(KJx)  # (G, 3, m)
             self.Hnn = (lin.counts if K is None  # (G, 3): the diagonal
-                        else np.add.reduceat(K, lin.starts, axis=0))
-            self.gn = np.add.reduceat(grad_r, lin.starts, axis=0)
+                        else lin.group_sum(K))
+            self.gn = lin.group_sum(grad_r)
             self.dn_diag = np.maximum(self.Hnn, 1e-12)
         else:
             if K3 is None:
                 K3 = K[:, :, None] * np.eye(3)
             JnT = Jn.transpose(0, 2, 1)
-            self.Hxn = np.add.reduceat(JnT @ KJx, lin.starts, axis=0)  # (G, l, m)
-            self.Hnn = np.add.reduceat(JnT @ (K3 @ Jn), lin.starts, axis=0)  # (G, l, l)
-            self.gn = np.add.reduceat((JnT @ grad_r[:, :, None])[:, :, 0], lin.starts,
-                                      axis=0)
+            self.Hxn = lin.group_sum(JnT @ KJx)  # (G, l, m)
+            self.Hnn = lin.group_sum(JnT @ (K3 @ Jn))  # (G, l, l)
+            self.gn = lin.group_sum((JnT @ grad_r[:, :, None])[:, :, 0])
             self.dn_diag = np.maximum(np.einsum("gii->gi", self.Hnn), 1e-12)  # (G, l)
         # Levenberg damping, uniform in the scaled corrections (weak directions at the
         # nominal, e.g. a probe on the last axis, are held back until the model is good).
-        self.dx_diag = max(float(np.trace(self.Hxx)) / m, 1e-12)
+        self.dx_diag = max(float(self.Hxx.flat[::m + 1].sum()) / m, 1e-12)
         self.m = m
         # Hole points enter the residuals linearly: they are eliminated undamped (the step
         # is Levenberg-Marquardt's on the corrections alone), so the Schur complement does
@@ -280,11 +291,11 @@ class _Model:
 
 # --------------------------------------------------------------------- the iteration
 def _objective(loss: Loss, r: np.ndarray, x: np.ndarray, w: np.ndarray, s: float,
-               prior: np.ndarray) -> float:
+               prior: np.ndarray, unit: bool = False) -> float:
     m = len(prior)
     xm = x[:m]
     if loss is Loss.SQUARED:
-        fit = 0.5 * float(np.einsum("i,ij,ij->", w, r, r))
+        fit = 0.5 * (float(np.vdot(r, r)) if unit else float(np.einsum("i,ij,ij->", w, r, r)))
     else:
         fit = float(np.dot(w, s * s * loss.rho(r / s)))
     return fit + 0.5 * float(prior @ (xm * xm))
@@ -308,17 +319,17 @@ def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray
     lin = Linearisation(problem)
     w = np.asarray(weights, dtype=float)[lin.order]
     r, Jx, Jn = lin(x)
+    unit = bool(np.all(w == 1.0))
     phase = loss
     if loss is not Loss.SQUARED:
         used = w > 0
         if used.any() and np.median(np.abs(r[used])) > FAR_U * s:
             phase = Loss.SQUARED
-    cost = _objective(phase, r, x, w, s, prior)
+    cost = _objective(phase, r, x, w, s, prior, unit)
     lam_lm, nu = (LAMBDA0 if lam is None else float(lam)), 2.0
     status, success, iterations, evaluations, qp_calls = "max_iter", False, 0, 1, 0
     lam_used = lam_lm
     lo_x, hi_x = problem.lbx[:m], problem.ubx[:m]
-    unit = bool(np.all(w == 1.0))
     debug = log.isEnabledFor(logging.DEBUG)
     for _ in range(MAX_ITER):
         iterations += 1
@@ -336,7 +347,7 @@ def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray
             x_new = x + step
             r_new, Jx_new, Jn_new = lin(x_new)
             evaluations += 1
-            cost_new = _objective(phase, r_new, x_new, w, s, prior)
+            cost_new = _objective(phase, r_new, x_new, w, s, prior, unit)
             if debug:
                 log.debug("lm %s: lambda %.1e, step %.2e, predicted %.3e, actual %.3e, "
                           "cost %.9g", phase.value, lam_lm, np.max(np.abs(step)), predicted,
@@ -360,7 +371,7 @@ def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray
                                           and lam_used <= 1e-2))
         if done and phase is not loss:  # the squared-loss phase is over: the robust loss
             phase = loss
-            cost = _objective(phase, r, x, w, s, prior)
+            cost = _objective(phase, r, x, w, s, prior, unit)
             lam_lm, nu = max(lam_lm, 1e-6), 2.0
             continue
         if done:
