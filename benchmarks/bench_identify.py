@@ -467,12 +467,27 @@ def like_for_like(nominal: Robot, meas: Measurements, quick: bool) -> list[tuple
         return _like_for_like(nominal, meas, quick)
 
 
+def compiled_residuals(problem):
+    """The problem's residuals through the same CasADi function as
+    ``IdentificationProblem.residuals``, compiled to C as our LM path's Jacobian is
+    (``optcal.compiled``); None without a compiler. For information only."""
+    from optcal.compiled import compiled_for
+    from optcal.identify import touch_functions_for
+
+    fun = compiled_for(touch_functions_for(problem)["residual"], shared=(1,))
+    if fun is None:
+        return None
+    m = len(problem.free)
+    return lambda x: fun(problem.q, x[:m], problem.points_of(x))[0]
+
+
 def _like_for_like(nominal: Robot, meas: Measurements, quick: bool) -> list[tuple[str, bool]]:
     from optcal.identify import _solve_nlp, build_problem, make_options
-    from optcal.lm import lm_stage
+    from optcal.lm import Linearisation, lm_stage
 
     checks = []
     repeat = 3 if quick else 5
+    repeat_scipy = 1 if quick else 3
     for loss, scipy_loss, s in (("squared", "linear", 1.0), ("huber", "soft_l1", 0.03)):
         problem = build_problem(nominal, meas, None, make_options(loss=loss))
         N, m = problem.n_touches, len(problem.free)
@@ -489,25 +504,41 @@ def _like_for_like(nominal: Robot, meas: Measurements, quick: bool) -> list[tupl
         lm(), ip()  # functions built
         t_lm, st_lm = median_time(lm, repeat)
         t_ip, st_ip = median_time(ip, repeat)
-        t_ca, sol_ca = scipy_like_for_like(problem, problem.residuals, x0, scipy_loss, s)
-        t_np, sol_np = scipy_like_for_like(problem, numpy_residuals(problem), x0, scipy_loss,
-                                           s)
+        runs = {}
+        for name, residuals in (("casadi", problem.residuals),
+                                ("numpy", numpy_residuals(problem)),
+                                ("compiled", compiled_residuals(problem))):
+            if residuals is not None:
+                times = [scipy_like_for_like(problem, residuals, x0, scipy_loss, s)
+                         for _ in range(repeat_scipy)]
+                runs[name] = (statistics.median(t for t, _ in times), times[-1][1])
+        (t_ca, sol_ca), (t_np, sol_np) = runs["casadi"], runs["numpy"]
         gap = max(np.max(np.abs(problem.parameters_of(st_lm.x) - problem.parameters_of(x)))
                   for x in (st_ip.x, sol_ca.x, sol_np.x))
+        compiled = Linearisation(problem).compiled
         print(f"like for like, {loss} loss{'' if loss == 'squared' else f' at s={s} mm'}: "
               f"hole-point problem, {m} free corrections + {problem.n_nuisance} point "
               f"coordinates, {N} touches, same start (build_problem's x0), same box, weights "
               f"1, one solve (no staging/outliers/uncertainty); load {load()}")
-        print(f"  ours LM/OSQP path (lm_stage) {1e3 * t_lm:.2f} ms ({st_lm.iterations} "
-              f"iterations), ours IPOPT (_solve_nlp) {1e3 * t_ip:.2f} ms "
-              f"({st_ip.iterations} iterations) [medians of {repeat}]")
+        print(f"  ours LM/OSQP path (lm_stage, residuals and Jacobian "
+              f"{'compiled to C' if compiled else 'in the CasADi virtual machine'}) "
+              f"{1e3 * t_lm:.2f} ms ({st_lm.iterations} iterations), ours IPOPT (_solve_nlp) "
+              f"{1e3 * t_ip:.2f} ms ({st_ip.iterations} iterations) [medians of {repeat}]")
         print(f"  scipy least_squares(trf, 2-point, default tol, loss={scipy_loss!r}) on "
-              f"IdentificationProblem.residuals (CasADi): {1e3 * t_ca:.1f} ms "
+              f"IdentificationProblem.residuals (CasADi virtual machine): {1e3 * t_ca:.1f} ms "
               f"({sol_ca.nfev} evaluations, status {sol_ca.status}); on the numpy residuals: "
-              f"{1e3 * t_np:.1f} ms ({sol_np.nfev} evaluations, status {sol_np.status})")
-        print(f"  ratios scipy/ours: LM {t_ca / t_lm:.1f}x (CasADi residuals), "
-              f"{t_np / t_lm:.1f}x (numpy); IPOPT {t_ca / t_ip:.1f}x / {t_np / t_ip:.1f}x; "
+              f"{1e3 * t_np:.1f} ms ({sol_np.nfev} evaluations, status {sol_np.status}) "
+              f"[medians of {repeat_scipy}]")
+        print(f"  objective at the end: ours LM {st_lm.objective:.12g}, IPOPT "
+              f"{st_ip.objective:.12g}, scipy {sol_ca.cost:.12g} / {sol_np.cost:.12g}; "
               f"largest parameter difference from our LM solution {gap:.1e} (mm / rad)")
+        print(f"  ratios scipy/ours: LM {t_ca / t_lm:.1f}x (CasADi residuals), "
+              f"{t_np / t_lm:.1f}x (numpy); IPOPT {t_ca / t_ip:.1f}x / {t_np / t_ip:.1f}x")
+        if "compiled" in runs:
+            t_cc = runs["compiled"][0]
+            print(f"  for information (not the target's baseline): scipy on the same residual "
+                  f"function compiled to C as ours is: {1e3 * t_cc:.1f} ms, "
+                  f"{t_cc / t_lm:.1f}x our LM time")
         checks.append((f"speed ratio vs scipy >= 50x, {loss} loss, like for like (LM path: "
                        f"{t_ca / t_lm:.1f}x on the CasADi residuals, {t_np / t_lm:.1f}x on "
                        f"numpy; IPOPT {t_ca / t_ip:.1f}x / {t_np / t_ip:.1f}x)",
