@@ -199,7 +199,8 @@ def touch_functions(robot: Robot, free: np.ndarray, scales: np.ndarray, p0: np.n
     ``pose_loss(q, x, v, t, a, w, s)``: the same with ``c = R(v) a + t``;
     ``residual(q, x, c)``: ``p_sphere - c``; ``point_res_jac(q, x, c)`` and
     ``res_jac_t(q, x, c)``: the residual and its Jacobian w.r.t. x (transposed in the
-    second); ``pose_res_jac``, the hessians: see below.
+    second); ``pose_res_jac_t(q, x, v, t, a)`` the same with ``c = R(v) a + t`` and also
+    ``(d r / d v)^T``; ``pose_res_jac``, the hessians: see below.
     """
     n, m = robot.n_joints, len(free)
     q = ca.SX.sym("q", n)
@@ -259,6 +260,10 @@ def touch_functions(robot: Robot, free: np.ndarray, scales: np.ndarray, p0: np.n
     res_jac_t = ca.Function("res_jac_t", [q, x, c],
                             [ca.densify(pos - c), ca.densify(ca.jacobian(pos, x).T)],
                             ["q", "x", "c"], ["r", "JT"])
+    pose_res_jac_t = ca.Function("pose_res_jac_t", [q, x, v, t, a],
+                                 [ca.densify(pos - world), ca.densify(ca.jacobian(pos, x).T),
+                                  ca.densify(-ca.jacobian(world, v).T)],
+                                 ["q", "x", "v", "t", "a"], ["r", "JT", "JvT"])
     pose_res_jac = ca.Function("pose_res_jac", [q, x, v, t, a],
                                [ca.densify(pos - world), ca.densify(ca.jacobian(pos, x)),
                                 ca.densify(-ca.jacobian(world, v))],
@@ -267,7 +272,7 @@ def touch_functions(robot: Robot, free: np.ndarray, scales: np.ndarray, p0: np.n
             "point_hess": point_hess, "pose_hess": pose_hess,
             "point_gn_hess": point_gn_hess, "pose_gn_hess": pose_gn_hess,
             "point_res_jac": point_res_jac, "pose_res_jac": pose_res_jac,
-            "res_jac_t": res_jac_t}
+            "res_jac_t": res_jac_t, "pose_res_jac_t": pose_res_jac_t}
 
 
 _TOUCH_CACHE: dict[tuple, dict] = {}

@@ -24,9 +24,9 @@ large data); hole points enter
 the residuals linearly and are eliminated undamped, so one Schur complement serves every
 damping tried at a point; the iteration stops when the model's predicted decrease (lambda
 small) is at round-off level, without a confirming evaluation; and a robust loss started
-far from its solution (most residuals in the loss's linear part) first runs Gauss-Newton on
-the squared loss, whose steps are the good ones there, then continues with the robust loss
-from that point (the minimiser is the robust loss's either way).
+away from its solution (median |r| / s above FAR_U) first runs Gauss-Newton on the squared
+loss, whose steps are the good ones there, then continues with the robust loss from that
+point (the minimiser is the robust loss's either way).
 """
 
 from __future__ import annotations
@@ -34,7 +34,6 @@ from __future__ import annotations
 import logging
 import time
 
-import casadi as ca
 import numpy as np
 from scipy.linalg import lapack
 
@@ -43,8 +42,6 @@ from optcal.identify import (
     FitStage,
     IdentificationProblem,
     Loss,
-    cayley_rotation,
-    cayley_rotation_np,
     touch_functions_for,
 )
 
@@ -58,26 +55,14 @@ LAMBDA_CONVERGED = 1e-6  # damping at most this (relative) for the stops above
 LAMBDA0 = 1e-5  # first damping, relative to the mean curvature of the corrections
 LAMBDA_DROP = 0.01  # smallest factor of lambda after a good step (Nielsen uses 1/3)
 LAMBDA_NEXT_MAX = 0.1  # the damping handed to the next stage is at most this
-FAR_U = 3.0  # robust loss: median |r|/s above this at the start -> squared-loss phase first
+FAR_U = 0.3  # robust loss: median |r|/s above this at the start -> squared-loss phase first
+#             (the exact robust curvature there is well below its value near the solution,
+#             and Newton steps on it overshoot: 20-40 evaluations, and once another minimum)
 SQUARED_PHASE_TOL = 1e-2  # relative predicted decrease that ends the squared-loss phase
 ONEHOT_MAX = 200_000  # groups x touches up to which group sums are a dense matrix product
 
 
 # --------------------------------------------------------------------- evaluation
-_CAYLEY: ca.Function | None = None
-
-
-def _cayley_jacobian(v: np.ndarray) -> np.ndarray:
-    """dR/dv (3, 3, 3) of the Cayley rotation R(v), [j] = dR/dv_j (CasADi AD)."""
-    global _CAYLEY
-    if _CAYLEY is None:
-        vs = ca.SX.sym("v", 3)
-        _CAYLEY = ca.Function("cayley_jac", [vs], [ca.jacobian(ca.vec(cayley_rotation(vs)),
-                                                                vs)], ["v"], ["dR"])
-    d = np.asarray(_CAYLEY(v), dtype=float)  # (9, 3), column-major vec(R)
-    return d.T.reshape(3, 3, 3).transpose(0, 2, 1)
-
-
 class Linearisation:
     """Residuals and Jacobians of a problem's touches, sorted by hole / placement.
 
@@ -107,7 +92,8 @@ class Linearisation:
         self.m = m = len(problem.free)
         self.plate_points = (None if problem.plate_points is None
                              else problem.plate_points[self.order])
-        self.fun = touch_functions_for(problem)["res_jac_t"]
+        self.fun = touch_functions_for(problem)["pose_res_jac_t" if problem.uses_plate
+                                                else "res_jac_t"]
         self.jac = compiled_for(self.fun, shared=(1,))
         self.compiled = self.jac is not None
         N = len(self.q)
@@ -119,23 +105,15 @@ class Linearisation:
         """Residuals r (N, 3), d r / d corrections (N, 3, m) and d r_i / d (its group's
         nuisance variables) (N, 3, l), l = 3 (point: -I) or 6 (pose: v, t), sorted."""
         problem, m = self.problem, self.m
+        call = self.jac if self.compiled else buffered(self.fun, len(self.q))
         if problem.uses_plate:
-            poses = x[m:].reshape(-1, 6)
-            R = np.stack([cayley_rotation_np(v) for v in poses[:, :3]])
-            dR = np.stack([_cayley_jacobian(v) for v in poses[:, :3]])  # (K, 3, 3, 3)
-            k = self.group
-            world = np.einsum("nij,nj->ni", R[k], self.plate_points) + poses[k, 3:]
-            Jv = -np.einsum("nvij,nj->niv", dR[k], self.plate_points)
-            Jn = np.concatenate([Jv, self._eye], axis=2)
+            poses = x[m:].reshape(-1, 6)[self.group]
+            r, J, JvT = call(self.q, x[:m], poses[:, :3], poses[:, 3:], self.plate_points)
+            Jn = np.concatenate([JvT.reshape(-1, 3, 3), self._eye], axis=2)
         else:
-            world = x[m:].reshape(-1, 3)[self.group]
+            r, J = call(self.q, x[:m], x[m:].reshape(-1, 3)[self.group])
             Jn = self._eye
-        if self.compiled:
-            r, J = self.jac(self.q, x[:m], world)
-        else:
-            r, J = buffered(self.fun, len(self.q))(self.q, x[:m], world)
         return r, J.reshape(self._shape), Jn
-
 
     def group_sum(self, a: np.ndarray) -> np.ndarray:
         """Sums (G, ...) over each group's rows of a (N, ...) in sorted order."""

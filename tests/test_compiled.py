@@ -50,6 +50,13 @@ def test_residual_jacobian_matches_the_virtual_machine(any_robot):
     np.testing.assert_allclose(J, (J_all[:, :, free] * scales).reshape(N, -1), rtol=0,
                                atol=1e-9)
     assert np.max(np.abs(J)) > 1.0  # not a trivially zero Jacobian
+    # the plate-pose variant: c = R(v) a + t, with (d r / d v)^T
+    pose = touch_functions(any_robot, free, scales, p0, Loss.SQUARED)["pose_res_jac_t"]
+    v, t, a = 0.1 * rng.normal(size=(N, 3)), rng.normal(size=(N, 3)), rng.normal(size=(N, 3))
+    out = compiled_for(pose, shared=(1,))(q, x, v, t, a)
+    out_vm = buffered(pose, N)(q, x, v, t, a)
+    for o, o_vm in zip(out, out_vm, strict=True):
+        np.testing.assert_allclose(o, o_vm.reshape(o.shape), rtol=0, atol=1e-10)
 
 
 def test_cache_on_disk_is_reused(tmp_path, monkeypatch):
