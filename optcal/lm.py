@@ -172,10 +172,13 @@ class _Model:
             case Loss.SQUARED:
                 K = np.repeat(w[:, None], 3, axis=1)
                 grad_r = K * r  # (N, 3) d loss / d r
-            case Loss.HUBER:
-                u = r / s
-                grad_r = w[:, None] * loss.weight(u) * r
-                K = w[:, None] * loss.curvature(u)
+            case Loss.HUBER:  # s^2 (sqrt(1 + u^2) - 1) per component
+                v = 1.0 + (r * r) / (s * s)
+                K = 1.0 / np.sqrt(v)  # the IRLS weight rho'(u) / u
+                if not unit:
+                    K *= w[:, None]
+                grad_r = K * r
+                K /= v  # the curvature (1 + u^2)^-3/2
             case Loss.SOFT_L1:  # s^2 (sqrt(1 + |u|^2) - 1): Hessian c (I - u u^T / (1 + z))
                 u = r / s
                 z = np.sum(u * u, axis=1)
@@ -274,6 +277,8 @@ def _objective(loss: Loss, r: np.ndarray, x: np.ndarray, w: np.ndarray, s: float
     xm = x[:m]
     if loss is Loss.SQUARED:
         fit = 0.5 * (float(np.vdot(r, r)) if unit else float(np.einsum("i,ij,ij->", w, r, r)))
+    elif loss is Loss.HUBER and unit:
+        fit = s * s * (float(np.sqrt(1.0 + (r * r) / (s * s)).sum()) - r.size)
     else:
         fit = float(np.dot(w, s * s * loss.rho(r / s)))
     return fit + 0.5 * float(prior @ (xm * xm))
