@@ -486,7 +486,7 @@ def _like_for_like(nominal: Robot, meas: Measurements, quick: bool) -> list[tupl
     from optcal.lm import Linearisation, lm_stage
 
     checks = []
-    repeat = 3 if quick else 5
+    repeat = 3 if quick else 7
     repeat_scipy = 1 if quick else 3
     for loss, scipy_loss, s in (("squared", "linear", 1.0), ("huber", "soft_l1", 0.03)):
         problem = build_problem(nominal, meas, None, make_options(loss=loss))
@@ -501,7 +501,8 @@ def _like_for_like(nominal: Robot, meas: Measurements, quick: bool) -> list[tupl
         def ip(args=args):
             return _solve_nlp(*args)[0]
 
-        lm(), ip()  # functions built
+        for _ in range(3):  # functions built and warm (the first calls run slower)
+            lm(), ip()
         t_lm, st_lm = median_time(lm, repeat)
         t_ip, st_ip = median_time(ip, repeat)
         runs = {}

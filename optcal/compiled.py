@@ -17,7 +17,9 @@ Settings (environment):
 - ``CC`` the compiler (default ``cc``, then ``gcc``).
 
 Without a compiler, or when compiling or loading fails, ``compiled`` logs why and returns
-None; nothing else changes.
+None; nothing else changes. A compile takes about 0.2-0.4 s (``-O1``), once per function
+(for the LM path: per robot model and identified set). Used by ``optcal.lm``. A
+``Compiled`` keeps its last inputs' pointers: one thread at a time per instance.
 """
 
 from __future__ import annotations
