@@ -63,7 +63,8 @@ log = logging.getLogger(__name__)
 DEFAULT_LENGTH_BOUND_MM = 20.0
 DEFAULT_ANGLE_BOUND_DEG = 10.0
 COARSE_SCALE_MM = 1.0  # loss scale of the first fit, before the noise is known
-COARSE_COST_TOL = 1e-6  # relative decrease that ends the first (Gauss-Newton) stage of nlp
+COARSE_COST_TOL = 1e-6  # relative (predicted) decrease that ends the Gauss-Newton warm start
+#                         before IPOPT in method nlp (IPOPT finishes from its point)
 NOISE_FLOOR_MM = 1e-4  # the loss scale never goes below huber_k times this
 OUTLIER_FLOOR_MM = 1e-3  # a touch closer than this to its point is never an outlier
 EXACT_HESSIAN_MAX_TOUCHES = 2000  # above: Gauss-Newton Hessian for IPOPT (hessian='auto')
@@ -764,7 +765,8 @@ def fit(problem: IdentificationProblem, stage_solver=None) -> FitOutcome:
     few = thin_rows(problem.group)
     first = problem if len(few) == N else subproblem(problem, few)
     mixed = stage_solver is None and opts.first_stage == "lm"
-    first_solver = partial(_lm_stage(), cost_tol=COARSE_COST_TOL) if mixed else solve_stage
+    first_solver = _lm_stage() if mixed else solve_stage
+    warm_solver = partial(_lm_stage(), cost_tol=COARSE_COST_TOL)
     stage, lam = first_solver(first, problem.x0, np.ones(len(few)), COARSE_SCALE_MM,
                               COARSE_SCALE_MM, None)
     if mixed:  # IPOPT's warm start from the Gauss-Newton point: no active bound expected
@@ -780,7 +782,7 @@ def fit(problem: IdentificationProblem, stage_solver=None) -> FitOutcome:
     while True:
         scale = opts.huber_k * sigma if opts.loss is not Loss.SQUARED else 1.0
         if mixed:  # Gauss-Newton steps on this stage's problem first: IPOPT starts at its point
-            pre, _ = first_solver(problem, x, weights, scale, sigma, 1e-6)
+            pre, _ = warm_solver(problem, x, weights, scale, sigma, 1e-6)
             stages.append(replace(pre, status="lm (warm start): " + pre.status))
             x = pre.x
         stage, lam = solve_stage(problem, x, weights, scale, sigma, lam)

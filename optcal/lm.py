@@ -290,8 +290,10 @@ def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray
     """One stage of the fit (the interface of ``optcal.identify.fit``'s stage solver).
 
     ``cost_tol``: the relative decrease of the objective below which a (nearly undamped)
-    step ends the iteration; the coarse first stage of method nlp uses a looser one, as IPOPT
-    finishes from its point."""
+    step ends the iteration, and at least the relative predicted decrease that ends it
+    unevaluated; the Gauss-Newton stages of method nlp use a looser one, as IPOPT finishes
+    from their point (from a point converged to round-off IPOPT's line search found no
+    decrease to make and took 12 iterations instead of 3)."""
     t0 = time.perf_counter()
     loss = problem.options.loss
     m = len(problem.free)
@@ -313,6 +315,7 @@ def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray
     status, success, iterations, evaluations, qp_calls = "max_iter", False, 0, 1, 0
     lam_used = lam_lm
     lo_x, hi_x = problem.lbx[:m], problem.ubx[:m]
+    predicted_tol = max(PREDICTED_TOL, cost_tol)
     debug = log.isEnabledFor(logging.DEBUG)
     for _ in range(MAX_ITER):
         iterations += 1
@@ -323,7 +326,7 @@ def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray
             step, predicted, used_qp = model.step(lam_lm, lo, hi)
             qp_calls += int(used_qp)
             small = float(np.abs(step).max()) <= step_tol
-            tol = SQUARED_PHASE_TOL if phase is not loss else PREDICTED_TOL
+            tol = SQUARED_PHASE_TOL if phase is not loss else predicted_tol
             if lam_lm <= LAMBDA_CONVERGED and (predicted <= tol * cost or small):
                 accepted, decrease = False, 0.0  # at the minimum: nothing left to gain
                 break
