@@ -80,6 +80,7 @@ class Linearisation:
         self.starts = np.flatnonzero(np.concatenate([[True], g[1:] != g[:-1]]))
         self.counts = np.repeat(np.diff(np.append(self.starts, len(g)))[:, None], 3,
                                 axis=1).astype(float)  # (G, 3) touches per group
+        self.counts_isqrt = 1.0 / np.sqrt(self.counts)
         self.group = g
         G = len(self.starts)
         # per-group sums: a one-hot matrix product when small, else numpy.add.reduceat
@@ -192,8 +193,10 @@ class _Model:
         else:
             KJx = Jx if K is None else K[:, :, None] * Jx
         self.Hxx = A.T @ KJx.reshape(3 * N, m)
-        self.Hxx.flat[::m + 1] += prior
-        self.gx = A.T @ grad_r.reshape(3 * N) + prior * x[:m]
+        self.gx = A.T @ grad_r.reshape(3 * N)
+        if prior is not None:
+            self.Hxx.flat[::m + 1] += prior
+            self.gx += prior * x[:m]
         self.diagonal = not lin.problem.uses_plate and K3 is None
         if K is None and K3 is None and not self.diagonal:
             K = np.ones_like(r)
@@ -203,7 +206,6 @@ class _Model:
             self.Hnn = (lin.counts if K is None  # (G, 3): the diagonal
                         else lin.group_sum(K))
             self.gn = lin.group_sum(grad_r)
-            self.dn_diag = np.maximum(self.Hnn, 1e-12)
         else:
             if K3 is None:
                 K3 = K[:, :, None] * np.eye(3)
@@ -219,27 +221,32 @@ class _Model:
         # Hole points enter the residuals linearly: they are eliminated undamped (the step
         # is Levenberg-Marquardt's on the corrections alone), so the Schur complement does
         # not depend on lambda. Placement poses (rotations) are damped like the corrections.
-        self.damp_nuisance = lin.problem.uses_plate
-        if not self.damp_nuisance:
-            self._eliminate(0.0)
+        self.damp_nuisance = not self.diagonal
+        if self.diagonal:  # undamped: Hnn_d = Hnn (a hole without weight: no step)
+            self._eliminate_diagonal(lin.counts_isqrt if K is None else 1.0 / np.sqrt(
+                np.maximum(self.Hnn, 1e-12 * float(self.Hnn.max()) + 1e-300)))
+
+    def _eliminate_diagonal(self, Linv: np.ndarray) -> None:
+        """``_eliminate`` for diagonal nuisance blocks, given Hnn^-1/2 (G, 3)."""
+        Y = self.Hxn * Linv[:, :, None]
+        y = self.gn * Linv
+        Yf = Y.reshape(-1, self.m)
+        self.S = self.Hxx - Yf.T @ Yf
+        self.b = self.gx - Yf.T @ y.ravel()
+        self.Linv, self.Y, self.y = Linv, Y, y
+        self.yy = float(y.ravel() @ y.ravel())
 
     def _eliminate(self, lam: float) -> None:
         """The Schur complement S (m, m) and b (m,) of the nuisance block damped by lam,
         with Hnn_d = L L^T per group: Y = L^-1 Hxn, y = L^-1 gn, S = Hxx - Y^T Y."""
         m = self.m
-        if self.diagonal:
-            Dd = self.Hnn + lam * self.dn_diag
-            Linv = 1.0 / np.sqrt(Dd + 1e-12 * np.sum(Dd, axis=1, keepdims=True))  # (G, 3)
-            Y = self.Hxn * Linv[:, :, None]
-            y = self.gn * Linv
-        else:
-            l = self.Hnn.shape[1]
-            eye = np.eye(l)
-            Hnn = self.Hnn + (lam * self.dn_diag)[:, :, None] * eye
-            Hnn += 1e-12 * np.trace(Hnn, axis1=1, axis2=2)[:, None, None] * eye
-            Linv = np.linalg.inv(np.linalg.cholesky(Hnn))  # (G, l, l)
-            Y = Linv @ self.Hxn
-            y = (Linv @ self.gn[:, :, None])[:, :, 0]
+        l = self.Hnn.shape[1]
+        eye = np.eye(l)
+        Hnn = self.Hnn + (lam * self.dn_diag)[:, :, None] * eye
+        Hnn += 1e-12 * np.trace(Hnn, axis1=1, axis2=2)[:, None, None] * eye
+        Linv = np.linalg.inv(np.linalg.cholesky(Hnn))  # (G, l, l)
+        Y = Linv @ self.Hxn
+        y = (Linv @ self.gn[:, :, None])[:, :, 0]
         Yf = Y.reshape(-1, m)
         self.S = self.Hxx - Yf.T @ Yf
         self.b = self.gx - Yf.T @ y.ravel()
@@ -272,15 +279,16 @@ class _Model:
 
 # --------------------------------------------------------------------- the iteration
 def _objective(loss: Loss, r: np.ndarray, x: np.ndarray, w: np.ndarray, s: float,
-               prior: np.ndarray, unit: bool = False) -> float:
-    m = len(prior)
-    xm = x[:m]
+               prior: np.ndarray | None, unit: bool = False) -> float:
     if loss is Loss.SQUARED:
         fit = 0.5 * (float(np.vdot(r, r)) if unit else float(np.einsum("i,ij,ij->", w, r, r)))
     elif loss is Loss.HUBER and unit:
         fit = s * s * (float(np.sqrt(1.0 + (r * r) / (s * s)).sum()) - r.size)
     else:
         fit = float(np.dot(w, s * s * loss.rho(r / s)))
+    if prior is None:
+        return fit
+    xm = x[:len(prior)]
     return fit + 0.5 * float(prior @ (xm * xm))
 
 
@@ -298,6 +306,8 @@ def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray
     loss = problem.options.loss
     m = len(problem.free)
     prior = sigma ** 2 * problem.prior_precision
+    if not prior.any():
+        prior = None
     x = np.array(x0, dtype=float)
     x[:m] = np.clip(x[:m], problem.lbx[:m], problem.ubx[:m])
     s = float(loss_scale)
