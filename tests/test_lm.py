@@ -111,3 +111,14 @@ def test_paper_preset_from_far():
     ref, _ = _solve_nlp(problem, problem.x0, w, 1.0, 1.0)
     assert ours.success
     assert ours.objective == pytest.approx(ref.objective, rel=1e-8)
+
+
+@pytest.mark.parametrize("loss", ["squared", "huber"])
+def test_a_hole_without_weight_keeps_its_point(loss):
+    problem = problem_of(False, loss)
+    w = np.ones(problem.n_touches)
+    w[problem.group == 0] = 0.0
+    stage, _ = lm_stage(problem, problem.x0, w, 0.03, 0.01)
+    m = len(problem.free)
+    assert stage.success and np.all(np.isfinite(stage.x))
+    np.testing.assert_array_equal(stage.x[m:m + 3], problem.x0[m:m + 3])
