@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import enum
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -245,6 +246,7 @@ def simulate_touches(true_robot: Robot, plate: Plate, rng: np.random.Generator,
     rows: dict[str, list] = {k: [] for k in ("placement", "hole", "touch", "q", "dir", "pt")}
     total = sum(len(plate.hole_ids) for _ in names)
     done = 0
+    approximated: list[np.ndarray] = []  # deg, planned touches not reproduced exactly
     for name in names:
         seated = dict(zip(plate.hole_ids, plate.seated_points_world(name), strict=True))
         planned_here = [h for h in plate.hole_ids if plan is not None and (name, h) in plan]
@@ -261,11 +263,12 @@ def simulate_touches(true_robot: Robot, plate: Plate, rng: np.random.Generator,
                 count = len(q_plan)
                 target = seated[hole] + seat_noise * rng.normal(size=(count, 3))
                 result = _reach_from(true_robot, target, R, q_plan, rng)
-                if not result.ok.all():
-                    bad = int(np.flatnonzero(~result.ok)[0]) + 1
-                    raise PlanningError(hole, f"placement {name}: the true robot cannot reach "
-                                        f"planned touch {bad}")
                 q, dirs = result.q, R @ axis
+                if not result.ok.all():
+                    bad = np.flatnonzero(~result.ok)
+                    q[bad], dirs[bad], turned = _nearest_orientation(
+                        true_robot, plate, name, target[bad], q_plan[bad], R[bad], hole)
+                    approximated.append(turned)
             else:
                 q = np.zeros((touches, true_robot.n_joints))
                 dirs = np.zeros((touches, 3))
@@ -296,6 +299,12 @@ def simulate_touches(true_robot: Robot, plate: Plate, rng: np.random.Generator,
     if not rows["q"]:
         raise PlanningError(None, "nothing to simulate: the plan has no rows for these "
                             "placements")
+    if approximated:
+        turned = np.concatenate(approximated)
+        warnings.warn(f"{turned.size} planned touch(es) cannot be reproduced at the planned "
+                      "flange orientation by the true robot within its joint limits; they "
+                      "were touched at the nearest orientation it reaches (turned by up to "
+                      f"{turned.max():.2f} deg)", stacklevel=2)
     q_true = np.concatenate(rows["q"])
     q_rec = q_true + noise_scale * rng.normal(size=q_true.shape)
     return Experiment(placement=np.array(rows["placement"], dtype=object),
@@ -303,6 +312,29 @@ def simulate_touches(true_robot: Robot, plate: Plate, rng: np.random.Generator,
                       touch=np.array(rows["touch"]), q_recorded=q_rec, q_true=q_true,
                       directions=np.concatenate(rows["dir"]),
                       seated_true=np.concatenate(rows["pt"]))
+
+
+def _nearest_orientation(robot: Robot, plate: Plate, placement: str, target: np.ndarray,
+                         q_start: np.ndarray, R: np.ndarray, hole: str
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Seat ``target`` (M, 3) by position-only inverse kinematics from the planned joints
+    (so the orientation stays as close to the planned ``R`` as the joint limits allow).
+    Returns the joints (M, n), stylus directions (M, 3) and how far (deg) each flange
+    orientation turned from the planned one; a touch still unreachable, or tilted beyond
+    ``max_tilt``, is an error."""
+    model, p = model_for(robot), robot.parameters()
+    lo, hi = robot.joint_limits()
+    sol = solve_ik(model, p, target, q_start, lo, hi, revolute=robot.revolute_mask,
+                   tol_pos=1e-10)
+    R_new = model.pose(sol.q, p)[:, :3, :3]
+    dirs = R_new @ robot.tool_axis_unit()
+    ok = (sol.position_error < 1e-7) & sol.within_limits \
+        & (tilt_of(plate, placement, dirs) <= plate.max_tilt + 1e-9)
+    if not ok.all():
+        raise PlanningError(hole, f"placement {placement}: the true robot cannot reach a "
+                            "planned touch (nor a nearby orientation within the tilt cone)")
+    cos = (np.einsum("nij,nij->n", R, R_new) - 1.0) / 2.0
+    return sol.q, dirs, np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
 def _reach_from(robot: Robot, target: np.ndarray, R: np.ndarray, q_start: np.ndarray,

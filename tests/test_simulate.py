@@ -108,3 +108,48 @@ def test_seat_from_reference_seats_on_the_reference_branch(industrial, plate):
     assert np.abs(pos - targets[reached]).max() < 1e-7
     tilt = tilt_of(plate, "A", stylus_directions(industrial, q[reached]))
     assert tilt.max() <= plate.max_tilt + 1e-9
+
+
+def test_a_planned_orientation_the_truth_cannot_reproduce_is_touched_nearby(industrial,
+                                                                            plate):
+    """A joint limit right where the true robot would need to go to reproduce the planned
+    flange orientation: it touches at the nearest orientation it reaches instead (warned),
+    the sphere still exactly seated, within the limits."""
+    import dataclasses
+
+    from optcal.ik import solve_ik
+    from optcal.kinematics import model_for
+
+    rng = np.random.default_rng(11)
+    first = simulate_touches(industrial, plate, rng, touches=1, placements=["A"],
+                             seat_noise=0.0, joint_noise=0.0)
+    q_plan, hole = first.q_true[:1], first.hole[0]
+    seated = plate.seated_points_world("A")[plate.hole_ids.index(hole)][None]
+    free_truth = perturb_robot(industrial, rng, ErrorPreset.INDUSTRIAL)
+    R = model_for(industrial).pose(q_plan, industrial.parameters())[:, :3, :3]
+    inf = np.full(6, np.inf)
+    exact = solve_ik(model_for(free_truth), free_truth.parameters(), seated, q_plan, -inf,
+                     inf, target_rot=R, tol_pos=1e-10).q[0]
+    # joint 5 (the wrist bend) blocked at the planned value, on the side the truth needs;
+    # joint 4 kept near the plan (no wrist flip)
+    k, width = 4, math.radians(30)
+    q5 = float(q_plan[0, k])
+    block = (q5, q5 + width) if exact[k] < q5 else (q5 - width, q5)
+
+    def limited(robot):
+        joints = list(robot.joints)
+        joints[k] = dataclasses.replace(joints[k], limits=block)
+        joints[3] = dataclasses.replace(joints[3], limits=(float(q_plan[0, 3]) - width,
+                                                           float(q_plan[0, 3]) + width))
+        return dataclasses.replace(robot, joints=tuple(joints))
+
+    nominal, truth = limited(industrial), limited(free_truth)
+    with pytest.warns(UserWarning, match="nearest orientation"):
+        exp = simulate_touches(truth, plate, rng, plan={("A", hole): q_plan},
+                               nominal=nominal, seat_noise=0.0, joint_noise=0.0)
+    assert np.abs(sphere_positions(truth, exp.q_true) - seated).max() < 1e-6
+    lo, hi = truth.joint_limits()
+    assert np.all(exp.q_true >= lo - 1e-12) and np.all(exp.q_true <= hi + 1e-12)
+    turned = np.degrees(np.arccos(np.clip(exp.directions[0] @ stylus_directions(
+        nominal, q_plan)[0], -1, 1)))
+    assert 0.0 < turned < 2.0
