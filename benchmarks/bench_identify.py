@@ -7,12 +7,17 @@ Run from the repository root::
 
 Simulated with the bundled robots (paper-p5r, ur5, industrial6r) and the bundled six-hole
 plate: 2 placements x 6 holes x 5 touches, seating noise 0.01 mm, joint noise 0.002 deg,
-presets ``industrial`` and ``paper`` of the contract. Touches are simulated as
-``optcal.simulate`` does (true robot, stylus directions uniform in the tilt cone, inverse
-kinematics from the placement's reference configuration) with bounded IK rounds, which is
-faster. Accuracy is the RMS sphere-centre error after the best rigid alignment against the
-true robot over the "plate" region of ``optcal.alignment`` (configurations seating the true
-robot's probe in the holes at random orientations in the tilt cone).
+presets ``industrial`` and ``paper`` of the contract. The judged accuracy table touches at
+the orientations of the default plan (``optcal plan ROBOT PLATE``: criterion D, made once per
+robot on its nominal model), as optcal's workflow tells the operator to; the true robot
+reproduces each planned flange orientation (``optcal.simulate.simulate_touches``). A second,
+unjudged table touches at random orientations uniform in the tilt cone, reached from the
+placement's reference configuration (one arm branch per placement, as ``optcal simulate``
+without ``--plan`` does), to show what planning buys (on the UR5 about 10x: a single branch
+observes its arm-scale direction poorly). Accuracy is the RMS sphere-centre error after the
+best rigid alignment against the true robot over the "plate" region of ``optcal.alignment``
+(configurations seating the true robot's probe in the holes at random orientations in the
+tilt cone).
 
 The Cramer-Rao prediction: Fisher information at the TRUE parameters and true joint values,
 with the true noise (per touch covariance ``seat^2 I + J_q diag(joint^2) J_q^T``), unknowns the
@@ -52,7 +57,13 @@ from optcal.paper_method import identify_paper
 from optcal.params import layout_for
 from optcal.plate import Plate, load_plate
 from optcal.robot import Robot, load_robot
-from optcal.simulate import ErrorPreset, perturb_robot, reference_configuration, seat_from_reference
+from optcal.simulate import (
+    ErrorPreset,
+    perturb_robot,
+    reference_configuration,
+    seat_from_reference,
+    simulate_touches,
+)
 from optcal.validation import ValidationWarning, validate
 
 DATA = ROOT / "optcal" / "data"
@@ -87,9 +98,20 @@ def as_measurements(nominal: Robot, placement, hole, touch, q_rec, plate) -> Mea
 
 def simulate(nominal: Robot, plate: Plate, rng: np.random.Generator, preset: ErrorPreset,
              touches: int = 5, seat_noise: float = SEAT_NOISE,
-             joint_noise: float = JOINT_NOISE, truth: Robot | None = None) -> Dataset:
-    """A true robot and its recorded touches of every hole of every placement."""
+             joint_noise: float = JOINT_NOISE, truth: Robot | None = None,
+             plan: dict | None = None) -> Dataset:
+    """A true robot and its recorded touches of every hole of every placement: at the
+    stylus orientations of ``plan`` ({(placement, hole): nominal joints (K, n)}, as
+    ``optcal.simulate.simulate_touches`` takes it) or, without one, at random orientations
+    in the tilt cone reached from the placement's reference configuration (one arm
+    branch)."""
     truth = perturb_robot(nominal, rng, preset) if truth is None else truth
+    if plan is not None:
+        exp = simulate_touches(truth, plate, rng, plan=plan, nominal=nominal,
+                               seat_noise=seat_noise, joint_noise=joint_noise)
+        return Dataset(nominal, truth, exp.q_true, exp.q_recorded, exp.placement, exp.hole,
+                       exp.touch, as_measurements(nominal, exp.placement, exp.hole,
+                                                  exp.touch, exp.q_recorded, plate))
     rows = {"placement": [], "hole": [], "touch": [], "q": []}
     for name in plate.placements:
         seated = plate.seated_points_world(name)
@@ -287,11 +309,11 @@ class Case:
     time_s: float
 
 
-def run_case(name: str, preset: ErrorPreset, seed: int, plate: Plate, replicates: int
-             ) -> Case:
+def run_case(name: str, preset: ErrorPreset, seed: int, plate: Plate, replicates: int,
+             plan: dict | None = None) -> Case:
     nominal = load_robot(robot_path(name))
     rng = np.random.default_rng(1000 * seed + (0 if preset is ErrorPreset.INDUSTRIAL else 1))
-    base = simulate(nominal, plate, rng, preset)
+    base = simulate(nominal, plate, rng, preset, plan=plan)
     q_region = plate_configurations(base.truth, plate, REGION_COUNT, rng)
     ours, sp3, spm, times, free = [], [], [], [], []
     nominal_rms = math.nan
@@ -318,15 +340,39 @@ def run_case(name: str, preset: ErrorPreset, seed: int, plate: Plate, replicates
                 statistics.median(times))
 
 
-def accuracy_section(seeds: list[int], replicates: int, plate: Plate
+def default_plans(plate: Plate) -> dict[str, dict]:
+    """The plan of ``optcal plan ROBOT PLATE`` (defaults: criterion D, 200 candidates, seed
+    0) of every bundled robot, made once on its NOMINAL model: the touches the operator is
+    told to make, whatever the true robot turns out to be."""
+    from planning.plan import make_plan
+
+    plans = {}
+    for name in ROBOTS:
+        t0 = time.perf_counter()
+        result = make_plan(load_robot(robot_path(name)), plate, seed=0)
+        plans[name] = result.plan_dict()
+        branches = len(set(result.candidates.branch[result.selection]))
+        print(f"  plan for {name}: {time.perf_counter() - t0:.1f} s, {branches} arm branches")
+    return plans
+
+
+def accuracy_section(seeds: list[int], replicates: int, plate: Plate,
+                     plans: dict[str, dict] | None = None, judged: bool = True
                      ) -> list[tuple[str, bool]]:
+    """The accuracy table; with ``plans`` the touches are at the planned orientations, else
+    at random ones on one arm branch. ``judged``: return the target checks (else only
+    print)."""
+    where = ("the orientations of the default `optcal plan` (D, made on the nominal)"
+             if plans else "random orientations in the tilt cone, one arm branch per "
+             "placement (no plan)")
     print("\n== Accuracy over the plate region, with --plate (mm, RMS after best rigid "
-          f"alignment; seeds {seeds}, {replicates} noise draws each) ==")
+          f"alignment; seeds {seeds}, {replicates} noise draws each); touches at {where} ==")
     cases = []
     for name in ROBOTS:
         for preset in ErrorPreset:
             for seed in seeds:
-                cases.append(run_case(name, preset, seed, plate, replicates))
+                cases.append(run_case(name, preset, seed, plate, replicates,
+                                      None if plans is None else plans[name]))
     head = (f"{'robot':<13}{'preset':<11}{'nominal':>9}{'ours mean':>10}{'ours worst':>11}"
             f"{'x better':>9}{'CRB':>9}{'ours/CRB':>9}{'LS/CRB':>8}{'spacing':>9}{'sp worst':>9}"
             f"{'paper':>9}{'paper wst':>10}{'paper sp':>9}{'p scale':>8}")
@@ -373,7 +419,7 @@ def accuracy_section(seeds: list[int], replicates: int, plate: Plate
               f"{c.ls_rms:>9.5f}"
               f"{c.spacing_third:>9.4f}{c.spacing_mean:>9.4f}{c.paper_rms:>10.4f}"
               f"{c.n_free:>5}{c.time_s:>10.3f}  {each}")
-    return checks
+    return checks if judged else []
 
 
 def zero_noise_section(plate: Plate) -> list[tuple[str, bool]]:
@@ -662,6 +708,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=None, help="number of seeds (default 5)")
     parser.add_argument("--draws", type=int, default=None,
                         help="noise draws per seed (default 3, quick 2)")
+    parser.add_argument("--planned-only", action="store_true",
+                        help="skip the (unjudged) accuracy table at random orientations")
     parser.add_argument("--speed-only", action="store_true",
                         help="only the speed section (with the 10k run even with --quick)")
     parser.add_argument("--big", type=int, default=None, help=argparse.SUPPRESS)
@@ -676,7 +724,11 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     checks = []
     if not args.speed_only:
-        checks += accuracy_section(seeds, draws, plate)
+        print("\n== Plans (made once per robot on the nominal model) ==")
+        plans = default_plans(plate)
+        checks += accuracy_section(seeds, draws, plate, plans)
+        if not args.planned_only:
+            accuracy_section(seeds, draws, plate, None, judged=False)
         checks += zero_noise_section(plate)
         checks += outlier_section(seeds, plate)
     checks += speed_section(plate, args.quick, full_big=args.speed_only)
