@@ -32,6 +32,15 @@ from optcal.simulate import random_configurations
 WORKSPACE_SAMPLES = 200
 
 
+# What an IPOPT status that is not plain success means for a calibration.
+STATUS_NOTES = {
+    "Solved_To_Acceptable_Level": "converged: for 2 iterations IPOPT's optimality error "
+    "stayed below 1e-6 and the objective changed by less than 1e-14 (relative), before its "
+    "strict tolerance (default 1e-10) was met; typical when the Gauss-Newton stages had "
+    "already reached the optimum",
+}
+
+
 @dataclass(frozen=True)
 class ParameterEstimate:
     """One parameter in display units (mm, deg)."""
@@ -198,6 +207,9 @@ class IdentificationResult:
                  f"{self.data.get('touches')} touches of {self.data.get('holes')} holes "
                  f"(method {self.method}, solver {s.get('name')}: {s.get('status')}, "
                  f"{s.get('iterations')} iterations, {1e3 * float(s.get('time_s', 0)):.1f} ms)"]
+        note = s.get("status_note") or STATUS_NOTES.get(str(s.get("status")))
+        if note:
+            lines.append(f"solver status: {note}")
         if f:
             what = f.get("residual", "touch residuals")
             lines.append(f"{what} RMS {_num(f.get('rms_before_mm'))} mm -> "
@@ -454,6 +466,8 @@ def assemble_result(problem, outcome, total_time_s: float = 0.0) -> Identificati
                           "objective": s.objective} for s in stages]}
     if outcome.choice:
         solver["choice"] = outcome.choice
+    if solver["status"] in STATUS_NOTES:
+        solver["status_note"] = STATUS_NOTES[solver["status"]]
     if not solver["success"]:
         notes.append(f"the solver did not converge ({solver['status']})")
     for w in notes:

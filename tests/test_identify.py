@@ -325,6 +325,10 @@ def test_result_dict_has_schema_b_and_round_trips():
     assert np.allclose(back.robot.parameters(), result.robot.parameters(), rtol=0, atol=1e-12)
     text = result.table()
     assert "a3" in text and "identified" in text and "rank 21" in text
+    # an IPOPT status other than plain success is explained on the terminal
+    d["solver"]["status"] = "Solved_To_Acceptable_Level"
+    d["solver"].pop("status_note", None)
+    assert "optimality error stayed below 1e-6" in IdentificationResult.from_dict(d).table()
 
 
 def test_paper_method_result():
