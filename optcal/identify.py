@@ -63,7 +63,8 @@ log = logging.getLogger(__name__)
 DEFAULT_LENGTH_BOUND_MM = 20.0
 DEFAULT_ANGLE_BOUND_DEG = 10.0
 COARSE_SCALE_MM = 1.0  # loss scale of the first fit, before the noise is known
-COARSE_COST_TOL = 1e-6  # relative decrease that ends the first (Gauss-Newton) stage of nlp
+COARSE_COST_TOL = 1e-6  # relative (predicted) decrease that ends the Gauss-Newton warm start
+#                         before IPOPT in method nlp (IPOPT finishes from its point)
 NOISE_FLOOR_MM = 1e-4  # the loss scale never goes below huber_k times this
 OUTLIER_FLOOR_MM = 1e-3  # a touch closer than this to its point is never an outlier
 EXACT_HESSIAN_MAX_TOUCHES = 2000  # above: Gauss-Newton Hessian for IPOPT (hessian='auto')
@@ -98,8 +99,8 @@ class Loss(enum.Enum):
 
     def curvature(self, u: np.ndarray) -> np.ndarray:
         """(N, 3) second derivative of s^2 rho(r/s) w.r.t. each residual component (the
-        exact loss curvature for SQUARED and HUBER; the IRLS weight for SOFT_L1, whose
-        curvature can be negative)."""
+        exact loss curvature for SQUARED and HUBER; for SOFT_L1, whose Hessian per touch is
+        not diagonal, its IRLS weight; ``optcal.lm`` uses the full 3 x 3 block)."""
         match self:
             case Loss.SQUARED:
                 return np.ones_like(u)
@@ -197,7 +198,10 @@ def touch_functions(robot: Robot, free: np.ndarray, scales: np.ndarray, p0: np.n
     ``x`` are the scaled corrections of the free parameters (``p = p0 + E diag(scales) x``).
     ``point_loss(q, x, c, w, s)``: ``w s^2 rho((p_sphere(q, p) - c) / s)``;
     ``pose_loss(q, x, v, t, a, w, s)``: the same with ``c = R(v) a + t``;
-    ``residual(q, x, c)``: ``p_sphere - c``.
+    ``residual(q, x, c)``: ``p_sphere - c``; ``point_res_jac(q, x, c)`` and
+    ``res_jac_t(q, x, c)``: the residual and its Jacobian w.r.t. x (transposed in the
+    second); ``pose_res_jac_t(q, x, v, t, a)`` the same with ``c = R(v) a + t`` and also
+    ``(d r / d v)^T``; ``pose_res_jac``, the hessians: see below.
     """
     n, m = robot.n_joints, len(free)
     q = ca.SX.sym("q", n)
@@ -252,6 +256,15 @@ def touch_functions(robot: Robot, free: np.ndarray, scales: np.ndarray, p0: np.n
     point_res_jac = ca.Function("point_res_jac", [q, x, c],
                                 [ca.densify(pos - c), ca.densify(ca.jacobian(pos, x))],
                                 ["q", "x", "c"], ["r", "Jx"])
+    # The same, the Jacobian transposed: its column-major storage is the row-major (3, m)
+    # d r / d x the Gauss-Newton path uses (compiled to C there, ``optcal.compiled``).
+    res_jac_t = ca.Function("res_jac_t", [q, x, c],
+                            [ca.densify(pos - c), ca.densify(ca.jacobian(pos, x).T)],
+                            ["q", "x", "c"], ["r", "JT"])
+    pose_res_jac_t = ca.Function("pose_res_jac_t", [q, x, v, t, a],
+                                 [ca.densify(pos - world), ca.densify(ca.jacobian(pos, x).T),
+                                  ca.densify(-ca.jacobian(world, v).T)],
+                                 ["q", "x", "v", "t", "a"], ["r", "JT", "JvT"])
     pose_res_jac = ca.Function("pose_res_jac", [q, x, v, t, a],
                                [ca.densify(pos - world), ca.densify(ca.jacobian(pos, x)),
                                 ca.densify(-ca.jacobian(world, v))],
@@ -259,7 +272,8 @@ def touch_functions(robot: Robot, free: np.ndarray, scales: np.ndarray, p0: np.n
     return {"point_loss": point_loss, "pose_loss": pose_loss, "residual": residual,
             "point_hess": point_hess, "pose_hess": pose_hess,
             "point_gn_hess": point_gn_hess, "pose_gn_hess": pose_gn_hess,
-            "point_res_jac": point_res_jac, "pose_res_jac": pose_res_jac}
+            "point_res_jac": point_res_jac, "pose_res_jac": pose_res_jac,
+            "res_jac_t": res_jac_t, "pose_res_jac_t": pose_res_jac_t}
 
 
 _TOUCH_CACHE: dict[tuple, dict] = {}
@@ -751,7 +765,8 @@ def fit(problem: IdentificationProblem, stage_solver=None) -> FitOutcome:
     few = thin_rows(problem.group)
     first = problem if len(few) == N else subproblem(problem, few)
     mixed = stage_solver is None and opts.first_stage == "lm"
-    first_solver = partial(_lm_stage(), cost_tol=COARSE_COST_TOL) if mixed else solve_stage
+    first_solver = _lm_stage() if mixed else solve_stage
+    warm_solver = partial(_lm_stage(), cost_tol=COARSE_COST_TOL)
     stage, lam = first_solver(first, problem.x0, np.ones(len(few)), COARSE_SCALE_MM,
                               COARSE_SCALE_MM, None)
     if mixed:  # IPOPT's warm start from the Gauss-Newton point: no active bound expected
@@ -767,7 +782,7 @@ def fit(problem: IdentificationProblem, stage_solver=None) -> FitOutcome:
     while True:
         scale = opts.huber_k * sigma if opts.loss is not Loss.SQUARED else 1.0
         if mixed:  # Gauss-Newton steps on this stage's problem first: IPOPT starts at its point
-            pre, _ = first_solver(problem, x, weights, scale, sigma, 1e-6)
+            pre, _ = warm_solver(problem, x, weights, scale, sigma, 1e-6)
             stages.append(replace(pre, status="lm (warm start): " + pre.status))
             x = pre.x
         stage, lam = solve_stage(problem, x, weights, scale, sigma, lam)
