@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    python benchmarks/bench_identify.py            # full run (5 seeds)
+    python benchmarks/bench_identify.py            # full run (5 seeds x 8 noise draws)
     python benchmarks/bench_identify.py --quick    # 2 seeds, smaller speed problems
 
 Simulated with the bundled robots (paper-p5r, ur5, industrial6r) and the bundled six-hole
@@ -739,7 +739,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="2 seeds, small speed problems")
     parser.add_argument("--seeds", type=int, default=None, help="number of seeds (default 5)")
     parser.add_argument("--draws", type=int, default=None,
-                        help="noise draws per seed (default 3, quick 2)")
+                        help="noise draws per seed (default 8, quick 2)")
     parser.add_argument("--planned-only", action="store_true",
                         help="skip the (unjudged) accuracy table at random orientations")
     parser.add_argument("--speed-only", action="store_true",
@@ -752,7 +752,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.big is not None:
         return big_identify(plate, args.big)
     seeds = list(range(args.seeds or (2 if args.quick else 5)))
-    draws = args.draws or (2 if args.quick else 3)
+    draws = args.draws or (2 if args.quick else 8)
     t0 = time.perf_counter()
     checks = []
     if not args.speed_only:
