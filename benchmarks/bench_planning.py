@@ -1,6 +1,6 @@
 """Benchmark of pose planning (issue 4 targets), for the bundled robots and plate.
 
-    python benchmarks/bench_planning.py [--quick] [--robots ur5,industrial6r] [--seeds 32]
+    python benchmarks/bench_planning.py [--quick] [--robots ur5,industrial6r] [--seeds 128]
                                         [--cli default|all|none] [--cli-only]
 
 For 2 placements x 6 holes x 5 touches and each robot: the planned configurations' checks
@@ -209,7 +209,7 @@ def main() -> int:
     robots = (args.robots.split(",") if args.robots else
               (["industrial6r"] if args.quick else ["industrial6r", "ur5", "paper-p5r"]))
     candidates = 60 if args.quick else 200
-    seeds = args.seeds or (8 if args.quick else 32)
+    seeds = args.seeds or (8 if args.quick else 128)
     t0 = time.perf_counter()
     variants = {"default": ["", "--criterion I --pattern"],
                 "all": ["", "--criterion A", "--criterion E", "--criterion I",
