@@ -19,14 +19,14 @@ Speed (60 touches take about a millisecond): the residuals and their Jacobian w.
 free corrections (``res_jac_t`` of ``optcal.identify.touch_functions``, the fixed
 parameters' values built in) run compiled to C (``optcal.compiled``; the same function in
 the CasADi virtual machine when compilation is off or fails); the touches are sorted by
-hole / placement once, so the per-hole sums are one small matrix product (``numpy.add.reduceat`` for
-large data); hole points enter
-the residuals linearly and are eliminated undamped, so one Schur complement serves every
-damping tried at a point; the iteration stops when the model's predicted decrease (lambda
-small) is at round-off level, without a confirming evaluation; and a robust loss started
-away from its solution (median |r| / s above FAR_U) first runs Gauss-Newton on the squared
-loss, whose steps are the good ones there, then continues with the robust loss from that
-point (the minimiser is the robust loss's either way).
+hole / placement once, so the per-hole sums are one small matrix product
+(``numpy.add.reduceat`` for large data); hole points enter the residuals linearly and are
+eliminated undamped, so one Schur complement serves every damping tried at a point; the
+iteration stops when the model's predicted decrease (lambda small) is at round-off level,
+without a confirming evaluation; and a robust loss started away from its solution (median
+|r| / s above FAR_U) first runs Gauss-Newton on the squared loss, whose steps are the good
+ones there, then continues with the robust loss from that point (the minimiser is the
+robust loss's either way).
 """
 
 from __future__ import annotations
