@@ -198,10 +198,9 @@ def touch_functions(robot: Robot, free: np.ndarray, scales: np.ndarray, p0: np.n
     ``x`` are the scaled corrections of the free parameters (``p = p0 + E diag(scales) x``).
     ``point_loss(q, x, c, w, s)``: ``w s^2 rho((p_sphere(q, p) - c) / s)``;
     ``pose_loss(q, x, v, t, a, w, s)``: the same with ``c = R(v) a + t``;
-    ``residual(q, x, c)``: ``p_sphere - c``; ``point_res_jac(q, x, c)`` and
-    ``res_jac_t(q, x, c)``: the residual and its Jacobian w.r.t. x (transposed in the
-    second); ``pose_res_jac_t(q, x, v, t, a)`` the same with ``c = R(v) a + t`` and also
-    ``(d r / d v)^T``; ``pose_res_jac``, the hessians: see below.
+    ``residual(q, x, c)``: ``p_sphere - c``; ``res_jac_t(q, x, c)``: the residual and its
+    Jacobian w.r.t. x, transposed; ``pose_res_jac_t(q, x, v, t, a)`` the same with
+    ``c = R(v) a + t`` and also ``(d r / d v)^T``; the hessians: see below.
     """
     n, m = robot.n_joints, len(free)
     q = ca.SX.sym("q", n)
@@ -252,12 +251,9 @@ def touch_functions(robot: Robot, free: np.ndarray, scales: np.ndarray, p0: np.n
             point_gn_hess = ca.Function(name, ins, [H_gn], names, ["H"])
         else:
             pose_gn_hess = ca.Function(name, ins, [H_gn], names, ["H"])
-    # Residuals and their Jacobians (Gauss-Newton / LM path, optcal.lm).
-    point_res_jac = ca.Function("point_res_jac", [q, x, c],
-                                [ca.densify(pos - c), ca.densify(ca.jacobian(pos, x))],
-                                ["q", "x", "c"], ["r", "Jx"])
-    # The same, the Jacobian transposed: its column-major storage is the row-major (3, m)
-    # d r / d x the Gauss-Newton path uses (compiled to C there, ``optcal.compiled``).
+    # Residuals and their Jacobians, transposed: the column-major storage of (d r / d x)^T
+    # is the row-major (3, m) d r / d x the Gauss-Newton path (optcal.lm) uses, compiled
+    # to C there (optcal.compiled).
     res_jac_t = ca.Function("res_jac_t", [q, x, c],
                             [ca.densify(pos - c), ca.densify(ca.jacobian(pos, x).T)],
                             ["q", "x", "c"], ["r", "JT"])
@@ -265,14 +261,9 @@ def touch_functions(robot: Robot, free: np.ndarray, scales: np.ndarray, p0: np.n
                                  [ca.densify(pos - world), ca.densify(ca.jacobian(pos, x).T),
                                   ca.densify(-ca.jacobian(world, v).T)],
                                  ["q", "x", "v", "t", "a"], ["r", "JT", "JvT"])
-    pose_res_jac = ca.Function("pose_res_jac", [q, x, v, t, a],
-                               [ca.densify(pos - world), ca.densify(ca.jacobian(pos, x)),
-                                ca.densify(-ca.jacobian(world, v))],
-                               ["q", "x", "v", "t", "a"], ["r", "Jx", "Jv"])
     return {"point_loss": point_loss, "pose_loss": pose_loss, "residual": residual,
             "point_hess": point_hess, "pose_hess": pose_hess,
             "point_gn_hess": point_gn_hess, "pose_gn_hess": pose_gn_hess,
-            "point_res_jac": point_res_jac, "pose_res_jac": pose_res_jac,
             "res_jac_t": res_jac_t, "pose_res_jac_t": pose_res_jac_t}
 
 

@@ -299,9 +299,9 @@ def position_jacobian(problem, x: np.ndarray, q: np.ndarray) -> tuple[np.ndarray
     from optcal.identify import touch_functions_for
 
     m = len(problem.free)
-    fun = touch_functions_for(problem)["point_res_jac"]
-    pos, Jx = buffered(fun, len(q))(q, np.asarray(x)[:m], np.zeros((len(q), 3)))
-    return pos, Jx.reshape(len(q), m, 3).transpose(0, 2, 1) / problem.scales
+    fun = touch_functions_for(problem)["res_jac_t"]
+    pos, JT = buffered(fun, len(q))(q, np.asarray(x)[:m], np.zeros((len(q), 3)))
+    return pos, JT.reshape(len(q), 3, m) / problem.scales
 
 
 def position_std(J: np.ndarray, cov: np.ndarray, pos: np.ndarray | None = None

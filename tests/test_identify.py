@@ -108,7 +108,8 @@ def test_per_touch_derivatives_match_finite_differences(industrial):
             H_fd[i, j] = (loss(z + e_i + e_j) - loss(z + e_i - e_j) - loss(z - e_i + e_j)
                           + loss(z - e_i - e_j)) / (4 * h * h)
     assert np.allclose(H, H_fd, atol=1e-5 * max(1.0, np.abs(H).max()))
-    r, Jx = fun["point_res_jac"](q, x, c)
+    r, JT = fun["res_jac_t"](q, x, c)
+    Jx = np.asarray(JT).T
     J_fd = np.array([(np.asarray(fun["residual"](q, x + e, c)).ravel()
                       - np.asarray(fun["residual"](q, x - e, c)).ravel()) / 2e-6
                      for e in np.eye(m) * 1e-6]).T
