@@ -63,10 +63,10 @@ from optcal.alignment import evaluate_models
 from optcal.capture.plan import load_capture_plan
 from optcal.capture.session import CaptureSession, Outputs
 from optcal.capture.sources import MisSeat, SimulatedSource
+from optcal.files.measurements import load_measurements, measurements_frame, write_table
+from optcal.files.plate import load_plate
 from optcal.identify import identify
-from optcal.measurements import load_measurements, measurements_frame, write_table
-from optcal.plate import load_plate
-from optcal.robot import load_robot, save_robot
+from optcal.model.robot import load_robot, save_robot
 from optcal.simulate import perturb_robot, simulate_touches
 
 ROBOT = ROOT / "optcal" / "data" / "robots" / "industrial6r.yaml"

@@ -19,11 +19,11 @@ sys.path.insert(0, str(REPO))
 import numpy as np  # noqa: E402
 
 from benchmarks.results import record  # noqa: E402
-from optcal.kinematics import KinematicModel, mdh_transform, model_for  # noqa: E402
-from optcal.pinocchio_model import pinocchio_evaluate  # noqa: E402
-from optcal.robot import load_robot  # noqa: E402
+from optcal.model.kinematics import KinematicModel, mdh_transform, model_for  # noqa: E402
+from optcal.model.pinocchio_model import pinocchio_evaluate  # noqa: E402
+from optcal.model.robot import load_robot  # noqa: E402
+from optcal.model.transforms import pose_matrix  # noqa: E402
 from optcal.simulate import random_configurations  # noqa: E402
-from optcal.transforms import pose_matrix  # noqa: E402
 
 ROBOTS = ("paper-p5r", "ur5", "industrial6r")
 N_EVAL = 10_000

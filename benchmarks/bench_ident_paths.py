@@ -22,11 +22,11 @@ import warnings  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from optcal.files.measurements import measurements_frame, parse_measurements  # noqa: E402
+from optcal.files.plate import load_plate  # noqa: E402
 from optcal.identify import identify  # noqa: E402
-from optcal.kinematics import model_for  # noqa: E402
-from optcal.measurements import measurements_frame, parse_measurements  # noqa: E402
-from optcal.plate import load_plate  # noqa: E402
-from optcal.robot import load_robot  # noqa: E402
+from optcal.model.kinematics import model_for  # noqa: E402
+from optcal.model.robot import load_robot  # noqa: E402
 from optcal.simulate import ErrorPreset, perturb_robot, random_configurations, simulate_touches  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / "optcal" / "data"

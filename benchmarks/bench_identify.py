@@ -51,18 +51,25 @@ import numpy as np
 
 from benchmarks.results import record
 from optcal.alignment import plate_configurations, region_errors
-from optcal.buffered import buffered
-from optcal.compiled import compiled_for
+from optcal.files.measurements import (
+    Measurements,
+    measurements_frame,
+    parse_measurements,
+    write_table,
+)
+from optcal.files.plate import Plate, load_plate
+from optcal.hole_spacing import ValidationWarning, validate
 from optcal.identify import build_problem, identify, make_options, one_blas_thread
+from optcal.identify.paper_method import identify_paper
 from optcal.identify.solvers.gauss_newton import lm_stage
 from optcal.identify.solvers.ipopt import ipopt_stage
-from optcal.ik import solve_ik
-from optcal.kinematics import NumpyKinematics, SphereJacobian, model_for
-from optcal.measurements import Measurements, measurements_frame, parse_measurements, write_table
-from optcal.paper_method import identify_paper
-from optcal.params import layout_for
-from optcal.plate import Plate, load_plate
-from optcal.robot import Robot, load_robot
+from optcal.model.buffered import buffered
+from optcal.model.compiled import compiled_for
+from optcal.model.ik import solve_ik
+from optcal.model.kinematics import NumpyKinematics, SphereJacobian, model_for
+from optcal.model.params import layout_for
+from optcal.model.robot import Robot, load_robot
+from optcal.model.transforms import rigid_motion_basis, skew
 from optcal.simulate import (
     ErrorPreset,
     perturb_robot,
@@ -70,8 +77,6 @@ from optcal.simulate import (
     seat_from_reference,
     simulate_touches,
 )
-from optcal.transforms import rigid_motion_basis, skew
-from optcal.validation import ValidationWarning, validate
 
 DATA = ROOT / "optcal" / "data"
 ROBOTS = ("paper-p5r", "ur5", "industrial6r")
@@ -514,7 +519,7 @@ def vm_residuals(problem):
 def compiled_residuals(problem):
     """The problem's residuals with the positions of the model's ``fk_pos`` (the function of
     ``IdentificationProblem.residuals``) compiled to C, as our LM path's Jacobian is
-    (``optcal.compiled``); None without a compiler. For information only."""
+    (``optcal.model.compiled``); None without a compiler. For information only."""
     fun = compiled_for(model_for(problem.robot).fk_pos, shared=(1,))
     if fun is None:
         return None

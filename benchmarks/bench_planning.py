@@ -46,10 +46,10 @@ sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
 
-from optcal.kinematics import model_for  # noqa: E402
-from optcal.plate import load_plate  # noqa: E402
+from optcal.files.plate import load_plate  # noqa: E402
+from optcal.model.kinematics import model_for  # noqa: E402
+from optcal.model.robot import load_robot  # noqa: E402
 from optcal.programs.touches import approach_configurations  # noqa: E402
-from optcal.robot import load_robot  # noqa: E402
 from planning.baselines import operator_touches, random_selections  # noqa: E402
 from planning.confirm import (  # noqa: E402
     operator_trial,

@@ -27,8 +27,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from optcal.plate import load_plate  # noqa: E402
-from optcal.robot import load_robot  # noqa: E402
+from optcal.files.plate import load_plate  # noqa: E402
+from optcal.model.robot import load_robot  # noqa: E402
 from planning.plan import make_plan  # noqa: E402
 
 DATA = REPO / "optcal" / "data"
@@ -41,7 +41,7 @@ def floor(robot, plate, res) -> None:
     reduces)."""
     import numpy as np
 
-    from optcal.params import layout_for
+    from optcal.model.params import layout_for
     from planning.plan import Calibration, candidate_information, random_selections
 
     c = res.candidates

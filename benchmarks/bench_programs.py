@@ -37,13 +37,13 @@ import numpy as np  # noqa: E402
 
 from benchmarks.results import record  # noqa: E402
 from optcal.compensate import base_frame_parameters  # noqa: E402
-from optcal.kinematics import model_for  # noqa: E402
-from optcal.measurements import load_measurements, measurements_frame, write_table  # noqa: E402
+from optcal.files.measurements import load_measurements, measurements_frame, write_table  # noqa: E402
+from optcal.model.kinematics import model_for  # noqa: E402
+from optcal.model.robot import load_robot, save_robot  # noqa: E402
 from optcal.programs import dialect_for, read_program  # noqa: E402
 from optcal.programs.common import Language, TargetKind  # noqa: E402
 from optcal.programs.compensation import compensate_program, tcp_frame  # noqa: E402
 from optcal.programs.touches import approach_configurations  # noqa: E402
-from optcal.robot import load_robot, save_robot  # noqa: E402
 from optcal.simulate import perturb_robot  # noqa: E402
 
 ROBOTS = REPO / "optcal" / "data" / "robots"

@@ -41,11 +41,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from optcal.ik import solve_ik
-from optcal.kinematics import model_for
-from optcal.measurements import measurements_frame, parse_measurements
-from optcal.plate import Placement, load_plate, save_plate
-from optcal.robot import load_robot
+from optcal.files.measurements import measurements_frame, parse_measurements
+from optcal.files.plate import Placement, load_plate, save_plate
+from optcal.model.ik import solve_ik
+from optcal.model.kinematics import model_for
+from optcal.model.robot import load_robot
 from optcal.simulate import ErrorPreset, perturb_robot, simulate_touches, tilt_of
 
 ROBOT = ROOT / "optcal" / "data" / "robots" / "industrial6r.yaml"
@@ -133,10 +133,10 @@ def cli_seconds(data: Path, plate: Path, out: Path, repeat: int) -> float:
 def loho_baseline(nominal, plate_file: Path, data: Path) -> tuple[float, float, float]:
     """(seconds by full refits, seconds by downdates, largest difference of the figure mm)
     of leave-one-hole-out on one data set."""
+    from optcal.files.plate import load_plate as read_plate
+    from optcal.hole_spacing import leave_one_hole_out
     from optcal.identify import identify
     from optcal.identify.holdout import Holdout
-    from optcal.plate import load_plate as read_plate
-    from optcal.validation import leave_one_hole_out
 
     plate = read_plate(plate_file)
     meas = parse_measurements(data.read_text(), nominal, str(data), plate)

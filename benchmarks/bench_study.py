@@ -140,7 +140,7 @@ def timed(label: str, spec, trials: int, engine, predicted, quiet: tuple[float, 
     """(trials/s, wall s, STUDY.json text) of one study, measured again (up to
     ``attempts`` times in all) while other processes kept more than ``max_busy`` cores
     busy during it; the least disturbed attempt counts."""
-    from optcal.io_utils import to_plain
+    from optcal.files.io_utils import to_plain
     from optcal.study import run_study
 
     best = None
@@ -163,8 +163,8 @@ def timed(label: str, spec, trials: int, engine, predicted, quiet: tuple[float, 
 
 
 def make_study(folder: Path):
-    from optcal.plate import load_plate
-    from optcal.robot import load_robot
+    from optcal.files.plate import load_plate
+    from optcal.model.robot import load_robot
     from optcal.study import Arm, PlannedTouches, StudySettings, load_plan, make_spec
     from planning.study import predicted_for
 

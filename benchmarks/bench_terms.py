@@ -41,10 +41,10 @@ from dataclasses import replace
 
 import numpy as np
 
+from optcal.files.measurements import measurements_frame, parse_measurements
+from optcal.files.plate import Placement, load_plate
 from optcal.identify import add_truth, identify
-from optcal.measurements import measurements_frame, parse_measurements
-from optcal.plate import Placement, load_plate
-from optcal.robot import load_robot
+from optcal.model.robot import load_robot
 from optcal.simulate import ErrorPreset, perturb_robot, perturb_terms, simulate_touches
 
 ROBOTS = ("ur5", "industrial6r")

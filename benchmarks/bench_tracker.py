@@ -41,13 +41,13 @@ import numpy as np
 
 from benchmarks.results import record
 from optcal.alignment import aligned_errors
+from optcal.files.measurements import make_measurements
 from optcal.identify import identify
 from optcal.identify.solvers import ipopt
-from optcal.kinematics import model_for, sphere_positions
-from optcal.measurements import make_measurements
+from optcal.model.kinematics import model_for, sphere_positions
+from optcal.model.params import layout_for
+from optcal.model.robot import load_robot
 from optcal.observations import InstrumentPoints
-from optcal.params import layout_for
-from optcal.robot import load_robot
 from optcal.simulate import ErrorPreset, perturb_robot, random_configurations, simulate_points
 from planning.information import GroupBlocks, Predictor, scaled_jacobians
 

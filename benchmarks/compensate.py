@@ -18,8 +18,8 @@ import numpy as np  # noqa: E402
 
 from benchmarks.results import record  # noqa: E402
 from optcal.compensate import base_frame_parameters, compensate  # noqa: E402
-from optcal.kinematics import model_for  # noqa: E402
-from optcal.robot import load_robot  # noqa: E402
+from optcal.model.kinematics import model_for  # noqa: E402
+from optcal.model.robot import load_robot  # noqa: E402
 from optcal.simulate import perturb_robot, random_configurations  # noqa: E402
 
 ROBOTS = Path(__file__).resolve().parents[1] / "optcal" / "data" / "robots"

@@ -69,8 +69,8 @@ import yaml
 from benchmarks.results import record
 from optcal.alignment import aligned_errors
 from optcal.exceptions import ModelError
-from optcal.kinematics import sphere_positions
-from optcal.robot import Robot, load_robot
+from optcal.model.kinematics import sphere_positions
+from optcal.model.robot import Robot, load_robot
 from optcal.simulate import ErrorPreset, perturb_robot, random_configurations
 
 MM_PER_M = 1000.0
@@ -143,7 +143,7 @@ def fk_difference(robot: Robot, urdf: str | Path, rng: np.random.Generator,
                   count: int = 300) -> float:
     """Largest distance (mm) between optcal's probe point and Pinocchio's ``probe`` link
     origin on the URDF, over ``count`` random configurations within the limits."""
-    from optcal.urdf import load_urdf_chain
+    from optcal.files.urdf import load_urdf_chain
 
     chain = load_urdf_chain(urdf, "base_link", PROBE_LINK)
     q = random_configurations(robot, count, rng)
@@ -601,8 +601,8 @@ def write_data(folder: Path, seed: int, robot: Robot, urdf: Path, data: TrackerD
     (``seedS.csv``) and the true robot (``seedS_true.yaml``) into ``folder``."""
     import shutil
 
-    from optcal.measurements import write_table
-    from optcal.robot import save_robot
+    from optcal.files.measurements import write_table
+    from optcal.model.robot import save_robot
 
     folder.mkdir(parents=True, exist_ok=True)
     save_robot(robot, folder / "ur10.yaml")

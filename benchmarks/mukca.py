@@ -51,10 +51,10 @@ sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
 
-from optcal.kinematics import sphere_positions  # noqa: E402
-from optcal.measurements import Measurements, parse_measurements  # noqa: E402
-from optcal.plate import Plate  # noqa: E402
-from optcal.robot import Robot  # noqa: E402
+from optcal.files.measurements import Measurements, parse_measurements  # noqa: E402
+from optcal.files.plate import Plate  # noqa: E402
+from optcal.model.kinematics import sphere_positions  # noqa: E402
+from optcal.model.robot import Robot  # noqa: E402
 
 MUKCA = REPO.parent / "shared" / "data" / "mukca"
 ROBOTS = ("panda_3", "panda_6")
@@ -109,7 +109,7 @@ def inertials_urdf() -> Path | None:
 def import_urdf(path: Path, inertials: Path | None = None) -> Robot:
     """The MDH robot of a Panda URDF, panda_link0 to ball_link (as ``optcal import-urdf``,
     with ``--inertials``)."""
-    from optcal.urdf import (
+    from optcal.files.urdf import (
         load_urdf_chain,
         robot_from_chain,
         same_joints_chain,
@@ -125,8 +125,8 @@ def import_urdf(path: Path, inertials: Path | None = None) -> Robot:
 
 @cache
 def load_robot_data(name: str) -> RobotData:
-    """Nominal, authors' URDF and touches of ``name`` (through ``optcal.sockets``)."""
-    from optcal.sockets import import_sockets
+    """Nominal, authors' URDF and touches of ``name`` (through ``optcal.files.sockets``)."""
+    from optcal.files.sockets import import_sockets
 
     if not MUKCA.is_dir():
         raise SystemExit(f"shared MUKCa data not found at {MUKCA}")

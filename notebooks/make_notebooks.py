@@ -58,8 +58,8 @@ against the truth. The command line does the same in the same steps (`optcal pla
 A robot file holds modified DH (Craig) rows with Hayati's beta; a plate file the hole
 centres (plate frame, mm), the probe and where the plate is placed in the robot's world."""),
     new_code_cell('''\
-from optcal.plate import load_plate
-from optcal.robot import load_robot
+from optcal.files.plate import load_plate
+from optcal.model.robot import load_robot
 
 robot = load_robot(DATA / "robots" / "ur5.yaml")
 plate = load_plate(DATA / "plates" / "six_hole.yaml")
@@ -92,7 +92,7 @@ written as a measurement file, exactly what an operator would record, and read b
     new_code_cell('''\
 import tempfile
 
-from optcal.measurements import load_measurements, measurements_frame, write_table
+from optcal.files.measurements import load_measurements, measurements_frame, write_table
 from optcal.simulate import ErrorPreset, perturb_robot, simulate_touches
 
 work = Path(tempfile.mkdtemp(prefix="optcal-quickstart-"))
@@ -124,7 +124,7 @@ The seed paper's figure: the distance between adjacent holes' sphere centres (fr
 hole's 3rd touch) against the known spacing, before and after calibration. The same
 numbers, the parameter table and every other figure go into the PDF report."""),
     new_code_cell('''\
-from optcal.report_identify import write_identify_report
+from optcal.reports.identify import write_identify_report
 
 doc = result.to_dict()
 pairs = doc["validation"]["pairs"]
@@ -149,12 +149,12 @@ print("report:", work / "identify_report.pdf")'''),
     new_markdown_cell("""\
 ## 6. Use the calibrated model
 
-`result.robot` is the calibrated robot (write it with `optcal.robot.save_robot`, same
+`result.robot` is the calibrated robot (write it with `optcal.model.robot.save_robot`, same
 schema as the nominal file). `compensate` turns joint targets computed on the nominal model
 into commands that put the calibrated model's sphere centre where the nominal one would be."""),
     new_code_cell('''\
 from optcal.compensate import base_frame_parameters, compensate
-from optcal.kinematics import model_for
+from optcal.model.kinematics import model_for
 
 q_target = plan.q[:6]
 comp = compensate(result.robot, robot, q_target)
@@ -178,7 +178,7 @@ touch against the known spacing) going from 5.47 mm to 1.58 mm.
 
 Here the same experiment is simulated on the bundled `paper-p5r` robot (a robot like theirs),
 with errors of the contract's `paper` preset (3 mm, 1.5 deg), and their method
-(`optcal.paper_method`) is compared with ours (`optcal.identify`) on the same touches."""),
+(`optcal.identify.paper_method`) is compared with ours (`optcal.identify`) on the same touches."""),
     new_code_cell(PATH_CELL),
     new_code_cell(IMPORTS_CELL),
     new_markdown_cell("""\
@@ -189,9 +189,9 @@ above. optcal reads that layout directly; the bundled file is the table as print
     new_code_cell('''\
 import pandas as pd
 
-from optcal.measurements import load_measurements
-from optcal.plate import load_plate
-from optcal.robot import load_robot
+from optcal.files.measurements import load_measurements
+from optcal.files.plate import load_plate
+from optcal.model.robot import load_robot
 
 nominal = load_robot(DATA / "robots" / "paper-p5r.yaml")
 plate = load_plate(DATA / "plates" / "six_hole.yaml")
@@ -206,7 +206,7 @@ cannot be calibrated here. The simulation below reproduces the experiment instea
 robot with errors like theirs, 6 holes x 5 touches in one placement (A), random stylus
 orientations within the 40 deg tilt cone, 0.01 mm seating and 0.002 deg reading noise."""),
     new_code_cell('''\
-from optcal.measurements import measurements_frame, parse_measurements
+from optcal.files.measurements import measurements_frame, parse_measurements
 from optcal.simulate import ErrorPreset, perturb_robot, simulate_touches
 
 rng = np.random.default_rng(0)
@@ -225,7 +225,7 @@ print(len(meas.q), "touches,", len({h for _, h, _ in meas.groups()}), "holes")''
 - **ours, plate pattern**: the same NLP with the known hole pattern (one unknown plate pose)."""),
     new_code_cell('''\
 from optcal.identify import identify
-from optcal.paper_method import identify_paper
+from optcal.identify.paper_method import identify_paper
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
@@ -246,7 +246,7 @@ measure the error against the true robot after the best rigid alignment, over co
 that seat the probe in the plate's holes (placement A)."""),
     new_code_cell('''\
 from optcal.alignment import plate_configurations, region_errors
-from optcal.validation import spacing_figures
+from optcal.hole_spacing import spacing_figures
 
 q_region = plate_configurations(truth, plate, 120, np.random.default_rng(5), placements=["A"])
 models = {"nominal": nominal, "paper (their method)": paper.robot,
@@ -283,7 +283,7 @@ millimetres (theirs: 5.47 mm). Their single linear step brings it down by an ord
 magnitude and stops there (theirs: 1.58 mm): the step is linearised at the nominal, and
 errors of millimetres and degrees are not small. (On this robot the prismatic lift moves
 between touches, so their step keeps the robot's size; on an all-revolute robot it would
-also shrink it, see `optcal.paper_method`.) Solving the full nonlinear problem to
+also shrink it, see `optcal.identify.paper_method`.) Solving the full nonlinear problem to
 convergence, with bounds and a robust loss, reaches the noise floor: a few hundredths of a
 millimetre, on the hole distances and against the truth alike, with or without the known
 hole pattern."""),
@@ -305,8 +305,8 @@ indices, then by simulated calibrations. Robot: the bundled UR5."""),
     new_code_cell(PATH_CELL),
     new_code_cell(IMPORTS_CELL),
     new_code_cell('''\
-from optcal.plate import load_plate
-from optcal.robot import load_robot
+from optcal.files.plate import load_plate
+from optcal.model.robot import load_robot
 from planning.plan import make_plan
 
 robot = load_robot(DATA / "robots" / "ur5.yaml")

@@ -24,11 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from optcal.exceptions import ModelError, PlanningError
-from optcal.kinematics import sphere_positions
-from optcal.plate import Plate
-from optcal.robot import Robot
+from optcal.files.plate import Plate
+from optcal.model.kinematics import sphere_positions
+from optcal.model.robot import Robot
+from optcal.model.transforms import kabsch
 from optcal.simulate import random_configurations, reference_configuration, seat_from_reference
-from optcal.transforms import kabsch
 
 DEFAULT_COUNT = 300
 

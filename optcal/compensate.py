@@ -26,7 +26,7 @@ where ``e_rot`` is the rotation vector from the current to the target flange ori
 in the flange frame), ``J_rot`` the angular Jacobian. The equality is solved exactly by the
 QP, so the position error falls quadratically; the last steps are exact Newton projections of
 the position onto the free joints. A calibrated model with joint terms
-(``optcal.joint_terms``) is solved for where its joints must stand, and the commands are the
+(``optcal.model.joint_terms``) is solved for where its joints must stand, and the commands are the
 readings at which they stand there (``commanded_joints``).
 """
 
@@ -39,12 +39,12 @@ import numpy as np
 import scipy.sparse as sp
 
 from optcal.exceptions import ModelError
-from optcal.ik import rotation_error
-from optcal.joint_terms import commanded_joints, effective_joints
-from optcal.kinematics import model_for
-from optcal.params import layout_for
-from optcal.robot import Robot
-from optcal.transforms import angular_jacobian
+from optcal.model.ik import rotation_error
+from optcal.model.joint_terms import commanded_joints, effective_joints
+from optcal.model.kinematics import model_for
+from optcal.model.params import layout_for
+from optcal.model.robot import Robot
+from optcal.model.transforms import angular_jacobian
 
 # Exact-penalty weight of the position error in the step acceptance merit (mm^2 per mm).
 PENALTY = 1e4
@@ -327,6 +327,6 @@ def load_targets(path: str | Path, robot: Robot):
     ``load_measurements`` reads), where (unlike for identification) the ``hole`` column is
     optional too. Returns ``Measurements`` whose ``table`` has exactly the file's columns.
     Raises DataError naming file, line, column."""
-    from optcal.measurements import load_measurements
+    from optcal.files.measurements import load_measurements
 
     return load_measurements(path, robot, hole_required=False)

@@ -29,7 +29,7 @@ from typing import ClassVar
 import casadi as ca
 import numpy as np
 
-from optcal.transforms import cayley, cayley_apply, cayley_ca, kabsch, rigid_motion_basis
+from optcal.model.transforms import cayley, cayley_apply, cayley_ca, kabsch, rigid_motion_basis
 
 PRISMATIC_REFERENCE_MM = 1.0  # a prismatic joint moving this much within a hole: a length ref
 
@@ -328,7 +328,7 @@ class PlatePattern(RigidPoses):
 
     @classmethod
     def of(cls, placement, hole, plate, positions: np.ndarray) -> PlatePattern:
-        """From the touches' placement and hole ids (N,), the ``optcal.plate.Plate`` and the
+        """From the touches' placement and hole ids (N,), the ``optcal.files.plate.Plate`` and the
         nominal positions (N, 3): start poses by Kabsch of the seated pattern onto each hole's
         mean nominal position (the plate file's rotation for fewer than 3 holes)."""
         placement = np.asarray(placement, dtype=object)

@@ -18,13 +18,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from optcal.exceptions import ModelError, PlanningError
-from optcal.ik import solve_ik, wrap_into_limits
-from optcal.joint_terms import commanded_joints
-from optcal.kinematics import model_for, sphere_positions
-from optcal.params import layout_for
-from optcal.plate import Plate
-from optcal.robot import Robot
-from optcal.transforms import frame_from_axis, pose_matrix
+from optcal.files.plate import Plate
+from optcal.model.ik import solve_ik, wrap_into_limits
+from optcal.model.joint_terms import commanded_joints
+from optcal.model.kinematics import model_for, sphere_positions
+from optcal.model.params import layout_for
+from optcal.model.robot import Robot
+from optcal.model.transforms import frame_from_axis, pose_matrix
 
 
 class ErrorPreset(enum.Enum):
@@ -63,7 +63,7 @@ def perturb_robot(robot: Robot, rng: np.random.Generator,
 
 def perturb_terms(robot: Robot, rng: np.random.Generator, compliance: float = 0.0,
                   harmonic: float = 0.0) -> Robot:
-    """A true robot with joint terms (``optcal.joint_terms``) on every revolute joint:
+    """A true robot with joint terms (``optcal.model.joint_terms``) on every revolute joint:
     Gaussian compliances of 1-sigma ``compliance`` (rad/Nm; the sign a joint sags, so the
     absolute value) and harmonic errors (sin and cos parts) of 1-sigma ``harmonic`` (rad)."""
     for name, value in (("compliance", compliance), ("harmonic", harmonic)):

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from optcal.plate import Plate
-from optcal.robot import Robot
+from optcal.files.plate import Plate
+from optcal.model.robot import Robot
 from optcal.simulate import simulate_touches
 from planning.candidates import CandidateSet
 from planning.criteria import Criterion

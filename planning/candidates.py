@@ -2,7 +2,7 @@
 
 For every placement and hole, stylus directions are drawn uniformly on the plate's tilt cap
 (``optcal.simulate.sample_directions``) with a uniform spin about the stylus, and inverse
-kinematics on the NOMINAL robot (``optcal.ik.solve_ik``, batched over every hole at once)
+kinematics on the NOMINAL robot (``optcal.model.ik.solve_ik``, batched over every hole at once)
 seats the sphere centre at the hole's seated point with that flange orientation. These
 uniform candidates are the population random baseline plans are drawn from. For the design
 only, extra candidates are drawn near the rim of the cap (``CandidateOptions.extra``,
@@ -40,13 +40,13 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from optcal.exceptions import PlanningError
-from optcal.ik import solve_ik, wrap_into_limits
-from optcal.kinematics import NumpyKinematics, model_for
-from optcal.plate import Plate
+from optcal.files.plate import Plate
+from optcal.model.ik import solve_ik, wrap_into_limits
+from optcal.model.kinematics import NumpyKinematics, model_for
+from optcal.model.robot import Robot
+from optcal.model.transforms import angular_jacobian, frame_from_axis, rot_x, rot_z, rpy_matrix
 from optcal.programs.touches import MAX_APPROACH_SWING_DEG
-from optcal.robot import Robot
 from optcal.simulate import random_configurations, sample_directions, tilt_of
-from optcal.transforms import angular_jacobian, frame_from_axis, rot_x, rot_z, rpy_matrix
 
 
 @dataclass(frozen=True)

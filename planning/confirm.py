@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from optcal.alignment import aligned_errors, rms
-from optcal.kinematics import model_for, sphere_positions
-from optcal.plate import Plate
-from optcal.robot import Robot
+from optcal.files.plate import Plate
+from optcal.model.kinematics import model_for, sphere_positions
+from optcal.model.robot import Robot
 from optcal.simulate import Experiment, perturb_robot, random_configurations, simulate_touches
 from optcal.study.trial import read_back
 from planning.candidates import solve_poses

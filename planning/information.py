@@ -38,13 +38,13 @@ import numpy as np
 import scipy.sparse as sp
 
 from optcal.exceptions import ModelError
-from optcal.identifiability import analyse, observability_indices, perturbed_parameters
-from optcal.kinematics import model_for
+from optcal.files.plate import Plate
+from optcal.identify.identifiability import analyse, observability_indices, perturbed_parameters
+from optcal.model.kinematics import model_for
+from optcal.model.robot import Robot
+from optcal.model.transforms import rigid_motion_basis
 from optcal.observations import HolePoints, Observation, ObservationSet, PlatePattern
-from optcal.plate import Plate
-from optcal.robot import Robot
 from optcal.simulate import random_configurations
-from optcal.transforms import rigid_motion_basis
 from planning.shopfloor import ORIENTATION_DRAWS, ShopFloor
 
 
@@ -176,7 +176,7 @@ def singular_values(M: np.ndarray) -> np.ndarray:
 
 
 def observability(M: np.ndarray, n_touches: int) -> dict[str, float]:
-    """Observability indices O1..O5 (``optcal.identifiability.observability_indices``) of
+    """Observability indices O1..O5 (``optcal.identify.identifiability.observability_indices``) of
     the information M of ``n_touches`` touches, and ``log_det`` = log det M (D criterion);
     a rank-deficient M gives zeros (and log_det -inf)."""
     s = singular_values(M)
@@ -328,7 +328,7 @@ def summary(M: np.ndarray, n_touches: int, predictor: Predictor, noise_mm: float
 # --------------------------------------------------------------------- identifiable set
 def identifiable_set(robot: Robot, q: np.ndarray, observation: Observation
                      ) -> tuple[np.ndarray, np.ndarray]:
-    """(free indices, column scales) from ``optcal.identifiability.analyse`` on the touches
+    """(free indices, column scales) from ``optcal.identify.identifiability.analyse`` on the touches
     ``q`` (N, n) of ``observation``."""
     ident = analyse(robot, q, ObservationSet((observation,)))
     return np.asarray(ident.free, dtype=int), np.asarray(ident.scales, dtype=float)

@@ -38,8 +38,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from optcal.exceptions import PlanningError
-from optcal.plate import Placement, Plate
-from optcal.robot import Robot
+from optcal.files.plate import Placement, Plate
+from optcal.model.robot import Robot
 from planning.bounds import (
     Sites,
     frank_wolfe,

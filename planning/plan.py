@@ -24,10 +24,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from optcal.exceptions import PlanningError
-from optcal.params import layout_for
-from optcal.plate import Plate
+from optcal.files.plate import Plate
+from optcal.model.params import layout_for
+from optcal.model.robot import Robot
 from optcal.programs.touches import approach_configurations
-from optcal.robot import Robot
 from planning.baselines import (  # noqa: F401 (random_selections re-exported)
     operator_selections,
     random_selections,

@@ -21,12 +21,12 @@ import pandas as pd
 
 from optcal import __version__
 from optcal.exceptions import PlanningError
-from optcal.identifiability import perturbed_parameters
-from optcal.kinematics import model_for
-from optcal.measurements import write_table
+from optcal.files.measurements import write_table
+from optcal.identify.identifiability import perturbed_parameters
+from optcal.model.kinematics import model_for
+from optcal.model.params import layout_for
+from optcal.model.robot import Robot
 from optcal.observations import InstrumentPoints
-from optcal.params import layout_for
-from optcal.robot import Robot
 from optcal.simulate import random_configurations
 from planning.design import Criterion, DesignResult, design
 from planning.information import (

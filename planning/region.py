@@ -21,11 +21,11 @@ from pathlib import Path
 import numpy as np
 
 from optcal.exceptions import DataError, PlanningError
-from optcal.kinematics import model_for
-from optcal.measurements import load_measurements
-from optcal.robot import Robot
+from optcal.files.measurements import load_measurements
+from optcal.model.kinematics import model_for
+from optcal.model.robot import Robot
+from optcal.model.transforms import frame_from_axis
 from optcal.simulate import random_configurations
-from optcal.transforms import frame_from_axis
 from planning.candidates import solve_poses
 
 REGION_TILT_DEG = 60.0  # the tool's lean from straight down, at most

@@ -10,9 +10,9 @@ import numpy as np
 import pandas as pd
 
 from optcal import __version__
-from optcal.measurements import write_table
-from optcal.plate import Plate
-from optcal.robot import Robot
+from optcal.files.measurements import write_table
+from optcal.files.plate import Plate
+from optcal.model.robot import Robot
 from planning.candidates import CandidateSet
 from planning.criteria import Criterion
 from planning.design import DesignResult

@@ -35,9 +35,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from optcal.exceptions import PlanningError
-from optcal.kinematics import model_for
-from optcal.robot import Robot
-from optcal.transforms import angular_jacobian
+from optcal.model.kinematics import model_for
+from optcal.model.robot import Robot
+from optcal.model.transforms import angular_jacobian
 
 DEFAULT_ORIENTATION_ERROR_DEG = 3.0
 ORIENTATION_DRAWS = 4  # draws of the operator's orientation error for a predicted figure

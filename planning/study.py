@@ -17,8 +17,8 @@ import math
 
 import numpy as np
 
-from optcal.plate import Plate
-from optcal.robot import Robot
+from optcal.files.plate import Plate
+from optcal.model.robot import Robot
 
 PREDICTION_SAMPLES = 4000  # Monte Carlo draws of the linear model (as Predictor's median)
 PLATE_REGION_COUNT = 300  # configurations of the predicted plate region
@@ -28,7 +28,7 @@ RANDOM_POOL_KEY = 0x72616E64  # the pool's SeedSequence is [seed, this]: no tria
 
 def predicted_for(robot: Robot, plate: Plate, rows, settings,
                   q_region: np.ndarray | None = None) -> dict:
-    """``predicted_errors`` of the plan ``rows`` (``optcal.measurements.Measurements``) at a
+    """``predicted_errors`` of the plan ``rows`` (``optcal.files.measurements.Measurements``) at a
     study's noise and rounding (``optcal.study.StudySettings``), and over its region."""
     return predicted_errors(robot, plate, rows.q, rows.placement, rows.hole,
                             settings.seat_noise_mm, settings.joint_noise,

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from optcal.robot import load_robot, save_robot
+from optcal.model.robot import load_robot, save_robot
 from optcal.simulate import perturb_robot
 from tests.conftest import PLATE_PATH, REPO, robot_path
 

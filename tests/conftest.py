@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from optcal.plate import load_plate
-from optcal.robot import load_robot
+from optcal.files.plate import load_plate
+from optcal.model.robot import load_robot
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = resources.files("optcal") / "data"

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -17,13 +16,20 @@ def page_texts(path: Path) -> list[str]:
 
 
 def render_pages(path: Path, out_dir: Path, dpi: int = 50) -> list[Path]:
-    """Render every page with ``pdftoppm -r dpi``; raises if pdftoppm fails."""
+    """Render every page to ``out_dir/page-N.png`` at ``dpi`` (pypdfium2, a wheel from PyPI:
+    the README's test line installs it); raises if the PDF does not open."""
+    import pypdfium2 as pdfium
+
     out_dir.mkdir(parents=True, exist_ok=True)
-    proc = subprocess.run(["pdftoppm", "-r", str(dpi), "-png", str(path),
-                           str(out_dir / "page")], capture_output=True, text=True, timeout=120)
-    if proc.returncode != 0:
-        raise RuntimeError(f"pdftoppm failed: {proc.stderr.strip()}")
-    return sorted(out_dir.glob("page-*.png"))
+    pdf = pdfium.PdfDocument(str(path))
+    width = len(str(len(pdf)))
+    paths = []
+    for i, page in enumerate(pdf, start=1):
+        target = out_dir / f"page-{i:0{width}d}.png"
+        page.render(scale=dpi / 72.0).to_pil().save(target)
+        paths.append(target)
+    pdf.close()
+    return paths
 
 
 def ink_in_side_margins(png: Path, margin_mm: float = 12.0) -> bool:

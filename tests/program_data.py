@@ -12,12 +12,12 @@ from pathlib import Path
 import numpy as np
 
 from optcal.compensate import base_frame_parameters, compensate
-from optcal.kinematics import model_for
+from optcal.model.kinematics import model_for
+from optcal.model.robot import load_robot
 from optcal.programs import dialect_for, read_program
 from optcal.programs.common import TargetKind
 from optcal.programs.compensation import tcp_frame
 from optcal.programs.configuration import abb_confdata, kuka_status_turn
-from optcal.robot import load_robot
 from optcal.simulate import perturb_robot
 from tests.conftest import TEST_DATA, robot_path
 

@@ -16,9 +16,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from optcal.kinematics import model_for, sphere_positions, stylus_directions
-from optcal.params import layout_for
-from optcal.robot import Joint, JointType, Robot
+from optcal.model.kinematics import model_for, sphere_positions, stylus_directions
+from optcal.model.params import layout_for
+from optcal.model.robot import Joint, JointType, Robot
 from optcal.simulate import (
     ErrorPreset,
     perturb_robot,

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from optcal.measurements import Measurements, measurements_frame, parse_measurements
-from optcal.plate import Plate
-from optcal.robot import Robot
+from optcal.files.measurements import Measurements, measurements_frame, parse_measurements
+from optcal.files.plate import Plate
+from optcal.model.robot import Robot
 from optcal.simulate import ErrorPreset, perturb_robot, simulate_touches
 
 

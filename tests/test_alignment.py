@@ -12,8 +12,8 @@ from optcal.alignment import (
     rms,
 )
 from optcal.exceptions import ModelError
-from optcal.kinematics import sphere_positions, stylus_directions
-from optcal.robot import load_robot
+from optcal.model.kinematics import sphere_positions, stylus_directions
+from optcal.model.robot import load_robot
 from optcal.simulate import ErrorPreset, perturb_robot, tilt_of
 from tests.conftest import robot_path
 

@@ -12,14 +12,12 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("optcal", "planning")
 # the one module allowed to define each convention
-HOMES = {"rot_x": "optcal.transforms", "rot_y": "optcal.transforms", "rot_z": "optcal.transforms",
-         "skew": "optcal.transforms", "kabsch": "optcal.transforms",
-         "rpy_matrix": "optcal.transforms", "pose_matrix": "optcal.transforms",
-         "rotation_to_rpy": "optcal.transforms", "cayley": "optcal.transforms",
-         "frame_from_axis": "optcal.transforms", "angular_jacobian": "optcal.transforms",
-         "mdh_transform": "optcal.kinematics", "sphere_position_ca": "optcal.kinematics",
-         "observability_indices": "optcal.identifiability",
-         "characteristic_length": "optcal.identifiability"}
+HOMES = {**{name: "optcal.model.transforms" for name in (
+    "rot_x", "rot_y", "rot_z", "skew", "kabsch", "rpy_matrix", "pose_matrix", "rotation_to_rpy",
+    "cayley", "frame_from_axis", "angular_jacobian")},
+    "mdh_transform": "optcal.model.kinematics", "sphere_position_ca": "optcal.model.kinematics",
+    "observability_indices": "optcal.identify.identifiability",
+    "characteristic_length": "optcal.identify.identifiability"}
 # names that were the same idea written again elsewhere; they must not come back
 FORBIDDEN = {"_rx", "_ry", "_rz", "_skew", "skew3", "_mdh", "rigid_fit", "_z_to",
              "_angular_jacobian", "cayley_rotation", "best_rigid_fit"}

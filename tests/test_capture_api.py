@@ -15,9 +15,9 @@ import pytest
 
 from optcal.alignment import evaluate_models
 from optcal.capture.server import MAX_BODY
-from optcal.measurements import load_measurements
-from optcal.plate import load_plate
-from optcal.robot import load_robot
+from optcal.files.measurements import load_measurements
+from optcal.files.plate import load_plate
+from optcal.model.robot import load_robot
 from tests.capture_tools import CaptureServer, read_rows, run_capture
 
 URL_LINE = re.compile(r"^open http://127\.0\.0\.1:(\d+)/\?token=([A-Za-z0-9_-]{40,})$")

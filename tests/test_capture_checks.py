@@ -16,8 +16,8 @@ from optcal.capture.checks import (
 )
 from optcal.capture.plan import load_capture_plan
 from optcal.capture.sources import MisSeat, SimulatedSource
-from optcal.plate import load_plate
-from optcal.robot import load_robot
+from optcal.files.plate import load_plate
+from optcal.model.robot import load_robot
 
 
 @pytest.fixture(scope="module")

@@ -10,8 +10,8 @@ import pytest
 
 from optcal.capture.plan import load_capture_plan
 from optcal.exceptions import DataError
-from optcal.plate import load_plate
-from optcal.robot import load_robot
+from optcal.files.plate import load_plate
+from optcal.model.robot import load_robot
 from tests.conftest import PLATE_PATH, robot_path
 
 

@@ -10,11 +10,11 @@ import warnings
 import numpy as np
 import pytest
 
+from optcal.files.measurements import make_measurements, measurements_frame, write_table
+from optcal.files.plate import load_plate
 from optcal.identify import identify
-from optcal.kinematics import sphere_positions
-from optcal.measurements import make_measurements, measurements_frame, write_table
-from optcal.plate import load_plate
-from optcal.robot import load_robot
+from optcal.model.kinematics import sphere_positions
+from optcal.model.robot import load_robot
 from optcal.simulate import ErrorPreset, random_configurations, simulate_touches
 from tests.conftest import PLATE_PATH, SEED_TABLE, robot_path
 from tests.sim_data import simulated

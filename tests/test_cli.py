@@ -10,10 +10,10 @@ import pytest
 
 from optcal import __version__
 from optcal.cli import COMMANDS, main
-from optcal.kinematics import sphere_positions
-from optcal.measurements import load_measurements
-from optcal.pinocchio_model import pinocchio_sphere_positions
-from optcal.robot import load_robot
+from optcal.files.measurements import load_measurements
+from optcal.model.kinematics import sphere_positions
+from optcal.model.pinocchio_model import pinocchio_sphere_positions
+from optcal.model.robot import load_robot
 from tests.conftest import PLATE_PATH, REPO, SEED_TABLE, any_robot_path, robot_path
 
 HEAVY = ("numpy", "casadi", "pandas", "pinocchio", "cvxpy", "matplotlib", "reportlab", "scipy",
@@ -154,7 +154,7 @@ def test_written_files_get_the_usual_permissions(tmp_path):
     import os
     import stat
 
-    from optcal.io_utils import atomic_write_bytes, atomic_write_text
+    from optcal.files.io_utils import atomic_write_bytes, atomic_write_text
 
     mask = os.umask(0o022)
     try:

@@ -10,10 +10,10 @@ import pandas as pd
 import pytest
 
 from optcal.compensate import compensate
-from optcal.kinematics import sphere_positions, stylus_directions
-from optcal.measurements import load_measurements, measurements_frame, write_table
-from optcal.plate import pose_matrix
-from optcal.robot import load_robot, save_robot
+from optcal.files.measurements import load_measurements, measurements_frame, write_table
+from optcal.files.plate import pose_matrix
+from optcal.model.kinematics import sphere_positions, stylus_directions
+from optcal.model.robot import load_robot, save_robot
 from optcal.simulate import ErrorPreset, perturb_robot, random_configurations
 from tests.conftest import robot_path
 

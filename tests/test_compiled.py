@@ -9,10 +9,10 @@ import casadi as ca
 import numpy as np
 import pytest
 
-import optcal.compiled as compiled_mod
-from optcal.buffered import buffered
-from optcal.compiled import compiled, compiled_for
-from optcal.kinematics import model_for
+import optcal.model.compiled as compiled_mod
+from optcal.model.buffered import buffered
+from optcal.model.compiled import compiled, compiled_for
+from optcal.model.kinematics import model_for
 from optcal.simulate import random_configurations
 
 
@@ -103,7 +103,7 @@ def test_failing_compiler_falls_back(tmp_path, monkeypatch, caplog):
     monkeypatch.setenv("OPTCAL_CACHE_DIR", str(tmp_path))
     monkeypatch.setattr(compiled_mod, "_LOADED", {})
     monkeypatch.setattr(compiled_mod, "compiler", lambda: "/bin/false")
-    with caplog.at_level(logging.WARNING, logger="optcal.compiled"):
+    with caplog.at_level(logging.WARNING, logger="optcal.model.compiled"):
         assert compiled(_small_function("optcal_test_g")) is None
     assert "failed" in caplog.text and not list(tmp_path.glob("*.so"))
     monkeypatch.setattr(compiled_mod, "_LOADED", {})

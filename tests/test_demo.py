@@ -11,10 +11,10 @@ import pytest
 from optcal.commands.demo import FILES, _robot_path
 from optcal.compensate import base_frame_parameters, load_targets
 from optcal.exceptions import DataError
-from optcal.kinematics import model_for, sphere_positions
-from optcal.measurements import load_measurements
-from optcal.plate import load_plate
-from optcal.robot import load_robot
+from optcal.files.measurements import load_measurements
+from optcal.files.plate import load_plate
+from optcal.model.kinematics import model_for, sphere_positions
+from optcal.model.robot import load_robot
 
 from .conftest import PLATE_PATH, robot_path, run_cli
 
@@ -55,7 +55,7 @@ def test_pdfs_have_pages_with_the_headline(demo):
     plan = PdfReader(str(out / "plan_report.pdf"))
     assert len(ident.pages) >= 3 and len(plan.pages) >= 2
     cover = " ".join((ident.pages[0].extract_text() or "").split())
-    from optcal.report_identify import mm
+    from optcal.reports.identify import mm
 
     spacing = result["validation"]["summary"]
     for key in ("before_third", "after_third"):  # the cover shows the result's numbers

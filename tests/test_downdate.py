@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from optcal.files.plate import load_plate
+from optcal.hole_spacing import leave_one_hole_out
 from optcal.identify import identify
 from optcal.identify.holdout import Holdout
-from optcal.kinematics import sphere_positions
-from optcal.plate import load_plate
-from optcal.robot import load_robot
-from optcal.validation import leave_one_hole_out
+from optcal.model.kinematics import sphere_positions
+from optcal.model.robot import load_robot
 from tests.conftest import PLATE_PATH, robot_path
 from tests.sim_data import simulated
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from optcal.alignment import evaluate_models
-from optcal.measurements import measurements_frame, write_table
-from optcal.plate import load_plate
-from optcal.robot import load_robot, save_robot
+from optcal.files.measurements import measurements_frame, write_table
+from optcal.files.plate import load_plate
+from optcal.model.robot import load_robot, save_robot
 from optcal.simulate import perturb_robot, simulate_touches
 from tests.conftest import PLATE_PATH, robot_path
 

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from optcal.exceptions import ModelError
-from optcal.kinematics import sphere_positions
-from optcal.robot import load_robot
+from optcal.model.kinematics import sphere_positions
+from optcal.model.robot import load_robot
 from tests.conftest import robot_path
 
 BENCHMARK = Path(__file__).resolve().parents[1] / "benchmarks" / "figaroh_side.py"

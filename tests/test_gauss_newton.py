@@ -9,12 +9,12 @@ import warnings
 import numpy as np
 import pytest
 
+from optcal.files.plate import load_plate
 from optcal.identify import build_problem, make_options
 from optcal.identify.solvers.gauss_newton import lm_stage
 from optcal.identify.solvers.ipopt import ipopt_stage
-from optcal.kinematics import SphereJacobian, model_for
-from optcal.plate import load_plate
-from optcal.robot import load_robot
+from optcal.model.kinematics import SphereJacobian, model_for
+from optcal.model.robot import load_robot
 from optcal.simulate import ErrorPreset, random_configurations
 from tests.conftest import PLATE_PATH, robot_path
 from tests.sim_data import simulated

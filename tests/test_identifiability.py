@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from optcal.identifiability import (
+from optcal.files.plate import load_plate
+from optcal.identify.identifiability import (
     Reason,
     analyse,
     characteristic_length,
@@ -13,11 +14,10 @@ from optcal.identifiability import (
     eliminated_jacobian,
     observability_indices,
 )
-from optcal.kinematics import model_for, sphere_positions
+from optcal.model.kinematics import model_for, sphere_positions
+from optcal.model.params import layout_for
+from optcal.model.robot import load_robot
 from optcal.observations import HolePoints, ObservationSet, PlatePattern
-from optcal.params import layout_for
-from optcal.plate import load_plate
-from optcal.robot import load_robot
 from optcal.simulate import ErrorPreset, perturb_robot, simulate_touches
 from tests.conftest import PLATE_PATH, robot_path
 
@@ -163,7 +163,7 @@ def test_pivoted_qr_matches_lapack():
     |diag R|), rank-deficient and tiny columns included."""
     import scipy.linalg
 
-    from optcal.identifiability import pivoted_qr
+    from optcal.identify.identifiability import pivoted_qr
 
     rng = np.random.default_rng(0)
     for shape in ((40, 12), (12, 40), (30, 30), (5, 1)):

@@ -13,6 +13,8 @@ import pytest
 
 from optcal.alignment import aligned_errors
 from optcal.exceptions import ModelError
+from optcal.files.measurements import parse_measurements
+from optcal.files.plate import load_plate
 from optcal.identify import (
     IdentificationResult,
     IdentifyOptions,
@@ -30,10 +32,8 @@ from optcal.identify.solvers.ipopt import (
     auto_lm,
     nlp_for,
 )
-from optcal.kinematics import model_for, sphere_position_ca
-from optcal.measurements import parse_measurements
-from optcal.plate import load_plate
-from optcal.robot import load_robot
+from optcal.model.kinematics import model_for, sphere_position_ca
+from optcal.model.robot import load_robot
 from optcal.simulate import ErrorPreset, random_configurations
 from tests.conftest import PLATE_PATH, robot_path
 from tests.sim_data import as_measurements, simulated
@@ -217,7 +217,7 @@ def test_bounds_are_honoured_and_reported():
 
 
 def _with_q(meas, q, hole=None):
-    from optcal.measurements import measurements_frame
+    from optcal.files.measurements import measurements_frame
 
     nominal = load_robot(robot_path("industrial6r"))
     frame = measurements_frame(nominal, meas.placement, meas.hole if hole is None else hole,
@@ -411,7 +411,7 @@ def test_thinning_keeps_every_hole():
 
 
 def test_chunked_evaluation_equals_one_map():
-    from optcal.buffered import CHUNK, Buffered, Chunked, buffered
+    from optcal.model.buffered import CHUNK, Buffered, Chunked, buffered
 
     q, x = ca.SX.sym("q", 3), ca.SX.sym("x", 2)
     f = ca.Function("f", [q, x], [ca.densify(q * x[0] + x[1]),

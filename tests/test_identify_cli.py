@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from optcal.robot import load_robot
+from optcal.model.robot import load_robot
 from optcal.simulate import ErrorPreset
 from tests.conftest import PLATE_PATH, robot_path
 from tests.sim_data import simulated
@@ -90,7 +90,7 @@ def test_seed_table_through_the_cli(tmp_path, cli):
 
 def test_seed_like_simulated_table_through_the_cli(tmp_path, cli):
     nominal = load_robot(robot_path("paper-p5r"))
-    from optcal.plate import load_plate
+    from optcal.files.plate import load_plate
 
     truth, exp, meas = simulated(nominal, load_plate(PLATE_PATH), 8, ErrorPreset.PAPER)
     rows = np.flatnonzero(meas.placement == "B")
@@ -110,7 +110,7 @@ def test_seed_like_simulated_table_through_the_cli(tmp_path, cli):
 def test_report_without_the_report_module_is_a_clear_error(tmp_path, cli):
     import importlib.util
 
-    if importlib.util.find_spec("optcal.report_identify") is not None:
+    if importlib.util.find_spec("optcal.reports.identify") is not None:
         return  # the deliver branch's report writer is present: covered by its own tests
     data, _ = _simulate(tmp_path, cli)
     out = tmp_path / "cal.yaml"

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from optcal.alignment import aligned_errors
+from optcal.files.measurements import make_measurements, measurements_frame
+from optcal.files.plate import load_plate
 from optcal.identify import build_problem, identify
-from optcal.kinematics import sphere_positions
-from optcal.measurements import make_measurements, measurements_frame
-from optcal.plate import load_plate
+from optcal.model.kinematics import sphere_positions
 from optcal.simulate import ErrorPreset, perturb_robot, random_configurations, simulate_points
 from tests.conftest import PLATE_PATH, robot_path
 from tests.sim_data import simulated

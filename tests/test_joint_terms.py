@@ -12,14 +12,7 @@ import yaml
 
 from optcal.compensate import compensate
 from optcal.exceptions import DataError, ModelError
-from optcal.identify import add_truth, identify
-from optcal.joint_terms import commanded_joints, effective_joints, term_basis
-from optcal.kinematics import mdh_transform, sphere_jacobian, sphere_positions
-from optcal.pinocchio_model import gravity_torques
-from optcal.robot import load_robot, robot_from_dict, robot_to_dict, robot_to_yaml
-from optcal.simulate import perturb_robot, perturb_terms, random_configurations
-from optcal.transforms import pose_matrix
-from optcal.urdf import (
+from optcal.files.urdf import (
     gravity_check,
     load_urdf_chain,
     robot_from_chain,
@@ -27,6 +20,13 @@ from optcal.urdf import (
     same_joints_chain,
     with_chain_inertials,
 )
+from optcal.identify import add_truth, identify
+from optcal.model.joint_terms import commanded_joints, effective_joints, term_basis
+from optcal.model.kinematics import mdh_transform, sphere_jacobian, sphere_positions
+from optcal.model.pinocchio_model import gravity_torques
+from optcal.model.robot import load_robot, robot_from_dict, robot_to_dict, robot_to_yaml
+from optcal.model.transforms import pose_matrix
+from optcal.simulate import perturb_robot, perturb_terms, random_configurations
 from tests.conftest import PLATE_PATH, SEED_TABLE, robot_path
 from tests.sim_data import as_measurements
 
@@ -142,7 +142,7 @@ def _sim(truth, nominal, plate, seed):
 
 
 def _four_placement_plate():
-    from optcal.plate import Placement, load_plate
+    from optcal.files.plate import Placement, load_plate
 
     plate = load_plate(PLATE_PATH)
     extra = {"C": Placement("C", (250.0, 250.0, 150.0), (0.0, math.radians(10), -0.35)),
@@ -220,7 +220,7 @@ def test_urdf_carries_inertials_both_ways(tmp_path, rng):
 
 def test_cli_terms_from_simulation_to_urdf(tmp_path, cli):
     plate = _four_placement_plate()
-    from optcal.plate import plate_to_yaml
+    from optcal.files.plate import plate_to_yaml
 
     (tmp_path / "plate.yaml").write_text(plate_to_yaml(plate))
     robot = robot_path("ur5")

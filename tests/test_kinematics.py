@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from optcal.exceptions import ModelError
-from optcal.kinematics import NumpyKinematics, model_for, sphere_positions, stylus_directions
-from optcal.pinocchio_model import pinocchio_evaluate
-from optcal.robot import load_robot
+from optcal.model.kinematics import NumpyKinematics, model_for, sphere_positions, stylus_directions
+from optcal.model.pinocchio_model import pinocchio_evaluate
+from optcal.model.robot import load_robot
+from optcal.model.transforms import rot_x, rot_y, rot_z
 from optcal.simulate import random_configurations
-from optcal.transforms import rot_x, rot_y, rot_z
 from tests.conftest import any_robot_path
 
 N_CONFIGS = 200
@@ -147,7 +147,7 @@ def test_numpy_kinematics_matches_casadi(any_robot, rng):
 def test_the_mdh_row_in_numpy_and_casadi(rng):
     import casadi as ca
 
-    from optcal.kinematics import mdh_transform, row_transform_ca
+    from optcal.model.kinematics import mdh_transform, row_transform_ca
 
     def rotation(R):
         T = np.eye(4)

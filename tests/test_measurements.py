@@ -8,13 +8,13 @@ import pandas as pd
 import pytest
 
 from optcal.exceptions import DataError
-from optcal.measurements import (
+from optcal.files.measurements import (
     load_measurements,
     measurements_frame,
     parse_measurements,
     write_table,
 )
-from optcal.robot import load_robot
+from optcal.model.robot import load_robot
 from tests.conftest import SEED_TABLE, any_robot_path, robot_path
 
 
@@ -379,7 +379,7 @@ def test_a_plate_checks_touch_holes_only(p5r, plate):
 
 
 def test_make_measurements_is_the_one_factory(p5r):
-    from optcal.measurements import make_measurements
+    from optcal.files.measurements import make_measurements
 
     q = np.arange(12.0).reshape(2, 6)
     m = make_measurements(q, "T1", point=[[1, 2, 3], [4.5, 5, 6]], robot=p5r)
@@ -399,7 +399,7 @@ def test_make_measurements_is_the_one_factory(p5r):
     with pytest.raises(DataError, match="three finite coordinates"):
         make_measurements(q, "A", point=[[1, 2, np.nan], [np.nan] * 3])
     # the old positional construction still works, the point defaulting to touches
-    from optcal.measurements import Measurements
+    from optcal.files.measurements import Measurements
 
     old = Measurements("f", m.placement, m.hole, m.touch, m.q, m.lines, m.table,
                        m.joint_columns, False)

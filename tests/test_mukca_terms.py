@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from optcal.files.measurements import parse_measurements
+from optcal.files.sockets import import_sockets
 from optcal.identify import identify
-from optcal.kinematics import sphere_positions
-from optcal.measurements import parse_measurements
-from optcal.robot import load_robot
-from optcal.sockets import import_sockets
+from optcal.model.kinematics import sphere_positions
+from optcal.model.robot import load_robot
 from tests.conftest import run_cli
 from tests.test_sockets import mukca
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from optcal.model.transforms import cayley, rot_z
 from optcal.observations import HolePoints, InstrumentPoints, ObservationSet, PlatePattern
-from optcal.transforms import cayley, rot_z
 
 
 @pytest.fixture
@@ -46,7 +46,7 @@ def test_target_jacobians_match_finite_differences(pattern, rng):
 def test_cayley_matches_its_casadi_form_and_is_a_rotation(rng):
     import casadi as ca
 
-    from optcal.transforms import cayley_ca
+    from optcal.model.transforms import cayley_ca
 
     v = rng.normal(size=3)
     R = cayley(v)

@@ -3,8 +3,8 @@ import pytest
 
 from optcal.alignment import evaluate_models
 from optcal.exceptions import UnidentifiableError
-from optcal.kinematics import model_for
-from optcal.paper_method import (
+from optcal.files.plate import load_plate
+from optcal.identify.paper_method import (
     consecutive_pairs,
     difference_rms,
     identify_paper,
@@ -12,9 +12,9 @@ from optcal.paper_method import (
     length_scale,
     paper_parameter_names,
 )
-from optcal.params import layout_for
-from optcal.plate import load_plate
-from optcal.robot import load_robot
+from optcal.model.kinematics import model_for
+from optcal.model.params import layout_for
+from optcal.model.robot import load_robot
 from optcal.simulate import ErrorPreset
 from tests.conftest import PLATE_PATH, robot_path
 from tests.sim_data import simulated

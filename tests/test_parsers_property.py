@@ -15,9 +15,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from optcal.exceptions import DataError
-from optcal.measurements import parse_measurements
-from optcal.plate import load_plate
-from optcal.robot import load_robot
+from optcal.files.measurements import parse_measurements
+from optcal.files.plate import load_plate
+from optcal.model.robot import load_robot
 from tests.conftest import PLATE_PATH, SEED_TABLE, robot_path
 
 ROBOT = load_robot(robot_path("paper-p5r"))
@@ -181,7 +181,7 @@ def readings(draw):
 @SETTINGS
 @given(readings())
 def test_pasted_readings_read_their_numbers(case):
-    from optcal.tabular import parse_reading
+    from optcal.files.tabular import parse_reading
 
     text, values = case
     assert parse_reading(text, len(values)) == values
@@ -191,7 +191,7 @@ def test_pasted_readings_read_their_numbers(case):
 @given(st.one_of(st.text(max_size=30), st.lists(cells, max_size=8).map(",".join),
                  st.lists(cells, max_size=8).map(";".join)), st.integers(1, 7))
 def test_any_pasted_text_gives_numbers_or_data_error(text, n):
-    from optcal.tabular import parse_reading
+    from optcal.files.tabular import parse_reading
 
     try:
         values = parse_reading(text, n)

@@ -6,7 +6,7 @@ import pinocchio as pin
 import pytest
 
 from optcal.exceptions import ModelError
-from optcal.pinocchio_model import (
+from optcal.model.pinocchio_model import (
     FLANGE_FRAME,
     SPHERE_FRAME,
     build_pinocchio_model,
@@ -14,7 +14,7 @@ from optcal.pinocchio_model import (
     pinocchio_sphere_positions,
     to_pinocchio_q,
 )
-from optcal.robot import load_robot
+from optcal.model.robot import load_robot
 from tests.conftest import any_robot_path
 
 

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from optcal.kinematics import model_for
-from optcal.plate import Placement
+from optcal.files.plate import Placement
+from optcal.model.kinematics import model_for
 from optcal.simulate import tilt_of
 from planning.candidates import (
     CandidateOptions,

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from optcal.kinematics import model_for
+from optcal.model.kinematics import model_for
 from planning.confirm import (
     off_orientation,
     operator_trial,

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from optcal.model.transforms import skew
 from optcal.observations import HolePoints, InstrumentPoints
-from optcal.transforms import skew
 from planning.information import (
     GroupBlocks,
     information_matrix,

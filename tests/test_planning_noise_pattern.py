@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from optcal.kinematics import model_for
-from optcal.plate import load_plate
-from optcal.robot import load_robot
+from optcal.files.plate import load_plate
+from optcal.model.kinematics import model_for
+from optcal.model.robot import load_robot
 from optcal.simulate import random_configurations, sample_directions
 from planning.candidates import _dedupe, branch_labels, frame_from_axis
 from planning.candidates import solve_poses as _solve

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from optcal.exceptions import PlanningError
-from optcal.plate import load_plate
+from optcal.files.plate import load_plate
 from planning.bounds import Sites
 from planning.criteria import Criterion, criterion_value
 from planning.placements import (
@@ -69,7 +69,7 @@ def test_design_sites_is_within_its_bound_and_beats_random_choices(rng):
 
 @pytest.fixture(scope="module")
 def two_placements():
-    from optcal.robot import load_robot
+    from optcal.model.robot import load_robot
     from planning.plan import make_plan
 
     robot = load_robot(robot_path("industrial6r"))

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from optcal.kinematics import model_for
-from optcal.measurements import load_measurements
+from optcal.files.measurements import load_measurements
+from optcal.model.kinematics import model_for
 from planning.confirm import plan_trial, run_trials, workspace_configurations
 from planning.plan import make_plan, random_selections
 from planning.result import touches_by_hole
@@ -18,8 +18,8 @@ from tests.conftest import PLATE_PATH, robot_path
 
 @pytest.fixture(scope="module")
 def small_plan():
-    from optcal.plate import load_plate
-    from optcal.robot import load_robot
+    from optcal.files.plate import load_plate
+    from optcal.model.robot import load_robot
 
     robot = load_robot(robot_path("industrial6r"))
     plate = load_plate(PLATE_PATH)
@@ -80,8 +80,8 @@ def test_plan_csv_round_trips(small_plan, tmp_path):
 
 @pytest.fixture(scope="module")
 def hole_points_plan():
-    from optcal.plate import load_plate
-    from optcal.robot import load_robot
+    from optcal.files.plate import load_plate
+    from optcal.model.robot import load_robot
 
     robot = load_robot(robot_path("industrial6r"))
     return make_plan(robot, load_plate(PLATE_PATH), touches=5, criterion="D", candidates=30,

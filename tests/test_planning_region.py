@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from optcal.exceptions import DataError, PlanningError
-from optcal.kinematics import model_for
-from optcal.measurements import measurements_frame, write_table
+from optcal.files.measurements import measurements_frame, write_table
+from optcal.model.kinematics import model_for
 from optcal.simulate import random_configurations
 from planning.region import REGION_TILT_DEG, box_region, box_text, parse_box, region_of
 

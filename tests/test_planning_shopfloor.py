@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from optcal.measurements import load_measurements
+from optcal.files.measurements import load_measurements
 from optcal.simulate import quantise_readings, simulate_touches
 from tests.conftest import PLATE_PATH, robot_path
 
@@ -36,7 +36,7 @@ def test_cli_simulate_joint_decimals(cli, tmp_path):
     assert proc.returncode == 0, proc.stderr
     row = data.read_text().splitlines()[1].split(",")
     assert all(len(v.split(".")[-1]) <= 2 for v in row[3:])  # the pendant's text
-    from optcal.robot import load_robot
+    from optcal.model.robot import load_robot
 
     meas = load_measurements(data, load_robot(robot_path("ur5")))
     deg = np.degrees(meas.q)
@@ -51,7 +51,7 @@ def test_cli_simulate_joint_decimals(cli, tmp_path):
 def test_joint_sigmas_add_the_rounding_in_the_file_units():
     import math
 
-    from optcal.robot import load_robot
+    from optcal.model.robot import load_robot
     from planning.shopfloor import ShopFloor
     from tests.conftest import any_robot_path
 
@@ -68,7 +68,7 @@ def test_joint_sigmas_add_the_rounding_in_the_file_units():
 def test_orientation_draws_turn_the_flange_and_keep_the_sphere(industrial, rng):
     import math
 
-    from optcal.kinematics import model_for
+    from optcal.model.kinematics import model_for
     from optcal.simulate import random_configurations
     from planning.shopfloor import ShopFloor
 
@@ -158,8 +158,8 @@ def test_optcal_program_accepts_the_default_plans(cli, tmp_path, name):
 def test_the_default_plan_of_the_prismatic_robot_has_its_approaches(cli, tmp_path):
     """paper-p5r has a prismatic joint, which no program format drives: its planned
     touches' approaches are what optcal program would check (planned_touches)."""
+    from optcal.model.robot import load_robot
     from optcal.programs.touches import planned_touches
-    from optcal.robot import load_robot
 
     robot = load_robot(robot_path("paper-p5r"))
     plan = load_measurements(_default_plan(cli, tmp_path, "paper-p5r"), robot)

@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from optcal.exceptions import DataError
-from optcal.plate import hole_id, load_plate, plate_from_dict, plate_to_yaml, save_plate
+from optcal.files.plate import hole_id, load_plate, plate_from_dict, plate_to_yaml, save_plate
 from tests.conftest import PLATE_PATH
 
 

@@ -7,9 +7,9 @@ import shutil
 import numpy as np
 import pytest
 
-from optcal.measurements import load_measurements
+from optcal.files.measurements import load_measurements
+from optcal.model.robot import save_robot
 from optcal.programs import read_program
-from optcal.robot import save_robot
 from tests.conftest import robot_path
 from tests.program_data import PROGRAMS, SAMPLES, check_compensated, robots
 
@@ -40,7 +40,7 @@ def test_cli_compensates_a_program(cli, tmp_path, calibrated_files, sample):
     assert moved == total and lines[-1] == f"wrote {out}"
     assert "max joint change" in lines[0] or "none" in lines[0]
     nominal, calibrated = robots(name)
-    from optcal.robot import load_robot
+    from optcal.model.robot import load_robot
 
     calibrated = load_robot(calibrated_files[name])  # as the command read it
     check_compensated(PROGRAMS / sample, out, nominal, calibrated)

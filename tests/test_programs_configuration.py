@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from optcal.compensate import base_frame_parameters
-from optcal.kinematics import model_for
+from optcal.model.kinematics import model_for
+from optcal.model.robot import load_robot
 from optcal.programs import poses
 from optcal.programs.configuration import (
     AbbConfiguration,
@@ -21,7 +22,6 @@ from optcal.programs.configuration import (
     kuka_status_turn,
     solution_sets,
 )
-from optcal.robot import load_robot
 from optcal.simulate import random_configurations
 from tests.conftest import robot_path
 

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from optcal.exceptions import ModelError, PlanningError
-from optcal.kinematics import model_for
-from optcal.measurements import load_measurements
+from optcal.files.measurements import load_measurements
+from optcal.model.kinematics import model_for
+from optcal.model.robot import load_robot
 from optcal.programs import Language, dialect_for, read_program
 from optcal.programs.common import TargetKind
 from optcal.programs.touches import touch_program
-from optcal.robot import load_robot
 from tests.conftest import any_robot_path, robot_path
 from tests.program_data import small_plan
 

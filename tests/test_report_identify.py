@@ -8,9 +8,9 @@ import json
 import pytest
 
 from optcal.exceptions import DataError
-from optcal.plate import load_plate
-from optcal.report_identify import format_param, headline_lines, mm, write_identify_report
-from optcal.robot import load_robot
+from optcal.files.plate import load_plate
+from optcal.model.robot import load_robot
+from optcal.reports.identify import format_param, headline_lines, mm, write_identify_report
 from tests.conftest import PLATE_PATH, robot_path
 from tests.pdf_tools import ink_in_side_margins, page_texts, render_pages
 from tests.report_data import identify_result, seven_axis_robot

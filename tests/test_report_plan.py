@@ -7,10 +7,10 @@ import copy
 import pytest
 
 from optcal.exceptions import DataError
-from optcal.plate import load_plate
-from optcal.report_common import fmt, fmt_sig
-from optcal.report_plan import joint_decimals, write_plan_report
-from optcal.robot import load_robot
+from optcal.files.plate import load_plate
+from optcal.model.robot import load_robot
+from optcal.reports.common import fmt, fmt_sig
+from optcal.reports.plan import joint_decimals, write_plan_report
 from tests.conftest import PLATE_PATH, robot_path
 from tests.pdf_tools import ink_in_side_margins, page_texts, render_pages
 from tests.report_data import plan_result, seven_axis_robot

@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from optcal.exceptions import DataError, ModelError
-from optcal.robot import JointType, load_robot, robot_from_dict, robot_to_yaml, save_robot
+from optcal.model.robot import JointType, load_robot, robot_from_dict, robot_to_yaml, save_robot
 from tests.conftest import ALL_ROBOT_NAMES, any_robot_path
 
 

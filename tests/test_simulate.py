@@ -4,9 +4,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from optcal.kinematics import sphere_positions, stylus_directions
-from optcal.measurements import load_measurements
-from optcal.robot import load_robot
+from optcal.files.measurements import load_measurements
+from optcal.model.kinematics import sphere_positions, stylus_directions
+from optcal.model.robot import load_robot
 from optcal.simulate import ErrorPreset, perturb_robot, simulate_touches, tilt_of
 from tests.conftest import PLATE_PATH, robot_path
 
@@ -117,8 +117,8 @@ def test_a_planned_orientation_the_truth_cannot_reproduce_is_touched_nearby(indu
     the sphere still exactly seated, within the limits."""
     import dataclasses
 
-    from optcal.ik import solve_ik
-    from optcal.kinematics import model_for
+    from optcal.model.ik import solve_ik
+    from optcal.model.kinematics import model_for
 
     rng = np.random.default_rng(11)
     first = simulate_touches(industrial, plate, rng, touches=1, placements=["A"],
@@ -251,7 +251,7 @@ def _truth_instruments(path):
 
 
 def test_cli_points_read_back_and_agree_with_the_truth(cli, tmp_path):
-    from optcal.transforms import pose_matrix
+    from optcal.model.transforms import pose_matrix
 
     robot = robot_path("ur5")
     data, truth_file = tmp_path / "points.csv", tmp_path / "true.yaml"
@@ -318,7 +318,7 @@ def test_cli_hybrid_file_has_touches_and_points(cli, tmp_path):
 
 
 def load_plate_seated(placement):
-    from optcal.plate import load_plate
+    from optcal.files.plate import load_plate
 
     return load_plate(PLATE_PATH).seated_points_world(placement)
 

@@ -1,4 +1,4 @@
-"""optcal.sockets and ``optcal import-sockets``: MUKCa's socket recordings (shared data)."""
+"""optcal.files.sockets and ``optcal import-sockets``: MUKCa's socket recordings (shared data)."""
 
 from __future__ import annotations
 
@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from optcal.exceptions import DataError
-from optcal.kinematics import sphere_positions
-from optcal.measurements import load_measurements
-from optcal.plate import load_plate
-from optcal.robot import load_robot
-from optcal.sockets import AngleUnit, import_sockets
-from optcal.urdf import load_urdf_chain, robot_from_chain
+from optcal.files.measurements import load_measurements
+from optcal.files.plate import load_plate
+from optcal.files.sockets import AngleUnit, import_sockets
+from optcal.files.urdf import load_urdf_chain, robot_from_chain
+from optcal.model.kinematics import sphere_positions
+from optcal.model.robot import load_robot
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 MUKCA = SHARED / "data" / "mukca"

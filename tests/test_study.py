@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from optcal.exceptions import OptcalError
-from optcal.plate import load_plate
-from optcal.robot import load_robot
+from optcal.files.plate import load_plate
+from optcal.model.robot import load_robot
 from optcal.study import (
     Arm,
     PlannedTouches,
@@ -66,7 +66,7 @@ def setup(small_plan):
 
 
 def as_json(result: StudyResult) -> str:
-    from optcal.io_utils import to_plain
+    from optcal.files.io_utils import to_plain
 
     return json.dumps(to_plain(result.to_dict()), indent=2) + "\n"
 
@@ -217,7 +217,7 @@ def test_engine_choice_and_bad_engine_flags():
 def test_the_code_path_is_imposed_on_the_worker(setup, monkeypatch):
     from dataclasses import replace
 
-    from optcal import compiled
+    from optcal.model import compiled
     from optcal.study import trial
 
     spec, _ = setup

@@ -4,7 +4,7 @@ line of joint readings."""
 import pytest
 
 from optcal.exceptions import DataError
-from optcal.tabular import (
+from optcal.files.tabular import (
     Dialect,
     decimal_shown,
     parse_number,

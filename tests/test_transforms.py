@@ -1,4 +1,4 @@
-"""optcal.transforms: the conventions, numpy against CasADi, Kabsch, stylus frames."""
+"""optcal.model.transforms: the conventions, numpy against CasADi, Kabsch, stylus frames."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from optcal.transforms import (
+from optcal.model.transforms import (
     angular_jacobian,
     cayley_apply,
     frame_from_axis,

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from optcal.kinematics import model_for
-from optcal.robot import load_robot
+from optcal.model.kinematics import model_for
+from optcal.model.robot import load_robot
 from optcal.simulate import random_configurations
 from tests.conftest import robot_path
 

@@ -9,16 +9,16 @@ import pinocchio as pin
 import pytest
 
 from optcal.exceptions import DataError
-from optcal.kinematics import sphere_positions, stylus_directions
-from optcal.robot import JointType, load_robot, save_robot
-from optcal.simulate import random_configurations
-from optcal.transforms import rotation_to_rpy, rpy_matrix
-from optcal.urdf import (
+from optcal.files.urdf import (
     UNLIMITED_M,
     load_urdf_chain,
     robot_from_urdf,
     robot_to_urdf,
 )
+from optcal.model.kinematics import sphere_positions, stylus_directions
+from optcal.model.robot import JointType, load_robot, save_robot
+from optcal.model.transforms import rotation_to_rpy, rpy_matrix
+from optcal.simulate import random_configurations
 from tests.conftest import ALL_ROBOT_NAMES, TEST_DATA, any_robot_path
 
 ODD_ARM = TEST_DATA / "odd_arm.urdf"

@@ -3,16 +3,16 @@ import warnings
 import numpy as np
 import pytest
 
-from optcal.kinematics import sphere_positions
-from optcal.paper_method import identify_paper
-from optcal.robot import load_robot
-from optcal.validation import (
+from optcal.hole_spacing import (
     ValidationWarning,
     hole_centres,
     leave_one_hole_out,
     spacing_figures,
     validate,
 )
+from optcal.identify.paper_method import identify_paper
+from optcal.model.kinematics import sphere_positions
+from optcal.model.robot import load_robot
 from tests.conftest import robot_path
 from tests.sim_data import simulated
 
@@ -27,7 +27,7 @@ def exact(plate_module):
 
 @pytest.fixture(scope="module")
 def plate_module():
-    from optcal.plate import load_plate
+    from optcal.files.plate import load_plate
     from tests.conftest import PLATE_PATH
     return load_plate(PLATE_PATH)
 

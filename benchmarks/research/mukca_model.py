@@ -5,7 +5,7 @@ calibration hold on held-out placements. Pieces:
 
 - ``mdh_fk``: numpy MDH forward kinematics (optcal's convention, base = identity) with the
   exact Jacobians of the sphere centre w.r.t. every alpha, a, theta, d, the tool xyz and the
-  joint values (screw axes of the frame chain); checked against ``optcal.kinematics``;
+  joint values (screw axes of the frame chain); checked against ``optcal.model.kinematics``;
 - joint-space terms on top of the geometry, ``q_model = q + dq(q)``:
   compliance under gravity ``dq_j = -c_j tau_j(q)`` (tau the generalised gravity of the
   Panda of ``example-robot-data``, hand included, by Pinocchio; optionally plus an unknown
@@ -39,7 +39,7 @@ sys.path.insert(0, str(BENCH.parent))
 
 import mukca  # noqa: E402  (benchmarks/mukca.py)
 
-from optcal.robot import Robot  # noqa: E402
+from optcal.model.robot import Robot  # noqa: E402
 
 G = 9.81
 GEOMETRY_KEYS = ("alpha", "a", "theta", "d")
@@ -125,7 +125,7 @@ def gravity_torques(q: np.ndarray) -> np.ndarray:
 def check_erd_kinematics(nominal: Robot, count: int = 200) -> float:
     """Largest distance (mm) between panda_hand_tcp of the example-robot-data URDF and of
     the shared nominal URDF over random configurations (same kinematics to the hand)."""
-    from optcal.urdf import load_urdf_chain
+    from optcal.files.urdf import load_urdf_chain
 
     ours = load_urdf_chain(mukca.MUKCA / "urdf" / "panda.urdf", "panda_link0", "panda_hand_tcp")
     theirs = load_urdf_chain(erd_panda_urdf(), "panda_link0", "panda_hand_tcp")

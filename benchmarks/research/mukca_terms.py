@@ -356,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _unbase(robot, p_world: np.ndarray) -> np.ndarray:
     """World points (base translation already removed) in the base frame."""
-    from optcal.transforms import rpy_matrix
+    from optcal.model.transforms import rpy_matrix
 
     return p_world @ rpy_matrix(robot.base_rpy)
 

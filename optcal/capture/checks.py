@@ -38,8 +38,8 @@ import numpy as np
 
 from optcal.capture.plan import TouchKey
 from optcal.exceptions import OptcalError
-from optcal.plate import Plate
-from optcal.robot import Robot
+from optcal.files.plate import Plate
+from optcal.model.robot import Robot
 
 COARSE_TOLERANCE_MM = 10.0  # sphere centres on the nominal: industrial arms are 1-3 mm off
 COARSE_SPREAD = 4.0  # ... and at least 4 times the median distance (a robot far off its nominal)
@@ -209,7 +209,7 @@ def _fit_flags(model: Robot, plate: Plate | None, judged: list[Reading],
 def _coarse_flags(model: Robot, plate: Plate | None, readings: list[Reading],
                   placements: set[str] | None = None) -> dict[TouchKey, Flag]:
     """Coarse flags of the touches of ``placements`` (default all) on ``model``."""
-    from optcal.kinematics import sphere_positions
+    from optcal.model.kinematics import sphere_positions
 
     if not readings:
         return {}
@@ -301,9 +301,9 @@ def _quick_fit(nominal: Robot, plate: Plate | None, meas) -> Robot:
 
 
 def measurements_of(robot: Robot, readings: list[Reading]):
-    """An ``optcal.measurements.Measurements`` of the readings (through the CSV text, the
+    """An ``optcal.files.measurements.Measurements`` of the readings (through the CSV text, the
     public way in)."""
-    from optcal.measurements import measurements_frame, parse_measurements
+    from optcal.files.measurements import measurements_frame, parse_measurements
 
     frame = measurements_frame(robot, [r.placement for r in readings],
                                [r.hole for r in readings], [r.touch for r in readings],
@@ -313,7 +313,7 @@ def measurements_of(robot: Robot, readings: list[Reading]):
 
 
 def _centres(model: Robot, readings: list[Reading]) -> np.ndarray:
-    from optcal.kinematics import sphere_positions
+    from optcal.model.kinematics import sphere_positions
 
     return sphere_positions(model, np.array([r.q for r in readings]))
 

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from optcal.exceptions import DataError
-from optcal.measurements import Measurements, load_measurements, parse_number
-from optcal.plate import Plate
-from optcal.robot import Robot
+from optcal.files.measurements import Measurements, load_measurements, parse_number
+from optcal.files.plate import Plate
+from optcal.model.robot import Robot
 
 TouchKey = tuple[str, str, int]  # (placement, hole, touch number)
 
@@ -140,6 +140,6 @@ def _axes(meas: Measurements, robot: Robot) -> np.ndarray:
     """Unit stylus directions (N, 3), world, of the nominal robot at the planned joints: what
     the plan's ``axis_x,axis_y,axis_z`` columns hold by the contract, so they are computed
     again rather than parsed."""
-    from optcal.kinematics import stylus_directions
+    from optcal.model.kinematics import stylus_directions
 
     return stylus_directions(robot, meas.q)

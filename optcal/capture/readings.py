@@ -14,7 +14,7 @@ import re
 from dataclasses import dataclass
 
 from optcal.exceptions import OptcalError
-from optcal.measurements import parse_number
+from optcal.files.measurements import parse_number
 
 
 class ReadingError(OptcalError):

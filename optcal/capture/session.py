@@ -28,8 +28,8 @@ from optcal.capture.plan import CapturePlan, PlannedTouch, TouchKey, file_values
 from optcal.capture.readings import ReadingError, check_joint_values, parse_joint_text
 from optcal.capture.sources import ManualSource, SourceError
 from optcal.exceptions import DataError, OptcalError
-from optcal.plate import Plate, hole_id
-from optcal.robot import Robot
+from optcal.files.plate import Plate, hole_id
+from optcal.model.robot import Robot
 
 FOREIGN_JOINT_DEG = 20.0  # median largest joint difference from the plan of a foreign file
 TOUCH_KEYS = ("placement", "hole", "touch")
@@ -234,7 +234,7 @@ class CaptureSession:
     # ----------------------------------------------------------------- files
     def _write_data(self) -> None:
         """DATA.csv of every recorded touch, in the plan's order, written atomically."""
-        from optcal.measurements import measurements_frame, write_table
+        from optcal.files.measurements import measurements_frame, write_table
 
         touches = [t for t in self.plan.touches if t.key in self._recorded]
         recorded = [self._recorded[t.key] for t in touches]
@@ -248,7 +248,7 @@ class CaptureSession:
 
     def _resume(self) -> None:
         """Load the touches of an existing DATA.csv, refusing one of another plan."""
-        from optcal.measurements import load_measurements
+        from optcal.files.measurements import load_measurements
 
         path = self.outputs.data
         if not path.exists() or (path.is_file() and not path.read_text(
@@ -348,11 +348,11 @@ def run_identification(robot: Robot, plate: Plate | None, outputs: Outputs,
     the PDF report (next to DATA.csv). Returns a summary for the page (mm)."""
     import json
 
+    from optcal.files.io_utils import atomic_write_texts, to_plain
+    from optcal.files.measurements import load_measurements
     from optcal.identify import identify
-    from optcal.io_utils import atomic_write_texts, to_plain
-    from optcal.measurements import load_measurements
-    from optcal.report_identify import write_identify_report
-    from optcal.robot import robot_to_yaml
+    from optcal.model.robot import robot_to_yaml
+    from optcal.reports.identify import write_identify_report
 
     meas = load_measurements(outputs.data, robot, plate)
     with warnings.catch_warnings():

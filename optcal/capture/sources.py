@@ -19,8 +19,8 @@ import numpy as np
 
 from optcal.capture.plan import PlannedTouch, TouchKey
 from optcal.exceptions import DataError, ModelError, OptcalError
-from optcal.plate import Plate, hole_id
-from optcal.robot import Robot
+from optcal.files.plate import Plate, hole_id
+from optcal.model.robot import Robot
 
 
 class SourceError(OptcalError):
@@ -240,7 +240,7 @@ def make_source(spec: SourceSpec, robot: Robot, plate: Plate | None, *, seed: in
         case SourceKind.MANUAL:
             return ManualSource()
         case SourceKind.SIM:
-            from optcal.robot import load_robot
+            from optcal.model.robot import load_robot
 
             if plate is None:
                 raise DataError(None, "--source sim:TRUE.yaml needs --plate (the simulated "

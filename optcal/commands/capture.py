@@ -54,8 +54,8 @@ def run(args) -> int:
     from optcal.capture.session import CaptureSession, Outputs
     from optcal.capture.sources import MisSeat, SourceSpec, make_source
     from optcal.exceptions import DataError
-    from optcal.plate import load_plate
-    from optcal.robot import load_robot
+    from optcal.files.plate import load_plate
+    from optcal.model.robot import load_robot
 
     if not 0 <= args.port <= 65535:
         raise DataError(None, f"--port must be between 0 and 65535, got {args.port}")

@@ -48,9 +48,9 @@ def run(args) -> int:
 
     from optcal.compensate import CompensationSettings, compensate, load_targets
     from optcal.exceptions import DataError, ModelError
-    from optcal.measurements import write_table
+    from optcal.files.measurements import write_table
+    from optcal.model.robot import load_robot
     from optcal.progress import Progress
-    from optcal.robot import load_robot
 
     calibrated = load_robot(args.calibrated)
     nominal = load_robot(args.nominal)
@@ -141,7 +141,7 @@ def _parse_frame(flag: str, text: str | None) -> tuple[float, ...] | None:
 
 def _run_program(args, calibrated, nominal, language, settings) -> int:
     from optcal.exceptions import DataError, ModelError
-    from optcal.io_utils import atomic_write_bytes
+    from optcal.files.io_utils import atomic_write_bytes
     from optcal.programs import read_program
     from optcal.programs.compensation import compensate_program
     from optcal.progress import Progress

@@ -70,8 +70,8 @@ class _Demo:
     """The demo's shared state: its arguments, robot, plate, files and printed figures."""
 
     def __init__(self, args, robot_file, plate_file, out):
-        from optcal.plate import load_plate
-        from optcal.robot import load_robot
+        from optcal.files.plate import load_plate
+        from optcal.model.robot import load_robot
 
         self.args, self.robot_file, self.plate_file = args, robot_file, plate_file
         self.robot = load_robot(robot_file)
@@ -89,7 +89,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from optcal.exceptions import DataError
-    from optcal.io_utils import atomic_write_text, to_plain
+    from optcal.files.io_utils import atomic_write_text, to_plain
 
     t_start = time.perf_counter()
     if args.candidates < 5:
@@ -124,7 +124,7 @@ def _plan(demo: _Demo):
     import warnings
 
     from optcal.progress import Progress
-    from optcal.report_plan import write_plan_report
+    from optcal.reports.plan import write_plan_report
     from planning.plan import make_plan
 
     args, robot, plate, paths = demo.args, demo.robot, demo.plate, demo.paths
@@ -157,10 +157,10 @@ def _simulate(demo: _Demo, plan):
 
     import numpy as np
 
-    from optcal.io_utils import atomic_write_text, dump_yaml
-    from optcal.measurements import measurements_frame, write_table
+    from optcal.files.io_utils import atomic_write_text, dump_yaml
+    from optcal.files.measurements import measurements_frame, write_table
+    from optcal.model.robot import robot_to_yaml
     from optcal.progress import Progress
-    from optcal.robot import robot_to_yaml
     from optcal.simulate import ErrorPreset, perturb_robot, simulate_touches
 
     args, robot, paths = demo.args, demo.robot, demo.paths
@@ -196,12 +196,12 @@ def _identify(demo: _Demo, truth):
     import time
     import warnings
 
+    from optcal.files.io_utils import atomic_write_text, to_plain
+    from optcal.files.measurements import load_measurements
     from optcal.identify import add_truth, add_validation, identify
-    from optcal.io_utils import atomic_write_text, to_plain
-    from optcal.measurements import load_measurements
+    from optcal.model.robot import robot_to_yaml
     from optcal.progress import Progress
-    from optcal.report_identify import write_identify_report
-    from optcal.robot import robot_to_yaml
+    from optcal.reports.identify import write_identify_report
 
     args, robot, plate, paths, summary = demo.args, demo.robot, demo.plate, demo.paths, \
         demo.summary
@@ -258,10 +258,10 @@ def _compensate(demo: _Demo, plan, truth, meas) -> None:
 
     from optcal.alignment import best_rigid_transform
     from optcal.compensate import base_frame_parameters, compensate, load_targets
-    from optcal.kinematics import model_for, sphere_positions
-    from optcal.measurements import write_table
+    from optcal.files.measurements import write_table
+    from optcal.model.kinematics import model_for, sphere_positions
+    from optcal.model.robot import load_robot
     from optcal.progress import Progress
-    from optcal.robot import load_robot
 
     robot, paths, summary = demo.robot, demo.paths, demo.summary
     t0 = time.perf_counter()

@@ -31,11 +31,11 @@ def run(args) -> int:
 
     from optcal.alignment import evaluate_models
     from optcal.exceptions import DataError
-    from optcal.io_utils import atomic_write_text, to_plain
-    from optcal.measurements import load_measurements
-    from optcal.plate import load_plate
-    from optcal.robot import load_robot
-    from optcal.validation import ValidationWarning, validate
+    from optcal.files.io_utils import atomic_write_text, to_plain
+    from optcal.files.measurements import load_measurements
+    from optcal.files.plate import load_plate
+    from optcal.hole_spacing import ValidationWarning, validate
+    from optcal.model.robot import load_robot
 
     if args.count < 3:
         raise DataError(None, f"--count must be at least 3, got {args.count}")

@@ -14,8 +14,8 @@ def run(args) -> int:
     import numpy as np
 
     from optcal.exceptions import ModelError
-    from optcal.robot import load_robot
-    from optcal.urdf import import_check, load_urdf_chain, robot_to_urdf
+    from optcal.files.urdf import import_check, load_urdf_chain, robot_to_urdf
+    from optcal.model.robot import load_robot
 
     robot = load_robot(args.robot)
     text = robot_to_urdf(robot)
@@ -30,7 +30,7 @@ def run(args) -> int:
         error = import_check(robot, chain, np.random.default_rng(0), count=100)
     if not error < 1e-6:
         raise ModelError(f"the URDF disagrees with the robot by {error:.3g} mm (internal error)")
-    from optcal.io_utils import atomic_write_text
+    from optcal.files.io_utils import atomic_write_text
 
     atomic_write_text(args.out, text)
     print(f"wrote {args.out}: {robot.n_joints} joints from base_link to probe_tip; "

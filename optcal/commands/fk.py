@@ -16,9 +16,9 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from optcal.kinematics import sphere_positions
-    from optcal.measurements import load_measurements, write_table
-    from optcal.robot import load_robot
+    from optcal.files.measurements import load_measurements, write_table
+    from optcal.model.kinematics import sphere_positions
+    from optcal.model.robot import load_robot
 
     robot = load_robot(args.robot)
     data = load_measurements(args.data, robot)

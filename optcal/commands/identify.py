@@ -90,7 +90,7 @@ def terms_option(text: str, robot, file: str) -> dict:
     """The identify() keywords of ``--terms``: ``terms`` and ``choose_terms`` (``file``: the
     robot file, named when compliance lacks link masses)."""
     from optcal.exceptions import DataError
-    from optcal.joint_terms import TermFamily
+    from optcal.model.joint_terms import TermFamily
 
     text = text.strip().lower()
     if text in ("", "none"):
@@ -118,12 +118,12 @@ def run(args) -> int:
     import warnings
 
     from optcal.exceptions import ModelError, OptcalError
+    from optcal.files.io_utils import atomic_write_text, to_plain
+    from optcal.files.measurements import load_measurements
+    from optcal.files.plate import load_plate
     from optcal.identify import identify
-    from optcal.io_utils import atomic_write_text, to_plain
-    from optcal.measurements import load_measurements
-    from optcal.plate import load_plate
+    from optcal.model.robot import load_robot, robot_to_yaml
     from optcal.progress import Progress
-    from optcal.robot import load_robot, robot_to_yaml
 
     robot = load_robot(args.robot)
     plate = load_plate(args.plate) if args.plate else None
@@ -139,9 +139,9 @@ def run(args) -> int:
     writer = None
     if args.report:
         try:
-            writer = importlib.import_module("optcal.report_identify").write_identify_report
+            writer = importlib.import_module("optcal.reports.identify").write_identify_report
         except (ImportError, AttributeError):
-            raise OptcalError("--report needs optcal.report_identify.write_identify_report, "
+            raise OptcalError("--report needs optcal.reports.identify.write_identify_report, "
                               "which this installation lacks") from None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -25,10 +25,10 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     import numpy as np
 
-    from optcal.io_utils import atomic_write_texts
-    from optcal.kinematics import sphere_positions
-    from optcal.robot import load_robot
-    from optcal.sockets import import_sockets
+    from optcal.files.io_utils import atomic_write_texts
+    from optcal.files.sockets import import_sockets
+    from optcal.model.kinematics import sphere_positions
+    from optcal.model.robot import load_robot
 
     robot = load_robot(args.robot)
     result = import_sockets(args.directory, robot, spacing=args.spacing,

@@ -24,8 +24,7 @@ def run(args) -> int:
     import numpy as np
 
     from optcal.exceptions import ModelError
-    from optcal.robot import save_robot
-    from optcal.urdf import (
+    from optcal.files.urdf import (
         gravity_check,
         import_check,
         load_urdf_chain,
@@ -33,6 +32,7 @@ def run(args) -> int:
         same_joints_chain,
         with_chain_inertials,
     )
+    from optcal.model.robot import save_robot
 
     chain = load_urdf_chain(args.urdf, args.base, args.tip)
     robot = robot_from_chain(chain, args.name)

@@ -81,7 +81,7 @@ def _run_points(args, robot) -> int:
     import math
 
     from optcal.exceptions import DataError
-    from optcal.io_utils import atomic_write_text, to_plain
+    from optcal.files.io_utils import atomic_write_text, to_plain
     from optcal.progress import Progress
     from planning.points import plan_points
 
@@ -182,10 +182,10 @@ def run(args) -> int:
     import numpy as np
 
     from optcal.exceptions import DataError, OptcalError
-    from optcal.io_utils import atomic_write_texts, to_plain
-    from optcal.plate import load_plate, plate_to_yaml
+    from optcal.files.io_utils import atomic_write_texts, to_plain
+    from optcal.files.plate import load_plate, plate_to_yaml
+    from optcal.model.robot import load_robot
     from optcal.progress import Progress
-    from optcal.robot import load_robot
 
     t0 = time.perf_counter()
     cpu0 = time.process_time()
@@ -202,9 +202,9 @@ def run(args) -> int:
     write_plan_report = None
     if args.report:
         try:
-            from optcal.report_plan import write_plan_report
+            from optcal.reports.plan import write_plan_report
         except ImportError as exc:
-            raise OptcalError("--report needs optcal.report_plan (the plan report), which "
+            raise OptcalError("--report needs optcal.reports.plan (the plan report), which "
                               f"this installation lacks ({exc})") from None
     from planning.plan import make_plan
     from planning.region import region_of

@@ -20,11 +20,11 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from pathlib import Path
 
-    from optcal.io_utils import atomic_write_text
-    from optcal.measurements import load_measurements
+    from optcal.files.io_utils import atomic_write_text
+    from optcal.files.measurements import load_measurements
+    from optcal.model.robot import load_robot
     from optcal.programs.common import Language, program_name
     from optcal.programs.touches import NAME_LIMITS, touch_program
-    from optcal.robot import load_robot
 
     robot = load_robot(args.robot)
     plan = load_measurements(args.plan, robot)

@@ -11,7 +11,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from optcal.report_identify import load_result, write_identify_report
+    from optcal.reports.identify import load_result, write_identify_report
 
     result = load_result(args.result)
     write_identify_report(result, args.out)

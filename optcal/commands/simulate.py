@@ -93,7 +93,7 @@ def _check_options(args):
 def _touch_plan(args, robot, plate):
     """(placements to touch, plan dict or None) from --placements and --plan."""
     from optcal.exceptions import DataError
-    from optcal.measurements import load_measurements
+    from optcal.files.measurements import load_measurements
 
     placements = None
     if args.placements:
@@ -124,7 +124,7 @@ def _point_plan(args, robot) -> dict:
     """{set-up: configurations (k, n)} of a point plan (``optcal plan --points``: rows with
     a placement and the joints, no hole)."""
     from optcal.exceptions import DataError
-    from optcal.measurements import load_measurements
+    from optcal.files.measurements import load_measurements
 
     planned = load_measurements(args.plan, robot, hole_required=False)
     if "hole" in planned.table.columns:
@@ -138,7 +138,7 @@ def _instruments_doc(exp) -> dict:
     exact T_world_instrument."""
     import math
 
-    from optcal.transforms import rotation_to_rpy
+    from optcal.model.transforms import rotation_to_rpy
 
     return {name: {"xyz": [float(v) for v in T[:3, 3]],
                    "rpy": [math.degrees(a) for a in rotation_to_rpy(T[:3, :3])],
@@ -153,11 +153,11 @@ def run(args) -> int:
     import pandas as pd
 
     from optcal.exceptions import DataError, ModelError
-    from optcal.io_utils import atomic_write_texts, dump_yaml
-    from optcal.measurements import measurements_frame
-    from optcal.plate import load_plate
+    from optcal.files.io_utils import atomic_write_texts, dump_yaml
+    from optcal.files.measurements import measurements_frame
+    from optcal.files.plate import load_plate
+    from optcal.model.robot import load_robot, robot_to_yaml
     from optcal.progress import Progress
-    from optcal.robot import load_robot, robot_to_yaml
     from optcal.simulate import (
         ErrorPreset,
         perturb_robot,

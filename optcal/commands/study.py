@@ -57,10 +57,10 @@ def run(args) -> int:
     import math
 
     from optcal.exceptions import DataError
-    from optcal.io_utils import atomic_write_text, to_plain
-    from optcal.plate import load_plate
+    from optcal.files.io_utils import atomic_write_text, to_plain
+    from optcal.files.plate import load_plate
+    from optcal.model.robot import load_robot
     from optcal.progress import Progress
-    from optcal.robot import load_robot
     from optcal.simulate import ErrorPreset
     from optcal.study import StudySettings, make_spec, run_study
     from optcal.study.engines import make_engine
@@ -100,7 +100,7 @@ def run(args) -> int:
     print(f"{engine.description}: {total} trials")
     print(result.table())
     if args.report:
-        from optcal.report_study import write_study_report
+        from optcal.reports.study import write_study_report
 
         write_study_report(doc, args.report, engine=engine.description)
         print(f"wrote {args.report}")

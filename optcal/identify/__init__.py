@@ -24,6 +24,9 @@ import numpy as np
 
 from optcal.alignment import evaluate_models
 from optcal.exceptions import UnidentifiableError
+from optcal.files.measurements import Measurements
+from optcal.files.plate import Plate
+from optcal.hole_spacing import ValidationWarning, leave_one_hole_out, validate
 from optcal.identify.assemble import NOT_INFORMED, unchanged_result
 from optcal.identify.checks import (
     MIN_PLACEMENTS_LEFT,
@@ -38,10 +41,7 @@ from optcal.identify.problem import IdentificationProblem, build_problem
 from optcal.identify.result import IdentificationResult, ParameterEstimate
 from optcal.identify.solvers import solver_for
 from optcal.identify.terms import choose_terms
-from optcal.measurements import Measurements
-from optcal.plate import Plate
-from optcal.robot import Robot
-from optcal.validation import ValidationWarning, leave_one_hole_out, validate
+from optcal.model.robot import Robot
 
 __all__ = ["FirstStage", "Hessian", "IdentificationProblem", "IdentificationResult",
            "IdentifyOptions", "Loss", "Method", "ParameterEstimate", "add_truth",
@@ -79,10 +79,10 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
 
     Keywords are the fields of ``IdentifyOptions`` (``method='lm'|'nlp'|'paper'``,
     ``loss``, ``bounds``, ``fixed``, ``free``, ``keep_outliers``, ``prior``, ``terms``: the
-    joint-term families fitted with the geometry, ``optcal.joint_terms``; with
+    joint-term families fitted with the geometry, ``optcal.model.joint_terms``; with
     ``choose_terms=True`` kept only where leave-one-placement-out shows they pay,
     ``optcal.identify.terms``, ...), plus ``validation`` (the hole-spacing figures,
-    ``optcal.validation``), ``leave_one_out`` (with the plate: refit without each hole in
+    ``optcal.hole_spacing``), ``leave_one_out`` (with the plate: refit without each hole in
     turn) and ``truth`` (a true robot, for
     simulations: errors after rigid alignment, ``optcal.alignment``).
     Returns an ``IdentificationResult`` (``.robot`` the calibrated robot).

@@ -8,13 +8,13 @@ import warnings
 
 import numpy as np
 
-from optcal.identifiability import ABSOLUTE_FLOOR, DEFAULT_TOLERANCE, observability_indices
+from optcal.identify.identifiability import ABSOLUTE_FLOOR, DEFAULT_TOLERANCE, observability_indices
 from optcal.identify.outcome import FitOutcome
 from optcal.identify.problem import IdentificationProblem
 from optcal.identify.result import STATUS_NOTES, IdentificationResult, ParameterEstimate
-from optcal.params import layout_for
+from optcal.model.params import layout_for
+from optcal.model.transforms import rigid_motion_basis
 from optcal.simulate import random_configurations
-from optcal.transforms import rigid_motion_basis
 
 WORKSPACE_SAMPLES = 200
 NOT_INFORMED = 0.9  # posterior variance above this fraction of the prior's: not informed
@@ -219,7 +219,7 @@ def _identifiability_section(problem: IdentificationProblem, A: np.ndarray, n_us
                              ) -> tuple[dict, list[str]]:
     """The identifiability figures, its rank checked again at the solution (the numerical
     rank of the free, nuisance-eliminated, column-scaled Jacobian of the covariance; the
-    same tolerances as ``optcal.identifiability``)."""
+    same tolerances as ``optcal.identify.identifiability``)."""
     ident, layout = problem.identifiability, problem.layout
     sv_free = np.linalg.svd(A * ident.scales[problem.free], compute_uv=False) \
         if A.size else np.zeros(0)

@@ -23,13 +23,13 @@ from dataclasses import replace
 import numpy as np
 
 from optcal.exceptions import OptcalError
+from optcal.files.measurements import Measurements
+from optcal.files.plate import Plate
 from optcal.identify.options import IdentifyOptions, Method
 from optcal.identify.problem import build_problem
 from optcal.identify.result import IdentificationResult
 from optcal.identify.solvers.gauss_newton import GaussNewtonSolver
-from optcal.measurements import Measurements
-from optcal.plate import Plate
-from optcal.robot import Robot
+from optcal.model.robot import Robot
 
 MISMATCH_MM = 1.0  # robust noise per axis after the fit above which the data do not fit
 BAD_PLACEMENT_RATIO = 3.0  # a placement's residual RMS above this times the others' median

@@ -5,7 +5,7 @@ predicts for the rows it left out.
 - ``Holdout.refit(held)``: the calibrated robot without the data rows ``held``;
   ``Holdout.points_without(held, rows)``: the probe points of data rows predicted by that
   fit, linearised about the full fit (exact for the linearised problem), for
-  leave-one-hole-out of the hole spacing (``optcal.validation.leave_one_hole_out``);
+  leave-one-hole-out of the hole spacing (``optcal.hole_spacing.leave_one_hole_out``);
 - ``Holdout.points()``: instrument points dealt into folds, each fold predicted by the fit
   without it (the set-up poses fitted to the predicted points, the model fixed);
 - ``Holdout.placements()``: leave-one-placement-out: each placement (plate placement or
@@ -20,10 +20,10 @@ import numpy as np
 from optcal.identify.downdate import Downdates
 from optcal.identify.outcome import FitOutcome
 from optcal.identify.problem import IdentificationProblem
-from optcal.kinematics import sphere_positions
+from optcal.model.kinematics import sphere_positions
+from optcal.model.robot import Robot
+from optcal.model.transforms import kabsch
 from optcal.observations import InstrumentPoints
-from optcal.robot import Robot
-from optcal.transforms import kabsch
 
 POINT_FOLDS = 5
 

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 from optcal.exceptions import ModelError
 from optcal.identify.losses import Loss
-from optcal.joint_terms import TermFamily
+from optcal.model.joint_terms import TermFamily
 
 DEFAULT_LENGTH_BOUND_MM = 20.0
 DEFAULT_ANGLE_BOUND_DEG = 10.0
@@ -44,12 +44,12 @@ class IdentifyOptions:
     """Settings of an identification (internal units: mm, rad).
 
     bounds : per-parameter half-width of the correction's box, overriding the defaults.
-    fixed, free : parameter names forced fixed / free (see ``optcal.identifiability``).
+    fixed, free : parameter names forced fixed / free (see ``optcal.identify.identifiability``).
     prior : per-parameter 1-sigma of the Gaussian prior on the corrections (mm, rad),
-        overriding the prior class's and the robot file's (``optcal.priors``).
+        overriding the prior class's and the robot file's (``optcal.model.priors``).
     prior_class : the tolerance class of the prior (default: the robot file's, else
         ``standard``; ``none``: no prior, maximum likelihood).
-    terms : joint-term families fitted with the geometry (``optcal.joint_terms``); with
+    terms : joint-term families fitted with the geometry (``optcal.model.joint_terms``); with
         ``choose_terms`` each family is kept only where leave-one-placement-out shows it
         pays (``optcal.identify.terms``).
     """

@@ -8,9 +8,9 @@
   pose per placement), without one ``HolePoints`` (one unknown point per hole, holes touched
   once dropped); instrument points are one ``InstrumentPoints`` (one unknown pose per
   set-up);
-- the parameter layout (``optcal.params``: the geometry, and the joint terms of
-  ``options.terms`` or of the robot, ``optcal.joint_terms``, with their basis at the rows);
-- the identifiable parameters (``optcal.identifiability.analyse``), their column scales,
+- the parameter layout (``optcal.model.params``: the geometry, and the joint terms of
+  ``options.terms`` or of the robot, ``optcal.model.joint_terms``, with their basis at the rows);
+- the identifiable parameters (``optcal.identify.identifiability.analyse``), their column scales,
   bounds and optional prior;
 - the variables ``x = [corrections (m, scaled: delta = scales * x, mm and mm-at-the-lever
   for angles); nuisance (stacked per observation)]``, their start ``x0`` and box ``lbx, ubx``.
@@ -29,11 +29,15 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from optcal.exceptions import DataError, ModelError, UnidentifiableError
-from optcal.identifiability import Identifiability, Reason, analyse, column_scales
+from optcal.files.measurements import Measurements
+from optcal.files.plate import Plate
+from optcal.identify.identifiability import Identifiability, Reason, analyse, column_scales
 from optcal.identify.options import IdentifyOptions
-from optcal.joint_terms import TermFamily, split_parameters, term_basis, term_names
-from optcal.kinematics import model_for, sphere_jacobian, sphere_positions
-from optcal.measurements import Measurements
+from optcal.model.joint_terms import TermFamily, split_parameters, term_basis, term_names
+from optcal.model.kinematics import model_for, sphere_jacobian, sphere_positions
+from optcal.model.params import ParameterLayout
+from optcal.model.priors import prior_sigmas
+from optcal.model.robot import Robot
 from optcal.observations import (
     HolePoints,
     InstrumentPoints,
@@ -42,10 +46,6 @@ from optcal.observations import (
     PlatePattern,
     group_rows,
 )
-from optcal.params import ParameterLayout
-from optcal.plate import Plate
-from optcal.priors import prior_sigmas
-from optcal.robot import Robot
 
 MIN_ORIENTATION_SPREAD_DEG = 0.5  # a hole touched within this of one orientation: no info
 SUBSAMPLE_TOUCHES = 1500  # above: the coarse first stage uses at most about this many rows
@@ -319,7 +319,7 @@ def build_problem(robot: Robot, meas: Measurements, plate: Plate | None = None,
     Groups the rows into observations, drops holes touched fewer than twice or never at
     another orientation (without the plate; with a warning), decides the identifiable
     parameters (``not_informed``: names a fit found not informed against their prior, kept
-    at it), sets bounds, the prior (``optcal.priors``) and the start (corrections 0,
+    at it), sets bounds, the prior (``optcal.model.priors``) and the start (corrections 0,
     nuisance from the nominal model). ``UnidentifiableError`` when nothing can be
     identified (``optcal.identify.identify`` then leaves the model unchanged).
     """

@@ -16,8 +16,8 @@ import numpy as np
 
 from optcal import __version__
 from optcal.exceptions import DataError, ModelError
-from optcal.io_utils import to_plain
-from optcal.robot import Robot, robot_from_dict, robot_to_dict
+from optcal.files.io_utils import to_plain
+from optcal.model.robot import Robot, robot_from_dict, robot_to_dict
 
 # What an IPOPT status that is not plain success means for a calibration.
 STATUS_NOTES = {

@@ -2,7 +2,7 @@
 
 The geometric fit comes first. With at least ``MIN_PLACEMENTS`` placements (fewer are too
 few to choose by: on real data the choice from two was noise), each non-empty subset of the
-asked-for families (``optcal.joint_terms.TermFamily``; compliance only for a robot with link
+asked-for families (``optcal.model.joint_terms.TermFamily``; compliance only for a robot with link
 masses) is fitted too, and scored by its mean leave-one-placement-out RMS
 (``Holdout.placements``: each placement predicted by the fit without it). A model with
 terms is kept when it predicts the held-out placements at least ``MIN_GAIN`` better than
@@ -16,13 +16,13 @@ import itertools
 from collections.abc import Callable
 from dataclasses import replace
 
+from optcal.files.measurements import Measurements
+from optcal.files.plate import Plate
 from optcal.identify.holdout import Holdout
 from optcal.identify.options import IdentifyOptions
 from optcal.identify.result import IdentificationResult
-from optcal.joint_terms import TermFamily
-from optcal.measurements import Measurements
-from optcal.plate import Plate
-from optcal.robot import Robot
+from optcal.model.joint_terms import TermFamily
+from optcal.model.robot import Robot
 
 MIN_GAIN = 0.10  # relative drop of the held-out RMS a model with more terms must bring
 MIN_PLACEMENTS = 3  # fewer: held-out placements too few to choose by (the geometry stays)

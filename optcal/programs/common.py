@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from optcal.exceptions import DataError
-from optcal.io_utils import exact_angle
+from optcal.files.io_utils import exact_angle
 
 
 class Language(enum.Enum):

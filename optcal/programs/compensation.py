@@ -18,12 +18,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from optcal.compensate import Compensation, CompensationSettings, base_frame_parameters, compensate
-from optcal.kinematics import model_for
+from optcal.model.kinematics import model_for
+from optcal.model.robot import Robot
+from optcal.model.transforms import homogeneous
 from optcal.programs import dialect_for, poses
 from optcal.programs.common import Number, Program, TargetKind
 from optcal.programs.configuration import Nearest, choose, home, solution_sets
-from optcal.robot import Robot
-from optcal.transforms import homogeneous
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ turns). The controllers pick one by a rule:
 Axis i is joint i of the robot file, in degrees: the robot file's joint values must be the
 controller's (the same zero and sense). The wrist centre is the origin of frame 5 (where the
 axes of a spherical wrist meet). Solutions are found by a multi-start damped Newton
-(``optcal.ik.solve_ik``) on the nominal robot from deterministic Halton seeds, the previous
+(``optcal.model.ik.solve_ik``) on the nominal robot from deterministic Halton seeds, the previous
 joints and the home, then shifted by full turns within the limits.
 """
 
@@ -31,9 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from optcal.compensate import base_frame_parameters
-from optcal.ik import solve_ik
-from optcal.kinematics import model_for
-from optcal.robot import Robot
+from optcal.model.ik import solve_ik
+from optcal.model.kinematics import model_for
+from optcal.model.robot import Robot
 
 SEEDS = 32  # Halton starts per target, in the box the rule narrows
 MAX_ITER = 60  # damped Newton iterations (a start that has not converged by then is dropped)

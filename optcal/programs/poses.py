@@ -16,7 +16,7 @@ import math
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from optcal.transforms import homogeneous, pose_matrix
+from optcal.model.transforms import homogeneous, pose_matrix
 
 
 def from_urscript(x: float, y: float, z: float, rx: float, ry: float, rz: float

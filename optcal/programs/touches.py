@@ -21,12 +21,12 @@ from pathlib import Path
 import numpy as np
 
 from optcal.exceptions import PlanningError
-from optcal.ik import solve_ik
-from optcal.kinematics import model_for
-from optcal.measurements import Measurements
+from optcal.files.measurements import Measurements
+from optcal.model.ik import solve_ik
+from optcal.model.kinematics import model_for
+from optcal.model.robot import Robot
 from optcal.programs import dialect_for
 from optcal.programs.common import Language, PlannedTouch, program_name
-from optcal.robot import Robot
 
 # A move from the approach to the touch that turns a joint by more than this is another arm
 # branch (a singularity between them), not a straight approach along the stylus.

@@ -23,8 +23,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from optcal.exceptions import OptcalError
-from optcal.plate import Plate
-from optcal.robot import Robot
+from optcal.files.plate import Plate
+from optcal.model.robot import Robot
 from optcal.study.engines import Engine, make_engine
 from optcal.study.summary import StudyResult, distribution
 from optcal.study.trial import (
@@ -53,7 +53,7 @@ def make_spec(robot: Robot, plate: Plate, arms, settings: StudySettings | None =
     those of this process, imposed on every worker; ``region_q`` (S, n) the nominal's
     configurations of the region where the robot must be accurate (internal units), scored
     in every trial after their own best rigid alignment, ``region`` its description."""
-    from optcal import compiled
+    from optcal.model import compiled
 
     if not (isinstance(seed, int) and seed >= 0):
         raise OptcalError(f"the seed must be an integer >= 0, got {seed!r}")
@@ -70,7 +70,7 @@ def load_plan(path, robot: Robot, plate: Plate) -> tuple[dict, object]:
     ``PlannedTouches`` and ``simulate_touches(plan=...)`` take) and its Measurements.
     Raises DataError for bad rows and for a placement the plate file lacks."""
     from optcal.exceptions import DataError
-    from optcal.measurements import load_measurements
+    from optcal.files.measurements import load_measurements
 
     planned = load_measurements(path, robot, plate)
     unknown = sorted({pl for pl in planned.placement if pl not in plate.placements})

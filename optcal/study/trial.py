@@ -7,7 +7,7 @@ engine, the worker or the order in which trials run. Trial k of every arm draws 
 true robot (child 0) and is scored at the same configurations (child 2); the touches get
 child 1, spawned once more per arm. The dense algebra runs on one BLAS thread, one trial at
 a time per process, and the CasADi functions on the path the study chose (compiled to C or
-CasADi's virtual machine, ``optcal.compiled``), so every engine computes the same bits.
+CasADi's virtual machine, ``optcal.model.compiled``), so every engine computes the same bits.
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from optcal.exceptions import OptcalError
-from optcal.plate import Plate
-from optcal.robot import Robot
+from optcal.files.plate import Plate
+from optcal.model.robot import Robot
 from optcal.simulate import ErrorPreset
 
 DEFAULT_EVAL_COUNT = 300  # configurations per region of the score (optcal evaluate's default)
@@ -106,7 +106,7 @@ class StudySettings:
 class StudySpec:
     """Everything a worker needs to run any trial of a study (picklable).
 
-    ``jit``: whether the CasADi functions run compiled to C (``optcal.compiled``); fixed by
+    ``jit``: whether the CasADi functions run compiled to C (``optcal.model.compiled``); fixed by
     the process that builds the study and imposed on every worker. ``cache_dir``: the
     compile cache the workers use (None: their own default). ``region_q`` (S, n): the
     nominal's configurations of the region where the robot must be accurate (internal
@@ -221,7 +221,7 @@ def _impose_code_path(spec: StudySpec) -> None:
     """Set this process's CasADi path to the study's (compiled to C or not); with the
     compiled path, check once that this process can compile and load a function."""
     global _PROBED
-    from optcal import compiled
+    from optcal.model import compiled
 
     os.environ["OPTCAL_JIT"] = "1" if spec.jit else "0"
     if spec.cache_dir is not None:
@@ -298,7 +298,7 @@ def read_back(nominal: Robot, plate: Plate, exp):
     """The Measurements of a simulated experiment (``optcal.simulate.Experiment``) as
     ``optcal identify`` reads them: written as a measurement table (file units, the
     text ``optcal simulate`` writes) and parsed back, in memory."""
-    from optcal.measurements import measurements_frame, parse_measurements
+    from optcal.files.measurements import measurements_frame, parse_measurements
 
     frame = measurements_frame(nominal, exp.placement, exp.hole, exp.touch, exp.q_recorded)
     text = frame.to_csv(index=False, lineterminator="\n")

@@ -17,7 +17,7 @@ When its unconstrained minimiser already lies in the box it is the QP's solution
 the QP is solved by OSQP (polished). ``lambda`` follows Nielsen's rule.
 
 Speed (60 touches take about a millisecond): the sphere Jacobian runs compiled to C
-(``optcal.kinematics.SphereJacobian``); the rows are sorted by group, so the per-group sums
+(``optcal.model.kinematics.SphereJacobian``); the rows are sorted by group, so the per-group sums
 are one small matrix product (``numpy.add.reduceat`` for large data); hole points enter the
 residuals linearly and are eliminated undamped, so one Schur complement serves every damping
 tried at a point; the iteration stops when the model's predicted decrease (lambda small) is at

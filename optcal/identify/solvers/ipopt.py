@@ -5,7 +5,7 @@ corrections only. Objective ``sum_i w_i s^2 rho(r_i / s)`` (mm^2, the loss of
 ``optcal.identify.losses``) plus the prior ``sigma^2 / 2 sum prior_k x_k^2``. Each
 observation's rows are one mapped per-row function of ``(q, x, nu_g, a_i, w, s)`` (its nuisance
 ``nu_g`` picked by a sparse selection matrix), with the sphere centre of
-``optcal.kinematics.sphere_position_ca`` and the target of the observation. The Hessian of the
+``optcal.model.kinematics.sphere_position_ca`` and the target of the observation. The Hessian of the
 Lagrangian is given exactly (per-row Hessians w.r.t. ``[x; nu_g]`` assembled into dense x-x
 and x-nuisance blocks and a block-diagonal nuisance block), or its Gauss-Newton part
 (exact loss curvature times J^T J) for large data; the NLP is built once per problem shape
@@ -32,7 +32,7 @@ from optcal.identify.outcome import FitOutcome, FitStage
 from optcal.identify.problem import IdentificationProblem
 from optcal.identify.result import IdentificationResult
 from optcal.identify.solvers.gauss_newton import GaussNewtonSolver, lm_stage, warm_stage
-from optcal.kinematics import sphere_position_ca
+from optcal.model.kinematics import sphere_position_ca
 from optcal.observations import Observation
 
 EXACT_HESSIAN_MAX_TOUCHES = 2000  # above: Gauss-Newton Hessian for IPOPT (hessian='auto')

@@ -1,6 +1,6 @@
 """The seed paper's one linear step as a solver (``method='paper'``): our baseline.
 
-The method itself is ``optcal.paper_method``; this turns its outcome into an
+The method itself is ``optcal.identify.paper_method``; this turns its outcome into an
 ``IdentificationResult`` (no bounds, no outlier handling, no uncertainty: the paper has none).
 """
 
@@ -10,11 +10,11 @@ import time
 
 import numpy as np
 
-from optcal.identifiability import observability_indices
+from optcal.identify.identifiability import observability_indices
+from optcal.identify.paper_method import identify_paper
 from optcal.identify.problem import IdentificationProblem
 from optcal.identify.result import IdentificationResult, ParameterEstimate
-from optcal.paper_method import identify_paper
-from optcal.params import layout_for
+from optcal.model.params import layout_for
 
 
 class PaperSolver:

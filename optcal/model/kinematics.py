@@ -5,7 +5,7 @@ the joint value q_i added to theta (revolute) or to d (prismatic); as a rotation
 translation ``R_i = Rx(alpha) Rz(theta) Ry(beta)``, ``t_i = Rx(alpha) [a, 0, d]``. The base is
 ``T_world_base = Trans(xyz) Rz(yaw) Ry(pitch) Rx(roll)``, the sphere centre
 ``p(q) = T_world_base T(0,1) ... T(n-1,n) [tool_xyz; 1]``. Every numeric parameter is an input
-``p`` (layout ``optcal.params.layout_for(n)``), so one model serves every robot of a joint
+``p`` (layout ``optcal.model.params.layout_for(n)``), so one model serves every robot of a joint
 structure (the nominal, the true and the calibrated robot alike).
 
 - ``row_values`` is the one place where a joint value enters its row;
@@ -16,7 +16,7 @@ structure (the nominal, the true and the calibrated robot alike).
 - ``NumpyKinematics`` is the same chain in plain numpy with the geometric joint Jacobian, for
   thousands of configurations at once (inverse kinematics in bulk);
 - ``SphereJacobian`` evaluates the sphere centre and its Jacobian w.r.t. every parameter for
-  many configurations, compiled to C when a compiler is available (``optcal.compiled``).
+  many configurations, compiled to C when a compiler is available (``optcal.model.compiled``).
 """
 
 from __future__ import annotations
@@ -26,13 +26,13 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from optcal.buffered import buffered
-from optcal.compiled import compiled_for
 from optcal.exceptions import ModelError
-from optcal.joint_terms import effective_joints, split_parameters, term_basis, term_columns
-from optcal.params import ParameterLayout, layout_for
-from optcal.robot import JointType, Robot
-from optcal.transforms import (
+from optcal.model.buffered import buffered
+from optcal.model.compiled import compiled_for
+from optcal.model.joint_terms import effective_joints, split_parameters, term_basis, term_columns
+from optcal.model.params import ParameterLayout, layout_for
+from optcal.model.robot import JointType, Robot
+from optcal.model.transforms import (
     rot_x,
     rot_x_ca,
     rot_y,
@@ -253,8 +253,8 @@ def model_for(robot: Robot) -> KinematicModel:
 class SphereJacobian:
     """Sphere centres (N, 3) mm and d pos / d p (N, 3, P) for many configurations at once:
     the model's ``sphere_jac_t`` compiled to C (one library per joint structure, the
-    parameters an input, ``optcal.compiled``) or, without a compiler, mapped in CasADi's
-    virtual machine (``optcal.buffered``)."""
+    parameters an input, ``optcal.model.compiled``) or, without a compiler, mapped in CasADi's
+    virtual machine (``optcal.model.buffered``)."""
 
     def __init__(self, model: KinematicModel):
         self.model = model
@@ -291,7 +291,7 @@ def sphere_jacobian(robot: Robot, q: np.ndarray, p: np.ndarray | None = None, *,
     """Sphere centres (N, 3) mm and d pos / d p (N, 3, P) at the read joint values q (N, n),
     parameters p (P,) of ``layout`` (default: the robot's own, geometric).
 
-    A layout with joint terms (``optcal.joint_terms``) takes their values from p and adds
+    A layout with joint terms (``optcal.model.joint_terms``) takes their values from p and adds
     their columns; ``basis`` is ``term_basis(robot, q)`` when already known.
     """
     model = model_for(robot)
@@ -323,7 +323,7 @@ def stylus_directions(robot: Robot, q: np.ndarray) -> np.ndarray:
 class NumpyKinematics:
     """The same MDH chain in plain numpy, batched, with the closed-form geometric joint
     Jacobian (tens of times faster than the mapped CasADi functions when only joint
-    derivatives are needed); the interface ``optcal.ik.solve_ik`` calls."""
+    derivatives are needed); the interface ``optcal.model.ik.solve_ik`` calls."""
 
     def __init__(self, robot: Robot):
         self.joint_types = tuple(j.type for j in robot.joints)
@@ -361,7 +361,7 @@ class NumpyKinematics:
                 "origins": np.stack(origins, axis=1)}
 
     def evaluate_joint(self, q: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
-        """As ``evaluate_all`` (the interface ``optcal.ik.solve_ik`` calls)."""
+        """As ``evaluate_all`` (the interface ``optcal.model.ik.solve_ik`` calls)."""
         return self.evaluate_all(q, p)
 
     def position(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -25,7 +25,7 @@ from typing import Any
 
 from optcal import __version__
 from optcal.exceptions import DataError
-from optcal.report_common import (
+from optcal.reports.common import (
     build_pdf,
     escape,
     figure_flowable,

@@ -43,11 +43,11 @@ import numpy as np
 
 from optcal import __version__
 from optcal.exceptions import DataError, ModelError
-from optcal.kinematics import mdh_transform, sphere_positions
-from optcal.pinocchio_model import gravity_torques
-from optcal.robot import Joint, JointType, Robot, robot_from_dict, robot_to_dict
+from optcal.model.kinematics import mdh_transform, sphere_positions
+from optcal.model.pinocchio_model import gravity_torques
+from optcal.model.robot import Joint, JointType, Robot, robot_from_dict, robot_to_dict
+from optcal.model.transforms import pose_matrix, rotation_between, rotation_to_rpy
 from optcal.simulate import random_configurations
-from optcal.transforms import pose_matrix, rotation_between, rotation_to_rpy
 
 MM_PER_M = 1000.0
 UNLIMITED_M = 1000.0  # prismatic limit written for "no limit"; |limit| >= this reads as none

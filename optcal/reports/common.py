@@ -192,7 +192,7 @@ def build_pdf(story: list, path: str | Path, title: str, footer: str) -> None:
     from reportlab.lib.units import mm
     from reportlab.platypus import SimpleDocTemplate
 
-    from optcal.io_utils import atomic_write_bytes
+    from optcal.files.io_utils import atomic_write_bytes
 
     buf = io.BytesIO()
 

@@ -3,7 +3,7 @@
 Method:
 
 1. The Jacobian ``d p_world_sphere / d p`` (all P = 5n + 9 parameters, and the joint terms
-   of a layout with them, ``optcal.joint_terms``) is taken at the data set's joint values and
+   of a layout with them, ``optcal.model.joint_terms``) is taken at the data set's joint values and
    at a slightly perturbed parameter point (seeded), because the exact nominal hides
    parameters a real robot shows (a probe exactly on the last axis, say).
 2. The nuisance unknowns of the observations (``optcal.observations``) are eliminated: each
@@ -42,11 +42,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from optcal.exceptions import ModelError
-from optcal.joint_terms import term_basis
-from optcal.kinematics import sphere_jacobian
+from optcal.model.joint_terms import term_basis
+from optcal.model.kinematics import sphere_jacobian
+from optcal.model.params import ParameterLayout, layout_for
+from optcal.model.robot import Robot
 from optcal.observations import ObservationSet
-from optcal.params import ParameterLayout, layout_for
-from optcal.robot import Robot
 
 DEFAULT_TOLERANCE = 1e-8
 PARALLEL_SIN = 1e-3  # |sin(alpha_{i+1})| below this: axes i and i+1 are parallel
@@ -126,7 +126,7 @@ def column_scales(robot: Robot, layout: ParameterLayout | None = None) -> np.nda
     """(P,) multipliers of the Jacobian's columns of ``layout`` (default the robot's
     geometric one): 1 for mm parameters, 1/L (rad per mm) for angles, L =
     ``characteristic_length`` (mm per rad), 1/(L tau0) for compliances (tau0 =
-    ``optcal.params.COMPLIANCE_TORQUE_NM``).
+    ``optcal.model.params.COMPLIANCE_TORQUE_NM``).
 
     A scaled parameter is ``p / scale``: an angle counts as the arc (mm) it sweeps at the
     lever L, so every scaled column is in mm (at the sphere) per mm. Fixed per robot.
@@ -247,7 +247,7 @@ def analyse(robot: Robot, q: np.ndarray, observations: ObservationSet, *,
     at : parameter vector (P,) to analyse at exactly (e.g. the solution), no perturbation.
     not_informed : parameter names a fit found not informed against their prior (kept at it).
     layout : the parameter layout (default the robot's geometric one); with joint terms,
-        ``basis`` is their ``optcal.joint_terms.term_basis`` at q (computed when None) and
+        ``basis`` is their ``optcal.model.joint_terms.term_basis`` at q (computed when None) and
         ``not_modelled`` the terms the fit leaves out.
     """
     layout = layout or layout_for(robot.n_joints)

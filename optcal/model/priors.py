@@ -14,7 +14,7 @@ Classes (1 sigma; joint lengths and angles of every row, and the tool point):
 - ``loose``: 10 mm, 5 deg, tool 50 mm;
 - ``none``: no prior (maximum likelihood).
 
-Joint terms (``optcal.joint_terms``) get their own 1-sigma per class (``term_sigmas``:
+Joint terms (``optcal.model.joint_terms``) get their own 1-sigma per class (``term_sigmas``:
 compliance in deg per N m, harmonic in deg).
 
 With the default the prior barely moves what the data determine (posterior spread well below
@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from optcal.exceptions import DataError, ModelError
-from optcal.params import layout_for
+from optcal.model.params import layout_for
 
 
 class ToleranceClass(enum.Enum):

@@ -6,7 +6,7 @@ joint units; optionally ``x,y,z``, a point measured by an external instrument (m
 instrument's frame; each placement of point rows is one set-up of the instrument). A row
 with x, y, z filled is a point and needs no hole; a row without them is a touch; a placement
 holds one kind only. The file may be written with ``,`` ``;`` or tab between the cells and
-with decimal commas (``optcal.tabular``). Bad input raises DataError naming the file, the
+with decimal commas (``optcal.files.tabular``). Bad input raises DataError naming the file, the
 1-based line (header = line 1) and the column.
 """
 
@@ -21,9 +21,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from optcal.exceptions import DataError
-from optcal.plate import Plate, hole_id
-from optcal.robot import Robot
-from optcal.tabular import (
+from optcal.files.plate import Plate, hole_id
+from optcal.files.tabular import (
     Table,
     decimal_shown,
     parse_column,
@@ -31,6 +30,7 @@ from optcal.tabular import (
     read_table,
     read_text,
 )
+from optcal.model.robot import Robot
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -451,6 +451,6 @@ def measurements_frame(robot: Robot, placement, hole, touch, q: np.ndarray,
 
 def write_table(frame: pd.DataFrame, path: str | Path) -> None:
     """Write a CSV atomically; floats are written so that they read back exactly."""
-    from optcal.io_utils import atomic_write_text
+    from optcal.files.io_utils import atomic_write_text
 
     atomic_write_text(path, frame.to_csv(index=False, lineterminator="\n"))

@@ -15,7 +15,7 @@ import numpy as np
 
 from optcal import __version__
 from optcal.exceptions import DataError
-from optcal.report_common import (
+from optcal.reports.common import (
     build_pdf,
     escape,
     figure_flowable,

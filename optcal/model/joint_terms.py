@@ -5,7 +5,7 @@ A joint j that reads ``q_j`` stands at the effective value
     q_eff_j = q_j + c_j tau_j(q) + s_j sin q_j + h_j cos q_j
 
 - ``c_j`` (rad per N m) the joint's compliance and ``tau_j(q)`` the torque gravity exerts on it
-  (``optcal.pinocchio_model.gravity_torques``: link masses and centres of mass, the tool's
+  (``optcal.model.pinocchio_model.gravity_torques``: link masses and centres of mass, the tool's
   mass, the robot's gravity vector), taken at the read values;
 - ``s_j, h_j`` (rad) a first-harmonic error of the joint's reading (an eccentric encoder or
   gear), the constant part being ``theta_j``.
@@ -23,9 +23,9 @@ import enum
 import numpy as np
 
 from optcal.exceptions import ModelError
-from optcal.params import TERM_PARAMS, ParameterLayout
-from optcal.pinocchio_model import gravity_torques
-from optcal.robot import Robot
+from optcal.model.params import TERM_PARAMS, ParameterLayout
+from optcal.model.pinocchio_model import gravity_torques
+from optcal.model.robot import Robot
 
 COMMAND_ITERATIONS = 12  # fixed-point steps of ``commanded_joints`` (offsets << 1 rad)
 
@@ -38,7 +38,7 @@ class TermFamily(enum.Enum):
 
     @property
     def keys(self) -> tuple[str, ...]:
-        """The parameter name prefixes of the family (``optcal.params.TERM_PARAMS``)."""
+        """The parameter name prefixes of the family (``optcal.model.params.TERM_PARAMS``)."""
         return ("compliance",) if self is TermFamily.COMPLIANCE else ("hsin", "hcos")
 
 

@@ -4,7 +4,7 @@
 small loop that calls it once per row, compiles it with the system C compiler and loads it
 with ``ctypes``. The result is cached on disk under a hash of the generated source (and the
 compiler command), so a function is compiled once per machine: later processes only load it.
-It is called like ``optcal.buffered.Buffered``: every input is an (N, size) array of rows
+It is called like ``optcal.model.buffered.Buffered``: every input is an (N, size) array of rows
 (an input listed in ``shared`` is one row for all), every output an (N, size) array, a row
 being CasADi's column-major storage of the matrix.
 
@@ -18,7 +18,7 @@ Settings (environment):
 
 Without a compiler, or when compiling or loading fails, ``compiled`` logs why and returns
 None; nothing else changes. A compile takes about 0.2-0.4 s (``-O1``), once per function
-(the sphere Jacobian of ``optcal.kinematics.SphereJacobian``: one per joint structure, the
+(the sphere Jacobian of ``optcal.model.kinematics.SphereJacobian``: one per joint structure, the
 robot's parameters are an input). A ``Compiled`` keeps its last inputs' pointers: one thread
 at a time per instance.
 """

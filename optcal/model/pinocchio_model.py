@@ -24,8 +24,8 @@ from typing import Literal
 import numpy as np
 
 from optcal.exceptions import ModelError
-from optcal.robot import Robot
-from optcal.transforms import pose_matrix, rot_x, rot_y, rot_z
+from optcal.model.robot import Robot
+from optcal.model.transforms import pose_matrix, rot_x, rot_y, rot_z
 
 Unit = Literal["mm", "m"]
 FLANGE_FRAME = "flange"

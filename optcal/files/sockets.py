@@ -27,10 +27,10 @@ import numpy as np
 import pandas as pd
 
 from optcal.exceptions import DataError
-from optcal.measurements import measurements_frame
-from optcal.plate import Placement, Plate, plate_to_yaml
-from optcal.robot import Robot
-from optcal.tabular import parse_number
+from optcal.files.measurements import measurements_frame
+from optcal.files.plate import Placement, Plate, plate_to_yaml
+from optcal.files.tabular import parse_number
+from optcal.model.robot import Robot
 
 HOLE_FILE = re.compile(r"hole_(\d+)\.csv")
 DEFAULT_SPACING_MM = 50.0
@@ -174,8 +174,8 @@ def rough_placement(robot: Robot, name: str, holes: dict[str, tuple[float, float
                     seat_height: float, files: list[SocketFile]) -> Placement:
     """A placement from the nominal model: the plate frame through the mean sphere centres
     (forward kinematics of ``robot``) of the holes of ``files`` (one placement's)."""
-    from optcal.kinematics import sphere_positions
-    from optcal.transforms import rotation_to_rpy
+    from optcal.model.kinematics import sphere_positions
+    from optcal.model.transforms import rotation_to_rpy
 
     centres = np.array([sphere_positions(robot, f.q).mean(axis=0) for f in files])
     R = _plate_axes(centres[0], centres[-1])

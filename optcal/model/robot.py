@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from optcal.exceptions import DataError, ModelError
-from optcal.io_utils import (
+from optcal.files.io_utils import (
     atomic_write_text,
     dump_yaml,
     exact_angle,
@@ -33,8 +33,8 @@ from optcal.io_utils import (
     number_value,
     vector_value,
 )
-from optcal.params import layout_for
-from optcal.priors import PriorSpec, prior_from_file
+from optcal.model.params import layout_for
+from optcal.model.priors import PriorSpec, prior_from_file
 
 ROW_KEYS = ("alpha", "a", "theta", "d", "beta")
 ANGLE_KEYS = ("alpha", "theta", "beta")
@@ -58,7 +58,7 @@ class Joint:
     beta: float = 0.0
     beta_declared: bool = False
     limits: tuple[float, float] | None = None
-    # joint terms beyond the geometry (revolute joints; optcal.joint_terms): the joint reads
+    # joint terms beyond the geometry (revolute joints; optcal.model.joint_terms): the joint reads
     # q but stands at q + compliance * gravity torque + hsin sin q + hcos cos q
     compliance: float = 0.0  # rad/Nm
     harmonic: tuple[float, float] = (0.0, 0.0)  # (hsin, hcos), rad
@@ -83,7 +83,7 @@ class Robot:
     base_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rad
     angle_unit: str = "deg"  # the unit of the file, used when writing it back
     calibration: dict[str, Any] | None = field(default=None, compare=False)
-    prior: PriorSpec | None = None  # the file's prior: section (optcal.priors)
+    prior: PriorSpec | None = None  # the file's prior: section (optcal.model.priors)
     tool_mass: float = 0.0  # kg at the probe point (the payload, for gravity torques)
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)  # m/s^2, in the world frame
 
@@ -135,7 +135,7 @@ class Robot:
 
     @property
     def has_terms(self) -> bool:
-        """Some joint has a compliance or a harmonic term (``optcal.joint_terms``)."""
+        """Some joint has a compliance or a harmonic term (``optcal.model.joint_terms``)."""
         return any(j.compliance != 0.0 or j.harmonic != (0.0, 0.0) for j in self.joints)
 
     @property
@@ -150,11 +150,11 @@ class Robot:
 
     # ----------------------------------------------------------------- parameters
     def layout(self, terms: bool = False):
-        """The parameter layout of this robot (``optcal.params``), with joint terms or not."""
+        """The parameter layout of this robot (``optcal.model.params``), with joint terms or not."""
         return layout_for(self.n_joints, True, self.term_joints if terms else ())
 
     def parameters(self, include_base: bool = True, terms: bool = False) -> np.ndarray:
-        """The parameter vector (see ``optcal.params.layout_for``), internal units; with
+        """The parameter vector (see ``optcal.model.params.layout_for``), internal units; with
         ``terms`` the joint terms of ``term_joints`` appended (needs the base)."""
         values = []
         for j in self.joints:

@@ -20,7 +20,7 @@ from typing import Any
 
 from optcal import __version__
 from optcal.exceptions import DataError
-from optcal.report_common import (
+from optcal.reports.common import (
     build_pdf,
     escape,
     figure_flowable,
@@ -369,7 +369,7 @@ def _region_figure(plan: dict, plate):
     import numpy as np
     from matplotlib.patches import Rectangle
 
-    from optcal.plate import Placement
+    from optcal.files.plate import Placement
 
     emap = plan.get("error_map") or {}
     pts = np.asarray(emap.get("points") or np.zeros((0, 3)), dtype=float).reshape(-1, 3)
@@ -565,7 +565,7 @@ def _touch_tables(plan: dict, st: dict) -> list:
 # --------------------------------------------------------------------- entry point
 def write_plan_report(plan: dict, plate, path: str | Path) -> None:
     """Write the plan report of ``plan`` (schema of ``PlanResult.to_dict()``) for ``plate``
-    (an ``optcal.plate.Plate``) to ``path`` as an A4 PDF, atomically. Raises DataError when
+    (an ``optcal.files.plate.Plate``) to ``path`` as an A4 PDF, atomically. Raises DataError when
     a required key is missing."""
     check_plan(plan)
     st = styles()

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from optcal.kinematics import KinematicModel
-from optcal.transforms import (  # noqa: F401 (frame_from_axis: re-exported)
+from optcal.model.kinematics import KinematicModel
+from optcal.model.transforms import (  # noqa: F401 (frame_from_axis: re-exported)
     angular_jacobian,
     frame_from_axis,
     rotation_vector,

@@ -2,7 +2,7 @@
 
 Order (P = 5n + 9 geometric entries): for each row i = 1..n ``alpha_i, a_i, theta_i, d_i,
 beta_i``; then ``tool_x, tool_y, tool_z``; then ``base_x, base_y, base_z, base_roll,
-base_pitch, base_yaw``. A layout with joint terms (``optcal.joint_terms``) appends, for its
+base_pitch, base_yaw``. A layout with joint terms (``optcal.model.joint_terms``) appends, for its
 term joints j (revolute), ``compliance_j`` (rad/Nm), then ``hsin_j``, then ``hcos_j`` (rad).
 Internal units: angles in rad, lengths in mm. Code indexes the vector through
 ``ParameterLayout`` (``layout.row(i)``, ``layout.tool``, ``layout.base_xyz``,

@@ -27,10 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from optcal.kinematics import sphere_positions
-from optcal.measurements import Measurements
-from optcal.plate import Plate
-from optcal.robot import Robot
+from optcal.files.measurements import Measurements
+from optcal.files.plate import Plate
+from optcal.model.kinematics import sphere_positions
+from optcal.model.robot import Robot
 
 
 class ValidationWarning(UserWarning):

@@ -10,7 +10,7 @@ stacked over every hole, solved ONCE for the minimum-norm correction ``dp`` of t
 tool parameters (alpha, a, theta, d of every row, beta of the rows that declare it, tool xyz;
 never the base, which differences cannot see). The minimum norm is taken with angle columns
 in mm (multiplied by the robot's characteristic length,
-``optcal.identifiability.characteristic_length``), singular values below
+``optcal.identify.identifiability.characteristic_length``), singular values below
 ``rcond`` times the largest being treated as zero.
 
 It is kept as the paper describes it, not patched. Two things follow, and the tests and the
@@ -34,12 +34,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from optcal.exceptions import UnidentifiableError
-from optcal.identifiability import characteristic_length
-from optcal.kinematics import model_for
-from optcal.measurements import Measurements
-from optcal.params import layout_for
-from optcal.robot import Robot
-from optcal.validation import hole_touch_rows
+from optcal.files.measurements import Measurements
+from optcal.hole_spacing import hole_touch_rows
+from optcal.identify.identifiability import characteristic_length
+from optcal.model.kinematics import model_for
+from optcal.model.params import layout_for
+from optcal.model.robot import Robot
 
 DEFAULT_RCOND = 1e-10
 

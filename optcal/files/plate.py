@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from optcal.exceptions import DataError
-from optcal.io_utils import (
+from optcal.files.io_utils import (
     atomic_write_text,
     dump_yaml,
     exact_angle,
@@ -22,7 +22,7 @@ from optcal.io_utils import (
     number_value,
     vector_value,
 )
-from optcal.transforms import pose_matrix
+from optcal.model.transforms import pose_matrix
 
 
 def hole_id(value) -> str:

@@ -1,0 +1,1 @@
+"""The files: robot, plate and measurement files, tables, sockets, URDF, atomic writes."""

@@ -1,0 +1,1 @@
+"""The robot model: MDH parameters, conventions, kinematics, joint terms, priors, IK."""

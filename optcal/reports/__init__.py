@@ -1,0 +1,1 @@
+"""The PDF reports: identification, plan and study, on one shared layout."""
