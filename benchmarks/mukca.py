@@ -2,7 +2,7 @@
 
 Run from the repository root: ``python benchmarks/mukca.py [--robots panda_3,panda_6]``.
 
-The data (``../shared/data/mukca``, see its README): two spherical sockets 50 mm apart,
+The data (``datasets/mukca``, see its README): two spherical sockets 50 mm apart,
 touched at several plate placements per robot. The authors' figures, per placement:
 
 - consistency: for each socket, the mean distance of the ball centres FK(q) from their own
@@ -56,7 +56,7 @@ from optcal.files.plate import Plate  # noqa: E402
 from optcal.model.kinematics import sphere_positions  # noqa: E402
 from optcal.model.robot import Robot  # noqa: E402
 
-MUKCA = REPO.parent / "shared" / "data" / "mukca"
+MUKCA = REPO / "datasets" / "mukca"
 ROBOTS = ("panda_3", "panda_6")
 SPACING_MM = 50.0
 AUTHORS_TRAINING = {"panda_6": ("front",), "panda_3": None}  # None: not recorded

@@ -15,19 +15,17 @@ from optcal.files.urdf import load_urdf_chain, robot_from_chain
 from optcal.model.kinematics import sphere_positions
 from optcal.model.robot import load_robot
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-MUKCA = SHARED / "data" / "mukca"
+MUKCA = Path(__file__).resolve().parents[1] / "datasets" / "mukca"
 PLACEMENTS = {"panda_3": ("backcenter", "backleft", "backright", "frontcenter", "frontleft",
                           "frontright"),
               "panda_6": ("front", "left", "right")}
 
 
 def mukca(*parts: str) -> Path:
-    """A path in the shared MUKCa data; fails (does not skip) when it is missing."""
+    """A path in the bundled MUKCa data; fails (does not skip) when it is missing."""
     path = MUKCA.joinpath(*parts)
     if not path.exists():
-        pytest.fail(f"shared MUKCa data missing: {path} (the tests expect the project's "
-                    "shared folder beside the repository, ../shared)")
+        pytest.fail(f"bundled MUKCa data missing: {path} (datasets/mukca of the repository)")
     return path
 
 

@@ -39,17 +39,25 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     atomic_write_texts({path: text})
 
 
-def atomic_write_texts(files: dict[str | Path, str]) -> None:
-    """Write several files all or none: every text goes to a temporary file first, and the
-    renames happen only once all of them are written."""
+def atomic_write_texts(files: dict[str | Path, str | bytes]) -> None:
+    """Write several files all or none: every text (or bytes: a PDF) goes to a temporary file
+    first, flushed to disk, and the renames happen only once all of them are written."""
     temps: list[tuple[str, Path]] = []
     try:
         for path, text in files.items():
             path = Path(path)
             fd, tmp = _temporary_beside(path)
             temps.append((tmp, path))
-            with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-                fh.write(text)
+            if isinstance(text, bytes):
+                with os.fdopen(fd, "wb") as fh:
+                    fh.write(text)
+                    fh.flush()
+                    os.fsync(fh.fileno())
+            else:
+                with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+                    fh.write(text)
+                    fh.flush()
+                    os.fsync(fh.fileno())
             os.chmod(tmp, _umask_mode())  # mkstemp makes 0600 files
         for tmp, path in temps:
             os.replace(tmp, path)
@@ -61,16 +69,7 @@ def atomic_write_texts(files: dict[str | Path, str]) -> None:
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     """Binary counterpart of ``atomic_write_text`` (PDFs)."""
-    path = Path(path)
-    fd, tmp = _temporary_beside(path)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.chmod(tmp, _umask_mode())  # mkstemp makes 0600 files
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    atomic_write_texts({path: data})
 
 
 def to_plain(obj: Any) -> Any:
