@@ -158,7 +158,8 @@ def test_oversize_bodies_get_413(capture_files, tmp_path):
         one_line_error(doc)
         # a client that announces a huge body and sends little of it: answered at once
         with socket.create_connection((server.host, server.port), timeout=20) as sock:
-            sock.sendall(f"POST /api/touch HTTP/1.1\r\nHost: x\r\nX-Optcal-Token: "
+            sock.sendall(f"POST /api/touch HTTP/1.1\r\nHost: {server.host}:{server.port}\r\n"
+                         f"X-Optcal-Token: "
                          f"{server.token}\r\nContent-Length: 50000000\r\n\r\n".encode()
                          + b"{" * 1000)
             reply = sock.recv(4096).decode("latin-1")
@@ -225,7 +226,8 @@ def test_refuses_data_of_another_plan(capture_files, tmp_path):
     shifted.write_text(header + "\n".join(lines) + "\n")
     result = run_capture(capture_files, shifted)
     assert result.returncode == 2 and result.stderr.count("\n") == 1
-    assert "does not belong to this plan" in result.stderr and "45 deg" in result.stderr
+    assert "does not belong to this plan: 8 of its 8 touches are more than 50 mm" \
+        in result.stderr
     assert foreign.read_text().count("\n") == 2  # left as it was
 
 
@@ -317,3 +319,67 @@ def test_server_stops_cleanly(capture_files, tmp_path, how):
     assert code == 0 and err == ""
     assert rest.splitlines()[-1].endswith("stopped; 1 of 60 touches recorded in "
                                           f"{tmp_path / 'data.csv'}")
+
+
+def test_resume_keeps_a_reading_far_off_its_plan_and_flags_it(capture_files, tmp_path):
+    out = tmp_path / "data.csv"
+    first = {"placement": "A", "hole": "1", "touch": 1}
+    with CaptureServer(capture_files, out) as server:  # a typed reading of nothing planned
+        status, answer = server.touch(dict(first, joints=[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]))
+        assert status == 200 and answer["accepted"] is False, answer
+        assert "from every planned touch of placement A" in answer["flag"], answer["flag"]
+        server.kill()
+    for done in (1, 2):  # resumed with it alone, then with a good touch after it
+        with CaptureServer(capture_files, out) as again:
+            state = again.state()
+            assert state["done"] == done
+            assert [(f["placement"], f["hole"], f["touch"], f["kind"])
+                    for f in state["flags"]] == [("A", "1", 1, "off_plan")]
+            if done == 1:
+                assert again.touch()[1]["done"] == 2
+                again.kill()
+            else:
+                status, answer = again.touch(first)  # touched again, from the simulator
+                assert status == 200 and answer["accepted"] and answer["done"] == 2
+                assert again.state()["flags"] == []
+    assert len(read_rows(out)) == 2
+
+
+def test_joint_values_outside_the_limits_are_refused(capture_files, tmp_path):
+    out = tmp_path / "data.csv"
+    with CaptureServer(capture_files, out, source="manual") as server:
+        planned = server.state()["next"]
+        key = {k: planned[k] for k in ("placement", "hole", "touch")}
+        joints = planned["joints"]
+        cases = (({"joints": [1e300] + joints[1:]}, "j1", "[-165, 165] deg"),
+                 ({"joints": joints[:2] + [80.0] + joints[3:]}, "j3", "[-110, 70] deg"),
+                 ({"text": ";".join(["-1e300"] + [str(v) for v in joints[1:]])}, "j1",
+                  "[-165, 165] deg"))
+        for given, name, limits in cases:
+            status, doc = server.touch(dict(key, **given))
+            assert status == 400, (given, doc)
+            message = one_line_error(doc)
+            assert message.startswith(f"{name}: ") and limits in message, message
+        assert server.state()["done"] == 0 and not out.exists()
+        status, answer = server.touch(dict(key, joints=joints))
+        assert status == 200 and answer["done"] == 1
+
+
+def test_data_is_flushed_to_disk_before_the_rename(capture_files, tmp_path, monkeypatch):
+    import os
+
+    from optcal.capture.plan import load_capture_plan
+    from optcal.capture.session import CaptureSession, Outputs
+
+    robot, plate = load_robot(capture_files.robot), load_plate(capture_files.plate)
+    plan = load_capture_plan(capture_files.plan, robot, plate)
+    session = CaptureSession(robot, plan, plate, Outputs.beside(tmp_path / "data.csv"))
+    calls = []
+    real_fsync, real_replace = os.fsync, os.replace
+    monkeypatch.setattr(os, "fsync", lambda fd: (calls.append("fsync"), real_fsync(fd))[1])
+    monkeypatch.setattr(os, "replace", lambda a, b: (calls.append(("replace", str(b))),
+                                                     real_replace(a, b))[1])
+    touch = plan.touches[0]
+    session.record({"placement": touch.placement, "hole": touch.hole, "touch": touch.touch,
+                    "joints": list(touch.q_file)})
+    assert calls == ["fsync", ("replace", str(tmp_path / "data.csv"))]

@@ -61,6 +61,7 @@ class Stage(enum.Enum):
 class FlagKind(enum.Enum):
     BAD_SEAT = "bad_seat"
     WRONG_HOLE = "wrong_hole"
+    OFF_PLAN = "off_plan"  # near no planned touch (judged by the capture session)
 
 
 @dataclass(frozen=True)

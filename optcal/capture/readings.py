@@ -50,7 +50,10 @@ def check_joint_values(values, count: int, names: tuple[str, ...] = ()) -> tuple
         name = names[k] if k < len(names) else f"joint {k + 1}"
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ReadingError(f"{name}: {value!r} is not a number")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:
+            raise ReadingError(f"{name}: the number is too large") from None
         if not math.isfinite(value):
             raise ReadingError(f"{name}: {value} is not a finite number")
         out.append(value)

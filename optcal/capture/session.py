@@ -2,8 +2,12 @@
 
 Every recorded reading rewrites DATA.csv (the measurement format, atomically), so that a
 crash, a closed tab or a kill loses nothing; a session started on an existing DATA.csv of the
-same plan resumes at the first touch not yet recorded. A flagged reading is recorded all the
-same (nothing the operator did is lost) and stays flagged until it is touched again. When
+same plan resumes at the first touch not yet recorded, with every touch it holds (a file
+most of whose touches are off plan is refused as another plan's). A flagged reading is
+recorded all the same (nothing the operator did is lost) and stays flagged until it is
+touched again; a reading off plan (its sphere centre near no planned touch of its placement:
+mistyped, or of another plan) is flagged and left out of the checks of the others. Typed
+readings outside the robot's joint limits are refused. When
 every planned touch is recorded and none is flagged, or when the operator says so, the
 identification runs in the background and writes the calibrated robot, the JSON result and
 the PDF report.
@@ -18,12 +22,12 @@ import enum
 import math
 import threading
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
-from optcal.capture.checks import CheckReport, Reading, check_readings
+from optcal.capture.checks import CheckReport, Flag, FlagKind, Reading, Stage, check_readings
 from optcal.capture.plan import CapturePlan, PlannedTouch, TouchKey, file_values
 from optcal.capture.readings import ReadingError, check_joint_values, parse_joint_text
 from optcal.capture.sources import ManualSource, SourceError
@@ -31,7 +35,8 @@ from optcal.exceptions import DataError, OptcalError
 from optcal.files.plate import Plate, hole_id
 from optcal.model.robot import Robot
 
-FOREIGN_JOINT_DEG = 20.0  # median largest joint difference from the plan of a foreign file
+OFF_PLAN_MM = 50.0  # a sphere centre (nominal) farther from every planned one of its placement
+FOREIGN_MIN_TOUCHES = 3  # touches off plan, and more than half, make DATA.csv another plan's
 TOUCH_KEYS = ("placement", "hole", "touch")
 
 
@@ -92,6 +97,7 @@ class CaptureSession:
         self._calibration: dict = {"status": CalibrationStatus.NOT_STARTED.value}
         self._calibrated_version = -1
         self._thread: threading.Thread | None = None
+        self._planned_centres = _planned_centres(robot, plan)
         self._resume()
         self._report = self._check()
 
@@ -144,6 +150,7 @@ class CaptureSession:
             reads = 0 if old is None else old.reads
             if "joints" in payload or "text" in payload:
                 q_file = self._values(payload)
+                self._check_limits(q_file)
                 q = self.robot.to_internal(np.array(q_file))
             else:
                 try:
@@ -231,6 +238,16 @@ class CaptureSession:
         except ReadingError as exc:
             raise RequestError(str(exc)) from None
 
+    def _check_limits(self, q_file: tuple[float, ...]) -> None:
+        """RequestError naming the first joint whose value (robot units) is outside the
+        robot's limits."""
+        lo, hi = (self.robot.to_file_units(v) for v in self.robot.joint_limits())
+        for j, value in enumerate(q_file):
+            if not lo[j] <= value <= hi[j]:
+                unit = self._units()[j]
+                raise RequestError(f"{self.robot.joint_names[j]}: {value:g} {unit} is outside "
+                                   f"the robot's limits [{lo[j]:g}, {hi[j]:g}] {unit}")
+
     # ----------------------------------------------------------------- files
     def _write_data(self) -> None:
         """DATA.csv of every recorded touch, in the plan's order, written atomically."""
@@ -247,7 +264,9 @@ class CaptureSession:
         write_table(frame, self.outputs.data)
 
     def _resume(self) -> None:
-        """Load the touches of an existing DATA.csv, refusing one of another plan."""
+        """Load every touch of an existing DATA.csv, refusing one of another plan: touches
+        the plan lacks, or most of its touches (at least ``FOREIGN_MIN_TOUCHES``) off
+        plan."""
         from optcal.files.measurements import load_measurements
 
         path = self.outputs.data
@@ -260,7 +279,6 @@ class CaptureSession:
                             "numbers", line=int(meas.lines[np.isnan(meas.touch)][0]),
                             column="touch")
         values = file_values(meas, self.robot)
-        deviations = []
         for k in range(len(meas)):
             key = (str(meas.placement[k]), str(meas.hole[k]), int(meas.touch[k]))
             touch = self.plan.find(key)
@@ -272,18 +290,41 @@ class CaptureSession:
                 raise DataError(str(path), f"touch {key[2]} of hole {key[1]} (placement "
                                 f"{key[0]}) is recorded twice", line=int(meas.lines[k]))
             self._recorded[key] = _Recorded(tuple(float(v) for v in values[k]), meas.q[k], 1)
-            deviations.append(_joint_deviation_deg(self.robot, meas.q[k], touch.q))
-        if float(np.median(deviations)) > FOREIGN_JOINT_DEG:
-            raise DataError(str(path), "does not belong to this plan: its joint values are "
-                            f"{np.median(deviations):.0f} deg from the planned ones (median "
-                            "of the largest joint difference per touch)")
+        distances = self._off_plan_mm(list(self._recorded))
+        off_plan = [d for d in distances.values() if d > OFF_PLAN_MM]
+        if len(off_plan) >= FOREIGN_MIN_TOUCHES and len(off_plan) > len(meas) / 2:
+            raise DataError(str(path), f"does not belong to this plan: {len(off_plan)} of "
+                            f"its {len(meas)} touches are more than {OFF_PLAN_MM:g} mm from "
+                            "every planned touch of their placement (median "
+                            f"{np.median(off_plan):.0f} mm)")
         self._resumed = len(self._recorded)
 
     # ----------------------------------------------------------------- checks
     def _check(self) -> CheckReport:
+        """The flags of every recorded touch, in the plan's order: the touches off plan,
+        then the checks of the others against each other."""
+        touches = [t for t in self.plan.touches if t.key in self._recorded]
+        distances = self._off_plan_mm([t.key for t in touches])
+        off_plan = {key: _off_plan_flag(key, d) for key, d in distances.items()
+                    if d > OFF_PLAN_MM}
         readings = [Reading(t.placement, t.hole, t.touch, t.index, self._recorded[t.key].q)
-                    for t in self.plan.touches if t.key in self._recorded]
-        return check_readings(self.robot, self.plate, readings)
+                    for t in touches if t.key not in off_plan]
+        report = check_readings(self.robot, self.plate, readings)
+        flags = {**off_plan, **report.flags}
+        order = {t.key: t.index for t in touches}
+        return replace(report, flags=dict(sorted(flags.items(), key=lambda f: order[f[0]])))
+
+    def _off_plan_mm(self, keys: list[TouchKey]) -> dict[TouchKey, float]:
+        """Each recorded touch's distance (mm, nominal sphere centres) to the nearest planned
+        touch of its placement."""
+        from optcal.model.kinematics import sphere_positions
+
+        if not keys:
+            return {}
+        centres = sphere_positions(self.robot, np.array([self._recorded[k].q for k in keys]))
+        return {key: float(np.linalg.norm(self._planned_centres[key[0]] - centre,
+                                          axis=1).min())
+                for key, centre in zip(keys, centres, strict=True)}
 
     def _planned(self, touch: PlannedTouch) -> dict:
         return {"placement": touch.placement, "hole": touch.hole, "touch": touch.touch,
@@ -383,20 +424,30 @@ def _touch_number(value) -> int:
         raise RequestError(f"'touch' must be a whole number, got {value!r}")
     if isinstance(value, str):
         text = value.strip()
-        if not text.isdigit():
+        if not (text.isascii() and text.isdigit()):
             raise RequestError(f"'touch' must be a whole number, got {value!r}")
         return int(text)
-    if isinstance(value, (int, float)) and math.isfinite(value) and float(value).is_integer():
+    if isinstance(value, int):
+        return value
+    if isinstance(value, float) and math.isfinite(value) and value.is_integer():
         return int(value)
     raise RequestError(f"'touch' must be a whole number, got {value!r}")
 
 
-def _joint_deviation_deg(robot: Robot, q: np.ndarray, q_plan: np.ndarray) -> float:
-    """The largest revolute joint difference (deg, wrapped to +-180) between two readings."""
-    delta = np.asarray(q) - np.asarray(q_plan)
-    delta = (delta + math.pi) % (2 * math.pi) - math.pi
-    revolute = robot.revolute_mask
-    return float(np.degrees(np.abs(delta[revolute])).max()) if revolute.any() else 0.0
+def _planned_centres(robot: Robot, plan: CapturePlan) -> dict[str, np.ndarray]:
+    """The nominal sphere centres (K, 3) of each placement's planned touches, mm."""
+    from optcal.model.kinematics import sphere_positions
+
+    centres = sphere_positions(robot, np.array([t.q for t in plan.touches]))
+    return {name: centres[[k for k, t in enumerate(plan.touches) if t.placement == name]]
+            for name in dict.fromkeys(t.placement for t in plan.touches)}
+
+
+def _off_plan_flag(key: TouchKey, distance: float) -> Flag:
+    reason = (f"its sphere centre is {distance:.0f} mm from every planned touch of placement "
+              f"{key[0]} (limit {OFF_PLAN_MM:g} mm): a reading of no planned hole (mistyped, "
+              "or of another plan?); touch again")
+    return Flag(key, FlagKind.OFF_PLAN, Stage.COARSE, distance, OFF_PLAN_MM, None, reason)
 
 
 def _restore(recorded: dict, key: TouchKey, old) -> None:
