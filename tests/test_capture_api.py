@@ -226,7 +226,7 @@ def test_refuses_data_of_another_plan(capture_files, tmp_path):
     shifted.write_text(header + "\n".join(lines) + "\n")
     result = run_capture(capture_files, shifted)
     assert result.returncode == 2 and result.stderr.count("\n") == 1
-    assert "does not belong to this plan: 8 of its 8 touches are more than 50 mm" \
+    assert "does not belong to this plan: 8 of its 8 touches are more than 100 mm" \
         in result.stderr
     assert foreign.read_text().count("\n") == 2  # left as it was
 

@@ -14,5 +14,5 @@ The pieces, each a module:
   touch, resume, the identification at the end);
 - ``server``: the HTTP server (standard library) with the JSON API and the static page.
 
-See shared/INTERFACE.md, section "Capture", for the contract of the API.
+The API and what the server refuses: the README, "At the robot".
 """

@@ -37,7 +37,7 @@ from optcal.exceptions import OptcalError
 
 MAX_BODY = 16 * 1024  # bytes; a touch is under 300
 MAX_DEPTH = 3  # nesting of a body's JSON: an object of lists of numbers is 2
-MAX_MESSAGE = 300  # characters of an error message
+MAX_MESSAGE = 400  # characters of an error message
 MAX_CONNECTIONS = 32  # served at once; a browser opens 6
 CONNECTION_TIMEOUT_S = 10.0  # a whole connection: the request, the work and the answer
 IO_TIMEOUT_S = 5.0  # one read or write of a connection

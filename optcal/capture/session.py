@@ -12,8 +12,9 @@ every planned touch is recorded and none is flagged, or when the operator says s
 identification runs in the background and writes the calibrated robot, the JSON result and
 the PDF report.
 
-The methods ``state``, ``record`` and ``finish`` answer the API of shared/INTERFACE.md
-("Capture"); a bad request raises ``RequestError`` (one line, HTTP 400).
+The methods ``state``, ``record`` and ``finish`` answer ``GET /api/state``, ``POST
+/api/touch`` and ``POST /api/finish``; a bad request raises ``RequestError`` (one line, HTTP
+400).
 """
 
 from __future__ import annotations
@@ -35,7 +36,9 @@ from optcal.exceptions import DataError, OptcalError
 from optcal.files.plate import Plate, hole_id
 from optcal.model.robot import Robot
 
-OFF_PLAN_MM = 50.0  # a sphere centre (nominal) farther from every planned one of its placement
+# A reading whose sphere centre (nominal) is farther than this from every planned touch of its
+# placement touched no hole of the plan; generous, for a plate file placed a few cm off.
+OFF_PLAN_MM = 100.0
 FOREIGN_MIN_TOUCHES = 3  # touches off plan, and more than half, make DATA.csv another plan's
 TOUCH_KEYS = ("placement", "hole", "touch")
 
