@@ -138,6 +138,11 @@ def test_every_other_method_is_405_after_the_token(server):
         assert "Allow: GET, POST" in head, head
         if method != "HEAD":
             assert "GET and POST" in one_line_error(doc)
+    for method, path, allowed in (("GET", "/api/touch", "POST"), ("POST", "/api/state", "GET")):
+        request = (f"{method} {path} HTTP/1.1\r\nHost: {server.host}:{server.port}\r\n"
+                   f"X-Optcal-Token: {server.token}\r\nContent-Length: 2\r\n\r\n{{}}")
+        status, doc, head = raw(server, request.encode())
+        assert status == 405 and f"Allow: {allowed}" in head, (method, path, head)
 
 
 def test_a_garbled_request_line_gets_a_json_400(server):

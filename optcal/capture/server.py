@@ -209,7 +209,7 @@ class CaptureHandler(BaseHTTPRequestHandler):
         elif path == "/report.pdf":
             self._report()
         elif path in ("/api/touch", "/api/finish"):
-            self._error(HTTPStatus.METHOD_NOT_ALLOWED, f"{path} takes POST")
+            self._error(HTTPStatus.METHOD_NOT_ALLOWED, f"{path} takes POST", {"Allow": "POST"})
         else:
             self._error(HTTPStatus.NOT_FOUND, f"no such page: {path}")
 
@@ -218,8 +218,11 @@ class CaptureHandler(BaseHTTPRequestHandler):
         if path is None:
             return
         if path not in ("/api/touch", "/api/finish"):
-            self._error(HTTPStatus.NOT_FOUND if path not in ("/api/state", "/")
-                        else HTTPStatus.METHOD_NOT_ALLOWED, f"no POST to {path}")
+            if path in ("/", "/index.html", "/api/state", "/report.pdf", *self.server.files):
+                self._error(HTTPStatus.METHOD_NOT_ALLOWED, f"{path} takes GET",
+                            {"Allow": "GET"})
+            else:
+                self._error(HTTPStatus.NOT_FOUND, f"no POST to {path}")
             return
         raw = self._body()
         if raw is None:
