@@ -132,7 +132,7 @@ class CaptureServer(ThreadingHTTPServer):
     def served_hosts(self, local_address: str) -> set[str]:
         """The host names a request may give (``Host``, ``Origin``): the address it came in
         on, the one listened on, and ``localhost`` on loopback; lower case, IPv6 bracketed."""
-        names = {local_address, self.server_address[0]} - {"0.0.0.0", "::"}
+        names = {_unmapped(local_address), self.server_address[0]} - {"0.0.0.0", "::"}
         if any(_is_loopback(name) for name in names):
             names.add("localhost")
         return {f"[{name}]" if ":" in name else name for name in names}
@@ -154,6 +154,15 @@ def _refuse_busy(request) -> None:
         request.send(head + body)
     except OSError:
         pass
+
+
+def _unmapped(address: str) -> str:
+    """An IPv4 address as itself when a dual-stack socket gives it as ``::ffff:a.b.c.d``."""
+    try:
+        mapped = getattr(ipaddress.ip_address(address), "ipv4_mapped", None)
+    except ValueError:
+        return address
+    return str(mapped) if mapped is not None else address
 
 
 def _is_loopback(host: str) -> bool:
