@@ -39,6 +39,20 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     atomic_write_texts({path: text})
 
 
+def _fsync_folder(folder: Path) -> None:
+    """Flush a folder's entries (the renames) to disk, where the system allows it."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
 def atomic_write_texts(files: dict[str | Path, str | bytes]) -> None:
     """Write several files all or none: every text (or bytes: a PDF) goes to a temporary file
     first, flushed to disk, and the renames happen only once all of them are written."""
@@ -48,19 +62,16 @@ def atomic_write_texts(files: dict[str | Path, str | bytes]) -> None:
             path = Path(path)
             fd, tmp = _temporary_beside(path)
             temps.append((tmp, path))
-            if isinstance(text, bytes):
-                with os.fdopen(fd, "wb") as fh:
-                    fh.write(text)
-                    fh.flush()
-                    os.fsync(fh.fileno())
-            else:
-                with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-                    fh.write(text)
-                    fh.flush()
-                    os.fsync(fh.fileno())
+            data = text if isinstance(text, bytes) else text.encode("utf-8")
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
             os.chmod(tmp, _umask_mode())  # mkstemp makes 0600 files
         for tmp, path in temps:
             os.replace(tmp, path)
+        for folder in {path.parent for _, path in temps}:
+            _fsync_folder(folder)
     finally:
         for tmp, _ in temps:
             if os.path.exists(tmp):
