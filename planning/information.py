@@ -3,7 +3,7 @@
 Every touch i gives the sphere-centre Jacobian ``J_i = d p / d theta`` (3 x m) with respect to
 the m identifiable parameters, columns multiplied by ``column_scales`` (fixed per robot, so
 that every figure compares across plans). The touches of one group of an observation
-(``optcal.observations``: a hole of ``HolePoints``, a placement of ``PlatePattern``) share a
+(``optcal.observations``: a hole without the plate pattern, a placement with it) share a
 nuisance whose directions are ``D_i = observation.directions(targets)_i`` (3 x k: ``I3`` for a
 hole's point, ``[I3, -skew(y_i)]`` for a plate pose, ``y_i`` the seated point about the
 placement's centroid).
@@ -37,19 +37,19 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from optcal.exceptions import ModelError
 from optcal.files.plate import Plate
 from optcal.identify.identifiability import analyse, observability_indices, perturbed_parameters
 from optcal.model.kinematics import model_for
 from optcal.model.robot import Robot
 from optcal.model.transforms import rigid_motion_basis
-from optcal.observations import HolePoints, Observation, ObservationSet, PlatePattern
+from optcal.observations import Observation, ObservationSet, kind_named
 from optcal.simulate import random_configurations
 from planning.shopfloor import ORIENTATION_DRAWS, ShopFloor
 
 
 class Calibration(enum.Enum):
-    """The calibration a plan is designed for: what ``optcal identify`` will run."""
+    """The calibration a plan is designed for: what ``optcal identify`` will run (each value
+    the name of the touches' observation kind, ``optcal.observations.kind_named``)."""
 
     HOLE_POINTS = "hole points"  # without --plate: each hole's point unknown
     PLATE_PATTERN = "plate pattern"  # with --plate: one unknown pose per placement
@@ -58,13 +58,9 @@ class Calibration(enum.Enum):
 def touch_observation(calibration: Calibration, placement, hole, plate: Plate,
                       positions: np.ndarray) -> Observation:
     """The observation of touches (placement and hole ids (N,), nominal seated positions
-    (N, 3) as the start) for a calibration."""
-    match calibration:
-        case Calibration.HOLE_POINTS:
-            return HolePoints.of(placement, hole, positions)
-        case Calibration.PLATE_PATTERN:
-            return PlatePattern.of(placement, hole, plate, positions)
-    raise ModelError(f"unknown calibration {calibration!r}")
+    (N, 3) as the start) for a calibration: its kind's own constructor."""
+    return kind_named(Calibration(calibration).value).of_rows(
+        placement=placement, hole=hole, positions=positions, plate=plate)
 
 
 def scaled_jacobians(robot: Robot, q: np.ndarray, free: np.ndarray, scales: np.ndarray,

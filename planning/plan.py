@@ -43,7 +43,6 @@ from planning.information import (  # noqa: F401 (re-exported)
     Predictor,
     noise_whitening,
     observability,
-    touch_observation,
 )
 from planning.placements import choose_placements
 from planning.region import Region

@@ -136,3 +136,49 @@ def test_one_home_for_each_convention(module):
     assert not defined & FORBIDDEN
     for name in defined & set(HOMES):
         assert HOMES[name] == module, f"{name} belongs in {HOMES[name]}"
+
+
+def _observation_kinds() -> tuple[set[str], set[str]]:
+    """The class names defined in ``optcal.observations`` and the kinds' names."""
+    from optcal.observations import KINDS
+
+    classes = set()
+    for module, path in MODULES.items():
+        if module.startswith("optcal.observations"):
+            tree = ast.parse(path.read_text(encoding="utf-8"))
+            classes |= {n.name for n in ast.walk(tree) if isinstance(n, ast.ClassDef)}
+    return classes, {k.kind for k in KINDS}
+
+
+def _name(node: ast.AST) -> str | None:
+    if isinstance(node, ast.Name):
+        return node.id
+    if isinstance(node, ast.Attribute):
+        return node.attr
+    return None
+
+
+@pytest.mark.parametrize("module", sorted(m for m in MODULES
+                                          if not m.startswith("optcal.observations")))
+def test_no_module_outside_the_observations_branches_on_their_kind(module):
+    # each kind says what it does (residual, information, hold-out, live check); the rest
+    # of the tree asks it, never which kind it holds
+    classes, kinds = _observation_kinds()
+    tree = ast.parse(MODULES[module].read_text(encoding="utf-8"))
+    bad = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and _name(node.func) in {"isinstance", "issubclass"} \
+                and len(node.args) == 2:
+            target = node.args[1]
+            names = [_name(e) for e in (target.elts if isinstance(target, ast.Tuple)
+                                        else [target])]
+            bad += [f"line {node.lineno}: isinstance on {n}" for n in names if n in classes]
+        if isinstance(node, ast.Compare):
+            sides = [node.left, *node.comparators]
+            asks_kind = any(isinstance(s, ast.Attribute) and s.attr == "kind" for s in sides) \
+                or any(isinstance(s, ast.Call) and _name(s.func) == "type" for s in sides)
+            names_kind = any(isinstance(s, ast.Constant) and s.value in kinds for s in sides) \
+                or any(_name(s) in classes for s in sides)
+            if asks_kind and names_kind:
+                bad.append(f"line {node.lineno}: compares a kind")
+    assert bad == []

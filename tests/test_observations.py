@@ -112,3 +112,28 @@ def test_a_set_stacks_rows_and_nuisance(pattern, rng):
     used = np.ones(28, dtype=bool)
     used[[1, 2]] = False
     assert both.eliminate(J, targets, used).shape == (26, 3, 5)
+
+
+def test_the_registry_names_each_kind_and_picks_the_touches_kind(plate):
+    from optcal.observations import KINDS, kind_named, touch_kind
+
+    assert [kind_named(k.kind) for k in KINDS] == list(KINDS)
+    assert touch_kind(plate) is PlatePattern and touch_kind(None) is HolePoints
+    with pytest.raises(KeyError, match="known: plate pattern, hole points"):
+        kind_named("plane touches")
+    is_point = np.array([False, True])
+    for plate_or_none in (plate, None):  # every row is claimed by exactly one kind
+        claimed = np.sum([k.claims(is_point, plate_or_none) for k in KINDS], axis=0)
+        assert claimed.tolist() == [1, 1]
+
+
+def test_holdout_groups_are_the_hole_the_placement_and_the_setup(pattern, rng):
+    holes = HolePoints.of(np.array(["A"] * 4, dtype=object),
+                          np.array(["1", "1", "2", "2"], dtype=object), rng.normal(size=(4, 3)))
+    points = InstrumentPoints.of(np.array(["s1"] * 3 + ["s2"] * 3, dtype=object),
+                                 rng.normal(size=(6, 3)), rng.normal(size=(6, 3)))
+    assert (holes.holdout_unit, pattern.holdout_unit, points.holdout_unit) \
+        == ("hole", "placement", "set-up")
+    assert points.folds_within_groups and not holes.folds_within_groups
+    labels = ObservationSet((holes, pattern, points)).holdout_groups()
+    assert labels.tolist() == [0, 0, 1, 1] + (2 + pattern.group).tolist() + [4, 4, 4, 5, 5, 5]

@@ -8,7 +8,8 @@ is flagged too, and the flags after a restart are the same as before it):
    ``c - R s_hole`` (R the plate file's placement rotation, s the hole's seated point), and a
    touch whose offset is farther from the median of the others' than ``COARSE_TOLERANCE_MM``
    (or ``COARSE_SPREAD`` times the median of those distances, for a robot far off its
-   nominal) is flagged; without the plate, the same with the other touches of its hole.
+   nominal) is flagged; without the plate, the same with the other touches of its hole
+   (each kind's ``live_coarse``, ``optcal.observations``).
    This catches a wrong hole, a mistyped reading, a probe far from its seat.
 2. **fit**, once a placement has enough touches (every hole twice, or ``FIT_MIN_TOUCHES``): a
    quick identification (``optcal.identify.identify``, method ``lm``, no validation, with
@@ -40,6 +41,7 @@ from optcal.capture.plan import TouchKey
 from optcal.exceptions import OptcalError
 from optcal.files.plate import Plate
 from optcal.model.robot import Robot
+from optcal.observations import touch_kind
 
 COARSE_TOLERANCE_MM = 10.0  # sphere centres on the nominal: industrial arms are 1-3 mm off
 COARSE_SPREAD = 4.0  # ... and at least 4 times the median distance (a robot far off its nominal)
@@ -227,15 +229,8 @@ def _coarse_flags(model: Robot, plate: Plate | None, readings: list[Reading],
 def _coarse_placement(plate: Plate | None, rows: list[Reading], centres: np.ndarray
                       ) -> dict[TouchKey, Flag]:
     """Coarse flags of one placement's touches (``centres`` (N, 3) on the model)."""
-    if plate is not None:
-        R = plate.placements[rows[0].placement].T_world_plate()[:3, :3]
-        seated = dict(zip(plate.hole_ids, plate.seated_points_plate() @ R.T, strict=True))
-        offsets = centres - np.array([seated[r.hole] for r in rows])
-        groups = [list(range(len(rows)))]
-    else:
-        offsets = centres
-        holes = [r.hole for r in rows]
-        groups = [[k for k, h in enumerate(holes) if h == hole] for hole in dict.fromkeys(holes)]
+    offsets, groups, points_of = touch_kind(plate).live_coarse(
+        plate, rows[0].placement, [r.hole for r in rows], centres)
     references = {}
     for group in groups:
         for k in group:
@@ -248,14 +243,9 @@ def _coarse_placement(plate: Plate | None, rows: list[Reading], centres: np.ndar
     limit = max(COARSE_TOLERANCE_MM, COARSE_SPREAD * float(np.median(list(distances.values()))))
     flags = {}
     for k, distance in distances.items():
-        if distance <= limit:
-            continue
-        if plate is not None:
-            points = {h: point + references[k] for h, point in seated.items()}
-        else:
-            points = {h: np.median(centres[[o for o in range(len(rows)) if rows[o].hole == h]],
-                                   axis=0) for h in dict.fromkeys(r.hole for r in rows)}
-        flags[rows[k].key] = _flag(rows[k], Stage.COARSE, centres[k], distance, limit, points)
+        if distance > limit:
+            flags[rows[k].key] = _flag(rows[k], Stage.COARSE, centres[k], distance, limit,
+                                       points_of(references[k]))
     return flags
 
 
@@ -271,23 +261,15 @@ def _reference(offsets: np.ndarray, others: list[int], later_than: int) -> np.nd
 
 # --------------------------------------------------------------------- fit stage
 def _fit_rows(plate: Plate | None, readings: list[Reading], flags: dict) -> list[int]:
-    """Rows of the placements with enough touches, less the coarse flags (and, without
-    the plate, less the holes touched once)."""
+    """Rows of the placements with enough touches, less the coarse flags (and what the
+    touches' kind leaves out of a fit, ``Observation.live_fit_rows``)."""
+    kind = touch_kind(plate)
     out = []
     for name in dict.fromkeys(r.placement for r in readings):
         rows = [k for k, r in enumerate(readings) if r.placement == name
                 and r.key not in flags]
-        per_hole: dict[str, int] = {}
-        for k in rows:
-            per_hole[readings[k].hole] = per_hole.get(readings[k].hole, 0) + 1
-        holes = plate.hole_ids if plate is not None else tuple(per_hole)
-        enough = len(rows) >= FIT_MIN_TOUCHES or (
-            len(rows) >= 3 and all(per_hole.get(h, 0) >= 2 for h in holes))
-        if not enough:
-            continue
-        if plate is None:
-            rows = [k for k in rows if per_hole[readings[k].hole] >= 2]
-        out += rows
+        out += [rows[j] for j in kind.live_fit_rows(plate, [readings[k].hole for k in rows],
+                                                     FIT_MIN_TOUCHES)]
     return out
 
 
@@ -329,10 +311,8 @@ def _distances(model: Robot, plate: Plate | None, readings: list[Reading],
         rows = [k for k, r in enumerate(readings) if r.placement == name]
         mine = [readings[k] for k in rows]
         keep = np.array([r.key not in left_out for r in mine])
-        if plate is not None:
-            points[name] = _pattern_points(plate, mine, centres[rows], keep)
-        else:
-            points[name] = _hole_means(mine, centres[rows], keep)
+        points[name] = touch_kind(plate).live_points(plate, [r.hole for r in mine],
+                                                     centres[rows], keep)
         for k in rows:
             own = points[name].get(readings[k].hole)
             distances[k] = 0.0 if own is None else float(np.linalg.norm(centres[k] - own))
@@ -340,37 +320,11 @@ def _distances(model: Robot, plate: Plate | None, readings: list[Reading],
 
 
 def _pair_earlier(rows: list[Reading], k: int, plate: Plate | None) -> bool:
-    """Without the plate a hole touched twice cannot tell which touch is off: only the
-    later one is flagged."""
-    if plate is not None:
-        return False
+    """Whether touch k cannot be told off from its hole's other touches
+    (``Observation.live_judged_alone``)."""
     mine = [r for r in rows if (r.placement, r.hole) == (rows[k].placement, rows[k].hole)]
-    return len(mine) == 2 and rows[k].order == min(r.order for r in mine)
-
-
-def _pattern_points(plate: Plate, rows: list[Reading], centres: np.ndarray,
-                    keep: np.ndarray) -> dict[str, np.ndarray]:
-    """The plate's seated points rigidly fitted to the touches ``keep`` (all when fewer
-    than three are kept)."""
-    from optcal.alignment import best_rigid_transform
-
-    seated = dict(zip(plate.hole_ids, plate.seated_points_plate(), strict=True))
-    source = np.array([seated[r.hole] for r in rows])
-    use = keep if keep.sum() >= 3 else np.ones(len(rows), dtype=bool)
-    transform = best_rigid_transform(source[use], centres[use])
-    return dict(zip(plate.hole_ids, transform.apply(plate.seated_points_plate()), strict=True))
-
-
-def _hole_means(rows: list[Reading], centres: np.ndarray, keep: np.ndarray
-                ) -> dict[str, np.ndarray]:
-    """Each hole's point: the median of its touches ``keep`` (of all where none is kept),
-    which one bad touch among three does not move."""
-    points = {}
-    for hole in dict.fromkeys(r.hole for r in rows):
-        mine = np.array([k for k, r in enumerate(rows) if r.hole == hole])
-        use = mine[keep[mine]] if keep[mine].any() else mine
-        points[hole] = np.median(centres[use], axis=0)
-    return points
+    return not touch_kind(plate).live_judged_alone(
+        len(mine), rows[k].order == min(r.order for r in mine))
 
 
 # --------------------------------------------------------------------- reasons

@@ -6,8 +6,9 @@ predicts for the rows it left out.
   ``Holdout.points_without(held, rows)``: the probe points of data rows predicted by that
   fit, linearised about the full fit (exact for the linearised problem), for
   leave-one-hole-out of the hole spacing (``optcal.hole_spacing.leave_one_hole_out``);
-- ``Holdout.points()``: instrument points dealt into folds, each fold predicted by the fit
-  without it (the set-up poses fitted to the predicted points, the model fixed);
+- ``Holdout.points()``: the rows of the observations held out in folds within their groups
+  (instrument points) dealt into folds, each fold predicted by the fit without it (the
+  groups' nuisance fitted to the other rows' predicted points, the model fixed);
 - ``Holdout.placements()``: leave-one-placement-out: each placement (plate placement or
   instrument set-up) predicted by the fit without it, against the nominal model predicting
   it the same way: whether the calibration holds away from where it was fitted.
@@ -22,8 +23,6 @@ from optcal.identify.outcome import FitOutcome
 from optcal.identify.problem import IdentificationProblem
 from optcal.model.kinematics import sphere_positions
 from optcal.model.robot import Robot
-from optcal.model.transforms import kabsch
-from optcal.observations import InstrumentPoints
 
 POINT_FOLDS = 5
 
@@ -104,13 +103,14 @@ class Holdout:
         return out
 
     def points(self, folds: int = POINT_FOLDS) -> dict | None:
-        """The instrument points' residuals (mm) when each is predicted by a fit that did not
-        see it: the used points of every set-up dealt into ``folds`` folds in turn (so a
+        """The residuals (mm) of the rows held out in folds within their groups (instrument
+        points, ``Observation.folds_within_groups``) when each is predicted by a fit that did
+        not see it: the used rows of every group dealt into ``folds`` folds in turn (so a
         set-up keeps most of its points for its pose), each fold held out once; the held-out
-        points predicted with the set-up's pose fitted to the other points."""
+        rows predicted with their group's nuisance fitted to the other rows."""
         problem = self.problem
         parts = [(o, s) for o, s in zip(problem.observations, problem.observations.spans,
-                                        strict=True) if isinstance(o, InstrumentPoints)]
+                                        strict=True) if o.folds_within_groups]
         rows = np.concatenate([np.arange(s.start, s.stop)[self.used[s]] for _, s in parts]
                               or [np.zeros(0, int)])
         if rows.size < 2 * folds:
@@ -122,14 +122,9 @@ class Holdout:
             pos = problem.probe_points(self.parameters_without(fold == k))
             for o, s in parts:
                 f = fold[s]
-                for g in range(o.n_groups):
-                    fit_rows = np.flatnonzero((o.group == g) & (f >= 0) & (f != k))
-                    held_rows = np.flatnonzero((o.group == g) & (f == k))
-                    if held_rows.size == 0 or fit_rows.size < 3:
-                        continue
-                    R, t = kabsch(o.local[fit_rows], pos[s][fit_rows])
-                    held_norm.append(np.linalg.norm(
-                        pos[s][held_rows] - (o.local[held_rows] @ R.T + t), axis=1))
+                predicted = o.fitted_targets(pos[s], (f >= 0) & (f != k))
+                held = (f == k) & np.all(np.isfinite(predicted), axis=1)
+                held_norm.append(np.linalg.norm(pos[s][held] - predicted[held], axis=1))
         held_norm = np.concatenate(held_norm)
         in_sample = np.linalg.norm(problem.residuals(self.outcome.x)[rows], axis=1)
         return {"folds": folds, "points": int(held_norm.size), "rms_mm": _rms(held_norm),

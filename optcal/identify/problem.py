@@ -3,11 +3,10 @@
 ``build_problem(robot, meas, plate, options)`` returns an inspectable, immutable
 ``IdentificationProblem``:
 
-- the rows used (touches of holes, instrument points) grouped into observations
-  (``optcal.observations``): with a plate the touches are one ``PlatePattern`` (one unknown
-  pose per placement), without one ``HolePoints`` (one unknown point per hole, holes touched
-  once dropped); instrument points are one ``InstrumentPoints`` (one unknown pose per
-  set-up);
+- the rows used (touches of holes, instrument points) grouped into observations, one per
+  kind present (``optcal.observations.observations_of``: with a plate the touches are one
+  unknown pose per placement, without one unknown point per hole, holes touched once
+  dropped; instrument points one unknown pose per set-up);
 - the parameter layout (``optcal.model.params``: the geometry, and the joint terms of
   ``options.terms`` or of the robot, ``optcal.model.joint_terms``, with their basis at the rows);
 - the identifiable parameters (``optcal.identify.identifiability.analyse``), their column scales,
@@ -28,7 +27,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from optcal.exceptions import DataError, ModelError, UnidentifiableError
+from optcal.exceptions import ModelError, UnidentifiableError
 from optcal.files.measurements import Measurements
 from optcal.files.plate import Plate
 from optcal.identify.identifiability import Identifiability, Reason, analyse, column_scales
@@ -38,16 +37,8 @@ from optcal.model.kinematics import model_for, sphere_jacobian, sphere_positions
 from optcal.model.params import ParameterLayout
 from optcal.model.priors import prior_sigmas
 from optcal.model.robot import Robot
-from optcal.observations import (
-    HolePoints,
-    InstrumentPoints,
-    Observation,
-    ObservationSet,
-    PlatePattern,
-    group_rows,
-)
+from optcal.observations import Observation, ObservationSet, group_rows, observations_of
 
-MIN_ORIENTATION_SPREAD_DEG = 0.5  # a hole touched within this of one orientation: no info
 SUBSAMPLE_TOUCHES = 1500  # above: the coarse first stage uses at most about this many rows
 ANALYSIS_TOUCHES = 600  # likewise for the rank analysis
 
@@ -232,63 +223,14 @@ def thin_rows(group: np.ndarray, limit: int = SUBSAMPLE_TOUCHES) -> np.ndarray:
     return np.sort(np.concatenate(keep))
 
 
-def _check_plate(meas: Measurements, touch: np.ndarray, plate: Plate) -> None:
-    names = set(meas.placement[touch].tolist())
-    for name in sorted(names):
-        if name not in plate.placements and meas.has_placement:
-            raise DataError(meas.file, f"placement '{name}' is not in the plate file (known: "
-                            f"{', '.join(plate.placements)})", column="placement")
-    for h in sorted(set(meas.hole[touch].tolist())):
-        if h not in plate.holes:
-            raise DataError(meas.file, f"hole '{h}' is not in the plate file",
-                            column="hole")
-
-
-def orientation_spread(R: np.ndarray) -> float:
-    """The largest angle (deg) between the first and any other of the rotations (k, 3, 3)."""
-    if len(R) < 2:
-        return 0.0
-    cos = (np.einsum("ij,kij->k", R[0], R[1:]) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).max())
-
-
 def _observations(robot: Robot, meas: Measurements, plate: Plate | None
                   ) -> tuple[list[tuple[np.ndarray, Observation]], list[dict]]:
-    """(rows in meas, observation) of every kind present, and the dropped holes."""
-    is_point = meas.is_point
-    touch = np.flatnonzero(~is_point)
-    points = np.flatnonzero(is_point)
+    """(rows in meas, observation) of every kind present, each sorted by group, and the
+    dropped holes."""
     positions = sphere_positions(robot, meas.q) if len(meas) else np.zeros((0, 3))
-    out, dropped = [], []
-    if touch.size and plate is not None:
-        _check_plate(meas, touch, plate)
-        obs = PlatePattern.of(meas.placement[touch], meas.hole[touch], plate,
-                              positions[touch])
-        out.append((touch, obs))
-    elif touch.size:
-        keep = []
-        flange = model_for(robot).pose(meas.q, robot.parameters())[:, :3, :3]
-        for placement, hole, idx in meas.groups():
-            idx = np.asarray(idx)[~is_point[idx]]
-            spread = orientation_spread(flange[idx])
-            if len(idx) < 2:
-                dropped.append({"placement": placement, "hole": hole,
-                                "reason": f"touched {'once' if len(idx) == 1 else 'never'}"})
-            elif spread < MIN_ORIENTATION_SPREAD_DEG:
-                dropped.append({"placement": placement, "hole": hole,
-                                "reason": f"touched at one orientation only (the touches "
-                                          f"differ by {spread:.2g} deg)"})
-            else:
-                keep += idx.tolist()
-        keep = np.array(sorted(keep), dtype=int)
-        if keep.size:
-            out.append((keep, HolePoints.of(meas.placement[keep], meas.hole[keep],
-                                            positions[keep])))
-    if points.size:
-        out.append((points, InstrumentPoints.of(meas.placement[points], meas.point[points],
-                                                positions[points])))
+    parts, dropped = observations_of(robot, meas, plate, positions)
     sorted_out = []
-    for rows, obs in out:  # rows sorted by group (stable), for the group sums of the solvers
+    for rows, obs in parts:  # rows sorted by group (stable), for the group sums of the solvers
         order = np.argsort(obs.group, kind="stable")
         sorted_out.append((rows[order], obs.subset(order)))
     return sorted_out, dropped
