@@ -22,12 +22,12 @@ import warnings  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from optcal.files.measurements import measurements_frame, parse_measurements  # noqa: E402
 from optcal.files.plate import load_plate  # noqa: E402
 from optcal.identify import identify  # noqa: E402
 from optcal.model.kinematics import model_for  # noqa: E402
 from optcal.model.robot import load_robot  # noqa: E402
 from optcal.simulate import ErrorPreset, perturb_robot, random_configurations, simulate_touches  # noqa: E402
+from optcal.study.trial import read_back  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / "optcal" / "data"
 
@@ -45,8 +45,7 @@ def main() -> int:
     t0 = time.perf_counter()
     exp = simulate_touches(truth, plate, rng, touches=args.touches)
     print(f"simulated {len(exp.q_recorded)} touches in {time.perf_counter() - t0:.1f} s")
-    frame = measurements_frame(nominal, exp.placement, exp.hole, exp.touch, exp.q_recorded)
-    meas = parse_measurements(frame.to_csv(index=False), nominal, "<sim>", plate)
+    meas = read_back(nominal, plate, exp)
     q_ws = random_configurations(nominal, 300, np.random.default_rng(2))
     model = model_for(nominal)
     for label, pl in (("plate pattern", plate), ("hole points", None)):

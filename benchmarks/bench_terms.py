@@ -41,11 +41,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from optcal.files.measurements import measurements_frame, parse_measurements
 from optcal.files.plate import Placement, load_plate
 from optcal.identify import add_truth, identify
 from optcal.model.robot import load_robot
 from optcal.simulate import ErrorPreset, perturb_robot, perturb_terms, simulate_touches
+from optcal.study.trial import read_back
 
 ROBOTS = ("ur5", "industrial6r")
 COMPLIANCE_DEG_PER_KNM = 5.0
@@ -66,8 +66,7 @@ def plate_with_four_placements():
 
 def measurements(nominal, truth, plate, rng):
     exp = simulate_touches(truth, plate, rng, touches=5, seat_noise=0.01, joint_noise=0.002)
-    frame = measurements_frame(nominal, exp.placement, exp.hole, exp.touch, exp.q_recorded)
-    return parse_measurements(frame.to_csv(index=False), nominal, "<sim>", plate)
+    return read_back(nominal, plate, exp)
 
 
 def workspace_rms(result) -> float:

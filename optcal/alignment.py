@@ -174,6 +174,12 @@ def rms(values: np.ndarray) -> float:
     return float(np.sqrt(np.mean(values ** 2)))
 
 
+def position_error(truth: Robot, model: Robot, q: np.ndarray) -> float:
+    """RMS 3-D position error (mm) of ``model`` against ``truth`` at the configurations q
+    (N, n), after the best rigid alignment."""
+    return rms(aligned_errors(sphere_positions(model, q), sphere_positions(truth, q)))
+
+
 def region_errors(region: str, description: str, q: np.ndarray, nominal: Robot,
                   truth: Robot, model: Robot) -> RegionErrors:
     """Errors of ``model`` and ``nominal`` against ``truth`` at configurations q (N, n)."""

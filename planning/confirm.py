@@ -1,7 +1,8 @@
 """Confirming a plan's predicted accuracy by simulated calibrations.
 
 One trial (``plan_trial``, ``operator_trial``): draw a true robot (``optcal.simulate``'s
-industrial errors, seeded), make its touches as on the shop floor, write them as a
+industrial errors, seeded), then the one simulated trial of ``optcal.study.trial``
+(``simulated_trial``): make its touches as on the shop floor, read them back as a
 measurement file, identify with the plate pattern (``optcal identify --plate``) and score
 the calibrated model against the truth: the RMS 3-D position error over a set of
 configurations (the region's, or random ones within the joint limits: the predicted
@@ -26,12 +27,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from optcal.alignment import aligned_errors, rms
 from optcal.files.plate import Plate
-from optcal.model.kinematics import model_for, sphere_positions
+from optcal.model.kinematics import model_for
 from optcal.model.robot import Robot
-from optcal.simulate import Experiment, perturb_robot, random_configurations, simulate_touches
-from optcal.study.trial import read_back
+from optcal.simulate import perturb_robot, random_configurations
+from optcal.study.trial import OneBranch, PlannedTouches, StudySettings, simulated_trial
 from planning.candidates import solve_poses
 from planning.shopfloor import ShopFloor
 
@@ -43,12 +43,6 @@ def workspace_configurations(robot: Robot) -> np.ndarray:
     """The configurations the predicted workspace error is over (the predictor's)."""
     return random_configurations(robot, WORKSPACE_SAMPLES,
                                  np.random.default_rng(WORKSPACE_SEED))
-
-
-def position_error(truth: Robot, model: Robot, q: np.ndarray) -> float:
-    """RMS 3-D position error (mm) of ``model`` against ``truth`` at the configurations q
-    (N, n), after the best rigid alignment."""
-    return rms(aligned_errors(sphere_positions(model, q), sphere_positions(truth, q)))
 
 
 def off_orientation(robot: Robot, plan: dict[tuple[str, str], np.ndarray], degrees: float,
@@ -79,22 +73,16 @@ def off_orientation(robot: Robot, plan: dict[tuple[str, str], np.ndarray], degre
     return out
 
 
-def calibrated(nominal: Robot, plate: Plate, exp: Experiment, use_pattern: bool = True
-               ) -> Robot:
-    """The robot ``optcal identify`` calibrates from the simulated readings (read back as
-    a measurement file, ``optcal.study.trial.read_back``), with the plate pattern by
-    default."""
-    from optcal.identify import identify
-
-    meas = read_back(nominal, plate, exp)
-    return identify(nominal, meas, plate=plate if use_pattern else None,
-                    validation=False).robot
-
-
 def _streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
     """Independent generators for the true robot and the touches of trial ``seed``."""
     a, b = np.random.SeedSequence(seed).spawn(2)
     return np.random.default_rng(a), np.random.default_rng(b)
+
+
+def _settings(shop: ShopFloor) -> StudySettings:
+    """What the simulated readings carry of the shop floor's errors."""
+    return StudySettings(seat_noise_mm=shop.seat_noise_mm, joint_noise=shop.joint_noise,
+                         joint_decimals=shop.joint_decimals)
 
 
 def plan_trial(seed: int, nominal: Robot, plate: Plate,
@@ -104,10 +92,8 @@ def plan_trial(seed: int, nominal: Robot, plate: Plate,
     truth_rng, rng = _streams(seed)
     truth = perturb_robot(nominal, truth_rng)
     touched = off_orientation(nominal, plan, shop.orientation_error_deg, rng)
-    exp = simulate_touches(truth, plate, rng, plan=touched, nominal=nominal,
-                           seat_noise=shop.seat_noise_mm, joint_noise=shop.joint_noise,
-                           joint_decimals=shop.joint_decimals)
-    return position_error(truth, calibrated(nominal, plate, exp, use_pattern), q_score)
+    return simulated_trial(nominal, truth, plate, PlannedTouches(touched), _settings(shop),
+                           rng, {"score": q_score}, use_pattern=use_pattern).errors["score"]
 
 
 def operator_trial(seed: int, nominal: Robot, plate: Plate, touches: int, shop: ShopFloor,
@@ -115,9 +101,9 @@ def operator_trial(seed: int, nominal: Robot, plate: Plate, touches: int, shop: 
     """One simulated calibration by an operator's hand (the module's docstring), mm."""
     truth_rng, rng = _streams(seed)
     truth = perturb_robot(nominal, truth_rng)
-    exp = simulate_touches(truth, plate, rng, touches=touches, seat_noise=shop.seat_noise_mm,
-                           joint_noise=shop.joint_noise, joint_decimals=shop.joint_decimals)
-    return position_error(truth, calibrated(nominal, plate, exp, use_pattern), q_score)
+    touching = OneBranch(touches, tuple(plate.placements))
+    return simulated_trial(nominal, truth, plate, touching, _settings(shop), rng,
+                           {"score": q_score}, use_pattern=use_pattern).errors["score"]
 
 
 @dataclass(frozen=True)

@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from optcal.files.measurements import Measurements, measurements_frame, parse_measurements
+from optcal.files.measurements import Measurements
 from optcal.files.plate import Plate
 from optcal.model.robot import Robot
 from optcal.simulate import ErrorPreset, perturb_robot, simulate_touches
+from optcal.study.trial import read_back
 
 
 def as_measurements(nominal: Robot, exp, plate: Plate | None = None) -> Measurements:
     """The experiment's recorded joint values as a measurement table read back."""
-    frame = measurements_frame(nominal, exp.placement, exp.hole, exp.touch, exp.q_recorded)
-    return parse_measurements(frame.to_csv(index=False), nominal, "<sim>", plate)
+    return read_back(nominal, plate, exp)
 
 
 def simulated(nominal: Robot, plate: Plate, seed: int, preset=ErrorPreset.INDUSTRIAL,

@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
+from optcal.alignment import position_error
 from optcal.model.kinematics import model_for
 from planning.confirm import (
     off_orientation,
     operator_trial,
     plan_trial,
-    position_error,
     run_trials,
     workspace_configurations,
 )

@@ -395,3 +395,22 @@ def test_cli_region_scores_every_calibration_there(small_plan, tmp_path):
     doc = json.loads(plain.read_text())
     assert "region_rms" not in doc["plan"] and "region" not in doc["settings"]
     assert "region_rms" not in doc["predicted"]
+
+
+def test_the_one_simulated_trial_recovers_a_noiseless_truth(industrial, plate):
+    """simulate, calibrate, score: exact readings give the truth back (the score a rigid-
+    aligned RMS, zero for the truth itself), and the nominal is millimetres off."""
+    from optcal.alignment import position_error, workspace_configurations
+    from optcal.simulate import perturb_robot
+    from optcal.study.trial import OneBranch, simulated_trial
+
+    rng = np.random.default_rng(11)
+    truth = perturb_robot(industrial, rng)
+    q = workspace_configurations(industrial, 50, np.random.default_rng(0))
+    exact = StudySettings(seat_noise_mm=0.0, joint_noise=0.0)
+    trial = simulated_trial(industrial, truth, plate, OneBranch(4, tuple(plate.placements)),
+                            exact, rng, {"workspace": q})
+    assert trial.errors["workspace"] == position_error(truth, trial.result.robot, q)
+    assert trial.errors["workspace"] < 1e-4
+    assert position_error(truth, industrial, q) > 0.1
+    assert len(trial.meas) == 4 * len(plate.hole_ids) * len(plate.placements)

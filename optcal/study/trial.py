@@ -241,26 +241,57 @@ def _impose_code_path(spec: StudySpec) -> None:
 
 
 def _trial(spec: StudySpec, task: Task) -> TrialOutcome:
-    from optcal.alignment import evaluate_models, region_errors
-    from optcal.identify import identify
+    from optcal.alignment import plate_configurations, workspace_configurations
     from optcal.simulate import perturb_robot
 
     s = spec.settings
     nominal, plate = spec.robot, spec.plate
     truth = perturb_robot(nominal, trial_rng(spec.seed, task.k, 0), s.preset, s.error_scale)
-    rng = trial_rng(spec.seed, task.k, 1, task.arm)
-    meas = recorded_touches(nominal, truth, plate, spec.arms[task.arm].touching, s, rng)
-    result = identify(nominal, meas, plate, validation=True)
-    evaluation = evaluate_models(nominal, truth, result.robot, plate,
-                                 rng=trial_rng(spec.seed, task.k, 2), count=s.eval_count)
-    spacing = result.validation["summary"]["after_third"]["mean"]
-    region = None if spec.region_q is None else region_errors(
-        "region", "", spec.region_q, nominal, truth, result.robot).model_rms_mm
-    return TrialOutcome(task.arm, task.k,
-                        workspace_rms=evaluation.region("workspace").model_rms_mm,
-                        plate_rms=evaluation.region("plate").model_rms_mm,
+    score_rng = trial_rng(spec.seed, task.k, 2)
+    score = {"workspace": workspace_configurations(truth, s.eval_count, score_rng),
+             "plate": plate_configurations(truth, plate, s.eval_count, score_rng)}
+    if spec.region_q is not None:
+        score["region"] = spec.region_q
+    trial = simulated_trial(nominal, truth, plate, spec.arms[task.arm].touching, s,
+                            trial_rng(spec.seed, task.k, 1, task.arm), score,
+                            validation=True)
+    spacing = trial.result.validation["summary"]["after_third"]["mean"]
+    return TrialOutcome(task.arm, task.k, workspace_rms=trial.errors["workspace"],
+                        plate_rms=trial.errors["plate"],
                         spacing_mean=None if spacing is None else float(spacing),
-                        region_rms=region)
+                        region_rms=trial.errors.get("region"))
+
+
+@dataclass(frozen=True)
+class SimulatedTrial:
+    """One simulated calibration: the true robot, the readings it recorded (as
+    ``optcal identify`` reads them), the identification's result and the calibrated model's
+    RMS 3-D position error (mm, after the best rigid alignment) on each set of scoring
+    configurations, by name."""
+
+    truth: Robot
+    meas: object  # optcal.files.measurements.Measurements
+    result: object  # optcal.identify.result.IdentificationResult
+    errors: dict[str, float]
+
+
+def simulated_trial(nominal: Robot, truth: Robot, plate: Plate, touching: Touching,
+                    settings: StudySettings, rng: np.random.Generator,
+                    score: dict[str, np.ndarray], *, use_pattern: bool = True,
+                    validation: bool = False) -> SimulatedTrial:
+    """Simulate what ``truth`` records touching as ``touching`` says (``recorded_touches``),
+    calibrate ``nominal`` from it (``optcal.identify.identify``, with the plate pattern
+    unless ``use_pattern`` is False; the hole-spacing validation with ``validation``) and
+    score the calibrated model against the truth at each configuration set of ``score``
+    ({name: (S, n) joint values, internal units}): the one simulated trial of plan
+    confirmation, studies, benchmarks and tests."""
+    from optcal.alignment import position_error
+    from optcal.identify import identify
+
+    meas = recorded_touches(nominal, truth, plate, touching, settings, rng)
+    result = identify(nominal, meas, plate if use_pattern else None, validation=validation)
+    errors = {name: position_error(truth, result.robot, q) for name, q in score.items()}
+    return SimulatedTrial(truth, meas, result, errors)
 
 
 def recorded_touches(nominal: Robot, truth: Robot, plate: Plate, touching: Touching,
