@@ -158,12 +158,6 @@ def _well_conditioned(C: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
     return pivots.min(axis=1) > rcond * np.einsum("gii->gi", C).max(axis=1)
 
 
-def information_matrix(J: np.ndarray, D: np.ndarray, group: np.ndarray) -> np.ndarray:
-    """The nuisance-eliminated information (m, m) of touches with Jacobians J (N, 3, m),
-    nuisance Jacobians D (N, 3, k) and elimination groups (N,)."""
-    return GroupBlocks.build(J, D, group).information()
-
-
 # --------------------------------------------------------------------- indices
 def singular_values(M: np.ndarray) -> np.ndarray:
     """Singular values (descending) of the eliminated stacked Jacobian: sqrt(eig(M))."""
@@ -182,13 +176,6 @@ def observability(M: np.ndarray, n_touches: int) -> dict[str, float]:
 
 
 # --------------------------------------------------------------------- prediction
-def rigid_free_gram(G: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Gram (m, m) = G_perp^T G_perp / S of sphere Jacobians G (S, 3, m) at points x (S, 3)
-    after projecting out the rigid motions of the world (6 directions)."""
-    Gp = rigid_free_jacobians(G, x)
-    return np.einsum("ski,skj->ij", Gp, Gp) / len(Gp)
-
-
 def rigid_free_jacobians(G: np.ndarray, x: np.ndarray) -> np.ndarray:
     """The sphere Jacobians G (S, 3, m) at points x (S, 3) with the rigid motions of the
     world (6 directions, over all S points at once) projected out, (S, 3, m)."""

@@ -52,12 +52,6 @@ class Region:
     def is_box(self) -> bool:
         return self.source == "box"
 
-    def contains(self, xyz: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        """True (N,) where the points (N, 3) lie in the box (shrunk by ``margin`` mm)."""
-        xyz = np.atleast_2d(xyz)
-        return np.all((xyz >= self.box[:, 0] + margin) & (xyz <= self.box[:, 1] - margin),
-                      axis=1)
-
     def to_dict(self) -> dict:
         """The region for the plan document (box, source, counts; points in the map)."""
         return {"source": self.source, "box": self.box.tolist(),

@@ -8,9 +8,8 @@ from optcal.model.transforms import skew
 from optcal.observations import HolePoints, InstrumentPoints
 from planning.information import (
     GroupBlocks,
-    information_matrix,
     observability,
-    rigid_free_gram,
+    rigid_free_jacobians,
 )
 
 
@@ -41,7 +40,8 @@ def test_hole_point_schur_equals_brute_force(rng):
     hole = np.repeat(np.array(["1", "2", "3"]), 5)
     D, group = nuisance("hole point", rng.normal(size=(15, 3)),
                                   np.full(15, "A"), hole)
-    assert np.allclose(information_matrix(J, D, group), _brute(J, D, group), atol=1e-10)
+    assert np.allclose(GroupBlocks.build(J, D, group).information(), _brute(J, D, group),
+                       atol=1e-10)
 
 
 def test_plate_pose_schur_equals_brute_force(rng):
@@ -51,7 +51,7 @@ def test_plate_pose_schur_equals_brute_force(rng):
     hole = np.tile(np.repeat(["1", "2", "3"], 4), 2)
     D, group = nuisance("plate pose", points, placement, hole)
     assert D.shape == (24, 3, 6) and len(np.unique(group)) == 2
-    assert np.allclose(information_matrix(J, D, group), _brute(J, D, group), atol=1e-8)
+    assert np.allclose(GroupBlocks.build(J, D, group).information(), _brute(J, D, group), atol=1e-8)
 
 
 def test_weights_select_touches(rng):
@@ -62,8 +62,8 @@ def test_weights_select_touches(rng):
     w = np.zeros(10)
     w[[0, 1, 2, 5, 6, 7]] = 1.0
     rows = w > 0
-    assert np.allclose(blocks.information(w), information_matrix(J[rows], D[rows],
-                                                                 group[rows]))
+    assert np.allclose(blocks.information(w), GroupBlocks.build(J[rows], D[rows],
+                                                                     group[rows]).information())
 
 
 def test_observability_indices():
@@ -80,6 +80,6 @@ def test_rigid_motion_is_removed(rng):
     x = rng.normal(size=(30, 3)) * 100.0
     # columns that are pure rigid motions of the points: no predicted error
     rigid = np.concatenate([np.broadcast_to(np.eye(3), (30, 3, 3)), -skew(x)], axis=2)
-    assert np.abs(rigid_free_gram(rigid, x)).max() < 1e-8
-    other = rng.normal(size=(30, 3, 2))
-    assert np.trace(rigid_free_gram(other, x)) > 0.1
+    assert np.abs(rigid_free_jacobians(rigid, x)).max() < 1e-8
+    other = rigid_free_jacobians(rng.normal(size=(30, 3, 2)), x)
+    assert np.einsum("ski,ski->", other, other) / len(other) > 0.1

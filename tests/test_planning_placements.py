@@ -24,6 +24,11 @@ from tests.test_planning_bounds import _pool
 
 BOX = "-100:500,-300:300,0:250"
 
+def in_box(box: np.ndarray, xyz: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """True (N,) where the points (N, 3) lie in the box (3, 2) shrunk by ``margin`` mm."""
+    return np.all((xyz >= box[:, 0] + margin) & (xyz <= box[:, 1] - margin), axis=1)
+
+
 
 def test_candidate_placements_lie_flat_in_the_box_clear_of_the_base(plate):
     box = parse_box(BOX)
@@ -82,7 +87,8 @@ def test_the_planner_chooses_placements_in_the_region(two_placements):
     res, region = two_placements
     assert list(res.plate.placements) == ["P1", "P2"]
     for name in res.plate.placements:
-        assert np.all(region.contains(res.plate.seated_points_world(name), margin=-1e-6))
+        assert np.all(in_box(region.box, res.plate.seated_points_world(name),
+                             margin=-1e-6))
     assert set(res.candidates.placement[res.selection]) == {"P1", "P2"}
     d = res.placement_design
     assert d["count"] == 2 and d["admissible"] >= 2 and d["candidates"] >= d["admissible"]

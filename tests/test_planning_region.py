@@ -15,6 +15,11 @@ from planning.region import REGION_TILT_DEG, box_region, box_text, parse_box, re
 
 BOX = "250:450,-200:200,50:250"
 
+def in_box(box: np.ndarray, xyz: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """True (N,) where the points (N, 3) lie in the box (3, 2) shrunk by ``margin`` mm."""
+    return np.all((xyz >= box[:, 0] + margin) & (xyz <= box[:, 1] - margin), axis=1)
+
+
 
 def test_parse_box():
     assert np.allclose(parse_box("-800:800,-1:1.5e2,0:10"),
@@ -30,7 +35,7 @@ def test_box_region_reaches_points_in_the_box_tool_down(industrial):
     assert len(region.q) == 60 and region.is_box and region.tried >= 60
     model, p = model_for(industrial), industrial.parameters()
     assert np.abs(model.position(region.q, p) - region.points).max() < 1e-6
-    assert np.all(region.contains(region.points))
+    assert np.all(in_box(region.box, region.points))
     down = model.pose(region.q, p)[:, :3, :3] @ industrial.tool_axis_unit()
     assert np.degrees(np.arccos(-down[:, 2])).max() <= REGION_TILT_DEG + 1e-6
     lo, hi = industrial.joint_limits()
@@ -52,7 +57,7 @@ def test_targets_file_is_the_region(industrial, tmp_path):
                 .drop(columns=["hole"]), path)
     region = region_of(industrial, str(path), np.random.default_rng(0))
     assert not region.is_box and np.allclose(region.q, q, atol=1e-12)
-    assert np.all(region.contains(region.points, margin=-1e-9))
+    assert np.all(in_box(region.box, region.points, margin=-1e-9))
     assert region.to_dict()["configurations"] == 12
     with pytest.raises(DataError, match="neither a box"):
         region_of(industrial, str(tmp_path / "missing.csv"), np.random.default_rng(0))

@@ -182,9 +182,3 @@ class Downdates:
             at = int(np.flatnonzero(members == k)[0])
             out[j] = float(np.linalg.norm(points[at] - targets[at]))
         return out
-
-    def robot_without(self, held: np.ndarray):
-        """The calibrated robot of the fit without the rows ``held``."""
-        x = self.x.copy()
-        x[:self.problem.n_free] = self.without(held)
-        return self.problem.robot.with_parameters(self.problem.parameters_of(x))

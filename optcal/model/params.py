@@ -162,10 +162,6 @@ class ParameterLayout:
         """Internal values (mm, rad, rad/Nm) to display values (mm, deg, deg/Nm)."""
         return np.where(self._in_degrees(), np.degrees(values), values)
 
-    def from_display(self, values: np.ndarray) -> np.ndarray:
-        """Display values (mm, deg, deg/Nm) to internal values (mm, rad, rad/Nm)."""
-        return np.where(self._in_degrees(), np.radians(values), values)
-
 
 @functools.lru_cache(maxsize=32)
 def layout_for(n_joints: int, include_base: bool = True,

@@ -296,11 +296,6 @@ def degrees_exact(rad: float) -> float:
     return exact_angle(rad, "deg")
 
 
-def to_radians(deg: float) -> float:
-    """Degrees to radians as optcal reads them everywhere (``d * pi / 180``)."""
-    return float(deg) * (math.pi / 180.0)
-
-
 def replacement(number: Number, value: float) -> dict[Number, str]:
     """``{number: new text}`` when ``value`` differs from the number's, else nothing (so an
     unchanged field keeps its text, whatever its notation)."""
