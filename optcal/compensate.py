@@ -145,95 +145,147 @@ def compensate(calibrated: Robot, nominal: Robot, q_target: np.ndarray,
     _check_pair(calibrated, nominal)
     s = settings or CompensationSettings()
     q_target = np.atleast_2d(np.asarray(q_target, dtype=float))
-    N, n = q_target.shape
-    if n != nominal.n_joints:
-        raise ModelError(f"q_target has {n} columns, the robot has {nominal.n_joints} joints")
-    model = model_for(calibrated)
-    p_cal, p_nom = base_frame_parameters(calibrated), base_frame_parameters(nominal)
-    ev_nom = model_for(nominal).evaluate_joint(effective_joints(nominal, q_target), p_nom)
-    target_pos, target_rot = ev_nom["pos"], ev_nom["rot"]
+    if q_target.shape[1] != nominal.n_joints:
+        raise ModelError(f"q_target has {q_target.shape[1]} columns, the robot has "
+                         f"{nominal.n_joints} joints")
+    problem = _Problem.of(calibrated, nominal, q_target, s)
+    q, iterations = _sqp(problem, s, progress)
+    q = _project_position(problem.model, problem.p_cal, q, problem.target_pos, problem.lo,
+                          problem.hi, problem.D, tol=s.tol_mm)
+    # the joints of a model with joint terms stand at q when they read the commands
+    return _outcome(calibrated, nominal, problem, commanded_joints(calibrated, q), s,
+                    iterations)
 
-    rev = calibrated.revolute_mask
-    lo, hi = calibrated.joint_limits()
-    D = np.where(rev, 1.0, 1.0 / s.length_scale)  # joint steps in rad-equivalents
-    step = s.max_step / D
-    q = np.clip(q_target, lo, hi)
-    weights = s.length_scale * s.orientation_weight * np.array([1.0, 1.0, s.spin_weight])
-    mu0 = 1e-6 * (s.length_scale * s.orientation_weight) ** 2
-    stay = s.length_scale * s.orientation_weight * s.stay_weight
 
-    def state(qq, idx):
-        ev = model.evaluate_joint(qq, p_cal)
+@dataclass(frozen=True)
+class _Problem:
+    """The compensation's SQP: the calibrated model (base frame), the nominal's targets
+    (``target_pos`` (N, 3) mm, ``target_rot`` (N, 3, 3)) at ``q_target``, the joint limits,
+    the scaling ``D`` of joint steps to rad-equivalents, the trust region ``step`` and the
+    weights of the orientation (``weights``, flange frame) and of staying near the targets
+    (``stay``)."""
+
+    model: object
+    p_cal: np.ndarray
+    q_target: np.ndarray
+    target_pos: np.ndarray
+    target_rot: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    D: np.ndarray
+    step: np.ndarray
+    weights: np.ndarray
+    stay: float
+    mu0: float
+
+    @classmethod
+    def of(cls, calibrated: Robot, nominal: Robot, q_target: np.ndarray,
+           s: CompensationSettings) -> _Problem:
+        ev_nom = model_for(nominal).evaluate_joint(effective_joints(nominal, q_target),
+                                                   base_frame_parameters(nominal))
+        lo, hi = calibrated.joint_limits()
+        D = np.where(calibrated.revolute_mask, 1.0, 1.0 / s.length_scale)
+        scale = s.length_scale * s.orientation_weight
+        return cls(model=model_for(calibrated), p_cal=base_frame_parameters(calibrated),
+                   q_target=q_target, target_pos=ev_nom["pos"], target_rot=ev_nom["rot"],
+                   lo=lo, hi=hi, D=D, step=s.max_step / D,
+                   weights=scale * np.array([1.0, 1.0, s.spin_weight]),
+                   stay=scale * s.stay_weight, mu0=1e-6 * scale ** 2)
+
+    def state(self, q: np.ndarray, idx: np.ndarray) -> dict[str, np.ndarray]:
+        """At joints q (M, n) of the rows ``idx``: the weighted orientation and stay
+        residuals ``e`` and their Jacobian ``A``, the position residual ``r`` (mm) and its
+        Jacobian ``Jq``, and the merit of each row."""
+        n = q.shape[1]
+        ev = self.model.evaluate_joint(q, self.p_cal)
         R = ev["rot"]
         RT = np.transpose(R, (0, 2, 1))
-        e = np.einsum("nij,nj->ni", RT, rotation_error(target_rot[idx], R)) * weights
+        e = np.einsum("nij,nj->ni", RT, rotation_error(self.target_rot[idx], R)) * self.weights
         A = np.einsum("nij,njk->nik", RT, angular_jacobian(R, ev["Jrot_q"])) \
-            * weights[None, :, None]
+            * self.weights[None, :, None]
         # stay near the targets (decides the trade-offs near wrist singularities)
-        e = np.concatenate([e, stay * (q_target[idx] - qq) * D], axis=1)
-        A = np.concatenate([A, np.broadcast_to(stay * np.diag(D), (len(idx), n, n))], axis=1)
-        r = target_pos[idx] - ev["pos"]
+        e = np.concatenate([e, self.stay * (self.q_target[idx] - q) * self.D], axis=1)
+        A = np.concatenate([A, np.broadcast_to(self.stay * np.diag(self.D), (len(idx), n, n))],
+                           axis=1)
+        r = self.target_pos[idx] - ev["pos"]
         merit = np.einsum("ni,ni->n", e, e) + PENALTY * np.linalg.norm(r, axis=1)
         return {"e": e, "A": A, "r": r, "Jq": ev["Jq"], "merit": merit}
 
-    mu = np.full(N, mu0)
+
+def _sqp(problem: _Problem, s: CompensationSettings, progress) -> tuple[np.ndarray, int]:
+    """The SQP iterations from the targets clipped to the limits, every row until it
+    converges or stalls: the joints (N, n) and the iterations used."""
+    N = len(problem.q_target)
+    q = np.clip(problem.q_target, problem.lo, problem.hi)
+    mu = np.full(N, problem.mu0)
     active = np.ones(N, dtype=bool)
-    cur = state(q, np.arange(N))
+    cur = problem.state(q, np.arange(N))
     it = 0
     for it in range(1, s.max_iter + 1):
         rows = np.flatnonzero(active)
         if rows.size == 0:
             break
-        sub = {k: v[rows] for k, v in cur.items()}
-        A, e = sub["A"], sub["e"]
-        H = np.einsum("nki,nkj->nij", A, A) + (mu[rows, None, None] * np.diag(D ** 2)[None])
-        g = -np.einsum("nki,nk->ni", A, e)
-        lower = np.maximum(lo - q[rows], -step)
-        upper = np.minimum(hi - q[rows], step)
-        dq, solved = _qp_steps(H, g, sub["Jq"], sub["r"], lower, upper)
-        dq[~solved] = 0.0
-        q_try = np.clip(q[rows] + dq, lo, hi)
-        trial = state(q_try, rows)
-        # Second-order correction (against the Maratos effect): project the trial back onto
-        # the position constraint before judging it.
-        corr = np.linalg.pinv(trial["Jq"] / D) @ trial["r"][:, :, None]
-        q_soc = np.clip(q_try + corr[:, :, 0] / D, lo, hi)
-        soc = state(q_soc, rows)
-        use = soc["merit"] < trial["merit"]
-        q_try[use] = q_soc[use]
-        for key in trial:
-            trial[key][use] = soc[key][use]
-        better = solved & (trial["merit"] <= sub["merit"] * (1.0 + 1e-14) + 1e-18)
-        acc = rows[better]
-        q[acc] = q_try[better]
-        for key in cur:
-            cur[key][acc] = trial[key][better]
-        mu[acc] = np.maximum(mu[acc] / 3.0, mu0)
-        mu[rows[~better]] *= 10.0
-        small = np.abs(dq * D).max(axis=1) < 1e-10
-        pos_err = np.linalg.norm(cur["r"][rows], axis=1)
-        stalled = better & (sub["merit"] - trial["merit"] <= 1e-10 * sub["merit"] + 1e-24)
-        done = ((small | stalled) & better & (pos_err < s.tol_mm)) | ~solved \
-            | (mu[rows] > 1e8 * mu0)
+        done = _sqp_step(problem, s, q, cur, mu, rows)
         active[rows[done]] = False
         if progress is not None:
             progress(it, s.max_iter)
-    q = _project_position(model, p_cal, q, target_pos, lo, hi, D, tol=s.tol_mm)
-    # the joints of a model with joint terms stand at q when they read the commands
-    q = commanded_joints(calibrated, q)
+    return q, it
 
-    ev = model.evaluate_joint(effective_joints(calibrated, q), p_cal)
+
+def _sqp_step(problem: _Problem, s: CompensationSettings, q: np.ndarray, cur: dict,
+              mu: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """One SQP step of the rows ``rows``, updating ``q``, their state ``cur`` and their
+    regularisation ``mu`` in place where the step is accepted: which rows are done."""
+    lo, hi, D, mu0 = problem.lo, problem.hi, problem.D, problem.mu0
+    sub = {k: v[rows] for k, v in cur.items()}
+    A, e = sub["A"], sub["e"]
+    H = np.einsum("nki,nkj->nij", A, A) + (mu[rows, None, None] * np.diag(D ** 2)[None])
+    g = -np.einsum("nki,nk->ni", A, e)
+    lower = np.maximum(lo - q[rows], -problem.step)
+    upper = np.minimum(hi - q[rows], problem.step)
+    dq, solved = _qp_steps(H, g, sub["Jq"], sub["r"], lower, upper)
+    dq[~solved] = 0.0
+    q_try = np.clip(q[rows] + dq, lo, hi)
+    trial = problem.state(q_try, rows)
+    # Second-order correction (against the Maratos effect): project the trial back onto
+    # the position constraint before judging it.
+    corr = np.linalg.pinv(trial["Jq"] / D) @ trial["r"][:, :, None]
+    q_soc = np.clip(q_try + corr[:, :, 0] / D, lo, hi)
+    soc = problem.state(q_soc, rows)
+    use = soc["merit"] < trial["merit"]
+    q_try[use] = q_soc[use]
+    for key in trial:
+        trial[key][use] = soc[key][use]
+    better = solved & (trial["merit"] <= sub["merit"] * (1.0 + 1e-14) + 1e-18)
+    acc = rows[better]
+    q[acc] = q_try[better]
+    for key in cur:
+        cur[key][acc] = trial[key][better]
+    mu[acc] = np.maximum(mu[acc] / 3.0, mu0)
+    mu[rows[~better]] *= 10.0
+    small = np.abs(dq * D).max(axis=1) < 1e-10
+    pos_err = np.linalg.norm(cur["r"][rows], axis=1)
+    stalled = better & (sub["merit"] - trial["merit"] <= 1e-10 * sub["merit"] + 1e-24)
+    return ((small | stalled) & better & (pos_err < s.tol_mm)) | ~solved \
+        | (mu[rows] > 1e8 * mu0)
+
+
+def _outcome(calibrated: Robot, nominal: Robot, problem: _Problem, q: np.ndarray,
+             s: CompensationSettings, iterations: int) -> Compensation:
+    """How well the commands q (N, n) meet the goals: position, orientation, stylus
+    direction, joint limits."""
+    ev = problem.model.evaluate_joint(effective_joints(calibrated, q), problem.p_cal)
+    target_pos, target_rot = problem.target_pos, problem.target_rot
     pos_err = np.linalg.norm(ev["pos"] - target_pos, axis=1)
     rot_err = np.degrees(np.linalg.norm(rotation_error(target_rot, ev["rot"]), axis=1))
-    axis = calibrated.tool_axis_unit()
-    u_cal = ev["rot"] @ axis
+    u_cal = ev["rot"] @ calibrated.tool_axis_unit()
     u_nom = target_rot @ nominal.tool_axis_unit()
     stylus = np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", u_cal, u_nom), -1.0, 1.0)))
-    within = np.all((q >= lo - 1e-12) & (q <= hi + 1e-12), axis=1)
+    within = np.all((q >= problem.lo - 1e-12) & (q <= problem.hi + 1e-12), axis=1)
     ok = (pos_err <= max(s.tol_mm, 1e-9)) & within
     return Compensation(q=q, target_mm=target_pos, position_error_mm=pos_err,
                         orientation_error_deg=rot_err, stylus_error_deg=stylus,
-                        within_limits=within, ok=ok, iterations=it)
+                        within_limits=within, ok=ok, iterations=iterations)
 
 
 def _qp_steps(H, g, J, r, lower, upper) -> tuple[np.ndarray, np.ndarray]:

@@ -223,34 +223,86 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
     shop = ShopFloor(noise_mm, joint_noise_deg, joint_decimals, orientation_error_deg,
                      approach_mm)
     rng = np.random.default_rng(seed) if rng is None else rng
-    stages = 5
-    t0 = time.perf_counter()
+    clock = _Stages(progress)
     options = candidate_options(options, shop, candidates, rim_candidates)
+    plate, cand, placement_design = plan_candidates(robot, plate, candidates, touches, crit,
+                                                    shop, rng, options, region, placements, at)
+    clock.done(1)
+    info = {c: candidate_information(robot, plate, cand, c, at=at, shop=shop, region=region)
+            for c in Calibration}
+    clock.done(2)
+    chosen = info[calibration]
+    result, replaced = design_plan(robot, cand, chosen, touches, crit, shop,
+                                   math.radians(min_angle_deg), screen_keep)
+    clock.done(3)
+    compared = compare_plan(info, calibration, cand, result, touches, crit, random_plans,
+                            operator_plans, rng)
+    error_map = plan_error_map(chosen, cand, result.selection, shop, region)
+    clock.done(STAGES)
+    names = layout_for(robot.n_joints).names
+    return PlanResult(robot=robot, plate=plate, candidates=cand, selection=result.selection,
+                      criterion=crit, touches_per_hole=touches, seed=seed,
+                      free_names=tuple(names[k] for k in chosen.free),
+                      indices=compared["plan"], random_indices=index_stats(compared["random"]),
+                      design=result, noise_mm=noise_mm,
+                      timing_s=plan_timing(clock.times, result, placement_design),
+                      robot_file=robot_file, plate_file=plate_file,
+                      branches=compared["branches"], calibration=calibration,
+                      joint_noise_deg=float(joint_noise_deg),
+                      operator_indices=index_stats(compared["operator"]), shop=shop,
+                      region=region, error_map=error_map, placement_design=placement_design,
+                      approach_replaced=replaced)
+
+
+STAGES = 5  # the progress steps of make_plan
+
+
+class _Stages:
+    """The times (s, ``time.perf_counter``) at the start and at the end of each stage, and
+    the progress reported after each."""
+
+    def __init__(self, progress):
+        self.progress, self.times = progress, [time.perf_counter()]
+
+    def done(self, step: int) -> None:
+        self.times.append(time.perf_counter())
+        if self.progress is not None:
+            self.progress(step, STAGES)
+
+
+def plan_candidates(robot: Robot, plate: Plate, candidates: int, touches: int,
+                    crit: Criterion, shop: ShopFloor, rng: np.random.Generator,
+                    options: CandidateOptions, region: Region | None,
+                    placements: int | None, at: np.ndarray | None
+                    ) -> tuple[Plate, CandidateSet, dict | None]:
+    """(the plate, its candidates, the placement design): the plate's placements chosen in
+    the region first when ``placements`` asks for some (``planning.placements``)."""
     placement_design = starts = None
     if placements is not None:
         chosen = choose_placements(robot, plate, region, placements, touches, crit, shop,
                                    rng, options, at=at)
         plate, placement_design, starts = chosen.plate, chosen.to_dict(), chosen.starts
     cand = generate_candidates(robot, plate, candidates, rng, options=options, starts=starts)
-    t1 = time.perf_counter()
-    if progress is not None:
-        progress(1, stages)
-    info = {c: candidate_information(robot, plate, cand, c, at=at, shop=shop, region=region)
-            for c in Calibration}
-    t2 = time.perf_counter()
-    if progress is not None:
-        progress(2, stages)
-    chosen_info = info[calibration]
-    gram = chosen_info.predictor.gram_criterion
-    result = design(chosen_info.blocks, cand.group, touches, crit, gram=gram,
-                    direction=cand.direction, min_angle=math.radians(min_angle_deg),
-                    keep=screen_keep)
-    result, replaced = make_executable(robot, cand, chosen_info.blocks, result, touches,
-                                       crit, gram, shop.approach_mm,
-                                       math.radians(min_angle_deg))
-    t3 = time.perf_counter()
-    if progress is not None:
-        progress(3, stages)
+    return plate, cand, placement_design
+
+
+def design_plan(robot: Robot, cand: CandidateSet, info: CandidateInformation, touches: int,
+                crit: Criterion, shop: ShopFloor, min_angle: float, screen_keep: int | None
+                ) -> tuple[DesignResult, int]:
+    """The design for the calibration of ``info`` (relaxation, then exchange) with every
+    touch drivable (``make_executable``), and how many touches that replaced."""
+    gram = info.predictor.gram_criterion
+    result = design(info.blocks, cand.group, touches, crit, gram=gram,
+                    direction=cand.direction, min_angle=min_angle, keep=screen_keep)
+    return make_executable(robot, cand, info.blocks, result, touches, crit, gram,
+                           shop.approach_mm, min_angle)
+
+
+def compare_plan(info: dict, calibration: Calibration, cand: CandidateSet,
+                 result: DesignResult, touches: int, crit: Criterion, random_plans: int,
+                 operator_plans: int, rng: np.random.Generator) -> dict:
+    """The indices of the plan (``plan``), of its single-branch alternatives
+    (``branches``), of random plans (``random``) and of operators' plans (``operator``)."""
     points, pattern = info[Calibration.HOLE_POINTS], info[Calibration.PLATE_PATTERN]
 
     def indices_of(sel: np.ndarray, planned: bool = False) -> dict:
@@ -261,38 +313,38 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
                             (cand.q[sel], cand.placement[sel], cand.hole[sel],
                              cand.seated[cand.group[sel]]), calibration, planned)
 
-    plan_idx = indices_of(result.selection, planned=True)
-    branches = single_branch_comparison(chosen_info.blocks, cand, touches, crit, gram, result,
-                                        lambda sel: indices_of(sel, planned=True))
-    rand = [indices_of(s) for s in random_selections(cand, touches, random_plans, rng)]
-    oper = [indices_of(s) for s in operator_selections(cand, touches, operator_plans, rng)]
+    chosen = info[calibration]
+    gram = chosen.predictor.gram_criterion
+    return {"plan": indices_of(result.selection, planned=True),
+            "branches": single_branch_comparison(chosen.blocks, cand, touches, crit, gram,
+                                                 result,
+                                                 lambda sel: indices_of(sel, planned=True)),
+            "random": [indices_of(s) for s in random_selections(cand, touches, random_plans,
+                                                                 rng)],
+            "operator": [indices_of(s) for s in operator_selections(cand, touches,
+                                                                     operator_plans, rng)]}
+
+
+def plan_error_map(info: CandidateInformation, cand: CandidateSet, selection: np.ndarray,
+                   shop: ShopFloor, region: Region | None) -> dict:
+    """The predicted 1-sigma error (mm) of the plan at each of the predictor's points."""
     w = np.zeros(len(cand))
-    w[result.selection] = 1.0
-    predictor = chosen_info.predictor
-    error_map = {"points": predictor.points.tolist(),
-                 "std_mm": predictor.point_std(chosen_info.blocks.information(w),
-                                               shop.seat_noise_mm).tolist(),
-                 "over": "region" if region is not None else "workspace"}
-    t4 = time.perf_counter()
-    if progress is not None:
-        progress(stages, stages)
-    names = layout_for(robot.n_joints).names
-    timing = {"placements": 0.0 if placement_design is None
-              else placement_design["timing_s"]["total"],
-              "candidates": t1 - t0, "information": t2 - t1,
-              "first_plan": result.timing_s["first_plan"],
-              "relaxation": result.timing_s["relaxation"],
-              "exchange": t3 - t2 - result.timing_s["first_plan"]
-              - result.timing_s["relaxation"], "baselines": t4 - t3,
-              "total": t4 - t0}
-    timing["candidates"] -= timing["placements"]
-    return PlanResult(robot=robot, plate=plate, candidates=cand, selection=result.selection,
-                      criterion=crit, touches_per_hole=touches, seed=seed,
-                      free_names=tuple(names[k] for k in chosen_info.free), indices=plan_idx,
-                      random_indices=index_stats(rand), design=result, noise_mm=noise_mm,
-                      timing_s=timing, robot_file=robot_file, plate_file=plate_file,
-                      branches=branches, calibration=calibration,
-                      joint_noise_deg=float(joint_noise_deg),
-                      operator_indices=index_stats(oper), shop=shop, region=region,
-                      error_map=error_map, placement_design=placement_design,
-                      approach_replaced=replaced)
+    w[selection] = 1.0
+    predictor = info.predictor
+    return {"points": predictor.points.tolist(),
+            "std_mm": predictor.point_std(info.blocks.information(w),
+                                          shop.seat_noise_mm).tolist(),
+            "over": "region" if region is not None else "workspace"}
+
+
+def plan_timing(times: list[float], result: DesignResult, placement_design: dict | None
+                ) -> dict:
+    """Seconds per stage of make_plan from the stage times (start, candidates,
+    information, design, baselines)."""
+    t0, t1, t2, t3, t4 = times
+    placements = 0.0 if placement_design is None else placement_design["timing_s"]["total"]
+    return {"placements": placements, "candidates": t1 - t0 - placements,
+            "information": t2 - t1, "first_plan": result.timing_s["first_plan"],
+            "relaxation": result.timing_s["relaxation"],
+            "exchange": t3 - t2 - result.timing_s["first_plan"]
+            - result.timing_s["relaxation"], "baselines": t4 - t3, "total": t4 - t0}
