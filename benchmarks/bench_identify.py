@@ -54,7 +54,7 @@ from optcal.alignment import plate_configurations, region_errors
 from optcal.files.measurements import (
     Measurements,
     measurements_frame,
-    parse_measurements,
+    read_back_readings,
     write_table,
 )
 from optcal.files.plate import Plate, load_plate
@@ -105,8 +105,7 @@ class Dataset:
 
 
 def as_measurements(nominal: Robot, placement, hole, touch, q_rec, plate) -> Measurements:
-    frame = measurements_frame(nominal, placement, hole, touch, q_rec)
-    return parse_measurements(frame.to_csv(index=False), nominal, "<sim>", plate)
+    return read_back_readings(nominal, placement, hole, touch, q_rec, plate, file="<sim>")
 
 
 def simulate(nominal: Robot, plate: Plate, rng: np.random.Generator, preset: ErrorPreset,

@@ -217,12 +217,11 @@ def test_bounds_are_honoured_and_reported():
 
 
 def _with_q(meas, q, hole=None):
-    from optcal.files.measurements import measurements_frame
+    from optcal.files.measurements import read_back_readings
 
     nominal = load_robot(robot_path("industrial6r"))
-    frame = measurements_frame(nominal, meas.placement, meas.hole if hole is None else hole,
-                               meas.touch, q)
-    return parse_measurements(frame.to_csv(index=False), nominal, "<sim>")
+    return read_back_readings(nominal, meas.placement, meas.hole if hole is None else hole,
+                              meas.touch, q, file="<sim>")
 
 
 def test_a_mis_seated_touch_is_flagged_and_excluded():

@@ -285,13 +285,11 @@ def _quick_fit(nominal: Robot, plate: Plate | None, meas) -> Robot:
 def measurements_of(robot: Robot, readings: list[Reading]):
     """An ``optcal.files.measurements.Measurements`` of the readings (through the CSV text, the
     public way in)."""
-    from optcal.files.measurements import measurements_frame, parse_measurements
+    from optcal.files.measurements import read_back_readings
 
-    frame = measurements_frame(robot, [r.placement for r in readings],
-                               [r.hole for r in readings], [r.touch for r in readings],
-                               np.array([r.q for r in readings]))
-    return parse_measurements(frame.to_csv(index=False, lineterminator="\n"), robot,
-                              file="<capture>")
+    return read_back_readings(robot, [r.placement for r in readings],
+                              [r.hole for r in readings], [r.touch for r in readings],
+                              np.array([r.q for r in readings]), file="<capture>")
 
 
 def _centres(model: Robot, readings: list[Reading]) -> np.ndarray:

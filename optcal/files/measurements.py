@@ -449,6 +449,16 @@ def measurements_frame(robot: Robot, placement, hole, touch, q: np.ndarray,
     return pd.DataFrame(data)
 
 
+def read_back_readings(robot: Robot, placement, hole, touch, q: np.ndarray,
+                       plate: Plate | None = None, file: str = "<data>") -> Measurements:
+    """Joint readings q (N, n, internal units) with their placement, hole and touch (N,) as
+    ``optcal identify`` reads them: written as a measurement table (file units, the text
+    ``optcal simulate`` writes) and parsed back, in memory."""
+    frame = measurements_frame(robot, placement, hole, touch, q)
+    return parse_measurements(frame.to_csv(index=False, lineterminator="\n"), robot,
+                              file=file, plate=plate)
+
+
 def write_table(frame: pd.DataFrame, path: str | Path) -> None:
     """Write a CSV atomically; floats are written so that they read back exactly."""
     from optcal.files.io_utils import atomic_write_text

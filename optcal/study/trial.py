@@ -327,13 +327,11 @@ def recorded_touches(nominal: Robot, truth: Robot, plate: Plate, touching: Touch
 
 def read_back(nominal: Robot, plate: Plate, exp):
     """The Measurements of a simulated experiment (``optcal.simulate.Experiment``) as
-    ``optcal identify`` reads them: written as a measurement table (file units, the
-    text ``optcal simulate`` writes) and parsed back, in memory."""
-    from optcal.files.measurements import measurements_frame, parse_measurements
+    ``optcal identify`` reads them (``optcal.files.measurements.read_back_readings``)."""
+    from optcal.files.measurements import read_back_readings
 
-    frame = measurements_frame(nominal, exp.placement, exp.hole, exp.touch, exp.q_recorded)
-    text = frame.to_csv(index=False, lineterminator="\n")
-    return parse_measurements(text, nominal, file="<simulated touches>", plate=plate)
+    return read_back_readings(nominal, exp.placement, exp.hole, exp.touch, exp.q_recorded,
+                              plate, file="<simulated touches>")
 
 
 def _placements_of(plan: Plan, plate: Plate) -> list[str]:
