@@ -181,4 +181,6 @@ def test_no_module_outside_the_observations_branches_on_their_kind(module):
                 or any(_name(s) in classes for s in sides)
             if asks_kind and names_kind:
                 bad.append(f"line {node.lineno}: compares a kind")
+        if isinstance(node, ast.MatchClass) and _name(node.cls) in classes:
+            bad.append(f"line {node.lineno}: matches {_name(node.cls)}")
     assert bad == []
