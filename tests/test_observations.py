@@ -121,9 +121,11 @@ def test_the_registry_names_each_kind_and_picks_the_touches_kind(plate):
     assert touch_kind(plate) is PlatePattern and touch_kind(None) is HolePoints
     with pytest.raises(KeyError, match="known: plate pattern, hole points"):
         kind_named("plane touches")
-    is_point = np.array([False, True])
+    from types import SimpleNamespace
+
+    rows = SimpleNamespace(is_point=np.array([False, True]))  # a touch, a measured point
     for plate_or_none in (plate, None):  # every row is claimed by exactly one kind
-        claimed = np.sum([k.claims(is_point, plate_or_none) for k in KINDS], axis=0)
+        claimed = np.sum([k.claims(rows, plate_or_none) for k in KINDS], axis=0)
         assert claimed.tolist() == [1, 1]
 
 

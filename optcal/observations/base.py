@@ -158,9 +158,10 @@ class Observation(ABC):
     # ----------------------------------------------------------------- which rows, built how
     @classmethod
     @abstractmethod
-    def claims(cls, is_point: np.ndarray, plate) -> np.ndarray:
-        """Which data rows (bool (N,)) are of this kind: ``is_point`` (N,) marks the rows
-        with a measured point, ``plate`` the ``optcal.files.plate.Plate`` or None."""
+    def claims(cls, meas, plate) -> np.ndarray:
+        """Which rows (bool (N,)) of ``meas`` (an ``optcal.files.measurements.Measurements``)
+        are of this kind, with ``plate`` (an ``optcal.files.plate.Plate``) or without (None);
+        the kinds claim disjoint rows."""
 
     @classmethod
     @abstractmethod

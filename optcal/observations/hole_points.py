@@ -58,9 +58,9 @@ class HolePoints(Observation):
         return cls.of(placement, hole, positions)
 
     @classmethod
-    def claims(cls, is_point: np.ndarray, plate) -> np.ndarray:
+    def claims(cls, meas, plate) -> np.ndarray:
         """The touches, when there is no plate pattern."""
-        return ~np.asarray(is_point, dtype=bool) & (plate is None)
+        return ~np.asarray(meas.is_point, dtype=bool) & (plate is None)
 
     @classmethod
     def from_measurements(cls, robot, meas, rows, plate, positions):

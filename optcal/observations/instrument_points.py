@@ -39,9 +39,9 @@ class InstrumentPoints(RigidPoses):
         return cls.of(placement, point, positions)
 
     @classmethod
-    def claims(cls, is_point: np.ndarray, plate) -> np.ndarray:
+    def claims(cls, meas, plate) -> np.ndarray:
         """The rows with a measured point."""
-        return np.asarray(is_point, dtype=bool).copy()
+        return np.asarray(meas.is_point, dtype=bool).copy()
 
     @classmethod
     def from_measurements(cls, robot, meas, rows, plate, positions):

@@ -72,9 +72,9 @@ class PlatePattern(RigidPoses):
         return cls.of(placement, hole, plate, positions)
 
     @classmethod
-    def claims(cls, is_point: np.ndarray, plate) -> np.ndarray:
+    def claims(cls, meas, plate) -> np.ndarray:
         """The touches, when there is a plate pattern."""
-        return ~np.asarray(is_point, dtype=bool) & (plate is not None)
+        return ~np.asarray(meas.is_point, dtype=bool) & (plate is not None)
 
     @classmethod
     def from_measurements(cls, robot, meas, rows, plate, positions):

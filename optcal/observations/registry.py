@@ -22,11 +22,9 @@ def kind_named(name: str) -> type[Observation]:
 
 
 def touch_kind(plate) -> type[Observation]:
-    """The kind of a touch of a hole (no measured point), with ``plate`` or without (None)."""
-    for kind in KINDS:
-        if kind.claims(np.zeros(1, dtype=bool), plate)[0]:
-            return kind
-    raise KeyError("no observation kind takes touches")
+    """The kind of the touches of holes that capture records, with ``plate`` (the known
+    pattern) or without (None: each hole's point)."""
+    return PlatePattern if plate is not None else HolePoints
 
 
 def observations_of(robot, meas, plate, positions: np.ndarray
@@ -36,7 +34,7 @@ def observations_of(robot, meas, plate, positions: np.ndarray
     taken = np.zeros(len(meas), dtype=bool)
     out, dropped = [], []
     for kind in KINDS:
-        rows = np.flatnonzero(kind.claims(meas.is_point, plate) & ~taken)
+        rows = np.flatnonzero(kind.claims(meas, plate) & ~taken)
         if not rows.size:
             continue
         taken[rows] = True
