@@ -382,4 +382,5 @@ def test_data_is_flushed_to_disk_before_the_rename(capture_files, tmp_path, monk
     touch = plan.touches[0]
     session.record({"placement": touch.placement, "hole": touch.hole, "touch": touch.touch,
                     "joints": list(touch.q_file)})
-    assert calls == ["fsync", ("replace", str(tmp_path / "data.csv"))]
+    # the file's data before its rename, then the folder's entry after it
+    assert calls == ["fsync", ("replace", str(tmp_path / "data.csv")), "fsync"]
