@@ -24,14 +24,12 @@ import time
 import warnings
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from optcal.files.plate import load_plate  # noqa: E402
-from optcal.model.robot import load_robot  # noqa: E402
+from benchmarks.harness import Targets, bundled, six_hole_plate  # noqa: E402
 from planning.plan import make_plan  # noqa: E402
 
-DATA = REPO / "optcal" / "data"
+GAP = 0.05  # the plan's predicted error at most this fraction above the bound
 
 
 def floor(robot, plate, res) -> None:
@@ -69,17 +67,32 @@ def floor(robot, plate, res) -> None:
           f"{np.median(rand):.4g} (best {max(rand):.4g})")
 
 
-def main() -> int:
+def judge(figures: dict[str, dict]) -> Targets:
+    """The targets: per robot, the plan within ``GAP`` of the bound over every candidate
+    (and, with cvxpy, its bound at most the plan's error)."""
+    targets = Targets("bench_planning_bound")
+    for name, f in figures.items():
+        targets.check(f"{name}: the plan's predicted error {f['gap']:.2%} above the bound over "
+                      f"every candidate (<= {GAP:.0%})", 0.0 <= f["gap"] <= GAP)
+        if "cvxpy_bound_mm" in f:
+            targets.check(f"{name}: cvxpy's bound {f['cvxpy_bound_mm']:.4f} mm at most the "
+                          f"plan's {f['plan_mm']:.4f} mm",
+                          f["cvxpy_bound_mm"] <= f["plan_mm"] * (1 + 1e-9))
+    return targets
+
+
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--candidates", type=int, default=200)
     parser.add_argument("--cvxpy", action="store_true",
                         help="also the cvxpy relaxation on a screen (slower)")
     parser.add_argument("--robots", default="industrial6r,ur5,paper-p5r")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     warnings.simplefilter("ignore")
-    plate = load_plate(DATA / "plates" / "six_hole.yaml")
+    plate = six_hole_plate()
+    figures = {}
     for name in args.robots.split(","):
-        robot = load_robot(DATA / "robots" / f"{name}.yaml")
+        robot = bundled(name)
         t0 = time.perf_counter()
         res = make_plan(robot, plate, candidates=args.candidates, seed=0, random_plans=50)
         d = res.design
@@ -91,6 +104,7 @@ def main() -> int:
               f"{noise * math.sqrt(max(d.bound_all, 0.0)):.4f} mm ({d.fw_steps} Frank-Wolfe "
               f"steps, {d.timing_s['relaxation']:.2f} s): gap {d.error_gap:.2%} of the "
               f"predicted error")
+        figures[name] = {"gap": d.error_gap, "plan_mm": noise * math.sqrt(d.exchanged)}
         if args.cvxpy:
             from planning.design import design
             from planning.plan import Calibration, candidate_information
@@ -106,8 +120,9 @@ def main() -> int:
                   f"candidate {noise * math.sqrt(max(cv.bound_all, 0.0)):.4f} mm (linear bound "
                   f"alone {noise * math.sqrt(max(cv.bound_linear, 0.0)):.4f} mm), plan "
                   f"{noise * math.sqrt(cv.exchanged):.4f} mm")
+            figures[name]["cvxpy_bound_mm"] = noise * math.sqrt(max(cv.bound_all, 0.0))
         floor(robot, plate, res)
-    return 0
+    return judge(figures).finish(None)
 
 
 if __name__ == "__main__":

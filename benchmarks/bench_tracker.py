@@ -29,7 +29,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import argparse
 import math
@@ -39,11 +38,11 @@ import warnings
 
 import numpy as np
 
-from benchmarks.results import record
+from benchmarks import figaroh_side
+from benchmarks.harness import Targets, robot_path
 from optcal.alignment import aligned_errors
 from optcal.files.measurements import make_measurements
 from optcal.identify import identify
-from optcal.identify.solvers import ipopt
 from optcal.model.kinematics import model_for, sphere_positions
 from optcal.model.params import layout_for
 from optcal.model.robot import load_robot
@@ -55,10 +54,8 @@ ROBOTS = ("industrial6r", "ur5", "paper-p5r")
 NOISE_MM = 0.02
 SETUPS, POSES = 2, 40
 REGION = 300
-
-
-def robot_path(name: str) -> Path:
-    return ROOT / "optcal" / "data" / "robots" / f"{name}.yaml"
+CRB_RATIO = 1.2  # the workspace error at most this times the Cramer-Rao prediction
+BETTER = 20.0  # and at least this many times below the nominal's
 
 
 def visible(robot, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -88,15 +85,14 @@ def crb_rms(truth, q_true: np.ndarray, setups: np.ndarray, free: list[str],
     return Predictor.build(truth, idx, scales, q_region, at=p).std(M, noise_mm)[1]
 
 
-def crb_section(seeds: int, joint_noise: float
-                ) -> tuple[list[tuple[str, bool]], dict[str, dict]]:
-    """The table (checks only without joint noise), and its figures by robot (mm)."""
+def crb_section(seeds: int, joint_noise: float) -> dict[str, dict]:
+    """The table, and its figures by robot (mm)."""
     print(f"\n== Tracker data: {SETUPS} set-ups x {POSES} poses, {NOISE_MM} mm noise, joint "
           f"noise {joint_noise} deg, industrial preset; {seeds} seeds; load "
           f"{os.getloadavg()[0]:.2f} ==")
     print(f"{'robot':<14}{'nominal':>10}{'ours':>10}{'CRB':>10}{'ours/CRB':>10}"
           f"{'x better':>10}{'worst':>10}{'fit ms':>9}")
-    checks, figures = [], {}
+    figures = {}
     for name in ROBOTS:
         nominal = load_robot(robot_path(name))
         achieved, predicted, nominal_err, worst, times = [], [], [], 0.0, []
@@ -126,25 +122,19 @@ def crb_section(seeds: int, joint_noise: float
               f"{nom / ours:>10.1f}{1 / worst:>10.1f}{1e3 * np.median(times):>9.1f}")
         figures[name] = {"nominal": nom, "ours": ours, "crb": crb, "worst": 1 / worst,
                          "fit_ms": 1e3 * float(np.median(times))}
-        if joint_noise == 0.0:
-            checks.append((f"{name}: tracker workspace error {ours:.5f} mm <= 1.2 x CRB "
-                           f"({ours / crb:.3f}x)", ours <= 1.2 * crb))
-            checks.append((f"{name}: tracker workspace error >= 20 x below the nominal "
-                           f"({nom / ours:.0f}x)", nom / ours >= 20.0))
-    return checks, figures
+    return figures
 
 
-def optcal_fit(nominal, data):
-    """optcal's fit of FIGAROH's data (figaroh_side.OptcalFit): the whole ``identify()``
-    call, its per-process caches (the IPOPT problem) cleared first, as FIGAROH builds its
-    model for every fit; the compiled kinematics is loaded from the disk cache."""
-    meas = make_measurements(data.q, placement=data.setup, point=data.points_mm,
-                             robot=nominal)
-    ipopt._NLP_CACHE.clear()
-    t0 = time.perf_counter()
-    result = identify(nominal, meas, validation=False)
-    seconds = time.perf_counter() - t0
-    return (lambda q: sphere_positions(result.robot, q)), seconds
+def judge(figures: dict[str, dict]) -> list[tuple[str, bool]]:
+    """The targets of ``crb_section``'s figures (without joint noise)."""
+    checks = []
+    for name, f in figures.items():
+        ours, crb, nom = f["ours"], f["crb"], f["nominal"]
+        checks.append((f"{name}: tracker workspace error {ours:.5f} mm <= {CRB_RATIO} x CRB "
+                       f"({ours / crb:.3f}x)", ours <= CRB_RATIO * crb))
+        checks.append((f"{name}: tracker workspace error >= {BETTER:g} x below the nominal "
+                       f"({nom / ours:.0f}x)", nom / ours >= BETTER))
+    return checks
 
 
 def tracker_sentence(clean: dict[str, dict], noisy: dict[str, dict], seeds: int,
@@ -164,26 +154,6 @@ def tracker_sentence(clean: dict[str, dict], noisy: dict[str, dict], seeds: int,
             f"noise only).")
 
 
-def figaroh_sentence(outcome) -> str:
-    """The side by side with FIGAROH (figaroh_side.Outcome) in one sentence."""
-    import figaroh_side
-
-    parts = []
-    for c, what in ((outcome.judged, "judged"), (outcome.other, "for information")):
-        if isinstance(c, str):
-            parts.append(f"{what}: not compared ({c})")
-            continue
-        data = ("the same data" if "T1 only" in c["given"] else
-                "optcal: the same points, each set-up's pose an unknown")
-        parts.append(f"given {figaroh_side.describe_given(c['given'])} ({data}; {what}): "
-                     f"optcal {c['optcal_mm']:.4f} mm in {1e3 * c['optcal_s']:.0f} ms against "
-                     f"{c['best']} {c['figaroh_mm']:.4f} mm in {c['figaroh_s']:.2f} s (accuracy "
-                     f"ratio {c['accuracy']:.2f}, {c['speed']:.0f}x faster)")
-    return (f"Against FIGAROH on a UR10 (tracker points, seeds {outcome.args.seeds}, its most "
-            f"accurate method; RMS over the seeds, median wall time end to end): "
-            + "; ".join(parts) + ".")
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10)
@@ -191,24 +161,18 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore")
     os.environ.setdefault("OPTCAL_NO_PROGRESS", "1")
-    checks, clean = crb_section(args.seeds, 0.0)
-    _, noisy = crb_section(min(args.seeds, 3), 0.002)  # for information: with joint noise too
+    targets = Targets("bench_tracker")
+    clean = crb_section(args.seeds, 0.0)
+    targets.extend(judge(clean))
+    noisy = crb_section(min(args.seeds, 3), 0.002)  # for information: with joint noise too
     sentences = [tracker_sentence(clean, noisy, args.seeds, min(args.seeds, 3))]
-    if not args.no_figaroh:
-        import figaroh_side
-
+    if not args.no_figaroh and targets.needs("figaroh", figaroh_side.TARGET,
+                                             "pip install -e '.[figaroh]'"):
         print("\n== FIGAROH side by side (benchmarks/figaroh_side.py) ==")
-        outcome = figaroh_side.run(["--seeds", "0,1,2"], optcal_fit=optcal_fit)
-        checks.append(("against FIGAROH: equal or better accuracy, >= 10x faster (its "
-                       "table above)", outcome.status == 0))
-        sentences.append(figaroh_sentence(outcome))
-    record("bench_tracker", " ".join(sentences), checks)
-    print("\n== Targets ==")
-    for text, ok in checks:
-        print(f"{'PASS' if ok else 'FAIL'}  {text}")
-    print(f"{sum(ok for _, ok in checks)} of {len(checks)} targets met")
-    return 0 if all(ok for _, ok in checks) else 1
-
+        outcome = figaroh_side.run(["--seeds", "0,1,2"], optcal_fit=figaroh_side.optcal_fit)
+        targets.check(f"{figaroh_side.TARGET} (its table above)", outcome.status == 0)
+        sentences.append(outcome.comparison_text())
+    return targets.finish(" ".join(sentences))
 
 if __name__ == "__main__":
     sys.exit(main())

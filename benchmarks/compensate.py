@@ -16,21 +16,27 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from benchmarks.results import record  # noqa: E402
+from benchmarks.harness import Targets, bundled  # noqa: E402
 from optcal.compensate import base_frame_parameters, compensate  # noqa: E402
 from optcal.model.kinematics import model_for  # noqa: E402
-from optcal.model.robot import load_robot  # noqa: E402
 from optcal.simulate import perturb_robot, random_configurations  # noqa: E402
 
-ROBOTS = Path(__file__).resolve().parents[1] / "optcal" / "data" / "robots"
+ROBOTS = ("industrial6r", "ur5", "paper-p5r")
+COUNT, LOOP_COUNT = 1000, 100
+EXACT_MM = 1e-6  # a compensated target's position against the nominal's at the target
+SPEEDUP = 5.0  # the batched call at least this much faster per target than row by row
+STYLUS_DEG = 0.1  # 95th percentile of the stylus direction change
+FLANGE_DEG = 0.2  # 95th percentile of the flange orientation change
 
 
-def main() -> None:
-    count, loop_count = 1000, 100
+def measure(count: int = COUNT, loop_count: int = LOOP_COUNT) -> list[tuple]:
+    """Per robot: (name, targets compensated, largest position error mm, uncompensated mean
+    error mm, batched ms per target, speed-up over row by row, every target within the
+    limits, 95th percentiles of the stylus and flange orientation changes deg)."""
     print(f"compensation of {count} targets per robot (industrial preset errors)")
     figures = []
-    for name in ("industrial6r", "ur5", "paper-p5r"):
-        nominal = load_robot(ROBOTS / f"{name}.yaml")
+    for name in ROBOTS:
+        nominal = bundled(name)
         rng = np.random.default_rng(0)
         calibrated = perturb_robot(nominal, rng)
         lo, hi = nominal.joint_limits()
@@ -67,18 +73,42 @@ def main() -> None:
                         per_batched, per_looped / per_batched, bool(within),
                         float(np.percentile(result.stylus_error_deg, 95)),
                         float(np.percentile(result.orientation_error_deg, 95))))
+    return figures
+
+
+def judge(figures: list[tuple], count: int = COUNT) -> Targets:
+    """The targets of the figures ``measure`` returns."""
+    targets = Targets("compensate")
+    for name, ok, gap, _, _, speedup, within, stylus, flange in figures:
+        targets.check(f"{name}: {ok} of {count} targets compensated, largest position error "
+                      f"{gap:.1e} mm (<= {EXACT_MM:g}), within the limits {within}",
+                      ok == count and gap <= EXACT_MM and within)
+        targets.check(f"{name}: batched {speedup:.1f}x faster than row by row "
+                      f"(>= {SPEEDUP:g}x)", speedup >= SPEEDUP)
+        targets.check(f"{name}: 95th percentile of the stylus direction change {stylus:.3f} "
+                      f"deg (<= {STYLUS_DEG:g}), of the flange orientation {flange:.3f} deg "
+                      f"(<= {FLANGE_DEG:g})", stylus <= STYLUS_DEG and flange <= FLANGE_DEG)
+    return targets
+
+
+def summary(figures: list[tuple], count: int = COUNT, loop_count: int = LOOP_COUNT) -> str:
     robots = "; ".join(f"{name} {ok} of {count}, {gap:.1e} mm ({miss:.3f} mm), {ms:.2f} ms, "
                        f"{speedup:.1f}x" for name, ok, gap, miss, ms, speedup, *_ in figures)
-    record("compensate", f"Compensation of {count} random joint targets (within 80 % of the "
-           f"limits) per bundled robot for a perturbed robot of the industrial preset, in one "
-           f"batched call, against the same function row by row on {loop_count} of them; per "
-           f"robot the targets compensated, the largest position error after compensation "
-           f"(uncompensated: the mean error), the batched time per target and the speed-up "
-           f"over row by row: {robots}. Every compensated target within the joint limits: "
-           f"{all(f[6] for f in figures)}; the 95th percentile of the stylus direction change "
-           f"is at most {max(f[7] for f in figures):.3f} deg, of the flange orientation change "
-           f"{max(f[8] for f in figures):.3f} deg.")
+    return (f"Compensation of {count} random joint targets (within 80 % of the "
+            f"limits) per bundled robot for a perturbed robot of the industrial preset, in one "
+            f"batched call, against the same function row by row on {loop_count} of them; per "
+            f"robot the targets compensated, the largest position error after compensation "
+            f"(uncompensated: the mean error), the batched time per target and the speed-up "
+            f"over row by row: {robots}. Every compensated target within the joint limits: "
+            f"{all(f[6] for f in figures)}; the 95th percentile of the stylus direction change "
+            f"is at most {max(f[7] for f in figures):.3f} deg, of the flange orientation change "
+            f"{max(f[8] for f in figures):.3f} deg.")
+
+
+def main() -> int:
+    figures = measure()
+    return judge(figures).finish(summary(figures))
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

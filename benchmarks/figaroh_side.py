@@ -1,4 +1,4 @@
-"""FIGAROH side by side (issue 9, part 5): the FIGAROH half and the shared tracker data.
+"""FIGAROH side by side with optcal on simulated laser-tracker data of a UR10.
 
     pip install -e '.[figaroh]'            # FIGAROH and example-robot-data (benchmark only)
     python benchmarks/figaroh_side.py [--seeds 0,1,2] [--setups 2] [--poses 40]
@@ -35,9 +35,9 @@ noise-free data it recovers the truth to 1e-12 mm.
 The evaluation: RMS and max probe-position error over random configurations within the
 limits after the best rigid alignment onto the truth (``optcal.alignment.aligned_errors``).
 The script prints, per seed, the nominal's and FIGAROH's figures and FIGAROH's wall and CPU
-time. optcal's fit plugs in as ``run(optcal_fit=...)`` (``OptcalFit``); the target (optcal's
-RMS over the seeds at most FIGAROH's most accurate method's, its median time at least 10x
-shorter) is then judged and the exit status is 1 when it is missed.
+time, and optcal's (``optcal_fit``, the whole ``identify()``); the target (optcal's RMS over
+the seeds at most FIGAROH's most accurate method's, its median time at least 10x shorter) is
+judged and the exit status is 1 when it is missed or cannot be judged (FIGAROH missing).
 """
 
 # ruff: noqa: E402  (imports after putting the repository root on sys.path)
@@ -66,7 +66,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import yaml
 
-from benchmarks.results import record
+from benchmarks.harness import Targets
 from optcal.alignment import aligned_errors
 from optcal.exceptions import ModelError
 from optcal.model.kinematics import sphere_positions
@@ -611,9 +611,27 @@ def write_data(folder: Path, seed: int, robot: Robot, urdf: Path, data: TrackerD
     save_robot(data.truth, folder / f"seed{seed}_true.yaml")
 
 
-# optcal's tracker fit, wired in by the lead: (nominal, data) -> (positions(q) mm, seconds end
-# to end); positions in any world frame, for internal joint values (N, n)
+# a tracker fit: (nominal, data) -> (positions(q) mm, seconds end to end); positions in any
+# world frame, for internal joint values (N, n)
 OptcalFit = Callable[[Robot, TrackerData], tuple[Callable[[np.ndarray], np.ndarray], float]]
+
+
+def optcal_fit(nominal: Robot, data: TrackerData
+               ) -> tuple[Callable[[np.ndarray], np.ndarray], float]:
+    """optcal's fit of FIGAROH's data (an ``OptcalFit``): the whole ``identify()`` call, its
+    per-process caches (the IPOPT problem) cleared first, as FIGAROH builds its model for
+    every fit; the compiled kinematics is loaded from the disk cache."""
+    from optcal.files.measurements import make_measurements
+    from optcal.identify import identify
+    from optcal.identify.solvers import ipopt
+
+    meas = make_measurements(data.q, placement=data.setup, point=data.points_mm,
+                             robot=nominal)
+    ipopt._NLP_CACHE.clear()
+    t0 = time.perf_counter()
+    result = identify(nominal, meas, validation=False)
+    seconds = time.perf_counter() - t0
+    return (lambda q: sphere_positions(result.robot, q)), seconds
 
 
 def optcal_rows(seed: int, robot: Robot, data: TrackerData, q_eval: np.ndarray,
@@ -672,11 +690,12 @@ def compare(rows: list[Row], against: SetupHandling) -> dict | str:
 
 def judge(rows: list[Row], against: SetupHandling) -> bool:
     """The target against FIGAROH's most accurate method given the data ``against`` says:
-    RMS over the seeds at most FIGAROH's, median wall time at least 10x shorter."""
+    RMS over the seeds at most FIGAROH's, median wall time at least 10x shorter; missed when
+    there is nothing to compare (optcal's fit not run, FIGAROH failed with every method)."""
     c = compare(rows, against)
     if isinstance(c, str):
-        print(f"\ntarget not judged: {c}")
-        return True
+        print(f"\ntarget not judged (a miss): {c}: FAIL")
+        return False
     print(f"\ntarget against {c['best']} ({c['given']}): accuracy ratio optcal/FIGAROH "
           f"{c['accuracy']:.3f} (<= 1), speed ratio FIGAROH/optcal {c['speed']:.1f}x (>= 10): "
           + ("PASS" if c["ok"] else "FAIL"))
@@ -719,8 +738,23 @@ class Outcome:
                 f"after the best rigid alignment over {a.eval} random configurations (RMS over "
                 f"the seeds; median wall time), nominal {nominal:.3f} mm; "
                 f"{self.figaroh_text()}. optcal import-urdf's robot agrees with Pinocchio on "
-                f"the URDF to {self.fk_mm:.1e} mm. optcal's own fit is not run here: "
-                f"bench_tracker.py runs it on the same data and judges the comparison.")
+                f"the URDF to {self.fk_mm:.1e} mm. {self.comparison_text()}")
+
+    def comparison_text(self) -> str:
+        """optcal against FIGAROH's most accurate method, judged and for information."""
+        parts = []
+        for c, what in ((self.judged, "judged"), (self.other, "for information")):
+            if isinstance(c, str):
+                parts.append(f"{what}: not compared ({c})")
+                continue
+            data = ("the same data" if "T1 only" in c["given"] else
+                    "optcal: the same points, each set-up's pose an unknown")
+            parts.append(f"given {describe_given(c['given'])} ({data}; {what}): optcal "
+                         f"{c['optcal_mm']:.4f} mm in {1e3 * c['optcal_s']:.0f} ms against "
+                         f"{c['best']} {c['figaroh_mm']:.4f} mm in {c['figaroh_s']:.2f} s "
+                         f"(accuracy ratio {c['accuracy']:.2f}, {c['speed']:.0f}x faster)")
+        return ("Against FIGAROH (its most accurate method; RMS over the seeds, median wall "
+                "time end to end): " + "; ".join(parts) + ".")
 
 
 def run(argv: list[str] | None = None, optcal_fit: OptcalFit | None = None) -> Outcome:
@@ -782,11 +816,23 @@ def run(argv: list[str] | None = None, optcal_fit: OptcalFit | None = None) -> O
     return Outcome(status, rows, args, fk, compare(rows, judged), compare(rows, other))
 
 
+TARGET = "optcal against FIGAROH: equal or better accuracy, >= 10x faster"
+
+
 def main(argv: list[str] | None = None) -> int:
-    """FIGAROH alone (optcal's fit is plugged in by bench_tracker.py, which calls ``run``)."""
-    outcome = run(argv)
-    record("figaroh_side", outcome.summary())
-    return outcome.status
+    """FIGAROH and optcal side by side, the target judged (exit 1 when missed or when
+    FIGAROH is not installed)."""
+    targets = Targets("figaroh_side")
+    if not targets.needs("figaroh", TARGET, "pip install -e '.[figaroh]'"):
+        return targets.finish(None)
+    try:
+        ur10_urdf_source()
+    except ModelError as exc:
+        targets.unjudged(TARGET, str(exc))
+        return targets.finish(None)
+    outcome = run(argv, optcal_fit=optcal_fit)
+    targets.check(f"{TARGET} (its table above)", outcome.status == 0)
+    return targets.finish(outcome.summary())
 
 
 if __name__ == "__main__":

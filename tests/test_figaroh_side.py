@@ -187,8 +187,8 @@ def test_judge_compares_with_figaroh_s_most_accurate_method(capsys):
     rows = [make_row("FIGAROH excitation", registered, 0.010, 2.0),
             make_row("FIGAROH map", registered, 0.012, 1.0),
             make_row("FIGAROH map", "40 pts, set-up T1 only", 0.020, 1.0)]
-    assert side.judge(rows, side.SetupHandling.REGISTERED)  # not wired in: not judged
-    assert "not judged" in capsys.readouterr().out
+    assert not side.judge(rows, side.SetupHandling.REGISTERED)  # no optcal row: a miss
+    assert "not judged (a miss)" in capsys.readouterr().out
     fast_and_good = rows + [make_row("optcal", "80 pts, all set-ups", 0.010, 0.2)]
     assert side.judge(fast_and_good, side.SetupHandling.REGISTERED)
     out = capsys.readouterr().out
@@ -224,5 +224,5 @@ def test_judge_leaves_out_a_method_figaroh_failed_with(capsys):
             make_row("optcal", "80 pts, all set-ups", 0.009, 0.1)]
     assert side.judge(rows, side.SetupHandling.REGISTERED)
     assert "against FIGAROH excitation" in capsys.readouterr().out
-    assert side.judge([failed, rows[2]], side.SetupHandling.REGISTERED)
+    assert not side.judge([failed, rows[2]], side.SetupHandling.REGISTERED)  # nothing to beat
     assert "FIGAROH failed with every method" in capsys.readouterr().out

@@ -17,6 +17,7 @@ from planning.confirm import (
     workspace_configurations,
 )
 from planning.shopfloor import ShopFloor
+from planning.study import predicted_errors
 
 
 def test_off_orientation_turns_each_touch_and_keeps_it_seated(industrial, plate):
@@ -47,7 +48,12 @@ def test_a_trial_is_a_function_of_its_seed(industrial, plate):
     kw = dict(nominal=industrial, plate=plate, plan=plan, shop=ShopFloor(), q_score=q)
     errors = run_trials(plan_trial, [3, 4, 3], **kw)
     assert errors[0] == errors[2] and errors[0] != errors[1]
-    assert np.all(errors < 1.0)  # calibrated: the nominal is off by millimetres
+    # calibrated as the planner predicts: the median of 30 trials over the predicted median;
+    # bounds the 99 % bootstrap interval of that ratio from 30 measured trials (0.67-1.53)
+    predicted = predicted_errors(industrial, plate, exp.q_true, exp.placement, exp.hole,
+                                 0.01, 0.002)["workspace_rms"]["median"]
+    ratio = np.median(run_trials(plan_trial, range(30), **kw)) / predicted
+    assert 0.67 < ratio < 1.53, ratio
     assert position_error(industrial, industrial, q) == pytest.approx(0.0, abs=1e-9)
     done = []
     run_trials(plan_trial, [5], progress=lambda k, n: done.append((k, n)), **kw)

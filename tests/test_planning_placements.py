@@ -86,11 +86,13 @@ def test_the_planner_chooses_placements_in_the_region(two_placements):
     assert set(res.candidates.placement[res.selection]) == {"P1", "P2"}
     d = res.placement_design
     assert d["count"] == 2 and d["admissible"] >= 2 and d["candidates"] >= d["admissible"]
-    assert 0.0 <= d["error_gap"] < 0.2 and d["bound"] <= d["value"] * (1 + 1e-9)
+    # the placement design's gap to its bound: 0.08-0.14 measured over planner seeds 0-2
+    assert 0.0 <= d["error_gap"] < 0.15 and d["bound"] <= d["value"] * (1 + 1e-9)
     assert set(d["chosen"]) == {"P1", "P2"}
     assert all(d["candidate_placements"][c]["admissible"] for c in d["chosen"].values())
-    # the two placements beat the same touches' information at either one alone
-    assert res.indices["pred_std_mm"] < res.operator_indices["median"]["pred_std_mm"]
+    # the planned placements and touches against an operator's hand at them: predicted
+    # 0.26-0.39x over planner seeds 0-2
+    assert res.indices["pred_std_mm"] < 0.45 * res.operator_indices["median"]["pred_std_mm"]
 
 
 def test_placements_need_a_region(industrial, plate):

@@ -113,7 +113,9 @@ def test_closing_the_loop_beats_random(small_plan):
     selections = random_selections(c, 5, 6, np.random.default_rng(11))
     randoms = [plan_trial(seed, plan=touches_by_hole(c, sel), **kw)
                for seed, sel in enumerate(selections)]
-    assert max(planned) < 1.0  # calibrated (the nominal is off by mm)
+    # calibrated as predicted: the median of the 6 over the planner's predicted median within
+    # the 99 % bootstrap interval of a median of 6 from 30 measured trials (0.67-1.63)
+    assert 0.67 < np.median(planned) / res.indices["pred_median_mm"] < 1.63
     assert np.median(planned) < np.median(randoms)
 
 

@@ -100,14 +100,15 @@ def test_serial_study_has_the_contract_layout_and_sane_numbers(serial_json):
         assert d["p10"] <= d["median"] <= d["p90"]
         assert d["median"] == pytest.approx(float(np.median(values)), abs=0)
         assert d["mean"] == pytest.approx(float(values.mean()), rel=1e-15)
-    # calibrated: far better than the nominal (about 1 mm), about as the planner predicts
-    assert 0.005 < plan["plate_rms"]["median"] < 0.05
-    assert 0.02 < plan["workspace_rms"]["median"] < 1.0
-    assert 0.005 < plan["spacing_mean"]["median"] < 0.05
+    # the hole-spacing error after calibration: the 99 % bootstrap interval of a median of 8
+    # from 64 measured trials (0.0141-0.0221 mm; seating noise 0.01 mm)
+    assert 0.014 < plan["spacing_mean"]["median"] < 0.0221
     pred = doc["predicted"]
-    for figure in ("workspace_rms", "plate_rms"):
+    # the median of 8 trials over the predicted median: within the 99 % bootstrap interval of
+    # that ratio from 64 measured trials (workspace 0.71-1.80, plate 0.75-1.23)
+    for figure, (low, high) in (("workspace_rms", (0.7, 1.8)), ("plate_rms", (0.75, 1.23))):
         ratio = plan[figure]["median"] / pred[figure]["median"]
-        assert 0.4 < ratio < 2.5, (figure, ratio)
+        assert low < ratio < high, (figure, ratio)
     for key in ("host", "time", "engine", "worker"):
         assert key not in serial_json
 
