@@ -195,7 +195,9 @@ def test_judge_compares_with_figaroh_s_most_accurate_method(capsys):
     assert "FIGAROH excitation" in out and "PASS" in out and "10.0x" in out
     worse = rows + [make_row("optcal", "80 pts, all set-ups", 0.011, 0.1)]
     assert not side.judge(worse, side.SetupHandling.REGISTERED)
-    assert side.judge(worse, side.SetupHandling.FIRST_ONLY)  # 0.011 <= 0.020, 10x faster
+    assert not side.judge(worse, side.SetupHandling.FIRST_ONLY)  # no optcal row on T1 alone
+    first = worse + [make_row("optcal", "40 pts, set-up T1 only", 0.011, 0.1)]
+    assert side.judge(first, side.SetupHandling.FIRST_ONLY)  # 0.011 <= 0.020, 10x faster
     slow = rows + [make_row("optcal", "80 pts, all set-ups", 0.005, 0.5)]
     assert not side.judge(slow, side.SetupHandling.REGISTERED)
 
