@@ -49,12 +49,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from benchmarks.results import record
+from benchmarks.harness import (
+    BUNDLED_ROBOTS,
+    PLATE_PATH,
+    Targets,
+    load,
+    median_time,
+    read_back,
+    robot_path,
+    subprocess_env,
+)
 from optcal.alignment import plate_configurations, region_errors
 from optcal.files.measurements import (
     Measurements,
     measurements_frame,
-    parse_measurements,
     write_table,
 )
 from optcal.files.plate import Plate, load_plate
@@ -78,17 +86,14 @@ from optcal.simulate import (
     simulate_touches,
 )
 
-DATA = ROOT / "optcal" / "data"
-ROBOTS = ("paper-p5r", "ur5", "industrial6r")
-PLATE_PATH = DATA / "plates" / "six_hole.yaml"
+ROBOTS = BUNDLED_ROBOTS
 SEAT_NOISE = 0.01  # mm, 1 sigma per axis
 RESEAT_TRIES = 5  # draws of a seat before a re-seating counts as failed
 JOINT_NOISE = 0.002  # deg (revolute) / mm (prismatic), 1 sigma
 REGION_COUNT = 120  # configurations of the plate region
-
-
-def robot_path(name: str) -> Path:
-    return DATA / "robots" / f"{name}.yaml"
+BETTER = 20.0  # the worst fit at least this many times better than the nominal
+CRB_RATIO = 1.2  # the RMS error at most this times the Cramer-Rao prediction
+SPACING_MM = 0.05  # the hole-spacing error after calibration (worst fit)
 
 
 # --------------------------------------------------------------------- simulated data
@@ -102,11 +107,6 @@ class Dataset:
     hole: np.ndarray
     touch: np.ndarray
     meas: Measurements
-
-
-def as_measurements(nominal: Robot, placement, hole, touch, q_rec, plate) -> Measurements:
-    frame = measurements_frame(nominal, placement, hole, touch, q_rec)
-    return parse_measurements(frame.to_csv(index=False), nominal, "<sim>", plate)
 
 
 def simulate(nominal: Robot, plate: Plate, rng: np.random.Generator, preset: ErrorPreset,
@@ -123,8 +123,8 @@ def simulate(nominal: Robot, plate: Plate, rng: np.random.Generator, preset: Err
         exp = simulate_touches(truth, plate, rng, plan=plan, nominal=nominal,
                                seat_noise=seat_noise, joint_noise=joint_noise)
         return Dataset(nominal, truth, exp.q_true, exp.q_recorded, exp.placement, exp.hole,
-                       exp.touch, as_measurements(nominal, exp.placement, exp.hole,
-                                                  exp.touch, exp.q_recorded, plate))
+                       exp.touch, read_back(nominal, plate, exp.placement, exp.hole,
+                                                     exp.touch, exp.q_recorded))
     rows = {"placement": [], "hole": [], "touch": [], "q": []}
     for name in plate.placements:
         seated = plate.seated_points_world(name)
@@ -147,7 +147,7 @@ def simulate(nominal: Robot, plate: Plate, rng: np.random.Generator, preset: Err
     hole = np.array(rows["hole"], dtype=object)
     touch = np.array(rows["touch"])
     return Dataset(nominal, truth, q_true, q_rec, placement, hole, touch,
-                   as_measurements(nominal, placement, hole, touch, q_rec, plate))
+                   read_back(nominal, plate, placement, hole, touch, q_rec))
 
 
 def renoise(ds: Dataset, plate: Plate, rng: np.random.Generator,
@@ -177,7 +177,7 @@ def renoise(ds: Dataset, plate: Plate, rng: np.random.Generator,
         raise RuntimeError(f"re-seating failed for {len(todo)} touches")
     scale = np.where(truth.revolute_mask, math.radians(joint_noise), joint_noise)
     q_rec = q + scale * rng.normal(size=q.shape)
-    meas = as_measurements(ds.nominal, ds.placement, ds.hole, ds.touch, q_rec, plate)
+    meas = read_back(ds.nominal, plate, ds.placement, ds.hole, ds.touch, q_rec)
     return Dataset(ds.nominal, truth, q, q_rec, ds.placement, ds.hole, ds.touch, meas)
 
 
@@ -216,7 +216,7 @@ def densify(ds: Dataset, plate: Plate, rng: np.random.Generator, copies: int,
     touch = np.concatenate([np.arange(1, np.sum((placement[keep] == pl) & (hole[keep] == h))
                                       + 1) for pl, h in dict.fromkeys(
         zip(placement[keep], hole[keep], strict=True))])
-    meas = as_measurements(ds.nominal, placement[keep], hole[keep], touch, q_rec, plate)
+    meas = read_back(ds.nominal, plate, placement[keep], hole[keep], touch, q_rec)
     return Dataset(ds.nominal, truth, q_true, q_rec, placement[keep], hole[keep], touch, meas)
 
 
@@ -281,19 +281,6 @@ def spacing(nominal: Robot, model: Robot, meas: Measurements, plate: Plate) -> d
 def rms_over(values) -> float:
     values = np.asarray(list(values), dtype=float)
     return float(np.sqrt(np.mean(values ** 2)))
-
-
-def verdict(ok: bool) -> str:
-    return "PASS" if ok else "FAIL"
-
-
-def median_time(fun, repeat: int) -> tuple[float, object]:
-    times, out = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fun()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
 
 
 # --------------------------------------------------------------------- accuracy
@@ -388,7 +375,7 @@ def accuracy_section(seeds: list[int], replicates: int, plate: Plate,
             f"{'x better':>9}{'CRB':>9}{'ours/CRB':>9}{'LS/CRB':>8}{'spacing':>9}{'sp worst':>9}"
             f"{'paper':>9}{'paper wst':>10}{'paper sp':>9}{'p scale':>8}")
     print(head)
-    checks, figures = [], {}
+    figures = {}
     for name in ROBOTS:
         for preset in ErrorPreset:
             cs = [c for c in cases if c.robot == name and c.preset == preset.value]
@@ -411,12 +398,6 @@ def accuracy_section(seeds: list[int], replicates: int, plate: Plate,
                   f"{max(c.paper_rms for c in cs):>10.4f}"
                   f"{np.mean([c.paper_spacing for c in cs]):>9.4f}"
                   f"{np.mean([c.paper_scale for c in cs]):>8.4f}")
-            checks.append((f"{name}/{preset.value}: ours >= 20x better than nominal "
-                           f"(worst fit {worst_ratio:.1f}x)", worst_ratio >= 20))
-            checks.append((f"{name}/{preset.value}: ours <= 1.2 x CRB (RMS over seeds and "
-                           f"draws {crb_ratio:.3f})", crb_ratio <= 1.2))
-            checks.append((f"{name}/{preset.value}: spacing after <= 0.05 mm (worst fit, "
-                           f"mean over pairs, 3rd touch, {sp_worst:.4f})", sp_worst <= 0.05))
     print("  nominal/ours/paper: RMS error over the plate region (ours: mean and worst fit; "
           "'x better': nominal / worst fit);\n  CRB and ours/CRB: root mean square over "
           "seeds (and noise draws); LS/CRB: the predicted error of unweighted least squares "
@@ -436,7 +417,21 @@ def accuracy_section(seeds: list[int], replicates: int, plate: Plate,
               f"{c.ls_rms:>9.5f}"
               f"{c.spacing_third:>9.4f}{c.spacing_mean:>9.4f}{c.paper_rms:>10.4f}"
               f"{c.n_free:>5}{c.time_s:>10.3f}  {each}")
-    return (checks if judged else []), figures
+    return (accuracy_checks(figures) if judged else []), figures
+
+
+def accuracy_checks(figures: dict[tuple[str, str], dict]) -> list[tuple[str, bool]]:
+    """The accuracy targets of the table's figures by (robot, preset)."""
+    checks = []
+    for (name, preset), f in figures.items():
+        checks.append((f"{name}/{preset}: ours >= {BETTER:g}x better than nominal (worst fit "
+                       f"{f['worst_ratio']:.1f}x)", f["worst_ratio"] >= BETTER))
+        checks.append((f"{name}/{preset}: ours <= {CRB_RATIO} x CRB (RMS over seeds and "
+                       f"draws {f['crb_ratio']:.3f})", f["crb_ratio"] <= CRB_RATIO))
+        checks.append((f"{name}/{preset}: spacing after <= {SPACING_MM} mm (worst fit, mean "
+                       f"over pairs, 3rd touch, {f['spacing_worst']:.4f})",
+                       f["spacing_worst"] <= SPACING_MM))
+    return checks
 
 
 def zero_noise_section(plate: Plate) -> tuple[list[tuple[str, bool]], float]:
@@ -564,7 +559,7 @@ def _like_for_like(nominal: Robot, meas: Measurements, quick: bool
         print(f"like for like, {loss} loss{'' if loss == 'squared' else f' at s={s} mm'}: "
               f"hole-point problem, {m} free corrections + {problem.n_nuisance} point "
               f"coordinates, {N} touches, same start (build_problem's x0), same box, weights "
-              f"1, one solve (no staging/outliers/uncertainty); load {load()}")
+              f"1, one solve (no staging/outliers/uncertainty); {load()}")
         print(f"  ours LM/OSQP path (lm_stage, residuals and Jacobian "
               f"{'compiled to C' if compiled else 'in the CasADi virtual machine'}) "
               f"{1e3 * t_lm:.2f} ms ({st_lm.iterations} iterations), ours IPOPT (ipopt_stage) "
@@ -593,15 +588,11 @@ def _like_for_like(nominal: Robot, meas: Measurements, quick: bool
     return checks, times_by_loss
 
 
-def load() -> str:
-    return " ".join(f"{v:.2f}" for v in os.getloadavg())
-
-
 def speed_section(plate: Plate, quick: bool, full_big: bool = False
                   ) -> tuple[list[tuple[str, bool]], dict]:
     """The speed checks, and the figures: times (s) of the 60-touch identify(), the big
     identify() and the CLI, the big problem's touches, and the like-for-like times."""
-    print(f"\n== Speed (industrial6r, industrial preset; load average {load()}) ==")
+    print(f"\n== Speed (industrial6r, industrial preset; {load()}) ==")
     checks = []
     nominal = load_robot(robot_path("industrial6r"))
     ds = simulate(nominal, plate, np.random.default_rng(5), ErrorPreset.INDUSTRIAL)
@@ -611,12 +602,12 @@ def speed_section(plate: Plate, quick: bool, full_big: bool = False
     print(f"60 touches, --plate: identify() {1e3 * t60:.1f} ms (median, whole call after a "
           f"first call on the same data: identifiability, NLP build, fits, refits, "
           f"uncertainty, validation; solver time {1e3 * solver['time_s']:.1f} ms, "
-          f"{solver['iterations']} iterations, {solver['refits']} refits; load {load()})")
+          f"{solver['iterations']} iterations, {solver['refits']} refits; {load()})")
     checks.append((f"60-touch identify < 50 ms ({1e3 * t60:.1f} ms)", t60 < 0.05))
 
     big_touches = 180 if full_big or not quick else 17  # copies of each of the 60 touches
     limit = 180.0
-    env = dict(os.environ, PYTHONPATH=str(ROOT), OPTCAL_NO_PROGRESS="1")
+    env = subprocess_env()
     try:
         done = subprocess.run([sys.executable, __file__, "--big", str(big_touches)], env=env,
                               capture_output=True, text=True, timeout=limit)
@@ -625,7 +616,7 @@ def speed_section(plate: Plate, quick: bool, full_big: bool = False
         touches, t_big, status = int(fields[1]), float(fields[2]), " ".join(fields[3:])
         print(f"{touches} touches, --plate: identify() {t_big:.3f} s (first call at this "
               f"size, model built: includes building the problem's functions; solver "
-              f"{status}; load {load()})")
+              f"{status}; {load()})")
     except subprocess.TimeoutExpired as exc:
         t_big, touches = math.inf, 60 * big_touches
         partial = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
@@ -657,7 +648,7 @@ def speed_section(plate: Plate, quick: bool, full_big: bool = False
                 times[-1] = math.inf
         t_cli = statistics.median(times)
         print(f"60-touch `python -m optcal identify ... --plate` end to end: {t_cli:.2f} s "
-              f"(median of {len(times)}: process start to exit; load {load()})")
+              f"(median of {len(times)}: process start to exit; {load()})")
         checks.append((f"60-touch CLI < 3 s ({t_cli:.2f} s)", t_cli < 3.0))
 
     more, like = like_for_like(nominal, ds.meas, quick)
@@ -681,7 +672,7 @@ def displace_touch(ds: Dataset, k: int, offset: np.ndarray, plate: Plate) -> Dat
     q_rec = ds.q_rec.copy()
     q_rec[k] += sol.q[0] - q_true[k]
     q_true[k] = sol.q[0]
-    meas = as_measurements(ds.nominal, ds.placement, ds.hole, ds.touch, q_rec, plate)
+    meas = read_back(ds.nominal, plate, ds.placement, ds.hole, ds.touch, q_rec)
     return Dataset(ds.nominal, truth, q_true, q_rec, ds.placement, ds.hole, ds.touch, meas)
 
 
@@ -839,14 +830,10 @@ def main(argv: list[str] | None = None) -> int:
     more, speed = speed_section(plate, args.quick, full_big=args.speed_only)
     checks += more
     sentences.append(speed_sentence(speed))
-    record("bench_identify", " ".join(sentences), checks)
-    print("\n== Targets ==")
-    for text, ok in checks:
-        print(f"{verdict(ok)}  {text}")
-    print(f"\n{sum(ok for _, ok in checks)} of {len(checks)} targets met; benchmark took "
-          f"{time.perf_counter() - t0:.0f} s")
-    return 0 if all(ok for _, ok in checks) else 1
-
+    targets = Targets("bench_identify").extend(checks)
+    code = targets.finish(" ".join(sentences))
+    print(f"benchmark took {time.perf_counter() - t0:.0f} s")
+    return code
 
 if __name__ == "__main__":
     sys.exit(main())
