@@ -58,7 +58,7 @@ import warnings
 import numpy as np
 from scipy.stats import beta, mannwhitneyu
 
-from benchmarks.results import record
+from benchmarks.harness import PLATE_PATH, Targets, load, robot_path, subprocess_env
 from optcal.alignment import evaluate_models
 from optcal.capture.plan import load_capture_plan
 from optcal.capture.session import CaptureSession, Outputs
@@ -69,9 +69,9 @@ from optcal.identify import identify
 from optcal.model.robot import load_robot, save_robot
 from optcal.simulate import perturb_robot, simulate_touches
 
-ROBOT = ROOT / "optcal" / "data" / "robots" / "industrial6r.yaml"
-PLATE = ROOT / "optcal" / "data" / "plates" / "six_hole.yaml"
-ENV = dict(os.environ, OPTCAL_NO_PROGRESS="1", PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
+ROBOT = robot_path("industrial6r")
+PLATE = PLATE_PATH
+ENV = subprocess_env(PYTHONUNBUFFERED="1")
 SPEED_TARGET_S = 10.0
 DETECT_TARGET, FALSE_TARGET = 0.95, 0.01
 ACCURACY_RATIO = 1.2
@@ -389,10 +389,9 @@ def main(argv: list[str] | None = None) -> int:
     flag = args.flag_trials or (10 if args.quick else 60)
     seeds = args.accuracy_seeds or (3 if args.quick else 32)
     parts = args.only or ["speed", "sigkill", "flags", "accuracy"]
-    print(f"load average at the start: {os.getloadavg()[0]:.2f} "
-          f"({os.cpu_count()} CPUs)")
+    print(f"at the start: {load()} ({os.cpu_count()} CPUs)")
     rng = np.random.default_rng(11)
-    results, checks, sentences = [], [], []
+    targets, sentences = Targets("bench_capture"), []
     with tempfile.TemporaryDirectory(prefix="bench_capture_") as tmp:
         folder = Path(tmp)
         plan = args.plan or make_plan(folder, args.quick)
@@ -408,17 +407,14 @@ def main(argv: list[str] | None = None) -> int:
                     outcome = bench_accuracy(plan, folder, seeds)
                 case _:
                     raise AssertionError(part)
-            results.append(all(ok for _, ok in outcome["checks"]))
-            checks += outcome["checks"]
+            targets.extend(outcome["checks"])
             sentences.append(outcome["text"])
-    print(f"load average at the end: {os.getloadavg()[0]:.2f}; "
-          f"{sum(results)} of {len(results)} targets met")
+    print(f"at the end: {load()}")
     plan_text = f"the plan {args.plan.name}" if args.plan else (
         f"the {'quick' if args.quick else 'default'} plan of industrial6r (2 placements x 6 "
         "holes x 5 touches)")
-    record("bench_capture", f"`optcal capture` on {plan_text}, true robots of the industrial "
-           "preset: " + " ".join(sentences), checks)
-    return 0 if all(results) else 1
+    return targets.finish(f"`optcal capture` on {plan_text}, true robots of the industrial "
+                          "preset: " + " ".join(sentences))
 
 
 if __name__ == "__main__":

@@ -46,6 +46,7 @@ sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
 
+from benchmarks.harness import PLATE_PATH, Targets, load, robot_path, subprocess_env  # noqa: E402
 from optcal.files.plate import load_plate  # noqa: E402
 from optcal.model.kinematics import model_for  # noqa: E402
 from optcal.model.robot import load_robot  # noqa: E402
@@ -61,24 +62,15 @@ from planning.plan import Calibration, candidate_information, make_plan  # noqa:
 from planning.region import box_text, region_of  # noqa: E402
 from planning.result import touches_by_hole  # noqa: E402
 
-sys.path.insert(0, str(REPO / "benchmarks"))
-from results import record  # noqa: E402
-
-DATA = REPO / "optcal" / "data"
-PLATE = DATA / "plates" / "six_hole.yaml"
-RESULTS: list[tuple[str, bool, str]] = []
+PLATE = PLATE_PATH
+TARGETS = Targets("bench_planning")  # the run's targets (main judges them)
 SUMMARY: list[str] = []
 OPERATOR_DRAWS = 20
 ENGINE = None  # optcal.study's engine for the simulated calibrations (main sets it)
 
 
 def target(name: str, ok: bool, detail: str) -> None:
-    RESULTS.append((name, ok, detail))
-    print(f"  [{'PASS' if ok else 'FAIL'}] {name}: {detail}")
-
-
-def load() -> str:
-    return f"load {os.getloadavg()[0]:.2f}"
+    TARGETS.check(f"{name}: {detail}", ok, echo=True)
 
 
 def ratio_interval(a: np.ndarray, b: np.ndarray, rng: np.random.Generator) -> tuple:
@@ -107,7 +99,7 @@ def check_plan(name: str, robot, plate, res) -> None:
 
 
 def bench_default(name: str, candidates: int, seeds: int) -> None:
-    robot = load_robot(DATA / "robots" / f"{name}.yaml")
+    robot = load_robot(robot_path(name))
     plate = load_plate(PLATE)
     print(f"\n== {name}: default plan, {candidates} candidates per hole ({load()})")
     t0 = time.perf_counter()
@@ -209,7 +201,7 @@ def placement_floor(robot, plate, region, shop, candidates: int, count: int, tou
 
 
 def bench_placements(name: str, candidates: int, seeds: int) -> None:
-    robot = load_robot(DATA / "robots" / f"{name}.yaml")
+    robot = load_robot(robot_path(name))
     plate = load_plate(PLATE)
     spec = bench_region(robot, plate)
     region = region_of(robot, spec, np.random.default_rng(0))
@@ -256,11 +248,11 @@ def bench_placements(name: str, candidates: int, seeds: int) -> None:
 
 
 def bench_cli(names: list[str], candidates: int) -> None:
-    env = dict(os.environ, PYTHONPATH=str(REPO), OPTCAL_NO_PROGRESS="1")
+    env = subprocess_env()
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         base = subprocess.run([sys.executable, "-m", "optcal", "simulate",
-                               DATA / "robots" / "industrial6r.yaml", PLATE, "--out",
+                               robot_path("industrial6r"), PLATE, "--out",
                                f"{tmp}/d.csv", "--truth", f"{tmp}/t.yaml"],
                               env=env, capture_output=True, text=True)
         t_base = time.perf_counter() - t0
@@ -268,7 +260,7 @@ def bench_cli(names: list[str], candidates: int) -> None:
               f"optcal simulate industrial6r {t_base:.2f} s (exit {base.returncode}); {load()}")
         plate = load_plate(PLATE)
         for name in names:
-            robot_file = DATA / "robots" / f"{name}.yaml"
+            robot_file = robot_path(name)
             spec = bench_region(load_robot(robot_file), plate)
             before = load()
             t0 = time.perf_counter()
@@ -291,7 +283,7 @@ def bench_cli(names: list[str], candidates: int) -> None:
             SUMMARY.append(f"{name:<14} optcal plan --placements 3: {wall:.1f} s")
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
                         help="one robot, 60 candidates, 16 seeds (the CLI timing keeps 200)")
@@ -302,7 +294,7 @@ def main() -> int:
     parser.add_argument("--skip-default", action="store_true")
     parser.add_argument("--workers", type=int, default=None,
                         help="processes for the simulated calibrations (default: every core)")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     warnings.simplefilter("ignore")
     global ENGINE
     from optcal.study import make_engine
@@ -325,14 +317,10 @@ def main() -> int:
     print(f"\nsummary ({time.perf_counter() - t0:.0f} s, {load()}):")
     for line in SUMMARY:
         print("  " + line)
-    for name, ok, detail in RESULTS:
-        print(f"  {'PASS' if ok else 'FAIL'}  {name}: {detail}")
-    record("bench_planning", f"Planning for the workspace ({', '.join(robots)}; {seeds} "
-           f"simulated calibrations per comparison; {candidates} candidates per hole): "
-           + "; ".join(" ".join(line.split()) for line in SUMMARY) + ".",
-           [(f"{name}: {detail}", ok) for name, ok, detail in RESULTS])
-    return 0 if all(ok for _, ok, _ in RESULTS) else 1
-
+    return TARGETS.finish(f"Planning for the workspace ({', '.join(robots)}; {seeds} "
+                          f"simulated calibrations per comparison; {candidates} candidates per "
+                          "hole): " + "; ".join(" ".join(line.split()) for line in SUMMARY)
+                          + ".")
 
 if __name__ == "__main__":
     raise SystemExit(main())

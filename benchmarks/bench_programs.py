@@ -22,7 +22,6 @@ same run. Exits 1 when a target is missed.
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import tempfile
@@ -30,12 +29,11 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from benchmarks.results import record  # noqa: E402
+from benchmarks.harness import DATA, PLATE_PATH, ROOT, Targets, subprocess_env  # noqa: E402
 from optcal.compensate import base_frame_parameters  # noqa: E402
 from optcal.files.measurements import load_measurements, measurements_frame, write_table  # noqa: E402
 from optcal.model.kinematics import model_for  # noqa: E402
@@ -46,9 +44,9 @@ from optcal.programs.compensation import compensate_program, tcp_frame  # noqa: 
 from optcal.programs.touches import approach_configurations  # noqa: E402
 from optcal.simulate import perturb_robot  # noqa: E402
 
-ROBOTS = REPO / "optcal" / "data" / "robots"
-PLATE = REPO / "optcal" / "data" / "plates" / "six_hole.yaml"
-SAMPLES = REPO / "tests" / "data" / "programs"
+ROBOTS = DATA / "robots"
+PLATE = PLATE_PATH
+SAMPLES = ROOT / "tests" / "data" / "programs"
 FORMATS = [("ur5", Language.URSCRIPT, ".script"), ("industrial6r", Language.KRL, ".src"),
            ("industrial6r", Language.RAPID, ".mod")]
 SAMPLE_ROBOTS = {"pick_place.script": "ur5", "palletize.src": "industrial6r",
@@ -64,8 +62,7 @@ class CommandFailed(Exception):
 
 def optcal(*args) -> float:
     """Run the command line; returns its wall time (s). CommandFailed with its message."""
-    env = dict(os.environ, OPTCAL_NO_PROGRESS="1",
-               PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env = subprocess_env()
     t0 = time.perf_counter()
     done = subprocess.run([sys.executable, "-m", "optcal", *map(str, args)], env=env,
                           capture_output=True, text=True)
@@ -197,13 +194,13 @@ def summary(trips: list[dict], comps: list[dict], failed: list[str],
             f"{np.median([r['seconds'] / r['baseline'] for r in comps]):.2f}x the CSV's time.")
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
                         help="small plans (--candidates 30 --random-plans 1)")
     parser.add_argument("--seed", type=int, default=0, help="optcal plan --seed (default 0)")
-    args = parser.parse_args()
-    misses, checks, trips, comps, failed = [], [], [], [], []
+    args = parser.parse_args(argv)
+    targets, trips, comps, failed = Targets("bench_programs"), [], [], []
     with tempfile.TemporaryDirectory(prefix="bench_programs_") as tmp:
         work = Path(tmp)
         plans, calibrated = {}, {}
@@ -222,11 +219,10 @@ def main() -> int:
             try:
                 r = round_trip(work, name, language, suffix, plans[name])
             except CommandFailed as exc:
-                misses.append(f"round trip {language.value}")
                 reach = reachable_approaches(name, plans[name])
                 failed.append(f"{language.value} ({name})")
-                checks.append((f"round trip {language.value} ({name}): `optcal program` "
-                               f"refused the plan, its approaches reachable: {reach}", False))
+                targets.check(f"round trip {language.value} ({name}): `optcal program` "
+                              f"refused the plan, its approaches reachable: {reach}", False)
                 print(f"  {language.value:8s} {name:13s} MISS: {exc}\n  {'':22s} the plan's "
                       f"approaches reachable: {reach} (the planner should avoid the others)")
                 continue
@@ -234,12 +230,11 @@ def main() -> int:
             ok = (r["count_ok"] and r["touch_deg"] <= ROUND_TRIP_DEG
                   and r["approach_mm"] <= APPROACH_MM and r["within"]
                   and r["flange_diff"] < 1e-6)
-            misses += [] if ok else [f"round trip {language.value}"]
             trips.append(r)
-            checks.append((f"round trip {language.value} ({name}, {r['touches']} touches): "
-                           f"touch {r['touch_deg']:.1e} deg (<= {ROUND_TRIP_DEG:g}), approach "
-                           f"{r['approach_mm']:.1e} mm (<= {APPROACH_MM:g}), within limits "
-                           f"{r['within']}", ok))
+            targets.check(f"round trip {language.value} ({name}, {r['touches']} touches): "
+                          f"touch {r['touch_deg']:.1e} deg (<= {ROUND_TRIP_DEG:g}), approach "
+                          f"{r['approach_mm']:.1e} mm (<= {APPROACH_MM:g}), within limits "
+                          f"{r['within']}", ok)
             print(f"  {language.value:8s} {name:13s} {r['touches']} touches, "
                   f"{3 * r['touches']} targets: touch {r['touch_deg']:.1e} deg, approach "
                   f"{r['approach_mm']:.1e} mm, flange {r['flange_diff']:.0e}, within limits "
@@ -253,11 +248,10 @@ def main() -> int:
             ok = (r["joint_deg"] <= SAME_DEG and r["pose_mm"] <= SAME_MM
                   and r["pose_deg"] <= SAME_DEG and r["identical_outside"]
                   and r["least_moved_deg"] > 1e-4)
-            misses += [] if ok else [f"compensation {r['name']}"]
             comps.append(r)
-            checks.append((f"compensation {r['name']}: joints {r['joint_deg']:.1e} deg, poses "
-                           f"{r['pose_mm']:.1e} mm {r['pose_deg']:.1e} deg (<= {SAME_DEG:g}), "
-                           f"outside identical {r['identical_outside']}", ok))
+            targets.check(f"compensation {r['name']}: joints {r['joint_deg']:.1e} deg, poses "
+                          f"{r['pose_mm']:.1e} mm {r['pose_deg']:.1e} deg (<= {SAME_DEG:g}), "
+                          f"outside identical {r['identical_outside']}", ok)
             ratios.append(r["seconds"] / r["baseline"])
             print(f"  {r['name']:22s} {r['kinds']['joint']:3d} joint, "
                   f"{r['kinds']['cartesian']:2d} Cartesian targets: joints {r['joint_deg']:.1e}"
@@ -268,9 +262,7 @@ def main() -> int:
         print(f"\nprogram compensation time / CSV compensation time: median "
               f"{np.median(ratios):.2f}x (the program adds parsing and, for Cartesian "
               "targets, the controller's inverse kinematics)")
-    print(f"\n{len(misses)} targets missed" + (f": {', '.join(misses)}" if misses else ""))
-    record("bench_programs", summary(trips, comps, failed, args), checks)
-    return 1 if misses else 0
+    return targets.finish(summary(trips, comps, failed, args))
 
 
 if __name__ == "__main__":

@@ -41,6 +41,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from benchmarks.harness import PLATE_PATH, Targets, load, robot_path, subprocess_env
 from optcal.files.measurements import measurements_frame, parse_measurements
 from optcal.files.plate import Placement, load_plate, save_plate
 from optcal.model.ik import solve_ik
@@ -48,14 +49,14 @@ from optcal.model.kinematics import model_for
 from optcal.model.robot import load_robot
 from optcal.simulate import ErrorPreset, perturb_robot, simulate_touches, tilt_of
 
-ROBOT = ROOT / "optcal" / "data" / "robots" / "industrial6r.yaml"
+ROBOT = robot_path("industrial6r")
 TARGET_S = 2.0
 LINEARITY = 2.0  # the marginal cost per touch of the upper sizes at most this times the lower
 
 
 def grid_plate(placements: int, rng: np.random.Generator):
     """The 10-hole plate at ``placements`` placements (P0 the reference one)."""
-    base = load_plate(ROOT / "optcal" / "data" / "plates" / "six_hole.yaml")
+    base = load_plate(PLATE_PATH)
     holes = {str(k + 1): (40.0 * (k % 5), 40.0 * (k // 5), 0.0) for k in range(10)}
     poses = {"P0": Placement("P0", (300.0, -80.0, 120.0), (0.0, 0.0, math.radians(10.0)))}
     for k in range(1, placements):
@@ -117,7 +118,7 @@ def subset_files(folder: Path, nominal, plate, rows, q_rec, placements: int, tou
 
 
 def cli_seconds(data: Path, plate: Path, out: Path, repeat: int) -> float:
-    env = dict(os.environ, PYTHONPATH=str(ROOT), OPTCAL_NO_PROGRESS="1")
+    env = subprocess_env()
     times = []
     for _ in range(repeat):
         start = time.perf_counter()
@@ -163,7 +164,7 @@ def pairs_baseline(holes: int = 200) -> tuple[float, float, bool]:
     sys.path.insert(0, str(ROOT))
     from tests.test_plate import _brute_force_pairs
 
-    base = load_plate(ROOT / "optcal" / "data" / "plates" / "six_hole.yaml")
+    base = load_plate(PLATE_PATH)
     side = int(math.ceil(math.sqrt(holes)))
     grid = {str(k): (10.0 * (k % side), 10.0 * (k // side), 0.0) for k in range(holes)}
     start = time.perf_counter()
@@ -175,20 +176,46 @@ def pairs_baseline(holes: int = 200) -> tuple[float, float, bool]:
     return t_slow, t_fast, slow == fast
 
 
+def cost_curve(curve: list[tuple[int, int, float]]) -> tuple[float, float, float]:
+    """(fixed s, marginal s per touch over the lower half of the sizes, over the upper half)
+    of (touches, holes, seconds) runs."""
+    by_n = sorted(curve)
+    mid = by_n[len(by_n) // 2]
+    low = (mid[2] - by_n[0][2]) / (mid[0] - by_n[0][0])
+    high = (by_n[-1][2] - mid[2]) / (by_n[-1][0] - mid[0])
+    return by_n[0][2] - low * by_n[0][0], low, high
+
+
+def judge(curve: list[tuple[int, int, float]], loho_mm: float, same_pairs: bool) -> Targets:
+    """The targets: the largest size's time, the linear cost, the downdated
+    leave-one-hole-out's agreement with refits (mm) and the adjacent pairs."""
+    targets = Targets("bench_scale")
+    n_big, holes_big, t_big = curve[-1]
+    targets.check(f"whole optcal identify on {n_big} touches over {holes_big} holes "
+                  f"{t_big:.2f} s <= {TARGET_S} s", t_big <= TARGET_S and n_big >= 9500
+                  and holes_big >= 1000)
+    _, low, high = cost_curve(curve)
+    targets.check(f"linear cost: marginal cost per touch, upper / lower sizes "
+                  f"{high / low:.2f} <= {LINEARITY}", high / low <= LINEARITY)
+    targets.check(f"downdated leave-one-hole-out within 5 um of the refits "
+                  f"({1e3 * loho_mm:.2f} um)", loho_mm < 5e-3)
+    targets.check("adjacent pairs by sorting equal the definition's", same_pairs)
+    return targets
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer sizes and repeats")
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore")
     os.environ.setdefault("OPTCAL_NO_PROGRESS", "1")
-    print(f"load average {os.getloadavg()[0]:.2f}")
+    print(load())
     start = time.perf_counter()
     nominal, plate, rows, q_rec = simulate_big(100, 10)
     print(f"simulated {len(q_rec)} touches in {time.perf_counter() - start:.1f} s")
     sizes = [(10, 5), (10, 10), (30, 10), (50, 10), (100, 5), (100, 10)]
     if args.quick:
         sizes = [(10, 10), (50, 10), (100, 10)]
-    checks = []
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
         curve = []
@@ -203,43 +230,28 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{placements:>10} {holes:>6} {n:>8} {seconds:>8.3f} "
                   f"{1e3 * seconds / n * 1000:>16.1f}")
         n_big, holes_big, t_big = curve[-1]
-        checks.append((f"whole optcal identify on {n_big} touches over {holes_big} holes "
-                       f"{t_big:.2f} s <= {TARGET_S} s", t_big <= TARGET_S and n_big >= 9500
-                       and holes_big >= 1000))
-        by_n = sorted(curve)
-        low = (by_n[len(by_n) // 2][2] - by_n[0][2]) / (by_n[len(by_n) // 2][0] - by_n[0][0])
-        high = (by_n[-1][2] - by_n[len(by_n) // 2][2]) / (by_n[-1][0] - by_n[len(by_n) // 2][0])
-        fixed = by_n[0][2] - low * by_n[0][0]
+        fixed, low, high = cost_curve(curve)
         print(f"cost curve: about {fixed:.2f} s fixed (interpreter, imports, model) + "
               f"{1e3 * low:.3f} ms per touch (lower half), {1e3 * high:.3f} ms per touch "
               f"(upper half): ratio {high / low:.2f}")
-        checks.append((f"linear cost: marginal cost per touch, upper / lower sizes "
-                       f"{high / low:.2f} <= {LINEARITY}", high / low <= LINEARITY))
 
         data, plate_file, n, holes = subset_files(folder, nominal, plate, rows, q_rec, 10, 10)
         t_slow, t_fast, diff = loho = loho_baseline(nominal, plate_file, data)
         print(f"leave-one-hole-out on {holes} holes ({n} touches): full refits {t_slow:.2f} s, "
               f"downdates {1e3 * t_fast:.1f} ms: {t_slow / t_fast:.0f}x faster; largest "
               f"difference of a held-out spacing figure {1e3 * diff:.2f} um")
-        checks.append((f"downdated leave-one-hole-out within 5 um of the refits "
-                       f"({1e3 * diff:.2f} um)", diff < 5e-3))
     t_slow, t_fast, same = pairs = pairs_baseline()
     print(f"adjacent pairs of a 200-hole plate: by the definition {t_slow:.2f} s, by sorting "
           f"{1e3 * t_fast:.2f} ms: {t_slow / t_fast:.0f}x faster, same pairs: {same}")
-    checks.append(("adjacent pairs by sorting equal the definition's", same))
-    for text, ok in checks:
-        print(f"{'PASS' if ok else 'FAIL'}  {text}")
-    from results import record
-
-    record("bench_scale", f"Whole `optcal identify` (process start to exit) on {n_big} "
-           f"touches over {holes_big} hole placements: {t_big:.2f} s; cost curve "
-           + ", ".join(f"{n} touches / {h} holes {t:.2f} s" for n, h, t in curve)
-           + f" (about {fixed:.2f} s fixed + {1e3 * low:.3f} ms per touch). "
-           f"Leave-one-hole-out by downdates {loho[0] / loho[1]:.0f}x faster than by refits "
-           f"({loho[0]:.2f} s against {1e3 * loho[1]:.0f} ms on 100 holes, figures within "
-           f"{1e3 * loho[2]:.2f} um); adjacent pairs by sorting {pairs[0] / pairs[1]:.0f}x "
-           "faster than by the definition on 200 holes.", checks)
-    return 0 if all(ok for _, ok in checks) else 1
+    return judge(curve, diff, same).finish(
+        f"Whole `optcal identify` (process start to exit) on {n_big} "
+        f"touches over {holes_big} hole placements: {t_big:.2f} s; cost curve "
+        + ", ".join(f"{n} touches / {h} holes {t:.2f} s" for n, h, t in curve)
+        + f" (about {fixed:.2f} s fixed + {1e3 * low:.3f} ms per touch). "
+        f"Leave-one-hole-out by downdates {loho[0] / loho[1]:.0f}x faster than by refits "
+        f"({loho[0]:.2f} s against {1e3 * loho[1]:.0f} ms on 100 holes, figures within "
+        f"{1e3 * loho[2]:.2f} um); adjacent pairs by sorting {pairs[0] / pairs[1]:.0f}x "
+        "faster than by the definition on 200 holes.")
 
 
 if __name__ == "__main__":

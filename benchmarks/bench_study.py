@@ -34,18 +34,14 @@ import time
 import warnings
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-DATA = REPO / "optcal" / "data"
-ROBOT = DATA / "robots" / "industrial6r.yaml"
-PLATE = DATA / "plates" / "six_hole.yaml"
-RESULTS: list[tuple[str, bool, str]] = []
+from benchmarks.harness import PLATE_PATH, Targets, load, robot_path, subprocess_env  # noqa: E402
 
-
-def target(name: str, ok: bool, detail: str) -> None:
-    RESULTS.append((name, ok, detail))
-    print(f"  [{'PASS' if ok else 'FAIL'}] {name}: {detail}")
+ROBOT = robot_path("industrial6r")
+PLATE = PLATE_PATH
+SCALING = 1.8  # 2 local processes at least this times the serial rate
+DASK_OVERHEAD = 0.10  # the Dask path's per-trial time at most this fraction above theirs
 
 
 def _proc_stat() -> tuple[float, float]:
@@ -118,10 +114,6 @@ def busy_cores(seconds: float = 3.0) -> float:
     return meter.others
 
 
-def machine() -> str:
-    return f"load {os.getloadavg()[0]:.2f}"
-
-
 def wait_for_quiet(max_busy: float, wait_s: float) -> str:
     """Wait until fewer than ``max_busy`` cores are busy (at most ``wait_s``); returns the
     figure to print."""
@@ -152,7 +144,7 @@ def timed(label: str, spec, trials: int, engine, predicted, quiet: tuple[float, 
             wall = time.perf_counter() - t0
         disturbed = meter.others > quiet[0]
         print(f"  {label:<31}{trials:>4} trials {wall:7.1f} s {trials / wall:6.3f} trials/s  "
-              f"[other processes: {before}, {meter.others:.2f} during; {machine()} after]"
+              f"[other processes: {before}, {meter.others:.2f} during; {load()} after]"
               + (" (disturbed)" if disturbed else ""), flush=True)
         if best is None or meter.others < best[0]:
             best = (meter.others, wall, json.dumps(to_plain(result.to_dict())))
@@ -169,7 +161,7 @@ def make_study(folder: Path):
     from planning.study import predicted_for
 
     plan_csv = folder / "plan.csv"
-    env = dict(os.environ, PYTHONPATH=str(REPO), OPTCAL_NO_PROGRESS="1")
+    env = subprocess_env()
     proc = subprocess.run([sys.executable, "-m", "optcal", "plan", ROBOT, PLATE, "--out",
                            plan_csv, "--touches", "5", "--candidates", "60",
                            "--random-plans", "1"], env=env, capture_output=True, text=True)
@@ -182,7 +174,7 @@ def make_study(folder: Path):
     return spec, {"plan": predicted_for(robot, plate, rows, settings)}, len(rows)
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
                         help="8 serial trials, 16 for the scaling, 40 for the Dask comparison")
@@ -201,13 +193,20 @@ def main() -> int:
                         help="measure a figure again when other processes kept more than "
                         "--max-busy cores busy during it, up to this many times in all "
                         "(default 2)")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     warnings.simplefilter("ignore")
     n = args.trials or (40 if args.quick else 200)
     s = args.serial_trials or (8 if args.quick else 40)
     m = args.scaling_trials or (16 if args.quick else 80)
     quiet = (args.max_busy, args.wait)
-    from distributed import LocalCluster
+    figures = measure(n, s, m, quiet, args.attempts)
+    return judge(figures).finish(summary(figures))
+
+
+def measure(n: int, s: int, m: int, quiet: tuple[float, float], attempts: int) -> dict:
+    """The engines' rates (trials/s), wall times (s), STUDY.json texts and the cores other
+    processes kept busy; the Dask figures only when ``distributed`` is installed."""
+    import importlib.util
 
     from optcal.study import Task, run_task
     from optcal.study.engines import DaskCluster, LocalProcesses, Serial
@@ -216,56 +215,77 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         spec, predicted, touches = make_study(Path(tmp))
     print(f"== optcal study engines: industrial6r, {touches}-touch plan, {os.cpu_count()} "
-          f"cores ({machine()})")
+          f"cores ({load()})")
     run_task(spec, Task(0, n + 1))  # warm this process (CasADi functions, compile cache)
-    how = (predicted, quiet, args.attempts)
-    r_serial, _, j_serial, o_serial = timed("serial (in this process, warm)", spec, s,
-                                            Serial(), *how)
-    r_p1, _, j_p1, _ = timed("local processes, 1 worker", spec, s, LocalProcesses(1), *how)
-    r_scale, _, _, o_scale = timed("local processes, 2 workers", spec, m, LocalProcesses(2),
-                                   *how)
-    r_p2, w_p2, j_p2, o_p2 = timed("local processes, 2 workers", spec, n, LocalProcesses(2),
-                                   *how)
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster:
-        r_dask, w_dask, j_dask, o_dask = timed("Dask LocalCluster, 2 workers", spec, n,
-                                               DaskCluster(cluster.scheduler_address), *how)
+    how = (predicted, quiet, attempts)
+    f = {"n": n, "s": s, "m": m, "touches": touches}
+    f["r_serial"], _, f["j_serial"], f["o_serial"] = timed(
+        "serial (in this process, warm)", spec, s, Serial(), *how)
+    f["r_p1"], _, f["j_p1"], _ = timed("local processes, 1 worker", spec, s,
+                                       LocalProcesses(1), *how)
+    f["r_scale"], _, _, f["o_scale"] = timed("local processes, 2 workers", spec, m,
+                                             LocalProcesses(2), *how)
+    f["r_p2"], f["w_p2"], f["j_p2"], f["o_p2"] = timed("local processes, 2 workers", spec, n,
+                                                       LocalProcesses(2), *how)
+    if importlib.util.find_spec("distributed") is not None:
+        from distributed import LocalCluster
+
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                          dashboard_address=None) as cluster:
+            f["r_dask"], f["w_dask"], f["j_dask"], f["o_dask"] = timed(
+                "Dask LocalCluster, 2 workers", spec, n,
+                DaskCluster(cluster.scheduler_address), *how)
+    r = f["r_serial"]
     print("scaling with workers (trials/s over the serial rate): "
-          f"1 process {r_p1 / r_serial:.2f}x, 2 processes {r_scale / r_serial:.2f}x "
-          f"({m} trials), {r_p2 / r_serial:.2f}x ({n} trials); Dask 2 workers "
-          f"{r_dask / r_serial:.2f}x ({n} trials)")
-    target("2 local processes >= 1.8x the serial rate", r_scale >= 1.8 * r_serial,
-           f"{r_scale / r_serial:.2f}x at {m} trials ({r_scale:.3f} against {r_serial:.3f} "
-           f"trials/s; other processes kept {o_scale:.2f} and {o_serial:.2f} cores busy)")
-    overhead = w_dask / w_p2 - 1.0
-    target(f"Dask per-trial overhead <= 10 % against local processes at {n} trials",
-           overhead <= 0.10, f"{100 * overhead:+.1f} % ({1000 * w_dask / n:.0f} against "
-           f"{1000 * w_p2 / n:.0f} ms per trial; other processes kept {o_dask:.2f} and "
-           f"{o_p2:.2f} cores busy)")
-    target("same STUDY.json serially and on 1 local process", j_serial == j_p1,
-           f"{s} trials, {len(j_serial)} characters")
-    target("same STUDY.json on 2 local processes and on Dask", j_p2 == j_dask,
-           f"{n} trials, {len(j_p2)} characters")
-    head = json.loads(j_p2)["plan"]["values"]
-    target("a trial's numbers do not depend on the trial count or the engine",
-           all(head[f][:s] == json.loads(j_serial)["plan"]["values"][f] for f in head),
-           f"the first {s} of the {n} trials on 2 processes = the {s} serial ones")
-    print(f"\nsummary ({time.perf_counter() - t_start:.0f} s, {machine()}):")
-    for name, ok, detail in RESULTS:
-        print(f"  {'PASS' if ok else 'FAIL'}  {name}: {detail}")
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from results import record
+          f"1 process {f['r_p1'] / r:.2f}x, 2 processes {f['r_scale'] / r:.2f}x "
+          f"({m} trials), {f['r_p2'] / r:.2f}x ({n} trials)"
+          + (f"; Dask 2 workers {f['r_dask'] / r:.2f}x ({n} trials)" if "r_dask" in f else ""))
+    print(f"({time.perf_counter() - t_start:.0f} s, {load()})")
+    return f
 
-    record("bench_study", f"`optcal study`'s engines on a {touches}-touch plan of "
-           f"industrial6r: serial {r_serial:.3f} trials/s; local processes 1 worker "
-           f"{r_p1 / r_serial:.2f}x the serial rate, 2 workers {r_scale / r_serial:.2f}x "
-           f"({m} trials) and {r_p2 / r_serial:.2f}x ({n} trials); Dask LocalCluster 2 "
-           f"workers {r_dask / r_serial:.2f}x ({n} trials), {1000 * w_dask / n:.0f} against "
-           f"{1000 * w_p2 / n:.0f} ms per trial on local processes ({100 * overhead:+.1f} %). "
-           "STUDY.json compared bit for bit across engines.",
-           [(f"{name}: {detail}", ok) for name, ok, detail in RESULTS])
-    return 0 if all(ok for _, ok, _ in RESULTS) else 1
 
+def judge(f: dict) -> Targets:
+    """The targets of the figures ``measure`` returns (the Dask ones missed without Dask)."""
+    targets = Targets("bench_study")
+    n, s, m, r_serial = f["n"], f["s"], f["m"], f["r_serial"]
+    targets.check(f"2 local processes >= {SCALING}x the serial rate: "
+                  f"{f['r_scale'] / r_serial:.2f}x at {m} trials ({f['r_scale']:.3f} against "
+                  f"{r_serial:.3f} trials/s; other processes kept {f['o_scale']:.2f} and "
+                  f"{f['o_serial']:.2f} cores busy)", f["r_scale"] >= SCALING * r_serial)
+    targets.check(f"same STUDY.json serially and on 1 local process: {s} trials, "
+                  f"{len(f['j_serial'])} characters", f["j_serial"] == f["j_p1"])
+    head = json.loads(f["j_p2"])["plan"]["values"]
+    serial = json.loads(f["j_serial"])["plan"]["values"]
+    targets.check(f"a trial's numbers do not depend on the trial count or the engine: the "
+                  f"first {s} of the {n} trials on 2 processes = the {s} serial ones",
+                  all(head[k][:s] == serial[k] for k in head))
+    dask = (f"Dask per-trial overhead <= {DASK_OVERHEAD:.0%} against local processes at {n} "
+            f"trials", "same STUDY.json on 2 local processes and on Dask")
+    if "w_dask" not in f:
+        for text in dask:
+            targets.unjudged(text, "distributed is not installed: pip install -e "
+                             "'.[distributed]'")
+        return targets
+    overhead = f["w_dask"] / f["w_p2"] - 1.0
+    targets.check(f"{dask[0]}: {100 * overhead:+.1f} % ({1000 * f['w_dask'] / n:.0f} against "
+                  f"{1000 * f['w_p2'] / n:.0f} ms per trial; other processes kept "
+                  f"{f['o_dask']:.2f} and {f['o_p2']:.2f} cores busy)",
+                  overhead <= DASK_OVERHEAD)
+    targets.check(f"{dask[1]}: {n} trials, {len(f['j_p2'])} characters",
+                  f["j_p2"] == f["j_dask"])
+    return targets
+
+
+def summary(f: dict) -> str:
+    n, m, r = f["n"], f["m"], f["r_serial"]
+    dask = (f"Dask LocalCluster 2 workers {f['r_dask'] / r:.2f}x ({n} trials), "
+            f"{1000 * f['w_dask'] / n:.0f} against {1000 * f['w_p2'] / n:.0f} ms per trial on "
+            f"local processes ({100 * (f['w_dask'] / f['w_p2'] - 1.0):+.1f} %)"
+            if "w_dask" in f else "Dask not installed")
+    return (f"`optcal study`'s engines on a {f['touches']}-touch plan of industrial6r: serial "
+            f"{r:.3f} trials/s; local processes 1 worker {f['r_p1'] / r:.2f}x the serial rate, "
+            f"2 workers {f['r_scale'] / r:.2f}x ({m} trials) and {f['r_p2'] / r:.2f}x ({n} "
+            f"trials); {dask}. STUDY.json compared bit for bit across engines.")
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -41,7 +41,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from optcal.files.measurements import measurements_frame, parse_measurements
+from benchmarks.harness import PLATE_PATH, Targets, load, read_back, robot_path
 from optcal.files.plate import Placement, load_plate
 from optcal.identify import add_truth, identify
 from optcal.model.robot import load_robot
@@ -57,7 +57,7 @@ EXTRA_PLACEMENTS = {"C": ((250.0, 250.0, 150.0), (0.0, 10.0, -20.0)),
 
 
 def plate_with_four_placements():
-    plate = load_plate(ROOT / "optcal" / "data" / "plates" / "six_hole.yaml")
+    plate = load_plate(PLATE_PATH)
     placements = dict(plate.placements)
     for name, (xyz, rpy) in EXTRA_PLACEMENTS.items():
         placements[name] = Placement(name, xyz, tuple(math.radians(v) for v in rpy))
@@ -66,8 +66,7 @@ def plate_with_four_placements():
 
 def measurements(nominal, truth, plate, rng):
     exp = simulate_touches(truth, plate, rng, touches=5, seat_noise=0.01, joint_noise=0.002)
-    frame = measurements_frame(nominal, exp.placement, exp.hole, exp.touch, exp.q_recorded)
-    return parse_measurements(frame.to_csv(index=False), nominal, "<sim>", plate)
+    return read_back(nominal, plate, exp.placement, exp.hole, exp.touch, exp.q_recorded)
 
 
 def workspace_rms(result) -> float:
@@ -75,7 +74,7 @@ def workspace_rms(result) -> float:
 
 
 def run(robot_name: str, seed: int, plate) -> dict:
-    nominal = load_robot(ROOT / "optcal" / "data" / "robots" / f"{robot_name}.yaml")
+    nominal = load_robot(robot_path(robot_name))
     rng = np.random.default_rng(seed)
     plain = perturb_robot(nominal, rng, ErrorPreset.INDUSTRIAL)
     terms = perturb_terms(plain, rng, math.radians(COMPLIANCE_DEG_PER_KNM) / 1e3,
@@ -109,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     os.environ.setdefault("OPTCAL_NO_PROGRESS", "1")
     warnings.simplefilter("ignore")
-    print(f"load average {os.getloadavg()[0]:.2f}; seeds {args.seeds}")
+    print(f"{load()}; seeds {args.seeds}")
     plate = plate_with_four_placements()
     checks, lines = [], []
     print(f"{'robot':13s} {'true robot':10s} {'nominal':>9s} {'geometry':>9s} {'forced':>9s} "
@@ -143,14 +142,9 @@ def main(argv: list[str] | None = None) -> int:
         seconds = np.mean([r["terms"]["auto"]["s"] for r in runs])
         print(f"{name}: identify() with --terms auto {seconds:.2f} s (4 candidate models, "
               f"validation included; {len(runs[0]['terms'])} fits)")
-    for text, ok in checks:
-        print(f"{'PASS' if ok else 'FAIL'}  {text}")
-    from results import record
-
-    record("bench_terms", f"Simulated robots, {args.seeds} seeds, 4 plate placements, RMS "
-           "error over the workspace after rigid alignment (away from the plate): "
-           + "; ".join(lines) + ".", checks)
-    return 0 if all(ok for _, ok in checks) else 1
+    return Targets("bench_terms").extend(checks).finish(
+        f"Simulated robots, {args.seeds} seeds, 4 plate placements, RMS error over the "
+        "workspace after rigid alignment (away from the plate): " + "; ".join(lines) + ".")
 
 
 if __name__ == "__main__":
