@@ -365,6 +365,20 @@ def check_targets(summaries: dict[str, Summary]) -> list[str]:
     return missed
 
 
+def judge(summaries: dict[str, Summary], bad_written: dict[str, int]):
+    """The targets (``benchmarks.harness.Targets``): the ratios to the authors' and no
+    written calibration worse than the nominal on a held-out placement."""
+    from benchmarks.harness import Targets
+
+    return Targets("mukca").extend(
+        [(f"{robot} ({key}) {value:.2f}x <= {TARGETS[key]}x", value <= TARGETS[key])
+         for robot, s in summaries.items()
+         for key, value in (("a", s.ratio_a), ("b", s.ratio_b), ("c", s.ratio_c))
+         if value is not None]
+        + [(f"{robot}: no written calibration worse than the nominal held out ({n})", n == 0)
+           for robot, n in bad_written.items()])
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", default=",".join(ROBOTS),
@@ -401,8 +415,6 @@ def main(argv: list[str] | None = None) -> int:
                for robot, n in bad_written.items() if n]
     print("targets (optcal --terms auto / authors): (a) <= 1.0x, (b) <= 0.8x, (c) mean "
           "<= 1.1x: " + ("all met" if not missed else "missed: " + "; ".join(missed)))
-    from results import record
-
     parts = []
     for robot, s in summaries.items():
         a = "" if s.a is None else f"their protocol {s.a:.3f} mm ({s.ratio_a:.2f}x), "
@@ -410,17 +422,10 @@ def main(argv: list[str] | None = None) -> int:
                      f"each placement alone {s.c_mean:.3f} mm ({s.ratio_c:.2f}x, worst fit "
                      f"{s.c_worst:.3f}), {bad_written[robot]} written calibration(s) worse "
                      "than the nominal on a held-out placement")
-    record("mukca", "Real data (the shared MUKCa Pandas), consistency on held-out placements, "
-           "optcal --terms auto against the authors' calibrated URDF: " + "; ".join(parts)
-           + f". Link inertials: {'example-robot-data' if source else 'none'}.",
-           [(f"{robot} ({key}) {value:.2f}x <= {TARGETS[key]}x", value <= TARGETS[key])
-            for robot, s in summaries.items()
-            for key, value in (("a", s.ratio_a), ("b", s.ratio_b), ("c", s.ratio_c))
-            if value is not None]
-           + [(f"{robot}: no written calibration worse than the nominal held out ({n})",
-               n == 0) for robot, n in bad_written.items()])
-    return 1 if missed else 0
-
+    return judge(summaries, bad_written).finish(
+        "Real data (the shared MUKCa Pandas), consistency on held-out placements, optcal "
+        "--terms auto against the authors' calibrated URDF: " + "; ".join(parts)
+        + f". Link inertials: {'example-robot-data' if source else 'none'}.")
 
 if __name__ == "__main__":
     sys.exit(main())
