@@ -56,7 +56,7 @@ def measure(touches: int, repeat: int) -> dict:
                   f"of {repeat} (solver {1e3 * s['time_s']:.1f} ms, {s['iterations']} "
                   f"iterations, {s['status']})")
             positions[method] = model.position(q_ws, result.robot.parameters())
-            status[method] = bool(result.converged)
+            status[method] = result.success
         gap = float(np.linalg.norm(positions["nlp"] - positions["lm"], axis=1).max())
         print(f"{label:13s} nlp vs lm: max sphere-position difference over the workspace "
               f"{gap:.2e} mm (target < {SAME_MM:g} mm)")
