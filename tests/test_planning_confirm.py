@@ -78,6 +78,7 @@ def test_an_operator_trial_is_worse_than_the_plan(industrial, plate):
     planned = run_trials(plan_trial, range(6), plan=res.plan_dict(), **kw)
     operator = run_trials(operator_trial, range(6), touches=5, **kw)
     assert np.median(planned) < np.median(operator)
-    # the prediction is what the simulation finds, within its scatter
-    assert 0.5 < np.median(planned) / res.indices["pred_median_mm"] < 2.0
+    # the prediction is what the simulation finds: the median of 6 over the predicted median
+    # within the 99 % bootstrap interval of a median of 6 from 30 measured trials (0.55-1.75)
+    assert 0.55 < np.median(planned) / res.indices["pred_median_mm"] < 1.75
     assert math.isfinite(res.indices["pred_std_mm"])
