@@ -1,4 +1,4 @@
-"""Benchmark of ``optcal capture``'s targets (issue 11), printed with PASS/FAIL.
+"""Benchmark of ``optcal capture``'s targets, printed with PASS/FAIL (exit 1 on a miss).
 
 Run from the repository root::
 

@@ -1,4 +1,4 @@
-"""Benchmark of planning for the workspace (issue 13 targets), on the bundled robots and plate.
+"""Benchmark of planning for the workspace, its targets judged on the bundled robots and plate.
 
     python benchmarks/bench_planning.py [--quick] [--robots ur5,industrial6r] [--seeds 128]
                                         [--skip-placements] [--skip-cli] [--workers N]

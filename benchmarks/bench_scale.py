@@ -1,4 +1,4 @@
-"""Cost of a whole ``optcal identify`` over the size of the data: the issue's target (10,000
+"""Cost of a whole ``optcal identify`` over the size of the data: the target (10,000
 touches over 1,000 hole placements, process start to exit, <= 2 s), the cost curve over
 touches and holes, and the linear-cost parts against the ways they replaced, timed in the same
 run. Exit 1 when a target is missed.

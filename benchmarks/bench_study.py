@@ -1,4 +1,4 @@
-"""Benchmark of ``optcal study``'s engines (issue 10 targets), timed against each other in
+"""Benchmark of ``optcal study``'s engines and their targets, timed against each other in
 the same run.
 
     python benchmarks/bench_study.py [--quick] [--trials 200] [--serial-trials 40]
