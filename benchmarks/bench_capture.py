@@ -58,7 +58,7 @@ import warnings
 import numpy as np
 from scipy.stats import beta, mannwhitneyu
 
-from benchmarks.harness import PLATE_PATH, Targets, load, robot_path, subprocess_env
+from benchmarks.harness import PLATE_PATH, Targets, load, robot_path, run_optcal, subprocess_env
 from optcal.alignment import evaluate_models
 from optcal.capture.plan import load_capture_plan
 from optcal.capture.session import CaptureSession, Outputs
@@ -118,11 +118,10 @@ class Server:
 def make_plan(folder: Path, quick: bool) -> Path:
     plan = folder / "plan.csv"
     extra = ["--candidates", "30", "--random-plans", "1"] if quick else []
-    start = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "optcal", "plan", str(ROBOT), str(PLATE), "--out",
-                    str(plan), *extra], check=True, capture_output=True, cwd=ROOT, env=ENV)
-    print(f"plan: optcal plan {'(quick) ' if quick else ''}in {time.perf_counter() - start:.1f}"
-          " s")
+    seconds, done = run_optcal("plan", ROBOT, PLATE, "--out", plan, *extra)
+    if done.returncode:
+        raise SystemExit(f"optcal plan failed: {done.stderr.strip()}")
+    print(f"plan: optcal plan {'(quick) ' if quick else ''}in {seconds:.1f} s")
     return plan
 
 
@@ -157,12 +156,10 @@ def bench_speed(plan: Path, folder: Path) -> dict:
         calibrate = time.perf_counter() - t0
     finally:
         server.stop()
-    start = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "optcal", "simulate", str(ROBOT), str(PLATE),
-                    "--plan", str(plan), "--out", str(folder / "sim.csv"), "--truth",
-                    str(folder / "sim_true.yaml")], check=True, capture_output=True, cwd=ROOT,
-                   env=ENV)
-    baseline = time.perf_counter() - start
+    baseline, done = run_optcal("simulate", ROBOT, PLATE, "--plan", plan, "--out",
+                                folder / "sim.csv", "--truth", folder / "sim_true.yaml")
+    if done.returncode:
+        raise SystemExit(f"optcal simulate failed: {done.stderr.strip()}")
     ok = elapsed <= SPEED_TARGET_S and flags == 0
     print(f"[{'PASS' if ok else 'FAIL'}] speed: 60 touches through the API in {elapsed:.2f} s "
           f"({1e3 * elapsed / 60:.0f} ms per touch; target <= {SPEED_TARGET_S:g} s), "

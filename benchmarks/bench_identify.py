@@ -57,6 +57,7 @@ from benchmarks.harness import (
     median_time,
     read_back,
     robot_path,
+    run_optcal,
     subprocess_env,
 )
 from optcal.alignment import plate_configurations, region_errors
@@ -637,12 +638,9 @@ def speed_section(plate: Plate, quick: bool, full_big: bool = False
                     data)
         times = []
         for _ in range(1 if quick else 3):
-            t0 = time.perf_counter()
-            done = subprocess.run([sys.executable, "-m", "optcal", "identify",
-                                   str(robot_path("industrial6r")), str(data), "--out",
-                                   str(Path(folder) / "cal.yaml"), "--plate",
-                                   str(PLATE_PATH)], env=env, capture_output=True, text=True)
-            times.append(time.perf_counter() - t0)
+            seconds, done = run_optcal("identify", robot_path("industrial6r"), data, "--out",
+                                       Path(folder) / "cal.yaml", "--plate", PLATE_PATH)
+            times.append(seconds)
             if done.returncode != 0:
                 print(f"optcal identify failed: {done.stderr.strip()}")
                 times[-1] = math.inf

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -46,7 +45,7 @@ sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
 
-from benchmarks.harness import PLATE_PATH, Targets, load, robot_path, subprocess_env  # noqa: E402
+from benchmarks.harness import PLATE_PATH, Targets, load, robot_path, run_optcal  # noqa: E402
 from optcal.files.plate import load_plate  # noqa: E402
 from optcal.model.kinematics import model_for  # noqa: E402
 from optcal.model.robot import load_robot  # noqa: E402
@@ -248,14 +247,9 @@ def bench_placements(name: str, candidates: int, seeds: int) -> None:
 
 
 def bench_cli(names: list[str], candidates: int) -> None:
-    env = subprocess_env()
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        base = subprocess.run([sys.executable, "-m", "optcal", "simulate",
-                               robot_path("industrial6r"), PLATE, "--out",
-                               f"{tmp}/d.csv", "--truth", f"{tmp}/t.yaml"],
-                              env=env, capture_output=True, text=True)
-        t_base = time.perf_counter() - t0
+        t_base, base = run_optcal("simulate", robot_path("industrial6r"), PLATE, "--out",
+                                  f"{tmp}/d.csv", "--truth", f"{tmp}/t.yaml")
         print(f"\n== optcal plan --placements 3, {candidates} candidates per hole; baseline "
               f"optcal simulate industrial6r {t_base:.2f} s (exit {base.returncode}); {load()}")
         plate = load_plate(PLATE)
@@ -263,13 +257,9 @@ def bench_cli(names: list[str], candidates: int) -> None:
             robot_file = robot_path(name)
             spec = bench_region(load_robot(robot_file), plate)
             before = load()
-            t0 = time.perf_counter()
-            proc = subprocess.run([sys.executable, "-m", "optcal", "plan", robot_file, PLATE,
-                                   "--out", f"{tmp}/plan.csv", f"--region={spec}",
-                                   "--placements", "3", "--plate-out", f"{tmp}/plate.yaml",
-                                   "--candidates", str(candidates)],
-                                  env=env, capture_output=True, text=True)
-            wall = time.perf_counter() - t0
+            wall, proc = run_optcal("plan", robot_file, PLATE, "--out", f"{tmp}/plan.csv",
+                                    f"--region={spec}", "--placements", "3", "--plate-out",
+                                    f"{tmp}/plate.yaml", "--candidates", candidates)
             print(f"  optcal plan {name} --region={spec} --placements 3: exit "
                   f"{proc.returncode}, wall {wall:.2f} s, ratio to simulate "
                   f"{wall / t_base:.2f} ({before} before, {load()} after)")

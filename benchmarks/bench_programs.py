@@ -22,10 +22,8 @@ same run. Exits 1 when a target is missed.
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 import tempfile
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -33,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from benchmarks.harness import DATA, PLATE_PATH, ROOT, Targets, subprocess_env  # noqa: E402
+from benchmarks.harness import DATA, PLATE_PATH, ROOT, Targets, run_optcal  # noqa: E402
 from optcal.compensate import base_frame_parameters  # noqa: E402
 from optcal.files.measurements import load_measurements, measurements_frame, write_table  # noqa: E402
 from optcal.model.kinematics import model_for  # noqa: E402
@@ -62,13 +60,10 @@ class CommandFailed(Exception):
 
 def optcal(*args) -> float:
     """Run the command line; returns its wall time (s). CommandFailed with its message."""
-    env = subprocess_env()
-    t0 = time.perf_counter()
-    done = subprocess.run([sys.executable, "-m", "optcal", *map(str, args)], env=env,
-                          capture_output=True, text=True)
+    seconds, done = run_optcal(*args)
     if done.returncode != 0:
         raise CommandFailed(done.stderr.strip())
-    return time.perf_counter() - t0
+    return seconds
 
 
 def reachable_approaches(name: str, plan: Path) -> str:

@@ -33,7 +33,6 @@ import argparse
 import math
 import os
 import statistics
-import subprocess
 import tempfile
 import time
 import warnings
@@ -41,7 +40,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from benchmarks.harness import PLATE_PATH, Targets, load, robot_path, subprocess_env
+from benchmarks.harness import PLATE_PATH, Targets, load, robot_path, run_optcal
 from optcal.files.measurements import measurements_frame, parse_measurements
 from optcal.files.plate import Placement, load_plate, save_plate
 from optcal.model.ik import solve_ik
@@ -118,14 +117,10 @@ def subset_files(folder: Path, nominal, plate, rows, q_rec, placements: int, tou
 
 
 def cli_seconds(data: Path, plate: Path, out: Path, repeat: int) -> float:
-    env = subprocess_env()
     times = []
     for _ in range(repeat):
-        start = time.perf_counter()
-        done = subprocess.run([sys.executable, "-m", "optcal", "identify", str(ROBOT),
-                               str(data), "--plate", str(plate), "--out", str(out)],
-                              env=env, capture_output=True, text=True)
-        times.append(time.perf_counter() - start)
+        seconds, done = run_optcal("identify", ROBOT, data, "--plate", plate, "--out", out)
+        times.append(seconds)
         if done.returncode != 0:
             raise SystemExit(f"optcal identify failed: {done.stderr.strip()}")
     return statistics.median(times)

@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -36,7 +35,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.harness import PLATE_PATH, Targets, load, robot_path, subprocess_env  # noqa: E402
+from benchmarks.harness import PLATE_PATH, Targets, load, robot_path, run_optcal  # noqa: E402
 
 ROBOT = robot_path("industrial6r")
 PLATE = PLATE_PATH
@@ -161,10 +160,8 @@ def make_study(folder: Path):
     from planning.study import predicted_for
 
     plan_csv = folder / "plan.csv"
-    env = subprocess_env()
-    proc = subprocess.run([sys.executable, "-m", "optcal", "plan", ROBOT, PLATE, "--out",
-                           plan_csv, "--touches", "5", "--candidates", "60",
-                           "--random-plans", "1"], env=env, capture_output=True, text=True)
+    _, proc = run_optcal("plan", ROBOT, PLATE, "--out", plan_csv, "--touches", "5",
+                         "--candidates", "60", "--random-plans", "1")
     if proc.returncode:
         raise SystemExit(proc.stderr)
     robot, plate = load_robot(ROBOT), load_plate(PLATE)

@@ -69,6 +69,15 @@ def load() -> str:
 
 
 # --------------------------------------------------------------------- timings
+def run_optcal(*args: str | Path) -> tuple[float, subprocess.CompletedProcess]:
+    """``python -m optcal ARGS`` in a subprocess of this checkout (no progress bars): its
+    wall time s (process start to exit) and the finished process (text output)."""
+    t0 = time.perf_counter()
+    done = subprocess.run([sys.executable, "-m", "optcal", *map(str, args)], cwd=ROOT,
+                          env=subprocess_env(), capture_output=True, text=True)
+    return time.perf_counter() - t0, done
+
+
 def median_time(fun: Callable[[], object], repeat: int) -> tuple[float, object]:
     """(median wall time s over ``repeat`` calls, the last call's result)."""
     times, out = [], None
