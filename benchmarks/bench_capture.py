@@ -1,4 +1,4 @@
-"""Benchmark of ``optcal capture``'s targets (issue 11), printed with PASS/FAIL.
+"""Benchmark of ``optcal capture``'s targets, printed with PASS/FAIL (exit 1 on a miss).
 
 Run from the repository root::
 
@@ -58,7 +58,7 @@ import warnings
 import numpy as np
 from scipy.stats import beta, mannwhitneyu
 
-from benchmarks.results import record
+from benchmarks.harness import PLATE_PATH, Targets, load, robot_path, run_optcal, subprocess_env
 from optcal.alignment import evaluate_models
 from optcal.capture.plan import load_capture_plan
 from optcal.capture.session import CaptureSession, Outputs
@@ -69,9 +69,9 @@ from optcal.identify import identify
 from optcal.model.robot import load_robot, save_robot
 from optcal.simulate import perturb_robot, simulate_touches
 
-ROBOT = ROOT / "optcal" / "data" / "robots" / "industrial6r.yaml"
-PLATE = ROOT / "optcal" / "data" / "plates" / "six_hole.yaml"
-ENV = dict(os.environ, OPTCAL_NO_PROGRESS="1", PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
+ROBOT = robot_path("industrial6r")
+PLATE = PLATE_PATH
+ENV = subprocess_env(PYTHONUNBUFFERED="1")
 SPEED_TARGET_S = 10.0
 DETECT_TARGET, FALSE_TARGET = 0.95, 0.01
 ACCURACY_RATIO = 1.2
@@ -118,11 +118,10 @@ class Server:
 def make_plan(folder: Path, quick: bool) -> Path:
     plan = folder / "plan.csv"
     extra = ["--candidates", "30", "--random-plans", "1"] if quick else []
-    start = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "optcal", "plan", str(ROBOT), str(PLATE), "--out",
-                    str(plan), *extra], check=True, capture_output=True, cwd=ROOT, env=ENV)
-    print(f"plan: optcal plan {'(quick) ' if quick else ''}in {time.perf_counter() - start:.1f}"
-          " s")
+    seconds, done = run_optcal("plan", ROBOT, PLATE, "--out", plan, *extra)
+    if done.returncode:
+        raise SystemExit(f"optcal plan failed: {done.stderr.strip()}")
+    print(f"plan: optcal plan {'(quick) ' if quick else ''}in {seconds:.1f} s")
     return plan
 
 
@@ -157,12 +156,10 @@ def bench_speed(plan: Path, folder: Path) -> dict:
         calibrate = time.perf_counter() - t0
     finally:
         server.stop()
-    start = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "optcal", "simulate", str(ROBOT), str(PLATE),
-                    "--plan", str(plan), "--out", str(folder / "sim.csv"), "--truth",
-                    str(folder / "sim_true.yaml")], check=True, capture_output=True, cwd=ROOT,
-                   env=ENV)
-    baseline = time.perf_counter() - start
+    baseline, done = run_optcal("simulate", ROBOT, PLATE, "--plan", plan, "--out",
+                                folder / "sim.csv", "--truth", folder / "sim_true.yaml")
+    if done.returncode:
+        raise SystemExit(f"optcal simulate failed: {done.stderr.strip()}")
     ok = elapsed <= SPEED_TARGET_S and flags == 0
     print(f"[{'PASS' if ok else 'FAIL'}] speed: 60 touches through the API in {elapsed:.2f} s "
           f"({1e3 * elapsed / 60:.0f} ms per touch; target <= {SPEED_TARGET_S:g} s), "
@@ -389,10 +386,9 @@ def main(argv: list[str] | None = None) -> int:
     flag = args.flag_trials or (10 if args.quick else 60)
     seeds = args.accuracy_seeds or (3 if args.quick else 32)
     parts = args.only or ["speed", "sigkill", "flags", "accuracy"]
-    print(f"load average at the start: {os.getloadavg()[0]:.2f} "
-          f"({os.cpu_count()} CPUs)")
+    print(f"at the start: {load()} ({os.cpu_count()} CPUs)")
     rng = np.random.default_rng(11)
-    results, checks, sentences = [], [], []
+    targets, sentences = Targets("bench_capture"), []
     with tempfile.TemporaryDirectory(prefix="bench_capture_") as tmp:
         folder = Path(tmp)
         plan = args.plan or make_plan(folder, args.quick)
@@ -408,17 +404,14 @@ def main(argv: list[str] | None = None) -> int:
                     outcome = bench_accuracy(plan, folder, seeds)
                 case _:
                     raise AssertionError(part)
-            results.append(all(ok for _, ok in outcome["checks"]))
-            checks += outcome["checks"]
+            targets.extend(outcome["checks"])
             sentences.append(outcome["text"])
-    print(f"load average at the end: {os.getloadavg()[0]:.2f}; "
-          f"{sum(results)} of {len(results)} targets met")
+    print(f"at the end: {load()}")
     plan_text = f"the plan {args.plan.name}" if args.plan else (
         f"the {'quick' if args.quick else 'default'} plan of industrial6r (2 placements x 6 "
         "holes x 5 touches)")
-    record("bench_capture", f"`optcal capture` on {plan_text}, true robots of the industrial "
-           "preset: " + " ".join(sentences), checks)
-    return 0 if all(results) else 1
+    return targets.finish(f"`optcal capture` on {plan_text}, true robots of the industrial "
+                          "preset: " + " ".join(sentences))
 
 
 if __name__ == "__main__":
