@@ -69,7 +69,7 @@ def test_parameter_table_holds_every_value_as_formatted(result6, report6):
 
 def test_sections_outliers_solver_warnings(result6, report6):
     text = " ".join(page_texts(report6))
-    for heading in ("Parameters", "Identifiability and observability", "Fit and per-touch",
+    for heading in ("Parameters", "Identifiability and observability", "Fit and per-row",
                     "Hole-distance validation", "Outliers", "Solver", "Warnings",
                     "Against the true robot"):
         assert heading in text
@@ -115,7 +115,7 @@ def test_seven_axis_table_and_long_tables_split_cleanly(result7, tmp_path):
     pages = [t for t in texts if " alpha1 deg " in t or " base_yaw deg " in t]
     assert pages and all(header in t for t in pages)
     # the per-touch table (60 rows) runs over more than one page, header repeated
-    touch_header = "line placement hole touch before (mm) after (mm) note"
+    touch_header = "line placement hole / point touch before (mm) after (mm) note"
     with_touch_rows = [t for t in texts if touch_header in t]
     assert len(with_touch_rows) >= 2
     last = result7["touches"][-1]

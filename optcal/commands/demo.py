@@ -190,46 +190,32 @@ def _simulate(demo: _Demo, plan):
 
 
 def _identify(demo: _Demo, truth):
-    """3. identify from the file just written, as a user would; the calibrated robot, the
-    result and its report."""
-    import json
+    """3. identify from the file just written, as a user would (``optcal identify``'s own
+    path); the calibrated robot, the result and its report."""
     import time
-    import warnings
 
-    from optcal.files.io_utils import atomic_write_text, to_plain
+    from optcal.commands.identify import identify_with_files, output_files, warning_lines
+    from optcal.files.io_utils import atomic_write_texts, to_plain
     from optcal.files.measurements import load_measurements
-    from optcal.identify import add_truth, add_validation, identify
-    from optcal.model.robot import robot_to_yaml
-    from optcal.progress import Progress
-    from optcal.reports.identify import write_identify_report
 
     args, robot, plate, paths, summary = demo.args, demo.robot, demo.plate, demo.paths, \
         demo.summary
-    robot_file, plate_file = demo.robot_file, demo.plate_file
     t0 = time.perf_counter()
     meas = load_measurements(paths["data.csv"], robot, plate)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        with Progress(total=1, desc="3/4 identify", unit="fit") as bar:
-            result = identify(robot, meas, plate, validation=False, seed=args.seed)
-            bar(1)
-        with Progress(total=1, desc="3/4 validate", unit="hole") as bar:
-            result = add_validation(result, meas, plate, leave_one_out=True, progress=bar)
-            result = add_truth(result, truth, plate, seed=args.seed)
-    result = result.with_sections(
-        robot_info={"name": robot.name, "file": str(robot_file)},
-        data=dict(result.data, file=str(paths["data.csv"])),
-        plate={"file": str(plate_file), "used_pattern": True},
-        truth=dict(result.truth, file=str(paths["true.yaml"])))
+    result = identify_with_files(robot, meas, plate, robot_file=demo.robot_file,
+                                 data_file=paths["data.csv"], plate_file=demo.plate_file,
+                                 truth=truth, truth_file=paths["true.yaml"],
+                                 desc="3/4 identify", leave_one_out=True, seed=args.seed)
+    atomic_write_texts(output_files(result, paths["calibrated.yaml"], paths["result.json"],
+                                    paths["identify_report.pdf"], desc="3/4 report"))
     doc = to_plain(result.to_dict())
-    atomic_write_text(paths["result.json"], json.dumps(doc, indent=1) + "\n")
-    atomic_write_text(paths["calibrated.yaml"],
-                      robot_to_yaml(result.robot, result.calibration_section()))
-    write_identify_report(doc, paths["identify_report.pdf"])
     spacing = doc["validation"]["summary"]
     before, after = spacing["before_third"], spacing["after_third"]
     t_nom, t_cal = doc["truth"]["nominal"], doc["truth"]["model"]
-    summary["identify"] = {"status": doc["solver"]["status"],
+    verdict = doc["assessment"] or {}
+    summary["identify"] = {"status": doc["solver"]["status"], "converged": doc["converged"],
+                           "shown_better": verdict.get("shown_better"),
+                           "predicted_better": verdict.get("predicted_better"),
                            "spacing_before_mm": before, "spacing_after_mm": after,
                            "truth_region": doc["truth"]["region"],
                            "truth_nominal_rms_mm": t_nom["rms_mm"],
@@ -237,8 +223,15 @@ def _identify(demo: _Demo, truth):
                            "truth_model_max_mm": t_cal["max_mm"],
                            "time_s": time.perf_counter() - t0}
     free = sum(1 for p in doc["parameters"] if p["status"] == "identified")
-    print(f"[3/4] identify: {free} of {len(doc['parameters'])} parameters identified with "
-          f"the plate pattern (solver {doc['solver']['name']}: {doc['solver']['status']})")
+    print(f"[3/4] identify: {free} of {len(doc['parameters'])} parameters identified from "
+          f"{describe(doc['data'])} with the plate pattern (solver {doc['solver']['name']}: "
+          f"{doc['solver']['status']})")
+    for line in warning_lines(result):
+        print(f"      warning: {line}")
+    lopo = (doc["validation"] or {}).get("leave_one_placement_out")
+    if lopo:
+        print(f"      leave one placement out: RMS {lopo['held_out_rms_mm']:.4f} mm (nominal "
+              f"{lopo['nominal_rms_mm']:.4f} mm)")
     print(f"      hole-spacing error (3rd touch, as the seed paper): mean "
           f"{before['mean']:.4f} -> {after['mean']:.4f} mm, max {before['max']:.4f} -> "
           f"{after['max']:.4f} mm")
@@ -247,6 +240,12 @@ def _identify(demo: _Demo, truth):
           f"{t_cal['max_mm']:.4f} mm)")
 
     return meas
+
+
+def describe(data: dict) -> str:
+    from optcal.identify.result import describe_data
+
+    return describe_data(data)
 
 
 def _compensate(demo: _Demo, plan, truth, meas) -> None:

@@ -1,7 +1,7 @@
 """``optcal identify ROBOT.yaml DATA.csv --out CALIBRATED.yaml [--plate PLATE.yaml]
 [--json RESULT.json] [--report REPORT.pdf] [--truth TRUE.yaml] [--keep-outliers]
 [--method nlp|lm|paper] [--fix NAMES] [--free NAMES] [--bound NAME=VALUE ...]
-[--terms none|auto|compliance|harmonic|compliance,harmonic]``."""
+[--terms none|auto|compliance|harmonic|compliance,harmonic] [--max-iter N]``."""
 
 from __future__ import annotations
 
@@ -55,6 +55,9 @@ def add_arguments(parser) -> None:
                         "or compliance, harmonic, compliance,harmonic (fitted as asked)")
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the identifiability perturbation and samples")
+    parser.add_argument("--max-iter", type=int, metavar="N",
+                        help="iterations per solver stage (default: the solver's own limit, "
+                        "100 for lm, 300 for nlp); a fit that reaches it is a warning")
 
 
 def _names(text: str) -> tuple[str, ...]:
@@ -111,19 +114,78 @@ def terms_option(text: str, robot, file: str) -> dict:
     return {"terms": families, "choose_terms": False}
 
 
-def run(args) -> int:
-    import importlib
-    import json
-    import sys
+def identify_with_files(robot, meas, plate, *, robot_file, data_file, plate_file=None,
+                        truth=None, truth_file=None, desc: str = "identify", **options):
+    """Identify ``robot`` from ``meas`` (validation included, ``truth`` for simulations) and
+    name the files in the result: the one path of ``optcal identify`` and ``optcal demo``.
+    ``options`` are ``optcal.identify.identify``'s keywords."""
     import warnings
 
+    from optcal.identify import identify
+    from optcal.progress import Progress
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with Progress(total=1, desc=desc, unit="step") as bar:
+            result = identify(robot, meas, plate, truth=truth, progress=bar, **options)
+    plate_doc = None
+    if plate_file is not None:
+        plate_doc = dict(result.plate or {"used_pattern": False}, file=str(plate_file))
+    return result.with_sections(
+        robot_info={"name": robot.name, "file": str(robot_file)},
+        data=dict(result.data, file=str(data_file)), plate=plate_doc,
+        truth=None if result.truth is None else dict(result.truth, file=str(truth_file)))
+
+
+def output_files(result, out, json_path=None, report_path=None, desc: str = "report"
+                 ) -> dict:
+    """{path: text or bytes} of the calibrated robot, the result document and the PDF
+    report, all made in memory (written together by ``atomic_write_texts``)."""
+    import json
+
+    from optcal.files.io_utils import to_plain
+    from optcal.model.robot import robot_to_yaml
+
+    doc = to_plain(result.to_dict())
+    files = {out: robot_to_yaml(result.robot, result.calibration_section())}
+    if json_path:
+        files[json_path] = json.dumps(doc, indent=1) + "\n"
+    if report_path:
+        from optcal.progress import Progress
+        from optcal.reports.identify import identify_report_bytes
+
+        with Progress(total=1, desc=desc, unit="section") as bar:
+            files[report_path] = identify_report_bytes(doc, progress=bar)
+    return files
+
+
+def warning_lines(result) -> list[str]:
+    """The warnings every run repeats on standard error, one line each: nothing calibrated,
+    a fit that did not converge, a scale the data cannot see."""
+    from optcal.identify.result import non_convergence_message
+
+    lines = []
+    if result.solver.get("unchanged"):
+        lines.append(f"nothing calibrated, the model written is the nominal: "
+                     f"{result.solver['unchanged']}")
+    unconverged = non_convergence_message(result.solver)
+    if unconverged:
+        lines.append(unconverged)
+    if not result.scale_observable and result.method != "paper" and result.free_names:
+        lines.append("the overall scale is not observable (no plate pattern, no prismatic "
+                     "joint moving within a hole): the calibrated lengths keep the nominal's "
+                     "scale; use --plate")
+    return lines
+
+
+def run(args) -> int:
+    import sys
+
     from optcal.exceptions import ModelError, OptcalError
-    from optcal.files.io_utils import atomic_write_text, to_plain
+    from optcal.files.io_utils import atomic_write_texts
     from optcal.files.measurements import load_measurements
     from optcal.files.plate import load_plate
-    from optcal.identify import identify
-    from optcal.model.robot import load_robot, robot_to_yaml
-    from optcal.progress import Progress
+    from optcal.model.robot import load_robot
 
     robot = load_robot(args.robot)
     plate = load_plate(args.plate) if args.plate else None
@@ -136,47 +198,24 @@ def run(args) -> int:
     for name in _names(args.fix) + _names(args.free):
         layout.index(name)  # one clear error for an unknown name
     terms = terms_option(args.terms, robot, args.robot)
-    writer = None
-    if args.report:
-        try:
-            writer = importlib.import_module("optcal.reports.identify").write_identify_report
-        except (ImportError, AttributeError):
-            raise OptcalError("--report needs optcal.reports.identify.write_identify_report, "
-                              "which this installation lacks") from None
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        with Progress(total=1, desc="identify", unit="fit") as bar:
-            result = identify(robot, meas, plate, method=args.method,
-                              keep_outliers=args.keep_outliers, fixed=_names(args.fix),
-                              free=_names(args.free),
-                              bounds=_named_values(args.bound, robot, "--bound"),
-                              prior=_named_values(args.prior, robot, "--prior"),
-                              prior_class=args.prior_class, loss=args.loss, seed=args.seed,
-                              truth=truth, **terms,
-                              leave_one_out=plate is not None and not args.no_leave_one_out)
-            bar(1)
-    result = result.with_sections(
-        robot_info={"name": robot.name, "file": str(args.robot)},
-        data=dict(result.data, file=str(args.data)),
-        plate=None if plate is None else {"file": str(args.plate), "used_pattern": True},
-        truth=None if result.truth is None else dict(result.truth, file=str(args.truth)))
+    if args.max_iter is not None and args.max_iter < 1:
+        raise OptcalError(f"--max-iter must be at least 1, got {args.max_iter}")
+    result = identify_with_files(
+        robot, meas, plate, robot_file=args.robot, data_file=args.data,
+        plate_file=args.plate, truth=truth, truth_file=args.truth, method=args.method,
+        keep_outliers=args.keep_outliers, fixed=_names(args.fix), free=_names(args.free),
+        bounds=_named_values(args.bound, robot, "--bound"),
+        prior=_named_values(args.prior, robot, "--prior"), prior_class=args.prior_class,
+        loss=args.loss, seed=args.seed, max_iter=args.max_iter, **terms,
+        leave_one_out=plate is not None and not args.no_leave_one_out)
     if not result.writable and not args.force:
         raise OptcalError(f"nothing written: {result.refusal} (--force writes it anyway)")
-    doc = result.to_dict()
-    table = result.table()  # before writing anything: nothing partial on failure
-    if writer is not None:
-        writer(doc, args.report)
-    if args.json:
-        atomic_write_text(args.json, json.dumps(to_plain(doc), indent=1) + "\n")
-    atomic_write_text(args.out, robot_to_yaml(result.robot, result.calibration_section()))
+    table = result.table()
+    atomic_write_texts(output_files(result, args.out, args.json, args.report))
+    warnings = warning_lines(result)
+    for line in warnings:
+        sys.stderr.write(f"optcal identify: warning: {line}\n")
     print(table)
     written = [args.out] + [p for p in (args.json, args.report) if p]
     print(f"wrote {', '.join(written)}")
-    if not result.scale_observable and result.method != "paper" and result.free_names:
-        sys.stderr.write("optcal identify: warning: the overall scale is not observable "
-                         "(no plate pattern, no prismatic joint moving within a hole): the "
-                         "calibrated lengths keep the nominal's scale; use --plate\n")
-    if not result.success:
-        sys.stderr.write(f"optcal identify: warning: the solver did not converge "
-                         f"({result.status}); the files hold its last iterate\n")
     return 0

@@ -74,7 +74,7 @@ def one_blas_thread():
 
 def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
              validation: bool = True, leave_one_out: bool = False, truth: Robot | None = None,
-             **options) -> IdentificationResult:
+             progress=None, **options) -> IdentificationResult:
     """Identify the parameter corrections of ``robot`` from the rows of ``meas``.
 
     Keywords are the fields of ``IdentifyOptions`` (``method='lm'|'nlp'|'paper'``,
@@ -83,8 +83,9 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
     ``choose_terms=True`` kept only where leave-one-placement-out shows they pay,
     ``optcal.identify.terms``, ...), plus ``validation`` (the hole-spacing figures,
     ``optcal.hole_spacing``), ``leave_one_out`` (with the plate: refit without each hole in
-    turn) and ``truth`` (a true robot, for
-    simulations: errors after rigid alignment, ``optcal.alignment``).
+    turn), ``truth`` (a true robot, for simulations: errors after rigid alignment,
+    ``optcal.alignment``) and ``progress`` (called as ``progress(done, total)`` while
+    validating).
     Returns an ``IdentificationResult`` (``.robot`` the calibrated robot).
     """
     opts = make_options(**options)
@@ -100,7 +101,7 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
             if mismatch is None and opts.choose_terms and opts.terms:
                 result = choose_terms(robot, meas, plate, opts, result, fit_informed)
         if validation:
-            result = add_validation(result, meas, plate, leave_one_out)
+            result = add_validation(result, meas, plate, leave_one_out, progress=progress)
         verdict = assess(result)
         if mismatch is not None:
             verdict["reasons"].insert(0, mismatch)

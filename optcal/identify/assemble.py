@@ -11,9 +11,17 @@ import numpy as np
 from optcal.identify.identifiability import ABSOLUTE_FLOOR, DEFAULT_TOLERANCE, observability_indices
 from optcal.identify.outcome import FitOutcome
 from optcal.identify.problem import IdentificationProblem
-from optcal.identify.result import STATUS_NOTES, IdentificationResult, ParameterEstimate
+from optcal.identify.result import (
+    STATUS_NOTES,
+    IdentificationResult,
+    ParameterEstimate,
+    data_section,
+    non_convergence_message,
+)
 from optcal.model.params import layout_for
-from optcal.model.transforms import rigid_motion_basis
+from optcal.model.priors import PriorSpec, tolerance_class
+from optcal.model.transforms import rigid_motion_basis, rotation_to_rpy
+from optcal.observations import InstrumentPoints, RigidPoses
 from optcal.simulate import random_configurations
 
 WORKSPACE_SAMPLES = 200
@@ -188,15 +196,38 @@ def _uncertainty(problem: IdentificationProblem, x: np.ndarray, cov: np.ndarray,
                          "Gauss-Newton covariance of the corrections, J with the rigid "
                          "motion of the region projected out (positions after the best "
                          "rigid alignment, as errors are judged); workspace: random "
-                         "configurations within the limits; plate: the used rows' "
-                         "configurations; prior: C the prior's (the nominal's expected "
-                         "error in the same parameters)"}
+                         "configurations within the limits; plate_mm: the used rows' "
+                         "configurations (near the data); prior_*: C the prior's covariance "
+                         "of the same parameters, the spread it assumes for a robot of its "
+                         "tolerance class before any data"}
     prior = problem.prior_precision
+    opts = problem.options
+    cls = tolerance_class(opts.prior_class) if opts.prior_class is not None else \
+        (problem.robot.prior or PriorSpec()).tolerance
+    out["prior_class"] = cls.value
     if np.all(prior > 0):  # the nominal's expected error, by the prior
         C0 = np.diag((problem.scales ** 2) / prior)
         out["prior_workspace_mm"] = _stat(position_std(J_ws, C0, pos_ws))
         out["prior_plate_mm"] = _stat(position_std(J_pl, C0, pos_pl))
     return out
+
+
+def fitted_poses(problem: IdentificationProblem, x: np.ndarray) -> tuple[dict, ...]:
+    """The fitted pose in the world of every plate placement and instrument set-up (the
+    frame's position, mm, and rpy, deg: R = Rz(y) Ry(p) Rx(r))."""
+    out = []
+    for o, v in zip(problem.observations, problem.observations.parts(problem.nuisance_of(x)),
+                    strict=True):
+        if not isinstance(o, RigidPoses):
+            continue
+        kind = "instrument set-up" if isinstance(o, InstrumentPoints) else "plate placement"
+        counts = np.bincount(o.group, minlength=o.n_groups)
+        for g, name in enumerate(o.labels):
+            R, t = o.pose(v, g)
+            out.append({"placement": str(name), "kind": kind, "rows": int(counts[g]),
+                        "xyz_mm": [float(c) for c in t],
+                        "rpy_deg": [math.degrees(a) for a in rotation_to_rpy(R)]})
+    return tuple(out)
 
 
 def _solver_section(outcome: FitOutcome, total_time_s: float) -> dict:
@@ -262,8 +293,9 @@ def assemble_result(problem: IdentificationProblem, outcome: FitOutcome,
     ident, ident_notes = _identifiability_section(problem, A, int(used.sum()))
     solver = _solver_section(outcome, total_time_s)
     notes += cov_notes + ident_notes + bound_notes + outlier_notes
-    if not solver["success"]:
-        notes.append(f"the solver did not converge ({solver['status']})")
+    unconverged = non_convergence_message(solver)
+    if unconverged:
+        notes.insert(0, unconverged)
     for w in notes:
         warnings.warn(w, stacklevel=3)
     fit = {"loss": opts.loss.value, "noise_sigma_mm": sigma,
@@ -272,14 +304,10 @@ def assemble_result(problem: IdentificationProblem, outcome: FitOutcome,
            "rms_after_mm": _rms(n_after[used]),
            "max_after_mm": float(n_after[used].max()) if used.any() else None,
            "n_used": int(used.sum()), "n_outliers": len(outliers)}
-    n_holes = len({(meas.placement[r], meas.hole[r]) for r in problem.rows
-                   if meas.hole[r] != ""})
-    data = {"file": meas.file, "touches": int(len(meas)), "holes": n_holes,
-            "points": int(meas.is_point.sum()),
-            "placements": list(problem.placements),
-            "dropped_holes": [dict(d) for d in problem.dropped_holes]}
-    plate = None if problem.plate is None else {"file": getattr(problem.plate, "file", None)
-                                                or problem.plate.name, "used_pattern": True}
+    data = data_section(meas, problem.rows, problem.dropped_holes)
+    plate = None if problem.plate is None else {
+        "file": getattr(problem.plate, "file", None) or problem.plate.name,
+        "used_pattern": any(o.kind == "plate pattern" for o in problem.observations)}
     return IdentificationResult(
         robot=calibrated, nominal=robot, parameters=tuple(estimates),
         free_names=tuple(layout.names[k] for k in problem.free), covariance=cov,
@@ -287,7 +315,8 @@ def assemble_result(problem: IdentificationProblem, outcome: FitOutcome,
         data=data, plate=plate, identifiability=ident, fit=fit, touches=tuple(touch_rows),
         outliers=tuple(outliers), validation=None,
         uncertainty=_uncertainty(problem, x, cov, used, calibrated), truth=None,
-        solver=solver, warnings=tuple(dict.fromkeys(notes)), fit_state=(problem, outcome))
+        solver=solver, warnings=tuple(dict.fromkeys(notes)), poses=fitted_poses(problem, x),
+        fit_state=(problem, outcome))
 
 
 def unchanged_result(robot, meas, plate, opts, reason: str) -> IdentificationResult:
@@ -307,11 +336,9 @@ def unchanged_result(robot, meas, plate, opts, reason: str) -> IdentificationRes
         robot=robot, nominal=robot, parameters=estimates, free_names=(),
         covariance=np.zeros((0, 0)), method=opts.method.value,
         robot_info={"name": robot.name, "file": None},
-        data={"file": meas.file, "touches": int(len(meas)),
-              "holes": len(meas.groups()), "points": int(meas.is_point.sum()),
-              "placements": meas.placements(), "dropped_holes": []},
+        data=data_section(meas),
         plate=None if plate is None else {"file": getattr(plate, "file", None) or plate.name,
-                                          "used_pattern": True},
+                                          "used_pattern": False},
         identifiability={"rank": 0, "n_parameters": len(layout), "tolerance": 0.0,
                          "singular_values": [], "scale_observable": False,
                          "observability": observability_indices(np.zeros(0), len(meas))},

@@ -27,7 +27,7 @@ from optcal.files.measurements import Measurements
 from optcal.files.plate import Plate
 from optcal.identify.options import IdentifyOptions, Method
 from optcal.identify.problem import build_problem
-from optcal.identify.result import IdentificationResult
+from optcal.identify.result import IdentificationResult, holdout_note, more_data_advice
 from optcal.identify.solvers.gauss_newton import GaussNewtonSolver
 from optcal.model.robot import Robot
 
@@ -153,11 +153,9 @@ def assess(result: IdentificationResult) -> dict:
     notes = []
     if lopo and lopo["worse_than_nominal"] and shown_better:
         notes.append(f"placement(s) {', '.join(lopo['worse_than_nominal'])}: predicted worse "
-                     "by the fit without them than by the nominal: touch at more placements "
-                     "(optcal plan --placements)")
+                     "by the fit without them than by the nominal: "
+                     + more_data_advice(result.data))
     if not lopo and result.free_names:
-        notes.append("calibrated from one placement only: how it does away from the plate is "
-                     "predicted, not shown (no placement to hold out); touch at more "
-                     "placements (optcal plan --placements)")
+        notes.append(holdout_note(result.data, result.method))
     return {"predicted_better": predicted_better, "shown_better": shown_better,
             "writable": not reasons, "reasons": reasons, "notes": notes}

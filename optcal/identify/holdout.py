@@ -117,8 +117,9 @@ class Holdout:
             return None
         fold = np.full(problem.n_touches, -1)
         fold[rows] = np.arange(rows.size) % folds
-        held_norm = []
+        held_norm, fold_rms = [], []
         for k in range(folds):
+            start = len(held_norm)
             pos = problem.probe_points(self.parameters_without(fold == k))
             for o, s in parts:
                 f = fold[s]
@@ -130,10 +131,13 @@ class Holdout:
                     R, t = kabsch(o.local[fit_rows], pos[s][fit_rows])
                     held_norm.append(np.linalg.norm(
                         pos[s][held_rows] - (o.local[held_rows] @ R.T + t), axis=1))
+            if len(held_norm) > start:
+                fold_rms.append(_rms(np.concatenate(held_norm[start:])))
         held_norm = np.concatenate(held_norm)
         in_sample = np.linalg.norm(problem.residuals(self.outcome.x)[rows], axis=1)
         return {"folds": folds, "points": int(held_norm.size), "rms_mm": _rms(held_norm),
-                "max_mm": float(held_norm.max()), "in_sample_rms_mm": _rms(in_sample)}
+                "max_mm": float(held_norm.max()), "in_sample_rms_mm": _rms(in_sample),
+                "fold_rms_mm": fold_rms}
 
     def placements(self) -> dict | None:
         """Leave-one-placement-out (None with fewer than 2 placements): per placement, the

@@ -69,7 +69,7 @@ class IdentifyOptions:
     max_refits: int = 3
     rank_tolerance: float | None = None
     seed: int = 0
-    max_iter: int = 300
+    max_iter: int | None = None  # per solver stage; None: the solver's own limit
     tol: float = 1e-10
     hessian: Hessian = Hessian.AUTO
     first_stage: FirstStage = FirstStage.LM
@@ -106,4 +106,7 @@ def make_options(**kwargs) -> IdentifyOptions:
             allowed = ", ".join(repr(m.value) for m in TermFamily)
             raise ModelError(f"terms must be among {allowed}, got {kwargs['terms']!r}") \
                 from None
+    if kwargs.get("max_iter") is not None and not (
+            isinstance(kwargs["max_iter"], int) and kwargs["max_iter"] >= 1):
+        raise ModelError(f"max_iter must be a positive integer, got {kwargs['max_iter']!r}")
     return IdentifyOptions(**kwargs)

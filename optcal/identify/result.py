@@ -94,6 +94,7 @@ class IdentificationResult:
     solver: dict
     warnings: tuple[str, ...]
     assessment: dict | None = None  # optcal.identify.checks.assess: written or not, why
+    poses: tuple[dict, ...] = ()  # the fitted pose of every plate placement / set-up
     created: str = field(default_factory=lambda: _now())
     fit_state: Any = field(default=None, compare=False, repr=False)  # (problem, outcome)
 
@@ -115,6 +116,12 @@ class IdentificationResult:
     def success(self) -> bool:
         """The solver converged (every stage)."""
         return bool(self.solver.get("success"))
+
+    @property
+    def converged(self) -> bool:
+        """The fit converged: the solver's success (a fit that stopped at its iteration
+        limit did not)."""
+        return self.success
 
     @property
     def status(self) -> str:
@@ -152,7 +159,8 @@ class IdentificationResult:
             "touches": [], "outliers": list(self.outliers),
             "validation": self.validation, "uncertainty": self.uncertainty,
             "truth": self.truth, "solver": self.solver, "warnings": list(self.warnings),
-            "assessment": self.assessment,
+            "assessment": self.assessment, "converged": self.converged,
+            "poses": [dict(p) for p in self.poses],
             "free_parameters": list(self.free_names),
             "covariance": np.asarray(self.covariance).tolist(),
             "calibrated_robot": robot_to_dict(self.robot, calibration={}),
@@ -184,7 +192,8 @@ class IdentificationResult:
                    validation=d.get("validation"), uncertainty=d.get("uncertainty", {}),
                    truth=d.get("truth"), solver=d["solver"],
                    warnings=tuple(d.get("warnings", ())), created=d.get("created", ""),
-                   assessment=d.get("assessment"))
+                   assessment=d.get("assessment"),
+                   poses=tuple(d.get("poses") or ()))
 
     def calibration_section(self) -> dict:
         """The ``calibration:`` mapping of the calibrated robot file."""
@@ -211,9 +220,10 @@ class IdentificationResult:
         """A readable summary for the terminal."""
         f, s = self.fit, self.solver
         if s.get("unchanged"):
-            return "\n".join([f"identification of '{self.robot_info.get('name')}' from "
-                              f"{_rows_text(self.data)}: nothing calibrated, the model is "
-                              f"unchanged: {s['unchanged']}"]
+            return "\n".join([f"WARNING: nothing calibrated, the model written is the nominal, "
+                              f"unchanged: {s['unchanged']}",
+                              f"identification of '{self.robot_info.get('name')}' from "
+                              f"{_rows_text(self.data)}"]
                              + [f"warning: {w}" for w in self.warnings[1:]])
         lines = [f"identification of '{self.robot_info.get('name')}' from "
                  f"{_rows_text(self.data)} "
@@ -223,11 +233,11 @@ class IdentificationResult:
         if note:
             lines.append(f"solver status: {note}")
         if f:
-            what = f.get("residual", "touch residuals")
+            what = f.get("residual") or residual_label(self.data)
             lines.append(f"{what} RMS {_num(f.get('rms_before_mm'))} mm -> "
                          f"{_num(f.get('rms_after_mm'))} mm (max {_num(f.get('max_after_mm'))}),"
                          f" noise {_num(f.get('noise_sigma_mm'))} mm per axis, "
-                         f"{f.get('n_used')} touches used, loss {f.get('loss')}")
+                         f"{f.get('n_used')} rows used, loss {f.get('loss')}")
         terms = (f or {}).get("terms")
         if terms:
             scores = ", ".join(f"{'+'.join(c['terms']) or 'geometry'} "
@@ -255,13 +265,13 @@ class IdentificationResult:
             lines.append(f"fixed, {reason}: {', '.join(names)}")
         u = self.uncertainty or {}
         if u.get("workspace_mm"):
-            prior = u.get("prior_workspace_mm")
             lines.append(f"predicted 1-sigma position uncertainty: workspace mean "
                          f"{u['workspace_mm']['mean']:.4f} max {u['workspace_mm']['max']:.4f}"
-                         f" mm; plate region mean {u['plate_mm']['mean']:.4f} max "
-                         f"{u['plate_mm']['max']:.4f} mm"
-                         + (f" (the prior's: workspace mean {prior['mean']:.4f} mm)"
-                            if prior else ""))
+                         f" mm; {near_data_label(self.data)} mean "
+                         f"{u['plate_mm']['mean']:.4f} max {u['plate_mm']['max']:.4f} mm")
+            prior = prior_spread_text(u)
+            if prior:
+                lines.append(f"  for comparison, {prior}")
         v = self.validation
         if v and v.get("pairs") and v.get("summary"):
             sm = v["summary"]
@@ -284,7 +294,10 @@ class IdentificationResult:
         if held:
             lines.append(f"instrument points predicted by fits without them ({held['folds']} "
                          f"folds): RMS {held['rms_mm']:.4f} mm, max {held['max_mm']:.4f} mm "
-                         f"(fitted: RMS {held['in_sample_rms_mm']:.4f} mm)")
+                         f"(fitted: RMS {held['in_sample_rms_mm']:.4f} mm): "
+                         f"{held_out_verdict(held)}")
+        for pose in self.poses:
+            lines.append(pose_text(pose))
         if self.truth:
             t = self.truth
             lines.append(f"against the truth ({t.get('region')}, after rigid alignment): "
@@ -302,16 +315,164 @@ class IdentificationResult:
     __str__ = table
 
 
-def _rows_text(data: dict) -> str:
-    """'60 touches of 12 holes', '80 instrument points' or both."""
+# --------------------------------------------------------------------- the data at hand
+def data_section(meas, rows=None, dropped=()) -> dict:
+    """The result's ``data`` section of the rows ``rows`` (indices, default all) of ``meas``:
+    counts of rows, touches (rows without a measured point), holes and instrument points, and
+    the placements by kind (plate placements hold touches, instrument set-ups points)."""
+    rows = np.arange(len(meas)) if rows is None else np.asarray(rows, dtype=int)
+    is_point = meas.is_point[rows]
+    placement = meas.placement[rows]
+    touch_rows = rows[~is_point]
+    holes = {(meas.placement[r], meas.hole[r]) for r in touch_rows if meas.hole[r] != ""}
+    return {"file": meas.file, "rows": int(len(rows)), "touches": int(len(touch_rows)),
+            "holes": len(holes), "points": int(is_point.sum()),
+            "placements": list(dict.fromkeys(placement.tolist())),
+            "plate_placements": list(dict.fromkeys(placement[~is_point].tolist())),
+            "setups": list(dict.fromkeys(placement[is_point].tolist())),
+            "dropped_holes": [dict(d) for d in dropped]}
+
+
+def data_kinds(data: dict) -> tuple[int, int, list[str], list[str]]:
+    """(touches, points, plate placements, instrument set-ups) of a ``data`` section (also
+    of results written before the section said them apart, when ``touches`` counted every
+    row)."""
     points = int(data.get("points") or 0)
-    touches = int(data.get("touches") or 0) - points
+    if "rows" in data:
+        touches = int(data.get("touches") or 0)
+    else:
+        touches = int(data.get("touches") or 0) - points
+    placements = [str(p) for p in data.get("placements") or []]
+    if "setups" in data:
+        plates = [str(p) for p in data.get("plate_placements") or []]
+        setups = [str(p) for p in data.get("setups") or []]
+    elif points and not touches:
+        plates, setups = [], placements
+    else:
+        plates, setups = (placements, []) if not points else (placements, [])
+    return touches, points, plates, setups
+
+
+def _count(n: int, one: str, many: str | None = None) -> str:
+    return f"{n} {one if n == 1 else (many or one + 's')}"
+
+
+def describe_data(data: dict) -> str:
+    """The data at hand in words: '60 touches of 12 holes at 2 plate placements (A, B)',
+    '1495 instrument points from 1 instrument set-up (T1)', or both joined by 'and'."""
+    touches, points, plates, setups = data_kinds(data)
     parts = []
     if touches:
-        parts.append(f"{touches} touches of {data.get('holes')} holes")
+        where = f" at {_count(len(plates), 'plate placement')} ({', '.join(plates)})" \
+            if plates else ""
+        parts.append(f"{_count(touches, 'touch', 'touches')} of "
+                     f"{_count(int(data.get('holes') or 0), 'hole')}{where}")
     if points:
-        parts.append(f"{points} instrument points")
+        where = f" from {_count(len(setups), 'instrument set-up')} ({', '.join(setups)})" \
+            if setups else ""
+        parts.append(f"{_count(points, 'instrument point')}{where}")
     return " and ".join(parts) or "no rows"
+
+
+def more_data_advice(data: dict) -> str:
+    """What to measure next for a calibration that holds away from the data."""
+    touches, points, _, _ = data_kinds(data)
+    advice = []
+    if touches or not points:
+        advice.append("touch at more plate placements (optcal plan --placements)")
+    if points:
+        advice.append("measure from more instrument set-ups (optcal plan --points N "
+                      "--setups K)")
+    return " or ".join(advice)
+
+
+def holdout_note(data: dict, method: str) -> str:
+    """Why there is no leave-one-placement-out figure, and what to do about it."""
+    touches, points, plates, setups = data_kinds(data)
+    if len(plates) + len(setups) >= 2:
+        return (f"no leave-one-placement-out figure (method {method} has no fit to hold a "
+                "placement out of): how the calibration does away from the data is not shown")
+    if points and not touches:
+        return ("calibrated from one instrument set-up only: its held-out points share that "
+                "set-up's pose and session, so how the calibration does on other set-ups "
+                f"and poses is predicted, not shown; {more_data_advice(data)}")
+    return ("calibrated from one plate placement only: how it does away from the plate is "
+            "predicted, not shown (no placement to hold out); " + more_data_advice(data))
+
+
+def near_data_label(data: dict) -> str:
+    """The name of the region of the used rows' configurations (``uncertainty.plate_mm``)."""
+    touches, points, _, _ = data_kinds(data)
+    if touches and points:
+        return "at the touched and measured configurations"
+    if points:
+        return "at the measured poses"
+    return "around the plate (the touched configurations)"
+
+
+def non_convergence_message(solver: dict) -> str | None:
+    """One line saying that the fit did not converge and what to change; None when it
+    did."""
+    if solver.get("success", True):
+        return None
+    status = str(solver.get("status"))
+    limit = "stopped at its iteration limit" if "iter" in status.lower() else \
+        f"stopped without converging ({status})"
+    return (f"the fit did not converge: {solver.get('name')} {limit} after "
+            f"{solver.get('iterations')} iterations, so the calibration is its last iterate, "
+            "not an optimum: raise --max-iter, try --method nlp, or check that the data fit "
+            "the robot file")
+
+
+def held_out_verdict(held: dict) -> str:
+    """Whether held-out instrument points are predicted as well as the fitted ones: their
+    RMS against the fitted RMS, judged by the spread of the folds' RMS (2 standard errors of
+    their mean)."""
+    held_rms, fitted = float(held["rms_mm"]), float(held["in_sample_rms_mm"])
+    folds = [float(v) for v in held.get("fold_rms_mm") or []]
+    spread = float(np.std(folds, ddof=1) / math.sqrt(len(folds))) if len(folds) > 1 else 0.0
+    ratio = held_rms / fitted if fitted > 0 else math.inf
+    if held_rms - fitted > 2.0 * spread:
+        return (f"{ratio:.3f} times the fitted figure, beyond 2 standard errors of the folds' "
+                f"RMS ({2 * spread:.4f} mm): too few points for the parameters, or errors "
+                "the model does not describe")
+    return (f"in line with the fitted figure (ratio {ratio:.3f}; the difference is within 2 "
+            f"standard errors of the folds' RMS, {2 * spread:.4f} mm): on these poses the fit "
+            "predicts points it did not see as well as those it saw")
+
+
+def residual_label(data: dict) -> str:
+    """What the fit's residuals are, for the rows at hand."""
+    touches, points, _, _ = data_kinds(data)
+    if touches and points:
+        return "residuals (touches about their hole's point, points about the measured ones)"
+    if points:
+        return "point residuals (model against measured point, set-up pose fitted)"
+    return "touch residuals (about each hole's point)"
+
+
+def prior_spread_text(uncertainty: dict) -> str | None:
+    """What ``uncertainty.prior_workspace_mm`` is, in words (None without a prior)."""
+    prior = uncertainty.get("prior_workspace_mm")
+    if not prior or prior.get("mean") is None:
+        return None
+    cls = uncertainty.get("prior_class")
+    cls = f" ('{cls}')" if cls else ""
+    return (f"the prior{cls} expects a robot of its tolerance class to be "
+            f"{prior['mean']:.4f} mm (1 sigma, workspace mean) from its nominal: the spread "
+            "the prior assumes before any data, not this robot's measured error")
+
+
+def pose_text(pose: dict) -> str:
+    """One line of a fitted placement or set-up pose."""
+    xyz = ", ".join(f"{v:.3f}" for v in pose["xyz_mm"])
+    rpy = ", ".join(f"{v:.4f}" for v in pose["rpy_deg"])
+    return (f"fitted pose of {pose['kind']} {pose['placement']} ({pose['rows']} rows): xyz "
+            f"[{xyz}] mm, rpy [{rpy}] deg")
+
+
+def _rows_text(data: dict) -> str:
+    return describe_data(data)
 
 
 def _num(value, digits: int = 4) -> str:

@@ -163,14 +163,26 @@ def new_figure(width_mm: float = 170.0, height_mm: float = 80.0):
     return fig
 
 
-def figure_flowable(fig, width_mm: float = 170.0, dpi: int = 200):
+def log_axis(ax, which: str = "y") -> None:
+    """A log scale whose tick labels are plain numbers (``0.01``, ``1e-05``): matplotlib's
+    default labels are mathtext, whose parser alone costs a report about 0.4 s."""
+    from matplotlib.ticker import FuncFormatter, NullFormatter
+
+    axis = ax.yaxis if which == "y" else ax.xaxis
+    (ax.set_yscale if which == "y" else ax.set_xscale)("log")
+    axis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
+    axis.set_minor_formatter(NullFormatter())
+
+
+def figure_flowable(fig, width_mm: float = 170.0, dpi: int = 150, tight: bool = True):
     """The figure as a reportlab Image of the given width (PNG at ``dpi``), with a little
-    space above, kept on one page."""
+    space above, kept on one page. ``tight``: crop to the drawn area (one more drawing of
+    the figure; a figure laid out by ``tight_layout`` needs none)."""
     from reportlab.lib.units import mm
     from reportlab.platypus import Image, KeepTogether, Spacer
 
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight" if tight else None)
     buf.seek(0)
     w_in, h_in = fig.get_size_inches()
     img = Image(buf)
@@ -188,11 +200,16 @@ def frame_width_mm() -> float:
 def build_pdf(story: list, path: str | Path, title: str, footer: str) -> None:
     """Lay out ``story`` on A4 pages (footer with ``footer`` and page numbers) and write the
     PDF atomically to ``path``."""
+    from optcal.files.io_utils import atomic_write_bytes
+
+    atomic_write_bytes(path, pdf_bytes(story, title, footer))
+
+
+def pdf_bytes(story: list, title: str, footer: str) -> bytes:
+    """The PDF of ``story`` on A4 pages (footer with ``footer`` and page numbers)."""
     from reportlab.lib.pagesizes import A4
     from reportlab.lib.units import mm
     from reportlab.platypus import SimpleDocTemplate
-
-    from optcal.files.io_utils import atomic_write_bytes
 
     buf = io.BytesIO()
 
@@ -209,7 +226,7 @@ def build_pdf(story: list, path: str | Path, title: str, footer: str) -> None:
                             bottomMargin=18 * mm, title=title,
                             author=f"optcal {__version__}", creator=f"optcal {__version__}")
     doc.build(story, onFirstPage=on_page, onLaterPages=on_page)
-    atomic_write_bytes(path, buf.getvalue())
+    return buf.getvalue()
 
 
 def now_utc() -> str:

@@ -25,16 +25,26 @@ from typing import Any
 
 from optcal import __version__
 from optcal.exceptions import DataError
+from optcal.identify.result import (
+    data_kinds,
+    describe_data,
+    held_out_verdict,
+    near_data_label,
+    non_convergence_message,
+    prior_spread_text,
+    residual_label,
+)
 from optcal.reports.common import (
-    build_pdf,
     escape,
     figure_flowable,
     fmt,
     fmt_sig,
     frame_width_mm,
     key_value_table,
+    log_axis,
     new_figure,
     now_utc,
+    pdf_bytes,
     styles,
     table,
 )
@@ -124,42 +134,60 @@ def _summary(result: dict, key: str) -> dict | None:
     return value if isinstance(value, dict) else None
 
 
+def _has(summary: dict | None, *keys: str) -> bool:
+    return bool(summary) and all(summary.get(k) is not None for k in keys)
+
+
 def headline_lines(result: dict) -> list[str]:
-    """The headline sentences of the cover (plain text, numbers in mm)."""
+    """The headline sentences of the cover (plain text, numbers in mm): first what needs
+    attention (a fit that did not converge, nothing calibrated, the verdict), then the
+    figures the data at hand allow."""
     lines = []
+    data = result.get("data") or {}
+    solver = result.get("solver") or {}
+    unconverged = non_convergence_message(solver)
+    if unconverged:
+        lines.append(f"NOT CONVERGED: {unconverged}.")
     verdict = result.get("assessment") or {}
-    unchanged = (result.get("solver") or {}).get("unchanged")
+    unchanged = solver.get("unchanged")
     if unchanged:
         lines.append(f"Nothing calibrated, the model is unchanged: {unchanged}.")
     for reason in verdict.get("reasons") or []:
         lines.append(f"NOT BETTER: {reason}.")
     for note in verdict.get("notes") or []:
         lines.append(f"Note: {note}.")
-    lopo = (result.get("validation") or {}).get("leave_one_placement_out")
+    validation = result.get("validation") or {}
+    lopo = validation.get("leave_one_placement_out")
     if lopo:
-        lines.append(f"Leave one placement out (each placement predicted by the fit without "
-                     f"it, its pose fitted): RMS {mm(lopo['held_out_rms_mm'])} mm, the "
-                     f"nominal's {mm(lopo['nominal_rms_mm'])} mm.")
+        lines.append(f"Leave one placement out (each {_place_word(data)} predicted by the fit "
+                     f"without it, its pose fitted): RMS {mm(lopo['held_out_rms_mm'])} mm, "
+                     f"the nominal's {mm(lopo['nominal_rms_mm'])} mm.")
+    held = validation.get("held_out_points")
+    if held:
+        lines.append(f"Instrument points predicted by fits that did not see them "
+                     f"({held['folds']} folds): RMS {mm(held['rms_mm'])} mm against "
+                     f"{mm(held['in_sample_rms_mm'])} mm fitted, {held_out_verdict(held)}.")
     before, after = _summary(result, "before_third"), _summary(result, "after_third")
-    if before and after:
+    if _has(before, "mean", "max") and _has(after, "mean", "max"):
         lines.append(
             "Hole-distance error as the seed paper states it (adjacent holes' sphere centres "
             f"from each hole's 3rd touch vs the known spacing): before mean {mm(before['mean'])}"
             f" mm, max {mm(before['max'])} mm; after mean {mm(after['mean'])} mm, max "
             f"{mm(after['max'])} mm.")
     before, after = _summary(result, "before_mean"), _summary(result, "after_mean")
-    if before and after:
+    if _has(before, "mean", "max") and _has(after, "mean", "max"):
         lines.append(
             f"Hole-distance error from all touches averaged: before mean {mm(before['mean'])} "
             f"mm, max {mm(before['max'])} mm; after mean {mm(after['mean'])} mm, max "
             f"{mm(after['max'])} mm.")
     loo = _summary(result, "leave_one_out_after")
-    if loo:
+    if _has(loo, "mean", "max"):
         lines.append(f"Leave-one-hole-out hole-distance error after calibration: mean "
                      f"{mm(loo['mean'])} mm, max {mm(loo['max'])} mm.")
     fit = result.get("fit") or {}
     if fit.get("rms_before_mm") is not None and fit.get("rms_after_mm") is not None:
-        lines.append(f"Touch scatter about each hole's point (RMS): before "
+        what = fit.get("residual") or residual_label(data)
+        lines.append(f"{what[0].upper()}{what[1:]}, RMS: before "
                      f"{mm(fit['rms_before_mm'])} mm, after {mm(fit['rms_after_mm'])} mm"
                      + (f" (max {mm(fit['max_after_mm'])} mm)"
                         if fit.get("max_after_mm") is not None else "") + ".")
@@ -172,6 +200,29 @@ def headline_lines(result: dict) -> list[str]:
             f"RMS {mm(nom.get('rms_mm'))} mm, max {mm(nom.get('max_mm'))} mm; calibrated RMS "
             f"{mm(truth['model'].get('rms_mm'))} mm, max {mm(truth['model'].get('max_mm'))} mm.")
     return lines
+
+
+def _place_word(data: dict) -> str:
+    """'plate placement', 'instrument set-up' or both, for the data at hand."""
+    touches, points, _, _ = data_kinds(data)
+    if touches and points:
+        return "plate placement or instrument set-up"
+    return "instrument set-up" if points else "plate placement"
+
+
+def _rows_word(data: dict) -> str:
+    """'touches', 'points' or 'rows' (both), for the data at hand."""
+    touches, points, _, _ = data_kinds(data)
+    return "rows" if touches and points else ("points" if points else "touches")
+
+
+def _subtitle(data: dict) -> str:
+    touches, points, _, _ = data_kinds(data)
+    if touches and points:
+        return "identification from hole touches and instrument points (hybrid)"
+    if points:
+        return "identification from instrument points (laser tracker or camera)"
+    return "multi-hole (point-constraint) identification"
 
 
 # --------------------------------------------------------------------- figures
@@ -187,7 +238,7 @@ def _singular_values_figure(ident: dict):
         floor = max(sv.max() * 1e-16, 1e-300)
         colours = ["#2b6cb0" if (rank is None or i < rank) else "#c05621" for i in range(sv.size)]
         ax.bar(k, np.maximum(sv, floor), color=colours)
-        ax.set_yscale("log")
+        log_axis(ax)
         if rank is not None and 0 < rank < sv.size:
             ax.axvline(rank + 0.5, color="#555555", ls="--", lw=0.8)
             ax.text(rank + 0.7, sv.max(), f"rank {rank}", va="top", fontsize=7)
@@ -202,7 +253,7 @@ def _singular_values_figure(ident: dict):
     return fig
 
 
-def _residuals_figure(touches: list[dict]):
+def _residuals_figure(touches: list[dict], data: dict):
     import numpy as np
 
     before = np.array([float(t["residual_before_mm"]) for t in touches])
@@ -217,10 +268,11 @@ def _residuals_figure(touches: list[dict]):
     if outlier.any():
         ax.plot(k[outlier], np.maximum(after[outlier], floor), "x", ms=7, color="#9b2c2c",
                 label="outlier (excluded)")
-    ax.set_yscale("log")
-    ax.set_xlabel("touch (file order)")
-    ax.set_ylabel("distance to the hole's point (mm)")
-    ax.set_title("Per-touch residuals before and after calibration", fontsize=8)
+    log_axis(ax)
+    ax.set_xlabel("row (file order)")
+    ax.set_ylabel("residual (mm)")
+    ax.set_title(f"Per-row residuals before and after calibration: {residual_label(data)}",
+                 fontsize=8)
     # separators between holes
     keys = [(t["placement"], t["hole"]) for t in touches]
     for i in range(1, len(keys)):
@@ -254,7 +306,7 @@ def _pairs_figure(pairs: list[dict]):
                  "as in the seed paper's Fig. 6)", fontsize=8, pad=16)
     if before.size and before.max() > 0 and after.size and after.max() > 0 \
             and before.max() / max(after.max(), 1e-12) > 30:
-        ax.set_yscale("log")
+        log_axis(ax)
     ax.legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, frameon=False,
               borderaxespad=0.1)
     ax.tick_params(axis="y", labelsize=7)
@@ -302,19 +354,18 @@ def _cover(result: dict, st: dict) -> list:
     data = result["data"]
     plate = result.get("plate")
     story = [Paragraph("Kinematic calibration report", st["title"]),
-             Paragraph(escape(f"robot {robot.get('name')} - multi-hole (point-constraint) "
-                              "identification"), st["subtitle"])]
-    placements = data.get("placements") or []
+             Paragraph(escape(f"robot {robot.get('name')} - {_subtitle(data)}"),
+                       st["subtitle"])]
     dropped = data.get("dropped_holes") or []
-    plate_text = "not used (holes as unknown points only)"
+    touches, _, _, _ = data_kinds(data)
+    plate_text = "not used (holes as unknown points only)" if touches else \
+        "none (instrument points only)"
     if isinstance(plate, dict):
         plate_text = f"{plate.get('file', '-')}; known hole pattern " + \
             ("used in the fit" if plate.get("used_pattern") else "not used in the fit")
     pairs = [
         ("Robot", f"{robot.get('name')} ({robot.get('file', '-')})"),
-        ("Data set", f"{data.get('file', '-')}: {data.get('touches', '-')} touches, "
-                     f"{data.get('holes', '-')} holes, placements "
-                     f"{', '.join(map(str, placements)) or '-'}"
+        ("Data set", f"{data.get('file', '-')}: {describe_data(data)}"
                      + (f"; {len(dropped)} holes dropped" if dropped else "")),
         ("Plate", plate_text),
         ("Method", str(result.get("method", "-"))),
@@ -344,11 +395,11 @@ def _cover(result: dict, st: dict) -> list:
             "nominal's scale.", st["body"]))
     story.append(Paragraph(
         "Units: lengths in mm, angles in deg, throughout. A calibrated model is determined "
-        "only up to a rigid motion of the world (touching holes says nothing about where the "
-        "base is), so accuracy is stated by distances between points and after the best "
-        "rigid alignment.", st["small"]))
+        "only up to a rigid motion of the world (neither touches nor instrument points say "
+        "where the base is), so accuracy is stated by distances between points and after the "
+        "best rigid alignment.", st["small"]))
     if pairs and result.get("validation", {}).get("pairs"):
-        story.append(figure_flowable(_pairs_figure(result["validation"]["pairs"])))
+        story.append(figure_flowable(_pairs_figure(result["validation"]["pairs"]), tight=False))
     return story
 
 
@@ -397,7 +448,7 @@ def _parameters_section(result: dict, st: dict) -> list:
     story.append(Paragraph(f"{n_ident} of {len(params)} parameters identified.", st["small"]))
     fig = _parameter_corrections_figure(params)
     if fig is not None:
-        story.append(figure_flowable(fig))
+        story.append(figure_flowable(fig, tight=False))
     return story
 
 
@@ -416,7 +467,7 @@ def _identifiability_section(result: dict, st: dict) -> list:
          if ident.get("column_length_mm") is not None else [])))
     obs = ident.get("observability") or {}
     if obs:
-        meaning = {"O1": "geometric mean of the singular values / sqrt(touches) (mm)",
+        meaning = {"O1": "geometric mean of the singular values / sqrt(rows) (mm)",
                    "O2": "smallest / largest singular value (inverse condition number)",
                    "O3": "smallest singular value (mm)",
                    "O4": "noise amplification: smallest^2 / largest (mm)",
@@ -426,8 +477,47 @@ def _identifiability_section(result: dict, st: dict) -> list:
         story.append(table(rows, ["index", "value", "meaning"], [18, 30, 130],
                            align_right=(1,)))
     if ident.get("singular_values"):
-        story.append(figure_flowable(_singular_values_figure(ident)))
+        story.append(figure_flowable(_singular_values_figure(ident), tight=False))
     return story
+
+
+ROW_TABLE_MAX = 100  # residual tables list every row up to this many, else the largest
+ROW_TABLE_LARGEST = 25
+
+
+def _row_kind(t: dict) -> str:
+    """A residual row's hole id, or 'point' for an instrument point."""
+    return str(t["hole"]) if t.get("hole") not in (None, "") else "point"
+
+
+def _listed_rows(touches: list[dict]) -> tuple[list[int], str | None]:
+    """(indices of the rows the table lists, a sentence saying which when not all)."""
+    if len(touches) <= ROW_TABLE_MAX:
+        return list(range(len(touches))), None
+    after = [float(t["residual_after_mm"]) if t.get("residual_after_mm") is not None
+             else -1.0 for t in touches]
+    largest = sorted(range(len(touches)), key=lambda k: -after[k])[:ROW_TABLE_LARGEST]
+    keep = sorted(set(largest) | {k for k, t in enumerate(touches) if t.get("outlier")})
+    return keep, (f"The {len(keep)} rows with the largest residuals after calibration (and "
+                  f"every outlier) of {len(touches)}; the result file holds every row.")
+
+
+def _poses_section(result: dict, st: dict) -> list:
+    from reportlab.platypus import Paragraph
+
+    poses = result.get("poses") or []
+    if not poses:
+        return []
+    rows = [[str(p["placement"]), str(p["kind"]), str(p.get("rows", "-"))]
+            + [fmt(v, 3) for v in p["xyz_mm"]] + [fmt(v, 4) for v in p["rpy_deg"]]
+            for p in poses]
+    return [Paragraph("Fitted placement and set-up poses", st["h1"]),
+            Paragraph("The pose in the world (the calibrated robot's base frame) of each plate "
+                      "placement and instrument set-up, fitted with the parameters: position "
+                      "mm, rotation R = Rz(yaw) Ry(pitch) Rx(roll) deg.", st["body"]),
+            table(rows, ["name", "kind", "rows", "x (mm)", "y (mm)", "z (mm)", "roll (deg)",
+                         "pitch (deg)", "yaw (deg)"], [16, 28, 12, 21, 21, 21, 20, 20, 19],
+                  align_right=tuple(range(2, 9)))]
 
 
 def _fit_section(result: dict, st: dict) -> list:
@@ -436,14 +526,15 @@ def _fit_section(result: dict, st: dict) -> list:
 
     fit = result["fit"]
     touches = result["touches"]
-    story = [CondPageBreak(90 * MM), Paragraph("Fit and per-touch residuals", st["h1"]),
+    data = result.get("data") or {}
+    story = [CondPageBreak(90 * MM), Paragraph("Fit and per-row residuals", st["h1"]),
              key_value_table([
                  ("Loss", str(fit.get("loss", "-"))),
                  ("Noise sigma (from the residuals)", f"{mm(fit.get('noise_sigma_mm'))} mm"),
                  ("RMS residual before / after", f"{mm(fit.get('rms_before_mm'))} mm / "
                                                  f"{mm(fit.get('rms_after_mm'))} mm"),
                  ("Max residual after", f"{mm(fit.get('max_after_mm'))} mm"),
-                 ("Touches used", str(fit.get("n_used", "-"))),
+                 ("Rows used", str(fit.get("n_used", "-"))),
              ] + [(label, text) for key, label, text in (
                  ("robust_sigma_mm", "Robust noise sigma",
                   f"{mm(fit.get('robust_sigma_mm'))} mm"),
@@ -451,21 +542,26 @@ def _fit_section(result: dict, st: dict) -> list:
                  ("dof", "Degrees of freedom", str(fit.get("dof"))),
                  ("n_outliers", "Outliers excluded", str(fit.get("n_outliers"))))
                  if fit.get(key) is not None])]
+    touches = [t for t in touches if t.get("residual_before_mm") is not None
+               and t.get("residual_after_mm") is not None]
     if touches:
-        story.append(figure_flowable(_residuals_figure(touches)))
+        story.append(figure_flowable(_residuals_figure(touches, data), tight=False))
+        listed, which = _listed_rows(touches)
         rows, highlight = [], []
-        for k, t in enumerate(touches):
+        for k in listed:
+            t = touches[k]
             flag = "outlier" if t.get("outlier") else ""
             if t.get("better_hole") not in (None, ""):
                 flag += f" (fits hole {t['better_hole']})"
             if t.get("outlier"):
-                highlight.append(k)
-            rows.append([str(t.get("line", "-")), str(t["placement"]), str(t["hole"]),
-                         str(t.get("touch", "-")), mm(t["residual_before_mm"]),
+                highlight.append(len(rows))
+            touch = t.get("touch")
+            rows.append([str(t.get("line", "-")), str(t["placement"]), _row_kind(t),
+                         "-" if touch is None else str(touch), mm(t["residual_before_mm"]),
                          mm(t["residual_after_mm"]), flag])
-        story.append(Paragraph("Residual = distance of the touch's sphere centre from its "
-                               "hole's fitted point, mm.", st["small"]))
-        story.append(table(rows, ["line", "placement", "hole", "touch", "before (mm)",
+        story.append(Paragraph(escape(f"Residual: {residual_label(data)}, mm. "
+                                      + (which or "")), st["small"]))
+        story.append(table(rows, ["line", "placement", "hole / point", "touch", "before (mm)",
                                   "after (mm)", "note"], [14, 20, 16, 14, 28, 28, 58],
                            align_right=(0, 3, 4, 5), highlight=highlight))
     return story
@@ -485,13 +581,15 @@ def _validation_section(result: dict, st: dict) -> list:
                       f"The {held['points']} instrument points, dealt into {held['folds']} "
                       f"folds, each predicted by a fit (model and set-up poses) that did not "
                       f"see its fold: RMS {mm(held['rms_mm'])} mm, max {mm(held['max_mm'])} "
-                      f"mm, against {mm(held['in_sample_rms_mm'])} mm for the fitted points. "
-                      "Far above the fitted figure: too few points for the parameters, or "
-                      "errors the model does not describe."), st["body"])]
+                      f"mm, against {mm(held['in_sample_rms_mm'])} mm for the fitted points: "
+                      f"{held_out_verdict(held)}. The folds share the set-ups and the session "
+                      "of the fit: this does not show how the model does on other poses."),
+                      st["body"])]
     lopo = val.get("leave_one_placement_out")
     if lopo:
         story += [Paragraph("Leave one placement out", st["h1"]),
-                  Paragraph("Each placement predicted by the fit that did not see it (one "
+                  Paragraph(f"Each {_place_word(result.get('data') or {})} predicted by "
+                            "the fit that did not see it (one "
                             "linearised step from the full fit, its pose fitted to the "
                             "predicted points), by the nominal the same way, and by the full "
                             "fit: RMS distance of its rows from their predicted targets. The "
@@ -500,9 +598,10 @@ def _validation_section(result: dict, st: dict) -> list:
                   table([[p["placement"], str(p["rows"]), mm(p["held_out_rms_mm"]),
                           mm(p["nominal_rms_mm"]), mm(p["fitted_rms_mm"])]
                          for p in lopo["placements"]],
-                        ["placement", "rows", "held out (mm)", "nominal (mm)",
+                        ["placement / set-up", "rows", "held out (mm)", "nominal (mm)",
                          "fitted (mm)"], [34, 20, 38, 38, 38], align_right=(1, 2, 3, 4))]
-    if not pairs and (held or lopo):
+    touches, _, _, _ = data_kinds(result.get("data") or {})
+    if not pairs and (held or lopo or not touches):
         return story
     story += [Paragraph("Hole-distance validation", st["h1"]),
              Paragraph("For each pair of adjacent holes (neighbours along a plate axis with no "
@@ -549,31 +648,46 @@ def _other_sections(result: dict, st: dict) -> list:
     story = [Paragraph("Outliers", st["h1"])]
     outliers = result.get("outliers") or []
     if outliers:
-        rows = [[str(o.get("line", "-")), str(o.get("placement", "-")), str(o.get("hole", "-")),
-                 str(o.get("touch", "-")), mm(o.get("residual_mm")),
+        rows = [[str(o.get("line", "-")), str(o.get("placement", "-")), _row_kind(o),
+                 "-" if o.get("touch") is None else str(o["touch"]), mm(o.get("residual_mm")),
                  "-" if o.get("better_hole") in (None, "") else str(o["better_hole"])]
                 for o in outliers]
-        count = f"{len(outliers)} touch{'es' if len(outliers) > 1 else ''}"
+        count = f"{len(outliers)} row{'s' if len(outliers) > 1 else ''}"
         story.append(Paragraph(f"{count} flagged and excluded from the final fit (robust fit, "
                                "then refit without them).", st["body"]))
         story.append(table(rows, ["line", "placement", "hole", "touch", "residual (mm)",
                                   "fits hole better"], [16, 24, 18, 16, 34, 40],
                            align_right=(0, 3, 4)))
     else:
-        story.append(Paragraph("No outlying touches.", st["body"]))
+        story.append(Paragraph(f"No outlying {_rows_word(result.get('data') or {})}.",
+                               st["body"]))
 
     unc = result.get("uncertainty")
     if isinstance(unc, dict) and unc:
         story.append(Paragraph("Predicted uncertainty of the calibrated model", st["h1"]))
         rows = []
-        names = {"workspace_mm": "over the workspace (after rigid alignment)",
-                 "plate_mm": "around the plate",
-                 "workspace_base_frame_mm": "over the workspace, in the base frame"}
+        near = near_data_label(result.get("data") or {})
+        cls = f" ('{unc['prior_class']}')" if unc.get("prior_class") else ""
+        names = {"workspace_mm": "calibrated model, over the workspace (random configurations "
+                                 "within the limits), after rigid alignment",
+                 "plate_mm": f"calibrated model, {near}",
+                 "workspace_base_frame_mm": "calibrated model, over the workspace, in the "
+                                            "base frame (no alignment)",
+                 "prior_workspace_mm": f"the prior's spread{cls}, over the workspace: a robot "
+                                       "of its tolerance class before any data",
+                 "prior_plate_mm": f"the prior's spread{cls}, {near}"}
         for key, value in unc.items():
             if isinstance(value, dict):
-                rows.append([names.get(key, key), mm(value.get("mean")), mm(value.get("max"))])
-        story.append(table(rows, ["region", "mean 1 sigma (mm)", "max 1 sigma (mm)"],
-                           [90, 40, 40], align_right=(1, 2)))
+                label = names.get(key) or key.removesuffix("_mm").replace("_", " ")
+                rows.append([label, mm(value.get("mean")), mm(value.get("max"))])
+        story.append(table(rows, ["position, 1 sigma", "mean (mm)", "max (mm)"],
+                           [110, 34, 34], align_right=(1, 2)))
+        prior = prior_spread_text(unc)
+        if prior:
+            story.append(Paragraph(escape(f"For comparison, {prior} (on these data the "
+                                          f"nominal's residual RMS was "
+                                          f"{mm((result.get('fit') or {}).get('rms_before_mm'))}"
+                                          " mm)."), st["small"]))
         if unc.get("definition"):
             story.append(Paragraph(escape(str(unc["definition"])), st["small"]))
 
@@ -602,8 +716,9 @@ def _other_sections(result: dict, st: dict) -> list:
     solver = result["solver"]
     story.append(Paragraph("Solver", st["h1"]))
     pairs = [("Solver", str(solver.get("name", "-"))),
-             ("Status", f"{solver.get('status', '-')} "
-                        f"({'success' if solver.get('success') else 'NOT converged'})"),
+             ("Status", str(solver.get("status", "-"))),
+             ("Converged", "yes" if solver.get("success") else
+              "NO: " + (non_convergence_message(solver) or "")),
              ("Iterations", str(solver.get("iterations", "-"))),
              ("Solver time", f"{fmt(solver.get('time_s'), 3)} s"),
              ("Refits (outlier rounds)", str(solver.get("refits", "-")))]
@@ -638,19 +753,32 @@ def _other_sections(result: dict, st: dict) -> list:
 
 
 # --------------------------------------------------------------------- entry point
-def write_identify_report(result: dict, path: str | Path) -> None:
-    """Write the identification report of ``result`` (schema of ``optcal identify --json``)
-    to ``path`` as an A4 PDF, atomically. Raises DataError when a required key is missing."""
+def identify_report_bytes(result: dict, progress=None) -> bytes:
+    """The identification report of ``result`` (schema of ``optcal identify --json``) as an
+    A4 PDF; ``progress(done, total)`` is told of each section. Raises DataError when a
+    required key is missing."""
     check_result(result)
     st = styles()
+    sections = (_cover, _parameters_section, _poses_section, _identifiability_section,
+                _fit_section, _validation_section, _other_sections)
+    total = len(sections) + 1
     story = []
-    story += _cover(result, st)
-    story += _parameters_section(result, st)
-    story += _identifiability_section(result, st)
-    story += _fit_section(result, st)
-    story += _validation_section(result, st)
-    story += _other_sections(result, st)
+    for k, section in enumerate(sections):
+        story += section(result, st)
+        if progress is not None:
+            progress(k + 1, total)
     name = result["robot"].get("name", "robot")
-    build_pdf(story, path, title=f"optcal calibration report: {name}",
-              footer=f"optcal {__version__} - calibration report - {name} - "
-                     f"{result.get('created', '')}")
+    pdf = pdf_bytes(story, title=f"optcal calibration report: {name}",
+                    footer=f"optcal {__version__} - calibration report - {name} - "
+                           f"{result.get('created', '')}")
+    if progress is not None:
+        progress(total, total)
+    return pdf
+
+
+def write_identify_report(result: dict, path: str | Path, progress=None) -> None:
+    """Write the identification report of ``result`` to ``path`` as an A4 PDF, atomically
+    (``identify_report_bytes``)."""
+    from optcal.files.io_utils import atomic_write_bytes
+
+    atomic_write_bytes(path, identify_report_bytes(result, progress))

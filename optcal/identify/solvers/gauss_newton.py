@@ -307,7 +307,7 @@ def lm_stage(problem: IdentificationProblem, x0: np.ndarray, weights: np.ndarray
     lo_x, hi_x = problem.lbx[:m], problem.ubx[:m]
     predicted_tol = max(PREDICTED_TOL, cost_tol)
     debug = log.isEnabledFor(logging.DEBUG)
-    for _ in range(MAX_ITER):
+    for _ in range(problem.options.max_iter or MAX_ITER):
         iterations += 1
         model = _Model(lin, phase, r, Jx, Jn, x, w, s, prior, unit)
         lo, hi = lo_x - x[:m], hi_x - x[:m]

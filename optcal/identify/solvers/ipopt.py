@@ -37,6 +37,7 @@ from optcal.observations import Observation
 
 EXACT_HESSIAN_MAX_TOUCHES = 2000  # above: Gauss-Newton Hessian for IPOPT (hessian='auto')
 AUTO_LM_TOUCHES = EXACT_HESSIAN_MAX_TOUCHES  # above (hessian='auto'): the LM path solves
+MAX_ITER = 300  # IPOPT iterations per stage unless the options say otherwise
 
 
 def exact_hessian(problem: IdentificationProblem) -> bool:
@@ -119,7 +120,7 @@ def _nlp_key(problem: IdentificationProblem) -> tuple:
     robot, opts = problem.robot, problem.options
     return (tuple(j.type for j in robot.joints), tuple(problem.p0.tolist()), opts.loss,
             exact_hessian(problem), tuple(problem.free.tolist()),
-            tuple(problem.scales.tolist()), opts.max_iter, opts.tol,
+            tuple(problem.scales.tolist()), opts.max_iter or MAX_ITER, opts.tol,
             tuple((type(o).__name__, tuple(o.group.tolist()), o.n_groups)
                   for o in problem.observations))
 
@@ -160,7 +161,7 @@ def nlp_for(problem: IdentificationProblem) -> NLPSolver:
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
     nlp = {"x": xv, "p": pv, "f": f}
     opts = problem.options
-    ipopt = {"print_level": 0, "sb": "yes", "tol": opts.tol, "max_iter": opts.max_iter,
+    ipopt = {"print_level": 0, "sb": "yes", "tol": opts.tol, "max_iter": opts.max_iter or MAX_ITER,
              "acceptable_tol": 1e-6, "acceptable_obj_change_tol": 1e-14, "acceptable_iter": 2,
              "mu_strategy": "adaptive", "hessian_approximation": "exact"}
     solver = ca.nlpsol("identify", "ipopt", nlp, {"hess_lag": hess_lag, "print_time": False,

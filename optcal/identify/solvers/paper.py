@@ -13,7 +13,7 @@ import numpy as np
 from optcal.identify.identifiability import observability_indices
 from optcal.identify.paper_method import identify_paper
 from optcal.identify.problem import IdentificationProblem
-from optcal.identify.result import IdentificationResult, ParameterEstimate
+from optcal.identify.result import IdentificationResult, ParameterEstimate, data_section
 from optcal.model.params import layout_for
 
 
@@ -47,15 +47,13 @@ class PaperSolver:
         if not robot.has_prismatic:
             notes.append("without a length reference the overall scale is not observable by "
                          "the paper's equations: its minimum-norm step may shrink the robot")
-        groups = meas.groups()
         return IdentificationResult(
             robot=paper.robot, nominal=robot, parameters=estimates,
             free_names=tuple(paper.names), covariance=np.zeros((0, 0)), method="paper",
             robot_info={"name": robot.name, "file": None},
-            data={"file": meas.file, "touches": int(len(meas)), "holes": len(groups),
-                  "placements": meas.placements(),
-                  "dropped_holes": [{"placement": a, "hole": b, "reason": "touched once"}
-                                    for a, b in paper.dropped_holes]},
+            data=data_section(meas, dropped=[{"placement": a, "hole": b,
+                                              "reason": "touched once"}
+                                             for a, b in paper.dropped_holes]),
             plate=None,
             identifiability={"rank": int(paper.rank), "n_parameters": len(layout),
                              "tolerance": paper.rcond,
