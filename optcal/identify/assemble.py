@@ -196,9 +196,9 @@ def _uncertainty(problem: IdentificationProblem, x: np.ndarray, cov: np.ndarray,
                          "Gauss-Newton covariance of the corrections, J with the rigid "
                          "motion of the region projected out (positions after the best "
                          "rigid alignment, as errors are judged); workspace: random "
-                         "configurations within the limits; plate_mm: the used rows' "
-                         "configurations (near the data); prior_*: C the prior's covariance "
-                         "of the same parameters, the spread it assumes for a robot of its "
+                         "configurations within the limits; near the data: the used rows' "
+                         "configurations; the prior's spread: C the prior's covariance of the "
+                         "same parameters, the spread it assumes for a robot of its "
                          "tolerance class before any data"}
     prior = problem.prior_precision
     opts = problem.options

@@ -210,6 +210,16 @@ def _place_word(data: dict) -> str:
     return "instrument set-up" if points else "plate placement"
 
 
+def _base_unseen(data: dict) -> str:
+    touches, points, _, _ = data_kinds(data)
+    if touches and points:
+        return "neither the touches nor the instrument points say where the base is"
+    if points:
+        return "the instrument's set-up poses are unknowns: its points do not say where " \
+            "the base is"
+    return "touching holes says nothing about where the base is"
+
+
 def _rows_word(data: dict) -> str:
     """'touches', 'points' or 'rows' (both), for the data at hand."""
     touches, points, _, _ = data_kinds(data)
@@ -367,7 +377,7 @@ def _cover(result: dict, st: dict) -> list:
         ("Robot", f"{robot.get('name')} ({robot.get('file', '-')})"),
         ("Data set", f"{data.get('file', '-')}: {describe_data(data)}"
                      + (f"; {len(dropped)} holes dropped" if dropped else "")),
-        ("Plate", plate_text),
+    ] + ([("Plate", plate_text)] if touches or isinstance(plate, dict) else []) + [
         ("Method", str(result.get("method", "-"))),
         ("Identified on", str(result.get("created", "-"))),
         ("Report written", now_utc()),
@@ -388,16 +398,22 @@ def _cover(result: dict, st: dict) -> list:
     story.append(box)
     story.append(Spacer(1, 3 * MM))
     scale = (result.get("identifiability") or {}).get("scale_observable")
-    if scale is False:
+    if scale is False and result.get("method") == "paper":
+        story.append(Paragraph(
+            "<b>No length reference:</b> the seed paper's equations (differences of "
+            "consecutive touches) cannot tell the robot's overall scale, and their "
+            "minimum-norm step may shrink the robot: compare the hole-distance error before "
+            "and after.", st["body"]))
+    elif scale is False:
         story.append(Paragraph(
             "<b>No length reference:</b> this data set cannot tell the robot's overall scale "
             "(no prismatic joint and no plate pattern); the calibrated lengths keep the "
             "nominal's scale.", st["body"]))
     story.append(Paragraph(
         "Units: lengths in mm, angles in deg, throughout. A calibrated model is determined "
-        "only up to a rigid motion of the world (neither touches nor instrument points say "
-        "where the base is), so accuracy is stated by distances between points and after the "
-        "best rigid alignment.", st["small"]))
+        f"only up to a rigid motion of the world ({_base_unseen(data)}), so accuracy is "
+        "stated by distances between points and after the best rigid alignment.",
+        st["small"]))
     if pairs and result.get("validation", {}).get("pairs"):
         story.append(figure_flowable(_pairs_figure(result["validation"]["pairs"]), tight=False))
     return story
@@ -511,10 +527,11 @@ def _poses_section(result: dict, st: dict) -> list:
     rows = [[str(p["placement"]), str(p["kind"]), str(p.get("rows", "-"))]
             + [fmt(v, 3) for v in p["xyz_mm"]] + [fmt(v, 4) for v in p["rpy_deg"]]
             for p in poses]
-    return [Paragraph("Fitted placement and set-up poses", st["h1"]),
-            Paragraph("The pose in the world (the calibrated robot's base frame) of each plate "
-                      "placement and instrument set-up, fitted with the parameters: position "
-                      "mm, rotation R = Rz(yaw) Ry(pitch) Rx(roll) deg.", st["body"]),
+    what = _place_word(result.get("data") or {})
+    return [Paragraph(f"Fitted {what} poses", st["h1"]),
+            Paragraph(f"The pose in the world (the calibrated robot's base frame) of each "
+                      f"{what}, fitted with the parameters: position mm, rotation "
+                      "R = Rz(yaw) Ry(pitch) Rx(roll) deg.", st["body"]),
             table(rows, ["name", "kind", "rows", "x (mm)", "y (mm)", "z (mm)", "roll (deg)",
                          "pitch (deg)", "yaw (deg)"], [16, 28, 12, 21, 21, 21, 20, 20, 19],
                   align_right=tuple(range(2, 9)))]
@@ -561,9 +578,17 @@ def _fit_section(result: dict, st: dict) -> list:
                          mm(t["residual_after_mm"]), flag])
         story.append(Paragraph(escape(f"Residual: {residual_label(data)}, mm. "
                                       + (which or "")), st["small"]))
-        story.append(table(rows, ["line", "placement", "hole / point", "touch", "before (mm)",
-                                  "after (mm)", "note"], [14, 20, 16, 14, 28, 28, 58],
-                           align_right=(0, 3, 4, 5), highlight=highlight))
+        has_touches, _, _, _ = data_kinds(data)
+        if has_touches:
+            story.append(table(rows, ["line", "placement", "hole / point", "touch",
+                                      "before (mm)", "after (mm)", "note"],
+                               [14, 20, 16, 14, 28, 28, 58], align_right=(0, 3, 4, 5),
+                               highlight=highlight))
+        else:  # instrument points: no hole, no touch number
+            story.append(table([r[:2] + r[4:] for r in rows],
+                               ["line", "set-up", "before (mm)", "after (mm)", "note"],
+                               [16, 24, 30, 30, 78], align_right=(0, 2, 3),
+                               highlight=highlight))
     return story
 
 
