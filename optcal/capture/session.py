@@ -361,7 +361,8 @@ def run_identification(robot: Robot, plate: Plate | None, outputs: Outputs,
     result = result.with_sections(
         robot_info={"name": robot.name, "file": str(robot_file)},
         data=dict(result.data, file=str(outputs.data)),
-        plate=None if plate is None else {"file": str(plate_file), "used_pattern": True})
+        plate=None if plate is None else dict(result.plate or {"used_pattern": False},
+                                              file=str(plate_file)))
     doc = result.to_dict()
     write_identify_report(doc, outputs.report)
     atomic_write_texts({outputs.json: json.dumps(to_plain(doc), indent=1) + "\n",

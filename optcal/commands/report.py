@@ -11,9 +11,13 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from optcal.reports.identify import load_result, write_identify_report
+    from optcal.files.io_utils import atomic_write_bytes
+    from optcal.progress import Progress
+    from optcal.reports.identify import identify_report_bytes, load_result
 
     result = load_result(args.result)
-    write_identify_report(result, args.out)
+    with Progress(total=1, desc="report", unit="section") as bar:
+        pdf = identify_report_bytes(result, progress=bar)
+    atomic_write_bytes(args.out, pdf)
     print(f"wrote the identification report {args.out}")
     return 0

@@ -1,19 +1,24 @@
 """The identification report: an A4 PDF from an identification result (RESULT.json).
 
-``write_identify_report(result, path)`` takes the result dict (``IdentificationResult.to_dict()``,
-the schema of ``optcal identify --json``; lengths in mm, angles in deg) and writes:
+``identify_report_bytes(result)`` takes the result dict (``IdentificationResult.to_dict()``,
+the schema of ``optcal identify --json``; lengths in mm, angles in deg) and lays out, in words
+that follow the data at hand (hole touches, instrument points, or both):
 
-1. a cover with the robot, the data set, the dates, the versions and the headline: the
-   hole-distance error before and after as the seed paper states it (adjacent holes' sphere
-   centres from each hole's 3rd touch against the known spacing, mean and max), the same
-   from all touches averaged, the touch scatter, and, for simulations (``truth``), the
-   error against the true robot after the best rigid alignment;
+1. a cover with the robot, the data set, the dates, the versions and the headline: first
+   what needs attention (a fit that did not converge, nothing calibrated, the verdict and its
+   notes), then the figures the data allow: leave-one-placement-out, held-out instrument
+   points, the hole-distance error as the seed paper states it, the residuals, and, for
+   simulations (``truth``), the error against the true robot after the best rigid alignment;
 2. the parameter table (nominal, correction, calibrated, 1 sigma, at a bound, fixed and why);
-3. identifiability (rank, singular values figure) and the observability indices;
-4. the per-touch residuals before and after (figure and table);
-5. the hole-distance errors per pair of adjacent holes, before and after (the seed paper's
-   Fig. 6) and the leave-one-hole-out figure;
-6. outliers, predicted uncertainty, solver figures and warnings.
+3. the fitted pose of every plate placement and instrument set-up;
+4. identifiability (rank, singular values figure) and the observability indices;
+5. the per-row residuals before and after (figure; the table lists every row of a small data
+   set, the largest residuals of a large one);
+6. the figures on data the fit did not see (``HELD_OUT_BLOCKS``) and, with touches, the
+   hole-distance errors per pair of adjacent holes (the seed paper's Fig. 6);
+7. outliers, predicted uncertainty (against the prior's spread), solver figures, warnings.
+
+``write_identify_report(result, path)`` writes it atomically.
 """
 
 from __future__ import annotations
@@ -281,7 +286,7 @@ def _residuals_figure(touches: list[dict], data: dict):
     log_axis(ax)
     ax.set_xlabel("row (file order)")
     ax.set_ylabel("residual (mm)")
-    ax.set_title(f"Per-row residuals before and after calibration: {residual_label(data)}",
+    ax.set_title(f"Per-row residuals before and after calibration ({_rows_word(data)})",
                  fontsize=8)
     # separators between holes
     keys = [(t["placement"], t["hole"]) for t in touches]
@@ -592,6 +597,49 @@ def _fit_section(result: dict, st: dict) -> list:
     return story
 
 
+def _held_out_points_block(result: dict, st: dict) -> list:
+    """Instrument points predicted by fits that did not see them (random folds)."""
+    from reportlab.platypus import Paragraph
+
+    held = result["validation"].get("held_out_points")
+    if not held:
+        return []
+    return [Paragraph("Held-out instrument points", st["h1"]),
+            Paragraph(escape(
+                f"The {held['points']} instrument points, dealt into {held['folds']} folds, "
+                f"each predicted by a fit (model and set-up poses) that did not see its fold: "
+                f"RMS {mm(held['rms_mm'])} mm, max {mm(held['max_mm'])} mm, against "
+                f"{mm(held['in_sample_rms_mm'])} mm for the fitted points: "
+                f"{held_out_verdict(held)}. The folds share the set-ups and the session of the "
+                "fit: this does not show how the model does on other poses."), st["body"])]
+
+
+def _placements_block(result: dict, st: dict) -> list:
+    """Leave one placement (or set-up) out."""
+    from reportlab.platypus import Paragraph
+
+    lopo = result["validation"].get("leave_one_placement_out")
+    if not lopo:
+        return []
+    return [Paragraph("Leave one placement out", st["h1"]),
+            Paragraph(f"Each {_place_word(result.get('data') or {})} predicted by the fit "
+                      "that did not see it (one linearised step from the full fit, its pose "
+                      "fitted to the predicted points), by the nominal the same way, and by "
+                      "the full fit: RMS distance of its rows from their predicted targets. "
+                      "The honest figure of how the calibration holds away from the data.",
+                      st["body"]),
+            table([[p["placement"], str(p["rows"]), mm(p["held_out_rms_mm"]),
+                    mm(p["nominal_rms_mm"]), mm(p["fitted_rms_mm"])]
+                   for p in lopo["placements"]],
+                  ["placement / set-up", "rows", "held out (mm)", "nominal (mm)",
+                   "fitted (mm)"], [34, 20, 38, 38, 38], align_right=(1, 2, 3, 4))]
+
+
+# the figures on data the fit did not see, in the order the report shows them (a new figure
+# of the result's ``validation`` section is one more block here)
+HELD_OUT_BLOCKS = (_held_out_points_block, _placements_block)
+
+
 def _validation_section(result: dict, st: dict) -> list:
     from reportlab.lib.units import mm as MM
     from reportlab.platypus import CondPageBreak, Paragraph
@@ -599,34 +647,10 @@ def _validation_section(result: dict, st: dict) -> list:
     val = result["validation"]
     pairs = val.get("pairs") or []
     story = [CondPageBreak(80 * MM)]
-    held = val.get("held_out_points")
-    if held:
-        story += [Paragraph("Held-out instrument points", st["h1"]),
-                  Paragraph(escape(
-                      f"The {held['points']} instrument points, dealt into {held['folds']} "
-                      f"folds, each predicted by a fit (model and set-up poses) that did not "
-                      f"see its fold: RMS {mm(held['rms_mm'])} mm, max {mm(held['max_mm'])} "
-                      f"mm, against {mm(held['in_sample_rms_mm'])} mm for the fitted points: "
-                      f"{held_out_verdict(held)}. The folds share the set-ups and the session "
-                      "of the fit: this does not show how the model does on other poses."),
-                      st["body"])]
-    lopo = val.get("leave_one_placement_out")
-    if lopo:
-        story += [Paragraph("Leave one placement out", st["h1"]),
-                  Paragraph(f"Each {_place_word(result.get('data') or {})} predicted by "
-                            "the fit that did not see it (one "
-                            "linearised step from the full fit, its pose fitted to the "
-                            "predicted points), by the nominal the same way, and by the full "
-                            "fit: RMS distance of its rows from their predicted targets. The "
-                            "honest figure of how the calibration holds away from the data.",
-                            st["body"]),
-                  table([[p["placement"], str(p["rows"]), mm(p["held_out_rms_mm"]),
-                          mm(p["nominal_rms_mm"]), mm(p["fitted_rms_mm"])]
-                         for p in lopo["placements"]],
-                        ["placement / set-up", "rows", "held out (mm)", "nominal (mm)",
-                         "fitted (mm)"], [34, 20, 38, 38, 38], align_right=(1, 2, 3, 4))]
+    held_out = [f for block in HELD_OUT_BLOCKS for f in block(result, st)]
+    story += held_out
     touches, _, _, _ = data_kinds(result.get("data") or {})
-    if not pairs and (held or lopo or not touches):
+    if not pairs and (held_out or not touches):
         return story
     story += [Paragraph("Hole-distance validation", st["h1"]),
              Paragraph("For each pair of adjacent holes (neighbours along a plate axis with no "
