@@ -86,6 +86,34 @@ def test_identify_headline_matches_result_json(demo):
     assert result["data"]["touches"] == 60
 
 
+def test_identification_is_optcal_identify_on_the_same_files(demo, tmp_path):
+    """One path: the demo's headline follows its two placements, and its verdict is the one
+    ``optcal identify`` gives on the demo's own files."""
+    from tests.pdf_tools import page_texts
+
+    out, stdout = demo
+    cover = page_texts(out / "identify_report.pdf")[0]
+    assert "60 touches of 12 holes at 2 plate placements (A, B)" in cover
+    assert "one placement only" not in cover and "one plate placement" not in cover
+    assert "Leave one placement out (each plate placement predicted" in cover
+    assert "at 2 plate placements (A, B)" in stdout and "leave one placement out" in stdout
+    demo_doc = json.loads((out / "result.json").read_text())
+    summary = json.loads((out / "demo.json").read_text())["identify"]
+    assert summary["shown_better"] is True and summary["converged"] is True
+    assert demo_doc["assessment"]["shown_better"] is True
+    res = tmp_path / "r.json"
+    done = run_cli("identify", str(robot_path("industrial6r")), str(out / "data.csv"),
+                   "--plate", str(PLATE_PATH), "--out", str(tmp_path / "cal.yaml"), "--json",
+                   str(res), "--seed", "3")
+    assert done.returncode == 0, done.stderr
+    doc = json.loads(res.read_text())
+    for key in ("predicted_better", "shown_better", "notes", "reasons"):
+        assert doc["assessment"][key] == demo_doc["assessment"][key], key
+    assert doc["validation"]["leave_one_placement_out"] == \
+        demo_doc["validation"]["leave_one_placement_out"]
+    assert doc["parameters"] == demo_doc["parameters"]
+
+
 def test_files_chain(demo):
     """The plan is the data's touch list; the calibrated file is the result's robot."""
     out, _ = demo
