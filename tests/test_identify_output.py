@@ -186,13 +186,13 @@ def test_max_iter_option_reaches_the_solver(industrial, plate):
 def test_tracker_points_speak_of_points_and_set_ups(tracker):
     run = tracker
     first = run.proc.stdout.splitlines()[0]
-    assert "1495 instrument points from 1 instrument set-up (T1)" in first
+    assert "1495 instrument points of 1 instrument set-up (T1)" in first
     for word in ("touches", "plate region", "hole"):
         assert word not in run.proc.stdout, word
     assert "calibrated from one instrument set-up only" in run.proc.stdout
     assert "optcal plan --points N --setups K" in run.proc.stdout
     assert "optcal plan --placements" not in run.proc.stdout
-    assert "1495 instrument points from 1 instrument set-up (T1)" in run.pages[0]
+    assert "1495 instrument points of 1 instrument set-up (T1)" in run.pages[0]
     for words in ("touches", "Touch scatter", "None", "- mm", "hole", "plate", "Plate",
                   "far above"):
         assert words not in run.text, words
@@ -234,7 +234,7 @@ def test_report_takes_under_two_seconds(tracker):
 # ----------------------------------------------------------------- hybrid
 def test_hybrid_names_both_kinds(hybrid):
     both = ("60 touches of 12 holes at 2 plate placements (A, B) and 20 instrument points "
-            "from 1 instrument set-up (T1)")
+            "of 1 instrument set-up (T1)")
     assert both in hybrid.proc.stdout.splitlines()[0] and both in hybrid.pages[0]
     assert "hole touches and instrument points" in hybrid.pages[0]
     assert "at the touched and measured configurations" in hybrid.proc.stdout
@@ -274,4 +274,5 @@ def test_nothing_calibrated_is_the_first_line(tmp_path):
     assert done.returncode == 0
     assert done.stdout.splitlines()[0].startswith("WARNING: nothing calibrated")
     assert "nothing calibrated" in done.stderr
+    assert load_robot(out).calibration["unchanged"]
     assert load_measurements(data, nominal) is not None and out.exists()

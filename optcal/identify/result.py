@@ -212,8 +212,9 @@ class IdentificationResult:
             "fixed": {p.name: p.reason + (f" ({p.partner})" if p.partner else "")
                       for p in self.parameters if p.status != "identified"},
             "outliers": [{"line": o["line"], "hole": o["hole"]} for o in self.outliers],
+            "converged": self.converged,
             "warnings": list(self.warnings),
-        }
+        } | ({"unchanged": self.solver["unchanged"]} if self.solver.get("unchanged") else {})
 
     # ----------------------------------------------------------------- printing
     def table(self) -> str:
@@ -359,7 +360,7 @@ def _count(n: int, one: str, many: str | None = None) -> str:
 
 def describe_data(data: dict) -> str:
     """The data at hand in words: '60 touches of 12 holes at 2 plate placements (A, B)',
-    '1495 instrument points from 1 instrument set-up (T1)', or both joined by 'and'."""
+    '1495 instrument points of 1 instrument set-up (T1)', or both joined by 'and'."""
     touches, points, plates, setups = data_kinds(data)
     parts = []
     if touches:
@@ -368,7 +369,7 @@ def describe_data(data: dict) -> str:
         parts.append(f"{_count(touches, 'touch', 'touches')} of "
                      f"{_count(int(data.get('holes') or 0), 'hole')}{where}")
     if points:
-        where = f" from {_count(len(setups), 'instrument set-up')} ({', '.join(setups)})" \
+        where = f" of {_count(len(setups), 'instrument set-up')} ({', '.join(setups)})" \
             if setups else ""
         parts.append(f"{_count(points, 'instrument point')}{where}")
     return " and ".join(parts) or "no rows"
