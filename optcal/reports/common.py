@@ -163,6 +163,16 @@ def new_figure(width_mm: float = 170.0, height_mm: float = 80.0):
     return fig
 
 
+def margins_mm(fig, left: float, bottom: float, right: float = 3.0, top: float = 6.0,
+               wspace: float | None = None) -> None:
+    """Fixed margins around the axes, in mm: the layout ``tight_layout`` would compute, without
+    drawing the figure once more to find it (a report's figures have known labels)."""
+    w_in, h_in = fig.get_size_inches()
+    w, h = w_in * 25.4, h_in * 25.4
+    fig.subplots_adjust(left=left / w, bottom=bottom / h, right=1 - right / w, top=1 - top / h,
+                        wspace=wspace)
+
+
 def log_axis(ax, which: str = "y") -> None:
     """A log scale whose tick labels are plain numbers (``0.01``, ``1e-05``): matplotlib's
     default labels are mathtext, whose parser alone costs a report about 0.4 s."""
@@ -207,10 +217,12 @@ def build_pdf(story: list, path: str | Path, title: str, footer: str) -> None:
 
 def pdf_bytes(story: list, title: str, footer: str) -> bytes:
     """The PDF of ``story`` on A4 pages (footer with ``footer`` and page numbers)."""
+    from reportlab import rl_config
     from reportlab.lib.pagesizes import A4
     from reportlab.lib.units import mm
     from reportlab.platypus import SimpleDocTemplate
 
+    rl_config.useA85 = 0  # binary image streams: reportlab's ASCII85 is pure Python and slow
     buf = io.BytesIO()
 
     def on_page(canvas, doc):

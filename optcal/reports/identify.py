@@ -47,6 +47,7 @@ from optcal.reports.common import (
     frame_width_mm,
     key_value_table,
     log_axis,
+    margins_mm,
     new_figure,
     now_utc,
     pdf_bytes,
@@ -264,7 +265,7 @@ def _singular_values_figure(ident: dict):
     ax.tick_params(labelsize=7)
     ax.xaxis.label.set_size(8)
     ax.yaxis.label.set_size(8)
-    fig.tight_layout()
+    margins_mm(fig, left=17, bottom=11)
     return fig
 
 
@@ -297,7 +298,7 @@ def _residuals_figure(touches: list[dict], data: dict):
     ax.tick_params(labelsize=7)
     ax.xaxis.label.set_size(8)
     ax.yaxis.label.set_size(8)
-    fig.tight_layout()
+    margins_mm(fig, left=17, bottom=11)
     return fig
 
 
@@ -326,7 +327,8 @@ def _pairs_figure(pairs: list[dict]):
               borderaxespad=0.1)
     ax.tick_params(axis="y", labelsize=7)
     ax.yaxis.label.set_size(8)
-    fig.tight_layout()
+    longest = max((len(label) for label in labels), default=0)  # ~1.1 mm per rotated char
+    margins_mm(fig, left=17, bottom=6 + 1.1 * longest if len(pairs) > 8 else 9, top=13)
     return fig
 
 
@@ -355,7 +357,7 @@ def _parameter_corrections_figure(params: list[dict]):
         ax.set_xlabel(f"correction ({unit}), bars: 1 sigma", fontsize=7)
         ax.tick_params(axis="x", labelsize=6.5)
         ax.set_title(f"identified {'lengths' if unit == 'mm' else 'angles'}", fontsize=8)
-    fig.tight_layout()
+    margins_mm(fig, left=16, bottom=10, wspace=0.35)
     return fig
 
 
