@@ -349,8 +349,8 @@ def data_kinds(data: dict) -> tuple[int, int, list[str], list[str]]:
         setups = [str(p) for p in data.get("setups") or []]
     elif points and not touches:
         plates, setups = [], placements
-    else:
-        plates, setups = (placements, []) if not points else (placements, [])
+    else:  # touches, or both kinds without the split: every placement counted once
+        plates, setups = placements, []
     return touches, points, plates, setups
 
 
@@ -431,8 +431,10 @@ def held_out_verdict(held: dict) -> str:
     their mean)."""
     held_rms, fitted = float(held["rms_mm"]), float(held["in_sample_rms_mm"])
     folds = [float(v) for v in held.get("fold_rms_mm") or []]
-    spread = float(np.std(folds, ddof=1) / math.sqrt(len(folds))) if len(folds) > 1 else 0.0
     ratio = held_rms / fitted if fitted > 0 else math.inf
+    if len(folds) < 2:
+        return f"{ratio:.3f} times the fitted figure (no per-fold figures to judge it by)"
+    spread = float(np.std(folds, ddof=1) / math.sqrt(len(folds)))
     if held_rms - fitted > 2.0 * spread:
         return (f"{ratio:.3f} times the fitted figure, beyond 2 standard errors of the folds' "
                 f"RMS ({2 * spread:.4f} mm): too few points for the parameters, or errors "
