@@ -231,6 +231,19 @@ def test_report_takes_under_two_seconds(tracker):
     assert best < 2.0
 
 
+def test_two_tracker_set_ups_are_held_out_in_turn(tmp_path):
+    data = tmp_path / "p.csv"
+    done = run_cli("simulate", str(ROBOT), "--points", "40", "--instruments", "2", "--out",
+                   str(data), "--truth", str(tmp_path / "t.yaml"), "--seed", "3")
+    assert done.returncode == 0, done.stderr
+    run = Run(tmp_path, ROBOT, data)
+    assert "80 instrument points of 2 instrument set-ups (T1, T2)" in run.pages[0]
+    assert "Leave one set-up out (each instrument set-up predicted" in run.pages[0]
+    assert "leave one set-up out: RMS" in run.proc.stdout
+    assert "set-up only" not in run.pages[0] and run.doc["assessment"]["notes"] == []
+    assert [p["placement"] for p in run.doc["poses"]] == ["T1", "T2"]
+
+
 # ----------------------------------------------------------------- hybrid
 def test_hybrid_names_both_kinds(hybrid):
     both = ("60 touches of 12 holes at 2 plate placements (A, B) and 20 instrument points "

@@ -289,7 +289,7 @@ class IdentificationResult:
         if lopo:
             per = ", ".join(f"{p['placement']} {p['held_out_rms_mm']:.4f}"
                             for p in lopo["placements"])
-            lines.append(f"leave one placement out: RMS {lopo['held_out_rms_mm']:.4f} mm "
+            lines.append(f"{holdout_name(self.data)}: RMS {lopo['held_out_rms_mm']:.4f} mm "
                          f"(nominal {lopo['nominal_rms_mm']:.4f} mm; {per})")
         held = (v or {}).get("held_out_points")
         if held:
@@ -385,6 +385,14 @@ def more_data_advice(data: dict) -> str:
         advice.append("measure from more instrument set-ups (optcal plan --points N "
                       "--setups K)")
     return " or ".join(advice)
+
+
+def holdout_name(data: dict) -> str:
+    """'leave one placement out', 'leave one set-up out' or both, for the data at hand."""
+    touches, points, _, _ = data_kinds(data)
+    if touches and points:
+        return "leave one placement or set-up out"
+    return "leave one set-up out" if points else "leave one placement out"
 
 
 def holdout_note(data: dict, method: str) -> str:

@@ -34,6 +34,7 @@ from optcal.identify.result import (
     data_kinds,
     describe_data,
     held_out_verdict,
+    holdout_name,
     near_data_label,
     non_convergence_message,
     prior_spread_text,
@@ -165,7 +166,8 @@ def headline_lines(result: dict) -> list[str]:
     validation = result.get("validation") or {}
     lopo = validation.get("leave_one_placement_out")
     if lopo:
-        lines.append(f"Leave one placement out (each {_place_word(data)} predicted by the fit "
+        lines.append(f"{holdout_name(data).capitalize()} (each {_place_word(data)} predicted "
+                     "by the fit "
                      f"without it, its pose fitted): RMS {mm(lopo['held_out_rms_mm'])} mm, "
                      f"the nominal's {mm(lopo['nominal_rms_mm'])} mm.")
     held = validation.get("held_out_points")
@@ -623,7 +625,7 @@ def _placements_block(result: dict, st: dict) -> list:
     lopo = result["validation"].get("leave_one_placement_out")
     if not lopo:
         return []
-    return [Paragraph("Leave one placement out", st["h1"]),
+    return [Paragraph(holdout_name(result.get("data") or {}).capitalize(), st["h1"]),
             Paragraph(f"Each {_place_word(result.get('data') or {})} predicted by the fit "
                       "that did not see it (one linearised step from the full fit, its pose "
                       "fitted to the predicted points), by the nominal the same way, and by "
