@@ -5,13 +5,13 @@
 
 from __future__ import annotations
 
-HELP = ("identify the parameter corrections from the touches of the holes and write the "
-        "calibrated robot")
+HELP = ("identify the parameter corrections from the touches of the holes (or instrument "
+        "points) and write the calibrated robot")
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("robot", metavar="ROBOT.yaml", help="nominal robot file")
-    parser.add_argument("data", metavar="DATA.csv", help="measurement file (the touches)")
+    parser.add_argument("data", metavar="DATA.csv", help="measurement file (touches, instrument points or both)")
     parser.add_argument("--out", required=True, metavar="CALIBRATED.yaml",
                         help="calibrated robot file (robot schema + calibration:)")
     parser.add_argument("--plate", metavar="PLATE.yaml",
