@@ -11,7 +11,8 @@ HELP = ("identify the parameter corrections from the touches of the holes (or in
 
 def add_arguments(parser) -> None:
     parser.add_argument("robot", metavar="ROBOT.yaml", help="nominal robot file")
-    parser.add_argument("data", metavar="DATA.csv", help="measurement file (touches, instrument points or both)")
+    parser.add_argument("data", metavar="DATA.csv",
+                        help="measurement file (touches, instrument points or both)")
     parser.add_argument("--out", required=True, metavar="CALIBRATED.yaml",
                         help="calibrated robot file (robot schema + calibration:)")
     parser.add_argument("--plate", metavar="PLATE.yaml",

@@ -307,9 +307,10 @@ class IdentificationResult:
         for o in self.outliers:
             extra = (f", probably recorded under the wrong hole (fits hole "
                      f"{o['better_hole']})" if o.get("better_hole") else "")
-            lines.append(f"outlier: line {o['line']} (placement {o['placement']}, hole "
-                         f"{o['hole']}, touch {o['touch']}) {o['residual_mm']:.4f} mm off, "
-                         f"excluded{extra}")
+            what = f"hole {o['hole']}, touch {o['touch']}" if o.get("hole") else \
+                "measured point"
+            lines.append(f"outlier: line {o['line']} (placement {o['placement']}, {what}) "
+                         f"{o['residual_mm']:.4f} mm off, excluded{extra}")
         lines += [f"warning: {w}" for w in self.warnings]
         return "\n".join(lines)
 
