@@ -779,9 +779,11 @@ def _other_sections(result: dict, st: dict) -> list:
         pairs.append(("Total time", f"{fmt(solver.get('total_time_s'), 3)} s"))
     known = {"name", "status", "success", "iterations", "time_s", "refits", "total_time_s",
              "stages"}
+    names = {"choice": "Why this solver", "status_note": "What the status means",
+             "unchanged": "Nothing calibrated, because"}
     for key, value in solver.items():
         if key not in known and not isinstance(value, (list, dict)):
-            pairs.append((key.replace("_", " "), str(value)))
+            pairs.append((names.get(key, key.replace("_", " ")), str(value)))
     story.append(key_value_table(pairs))
     stages = solver.get("stages")
     if isinstance(stages, list) and stages and all(isinstance(s, dict) for s in stages):
