@@ -182,6 +182,19 @@ def test_max_iter_option_reaches_the_solver(industrial, plate):
     assert "iteration limit" in result.warnings[0]
 
 
+def test_an_unvalidated_fit_claims_no_single_placement(industrial, plate):
+    """Without the validation figures (the demo used to identify so, then validate) the
+    verdict says nothing about placements it did not look at."""
+    from tests.sim_data import simulated
+
+    _, _, meas = simulated(industrial, plate, 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = identify(industrial, meas, plate, validation=False)
+    assert result.assessment["notes"] == []
+    assert not any("one plate placement" in w for w in result.warnings)
+
+
 # ----------------------------------------------------------------- tracker points only
 def test_tracker_points_speak_of_points_and_set_ups(tracker):
     run = tracker

@@ -155,7 +155,7 @@ def assess(result: IdentificationResult) -> dict:
         notes.append(f"placement(s) {', '.join(lopo['worse_than_nominal'])}: predicted worse "
                      "by the fit without them than by the nominal: "
                      + more_data_advice(result.data))
-    if not lopo and result.free_names:
-        notes.append(holdout_note(result.data, result.method))
+    if not lopo and result.free_names and result.validation is not None:
+        notes.append(holdout_note(result.data, result.method))  # (not validated: no note)
     return {"predicted_better": predicted_better, "shown_better": shown_better,
             "writable": not reasons, "reasons": reasons, "notes": notes}
