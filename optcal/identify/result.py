@@ -318,17 +318,18 @@ class IdentificationResult:
 
 
 # --------------------------------------------------------------------- the data at hand
-def data_section(meas, rows=None, dropped=()) -> dict:
-    """The result's ``data`` section of the rows ``rows`` (indices, default all) of ``meas``:
-    counts of rows, touches (rows without a measured point), holes and instrument points, and
-    the placements by kind (plate placements hold touches, instrument set-ups points)."""
-    rows = np.arange(len(meas)) if rows is None else np.asarray(rows, dtype=int)
-    is_point = meas.is_point[rows]
-    placement = meas.placement[rows]
-    touch_rows = rows[~is_point]
-    holes = {(meas.placement[r], meas.hole[r]) for r in touch_rows if meas.hole[r] != ""}
-    return {"file": meas.file, "rows": int(len(rows)), "touches": int(len(touch_rows)),
-            "holes": len(holes), "points": int(is_point.sum()),
+def data_section(meas, used=None, dropped=()) -> dict:
+    """The result's ``data`` section of ``meas``: counts of its rows, touches (rows without a
+    measured point) and instrument points; of the rows ``used`` by the fit (indices, default
+    all) the holes and the placements by kind (plate placements hold touches, instrument
+    set-ups points); ``dropped`` the holes left out and why."""
+    used = np.arange(len(meas)) if used is None else np.asarray(used, dtype=int)
+    is_point = meas.is_point[used]
+    placement = meas.placement[used]
+    holes = {(meas.placement[r], meas.hole[r]) for r in used[~is_point] if meas.hole[r] != ""}
+    return {"file": meas.file, "rows": int(len(meas)),
+            "touches": int(len(meas) - meas.is_point.sum()), "holes": len(holes),
+            "points": int(meas.is_point.sum()),
             "placements": list(dict.fromkeys(placement.tolist())),
             "plate_placements": list(dict.fromkeys(placement[~is_point].tolist())),
             "setups": list(dict.fromkeys(placement[is_point].tolist())),
