@@ -199,8 +199,6 @@ def run(args) -> int:
     for name in _names(args.fix) + _names(args.free):
         layout.index(name)  # one clear error for an unknown name
     terms = terms_option(args.terms, robot, args.robot)
-    if args.max_iter is not None and args.max_iter < 1:
-        raise OptcalError(f"--max-iter must be at least 1, got {args.max_iter}")
     result = identify_with_files(
         robot, meas, plate, robot_file=args.robot, data_file=args.data,
         plate_file=args.plate, truth=truth, truth_file=args.truth, method=args.method,

@@ -108,5 +108,6 @@ def make_options(**kwargs) -> IdentifyOptions:
                 from None
     if kwargs.get("max_iter") is not None and not (
             isinstance(kwargs["max_iter"], int) and kwargs["max_iter"] >= 1):
-        raise ModelError(f"max_iter must be a positive integer, got {kwargs['max_iter']!r}")
+        raise ModelError(f"max_iter (--max-iter) must be a positive integer, got "
+                         f"{kwargs['max_iter']!r}")
     return IdentifyOptions(**kwargs)
