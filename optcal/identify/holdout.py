@@ -117,18 +117,23 @@ class Holdout:
             return None
         fold = np.full(problem.n_touches, -1)
         fold[rows] = np.arange(rows.size) % folds
-        held_norm = []
+        held_norm, fold_rms = [], []
         for k in range(folds):
+            start = len(held_norm)
             pos = problem.probe_points(self.parameters_without(fold == k))
             for o, s in parts:
                 f = fold[s]
                 predicted = o.fitted_targets(pos[s], (f >= 0) & (f != k))
                 held = (f == k) & np.all(np.isfinite(predicted), axis=1)
                 held_norm.append(np.linalg.norm(pos[s][held] - predicted[held], axis=1))
+            held_in_fold = np.concatenate(held_norm[start:] or [np.zeros(0)])
+            if held_in_fold.size:
+                fold_rms.append(_rms(held_in_fold))
         held_norm = np.concatenate(held_norm)
         in_sample = np.linalg.norm(problem.residuals(self.outcome.x)[rows], axis=1)
         return {"folds": folds, "points": int(held_norm.size), "rms_mm": _rms(held_norm),
-                "max_mm": float(held_norm.max()), "in_sample_rms_mm": _rms(in_sample)}
+                "max_mm": float(held_norm.max()), "in_sample_rms_mm": _rms(in_sample),
+                "fold_rms_mm": fold_rms}
 
     def placements(self) -> dict | None:
         """Leave-one-placement-out (None with fewer than 2 placements): per placement, the

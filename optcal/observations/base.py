@@ -72,6 +72,7 @@ class Observation(ABC):
     identity_nuisance: ClassVar[bool]  # the target is the group's own nuisance (Jacobian I)
     length_reference: ClassVar[bool]  # it fixes the overall scale of the robot
     min_rows: ClassVar[int]  # rows a group keeps when outliers are excluded
+    uses_hole_pattern: ClassVar[bool] = False  # the plate's known hole pattern is fitted
 
     group: np.ndarray
     labels: tuple[str, ...]
@@ -135,6 +136,11 @@ class Observation(ABC):
         """Other targets row k might belong to ({hole id: point}), for telling a touch
         recorded under the wrong hole; none by default."""
         return {}
+
+    def frame_poses(self, nuisance: np.ndarray) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """(group label, R, t) of every frame the nuisance places in the world (a plate
+        placement, an instrument set-up); none for kinds without frames."""
+        return []
 
     @abstractmethod
     def fitted_targets(self, positions: np.ndarray, fit_rows: np.ndarray | None = None

@@ -35,6 +35,7 @@ class PlatePattern(RigidPoses):
 
     kind: ClassVar[str] = "plate pattern"
     holdout_unit: ClassVar[str] = "placement"
+    uses_hole_pattern: ClassVar[bool] = True
 
     hole: np.ndarray = None  # type: ignore[assignment]
     seated: dict = None  # type: ignore[assignment]

@@ -83,6 +83,9 @@ class RigidPoses(Observation):
             out[rows] = self.local[rows] @ R.T + t
         return out
 
+    def frame_poses(self, nuisance: np.ndarray) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        return [(str(name), *self.pose(nuisance, g)) for g, name in enumerate(self.labels)]
+
     def pose(self, nuisance: np.ndarray, g: int) -> tuple[np.ndarray, np.ndarray]:
         """(R, t) of group g: ``T_world_frame`` for nuisance (G, 6)."""
         poses = np.asarray(nuisance, dtype=float).reshape(-1, 6)
