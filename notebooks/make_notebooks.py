@@ -322,7 +322,7 @@ Larger is better for O1 to O5 and log det, smaller for the predicted errors. The
 the optimised plan against the median of 30 random plans and the best and worst of them
 (ranked by the predicted workspace error)."""),
     new_code_cell('''\
-keys = ["O1", "O2", "O3", "O5", "pred_std_workspace_mm", "pred_std_plate_mm"]
+keys = ["O1", "O2", "O3", "O5", "pred_std_mm", "plate_pattern_plate_mm"]
 rand = plan.random_indices
 bars = {"plan": plan.indices, "random: best": rand["best"], "random: median": rand["median"],
         "random: worst": rand["worst"]}
@@ -357,7 +357,7 @@ study = run_study(make_spec(robot, plate, arms, seed=0), trials=4, engine=make_e
 print(study.table())
 errors = {"plan": study.values(0, "workspace_rms"), "random": study.values(1, "workspace_rms")}
 achieved = np.median(errors["plan"]) / np.median(errors["random"])
-predicted = plan.indices["pred_std_workspace_mm"] / rand["median"]["pred_std_workspace_mm"]
+predicted = plan.indices["pred_std_mm"] / rand["median"]["pred_std_mm"]
 print(f"ratio plan / random (medians): {achieved:.2f} (predicted {predicted:.2f})")'''),
     new_code_cell('''\
 fig, ax = plt.subplots(figsize=(5, 3))

@@ -109,7 +109,4 @@ def single_branch_comparison(blocks: GroupBlocks, cand: CandidateSet, K: int,
     return {"plan_branches": int(len(set(used))),
             "plan_branches_per_hole_max": int(max(per_hole)),
             "mixed_value": float(result.exchanged), "single_branch_value": float(ex.value),
-            "single_branch_pred_std_mm": float(single["pred_std_mm"]),
-            "single_branch_pred_std_workspace_mm": float(single["pred_std_workspace_mm"]),
-            "single_branch_pred_std_workspace_pattern_mm":
-                float(single["pred_std_workspace_pattern_mm"])}
+            "single_branch_pred_std_mm": float(single["pred_std_mm"])}

@@ -97,21 +97,20 @@ def candidate_information(robot: Robot, plate: Plate, cand: CandidateSet,
 def plan_indices(points: InformationModel, pattern: InformationModel, M_points: np.ndarray,
                  M_pattern: np.ndarray, touches: tuple, calibration: Calibration,
                  planned: bool = True) -> dict:
-    """The indices (``INDEX_KEYS``) of a plan from its information for both calibrations
+    """The indices (``planning.result.INDEX_KEYS``, and ``REGION_KEYS`` with a region) of a
+    plan from its information for both calibrations
     and its ``touches`` (q, placement, hole, seated positions) for the predicted error with
     the operator's orientation error (``planned``; a random plan's orientations made a few
     degrees off are as random: its figure at its own orientations)."""
     noise = points.shop.seat_noise_mm
     n_touches = len(touches[0])
     out = observability(M_points, n_touches)
-    out["pred_std_workspace_mm"], out["pred_std_plate_mm"] = points.predictor.std(M_points,
-                                                                                 noise)
-    out["pred_std_region_mm"] = points.predictor.criterion_std(M_points, noise)
-    ws, pl = pattern.predictor.std(M_pattern, noise)
-    out["pred_std_workspace_pattern_mm"], out["pred_std_plate_pattern_mm"] = ws, pl
-    out["pred_std_region_pattern_mm"] = pattern.predictor.criterion_std(M_pattern, noise)
-    out["pred_median_workspace_pattern_mm"] = pattern.predictor.median_workspace(M_pattern,
-                                                                                 noise)
+    for name, model, M in (("hole_points", points, M_points),
+                           ("plate_pattern", pattern, M_pattern)):
+        ws, pl = model.predictor.std(M, noise)
+        out[f"{name}_workspace_mm"], out[f"{name}_plate_mm"] = ws, pl
+        if model.predictor.gram_region is not None:
+            out[f"{name}_region_mm"] = model.predictor.criterion_std(M, noise)
     chosen, M = (pattern, M_pattern) if calibration is Calibration.PLATE_PATTERN \
         else (points, M_points)
     gram = chosen.predictor.gram_criterion

@@ -10,9 +10,10 @@ import numpy as np
 import pandas as pd
 
 from optcal import __version__
-from optcal.files.measurements import write_table
+from optcal.files.io_utils import atomic_write_text
 from optcal.files.plate import Plate
 from optcal.model.robot import Robot
+from optcal.reports.plan import INDEX_LABELS
 from planning.candidates import CandidateSet
 from planning.criteria import Criterion
 from planning.design import DesignResult
@@ -20,23 +21,24 @@ from planning.information import Calibration
 from planning.region import Region
 from planning.shopfloor import ShopFloor
 
-# pred_std_mm: over the region (else the workspace), of what optcal identify gives for the
-# calibration the plan is designed for (every touch weighed alike), touches made with the
-# operator's orientation error; pred_std_planned_mm the same at the planned orientations;
-# pred_median_mm its median over calibrations; pred_std_design_mm the design's criterion
-# (touches weighed by their covariance: what the bound and the gap are about);
-# *_pattern_mm: the information with the plate pattern; the others: hole points
-INDEX_KEYS = ("O1", "O2", "O3", "O4", "O5", "log_det", "pred_std_mm", "pred_std_planned_mm",
-              "pred_median_mm", "pred_std_design_mm",
-              "pred_std_workspace_mm", "pred_std_plate_mm", "pred_std_region_mm",
-              "pred_std_workspace_pattern_mm", "pred_std_plate_pattern_mm",
-              "pred_std_region_pattern_mm", "pred_median_workspace_pattern_mm")
+# the plan's figures (their names and meanings: optcal.reports.plan.INDEX_LABELS); the
+# *_region_mm ones only with a region (without one they are the workspace's)
+INDEX_KEYS = ("pred_std_mm", "pred_std_planned_mm", "pred_median_mm", "pred_std_design_mm",
+              "O1", "O2", "O3", "O4", "O5", "log_det",
+              "plate_pattern_workspace_mm", "plate_pattern_plate_mm",
+              "hole_points_workspace_mm", "hole_points_plate_mm")
+REGION_KEYS = ("plate_pattern_region_mm", "hole_points_region_mm")
+
+
+def index_keys(indices: dict) -> tuple[str, ...]:
+    """The keys of ``indices`` in table order: ``INDEX_KEYS``, then the region's."""
+    return tuple(k for k in (*INDEX_KEYS, *REGION_KEYS) if k in indices)
 
 
 def index_stats(values: list[dict]) -> dict:
     """count, median, best and worst (by the headline predicted error) of index dicts."""
     order = np.argsort([v["pred_std_mm"] for v in values])
-    median = {k: float(np.median([v[k] for v in values])) for k in INDEX_KEYS}
+    median = {k: float(np.median([v[k] for v in values])) for k in index_keys(values[0])}
     return {"count": len(values), "median": median, "best": values[order[0]],
             "worst": values[order[-1]]}
 
@@ -76,6 +78,7 @@ class PlanResult:
     error_map: dict = field(default_factory=dict)
     placement_design: dict | None = None
     approach_replaced: int = 0
+    warnings: tuple[str, ...] = ()  # what the planning warned about, one line each
     created: str = field(default_factory=lambda: datetime.now(UTC).strftime(
         "%Y-%m-%dT%H:%M:%SZ"))
 
@@ -107,9 +110,13 @@ class PlanResult:
         data["branch"] = list(c.branch[sel])
         return pd.DataFrame(data)
 
+    def csv_text(self) -> str:
+        """The plan file's text (exact floats), readable by ``optcal simulate --plan``."""
+        return self.frame().to_csv(index=False, lineterminator="\n")
+
     def write_csv(self, path: str | Path) -> None:
-        """The plan file (atomic, exact floats), readable by ``optcal simulate --plan``."""
-        write_table(self.frame(), path)
+        """The plan file, written atomically."""
+        atomic_write_text(path, self.csv_text())
 
     def to_dict(self) -> dict:
         """The plan document (what ``optcal plan --json`` writes and the plan report reads)."""
@@ -152,16 +159,19 @@ class PlanResult:
                 "region": None if self.region is None else self.region.to_dict(),
                 "error_map": self.error_map,
                 "placements": self.placement_design,
+                "warnings": list(self.warnings),
                 "noise_mm": self.noise_mm, "timing_s": self.timing_s}
 
     def table(self) -> str:
         """The plan's indices next to the random plans' and an operator's (medians)."""
         r, o = self.random_indices, self.operator_indices
-        lines = [f"{'index':<34}{'plan':>11}{'operator':>11}{'random median':>15}"
+        lines = [f"{'figure':<38}{'plan':>11}{'operator':>11}{'random median':>15}"
                  f"{'best':>11}{'worst':>11}"]
-        for key in INDEX_KEYS:
+        for key in index_keys(self.indices):
             op = o["median"][key] if o else float("nan")
-            lines.append(f"{key:<34}{self.indices[key]:>11.5g}{op:>11.5g}"
+            name, _, unit = INDEX_LABELS[key]
+            label = f"{name} ({unit})" if unit == "mm" else name
+            lines.append(f"{label:<38}{self.indices[key]:>11.5g}{op:>11.5g}"
                          f"{r['median'][key]:>15.5g}{r['best'][key]:>11.5g}"
                          f"{r['worst'][key]:>11.5g}")
         b = self.branches

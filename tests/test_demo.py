@@ -140,16 +140,19 @@ def test_compensation_headline_from_the_files(demo):
 
 
 def test_plan_headline_matches_plan(demo):
+    from tests.pdf_tools import page_texts
+
     out, stdout = demo
     summary = json.loads((out / "demo.json").read_text())
-    ws, rand, plate_std = _numbers(
-        rf"over the workspace {NUM} mm \(random plans: median {NUM} mm\), plate region {NUM}",
-        stdout)
-    assert ws == pytest.approx(summary["plan"]["pred_std_workspace_mm"], abs=6e-5)
-    assert rand == pytest.approx(summary["plan"]["random_median_pred_std_workspace_mm"],
-                                 abs=6e-5)
-    assert plate_std == pytest.approx(summary["plan"]["pred_std_plate_mm"], abs=6e-5)
-    assert ws < rand  # the optimised plan predicts better than the random ones
+    pred, rand = _numbers(rf"Predicted error over the workspace: {NUM} mm .*median of 10 "
+                          rf"random plans {NUM} mm", stdout)
+    assert pred == pytest.approx(summary["plan"]["pred_std_mm"], rel=1e-3)
+    assert rand == pytest.approx(summary["plan"]["random_median_pred_std_mm"], rel=1e-3)
+    assert pred < rand  # the optimised plan predicts better than the random ones
+    # the plan report's cover gives the same sentence, word for word
+    line = next(t for t in stdout.splitlines() if t.startswith("[1/4] plan"))
+    sentence = line[line.index("Predicted error"):]
+    assert sentence in page_texts(out / "plan_report.pdf")[0]
 
 
 def test_robot_argument(tmp_path):

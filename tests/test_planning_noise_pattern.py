@@ -61,7 +61,7 @@ def pattern_plans():
 @pytest.mark.slow
 def test_pattern_design_minimises_the_pattern_error(pattern_plans):
     hole, pattern = pattern_plans
-    key = "pred_std_workspace_pattern_mm"
+    key = "plate_pattern_workspace_mm"
     assert pattern.indices[key] <= hole.indices[key] * (1 + 1e-6)
     assert pattern.indices[key] < 0.75 * pattern.random_indices["median"][key]
     d = pattern.design

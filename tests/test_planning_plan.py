@@ -122,7 +122,7 @@ def test_cli_plan_then_simulate(cli, tmp_path):
     proc = cli("plan", robot_path("ur5"), PLATE_PATH, "--out", out, "--candidates", "30",
                "--json", js, "--random-plans", "3", "--seed", "2")
     assert proc.returncode == 0, proc.stderr
-    assert "pred_std_workspace_mm" in proc.stdout and "relaxation" in proc.stdout
+    assert "predicted error (mm)" in proc.stdout and "relaxation" in proc.stdout
     assert json.loads(js.read_text())["touches_per_hole"] == 5
     data, truth = tmp_path / "data.csv", tmp_path / "true.yaml"
     proc = cli("simulate", robot_path("ur5"), PLATE_PATH, "--out", data, "--truth", truth,
@@ -162,3 +162,31 @@ def test_cli_defaults_and_the_design_options(cli, tmp_path):
         proc = cli(*base, "--out", tmp_path / "c.csv", *bad)
         assert proc.returncode != 0 and len(proc.stderr.strip().splitlines()) == 1, bad
         assert not (tmp_path / "c.csv").exists()
+
+
+def test_cli_plan_writes_none_of_its_files_when_one_fails(cli, tmp_path):
+    # the plan file cannot be written (a folder of that name): neither are the others
+    (tmp_path / "plan.csv").mkdir()
+    pdf, js = tmp_path / "plan.pdf", tmp_path / "plan.json"
+    proc = cli("plan", robot_path("industrial6r"), PLATE_PATH, "--out", tmp_path / "plan.csv",
+               "--report", pdf, "--json", js, "--candidates", "12", "--random-plans", "2")
+    assert proc.returncode == 2 and "is a folder" in proc.stderr, proc.stderr
+    assert not pdf.exists() and not js.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.csv"]  # no temporary left
+
+
+def test_cli_plan_warns_in_one_line(cli, tmp_path):
+    # placement B moved to the edge of the reach: some holes have fewer feasible candidates
+    text = PLATE_PATH.read_text().replace("B: {xyz: [350, 50, 100]", "B: {xyz: [500, 50, 100]")
+    plate = tmp_path / "far.yaml"
+    plate.write_text(text)
+    js = tmp_path / "plan.json"
+    proc = cli("plan", robot_path("industrial6r"), plate, "--out", tmp_path / "plan.csv",
+               "--candidates", "12", "--random-plans", "2", "--json", js)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert lines and all(line.startswith("optcal plan: warning: placement B hole ")
+                         for line in lines), proc.stderr
+    assert "UserWarning" not in proc.stderr and ".py:" not in proc.stderr
+    assert json.loads(js.read_text())["warnings"] == [
+        line.removeprefix("optcal plan: warning: ") for line in lines]

@@ -67,8 +67,8 @@ def test_the_region_changes_what_the_plan_aims_at(industrial, plate):
     res = make_plan(industrial, plate, candidates=20, seed=1, random_plans=3,
                     operator_plans=3, region=region)
     assert res.error_map["over"] == "region" and len(res.error_map["std_mm"]) == 80
-    assert res.indices["pred_std_region_pattern_mm"] < \
-        res.indices["pred_std_workspace_pattern_mm"]
+    assert res.indices["plate_pattern_region_mm"] < \
+        res.indices["plate_pattern_workspace_mm"]
     assert math.isclose(res.indices["pred_std_design_mm"],
                         res.noise_mm * math.sqrt(res.design.exchanged), rel_tol=1e-9)
     per_point = np.asarray(res.error_map["std_mm"])

@@ -10,7 +10,7 @@ from optcal.exceptions import DataError
 from optcal.files.plate import load_plate
 from optcal.model.robot import load_robot
 from optcal.reports.common import fmt, fmt_sig
-from optcal.reports.plan import joint_decimals, write_plan_report
+from optcal.reports.plan import joint_decimals, predicted_error_sentence, write_plan_report
 from tests.conftest import PLATE_PATH, robot_path
 from tests.pdf_tools import ink_in_side_margins, page_texts, render_pages
 from tests.report_data import plan_result, seven_axis_robot
@@ -58,7 +58,6 @@ def test_indices_and_relaxation_are_in_the_pdf(plan_ur5, report_ur5):
     cover = texts[0]
     assert f"plan {fmt_sig(plan['log_det'], 5)}, median of {rand['count']} random plans " \
         f"{fmt_sig(rand['median']['log_det'], 5)}" in cover
-    assert f"plan {fmt_sig(plan['pred_std_workspace_mm'], 5)} mm" in cover
     relax = plan_ur5["relaxation"]
     for key in ("bound", "rounded", "exchanged"):
         assert fmt_sig(relax[key], 8) in text
@@ -160,7 +159,7 @@ def test_the_region_the_placements_and_the_error_map(planned_placements, tmp_pat
         assert f"xyz [{', '.join(fmt(v, 1) for v in pl.xyz)}] mm" in text
     idx, op = res.indices, res.operator_indices["median"]
     cover = texts[0]
-    assert f"plan {fmt_sig(idx['pred_std_mm'], 4)} mm" in cover
+    assert f"Predicted error over the region: {fmt_sig(idx['pred_std_mm'], 4)} mm" in cover
     assert f"(plan / operator {fmt_sig(idx['pred_std_mm'] / op['pred_std_mm'], 3)})" in cover
     assert f"{fmt(100 * res.design.error_gap, 2)} % smaller" in cover
     assert "Placements chosen by the planner: 2 of" in cover
@@ -169,3 +168,25 @@ def test_the_region_the_placements_and_the_error_map(planned_placements, tmp_pat
     assert "operator median" in text
     pngs = render_pages(path, tmp_path / "png")
     assert not any(ink_in_side_margins(p) for p in pngs)
+
+
+def test_one_predicted_error_in_the_terminal_the_json_and_the_pdf(cli, tmp_path):
+    import json
+
+    out, js, pdf = tmp_path / "plan.csv", tmp_path / "plan.json", tmp_path / "plan.pdf"
+    proc = cli("plan", robot_path("industrial6r"), PLATE_PATH, "--out", out, "--json", js,
+               "--report", pdf, "--candidates", "12", "--random-plans", "3")
+    assert proc.returncode == 0, proc.stderr
+    plan = json.loads(js.read_text())
+    value = plan["indices"]["plan"]["pred_std_mm"]
+    sentence = predicted_error_sentence(plan)
+    assert sentence.startswith(f"Predicted error over the workspace: {fmt_sig(value, 4)} mm")
+    assert sentence in proc.stdout.splitlines()
+    row = next(line for line in proc.stdout.splitlines()
+               if line.startswith("predicted error (mm)"))
+    assert float(row.split()[3]) == pytest.approx(value, rel=1e-4)
+    cover = page_texts(pdf)[0]
+    assert " ".join(sentence.split()) in cover
+    # no other figure is called the predicted error, on the terminal or in the PDF
+    text = proc.stdout + " ".join(page_texts(pdf))
+    assert text.count("Predicted error over") == 2

@@ -123,30 +123,32 @@ def _plan(demo: _Demo):
     import time
     import warnings
 
+    from optcal.files.io_utils import atomic_write_texts
     from optcal.progress import Progress
-    from optcal.reports.plan import write_plan_report
+    from optcal.reports.plan import plan_report_pdf, predicted_error_sentence
     from planning.plan import make_plan
 
     args, robot, plate, paths = demo.args, demo.robot, demo.plate, demo.paths
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        with Progress(total=5, desc="1/4 plan", unit="stage") as bar:
+        with Progress(total=10, desc="1/4 plan", unit="stage") as bar:
             plan = make_plan(robot, plate, touches=5, candidates=args.candidates,
                              seed=args.seed, random_plans=10, robot_file=str(demo.robot_file),
-                             plate_file=str(demo.plate_file), progress=bar)
-    plan.write_csv(paths["plan.csv"])
-    write_plan_report(plan.to_dict(), plate, paths["plan_report.pdf"])
+                             plate_file=str(demo.plate_file),
+                             progress=lambda done, total: bar(done, total + 5))
+            doc = plan.to_dict()
+            pdf = plan_report_pdf(doc, plate, lambda done, total: bar(5 + done, 5 + total))
+    atomic_write_texts({paths["plan.csv"]: plan.csv_text(), paths["plan_report.pdf"]: pdf})
     pred, rand = plan.indices, plan.random_indices["median"]
     demo.summary["plan"] = {
-        "touches": len(plan.selection), "pred_std_workspace_mm": pred["pred_std_workspace_mm"],
-        "random_median_pred_std_workspace_mm": rand["pred_std_workspace_mm"],
-        "pred_std_plate_mm": pred["pred_std_plate_mm"], "time_s": time.perf_counter() - t0}
+        "touches": len(plan.selection), "pred_std_mm": pred["pred_std_mm"],
+        "random_median_pred_std_mm": rand["pred_std_mm"],
+        "operator_median_pred_std_mm": plan.operator_indices["median"]["pred_std_mm"],
+        "time_s": time.perf_counter() - t0}
     print(f"[1/4] plan: {len(plan.selection)} touches ({len(plan.candidates.groups)} holes "
-          f"x 5) chosen from {len(plan.candidates)} feasible candidates; predicted 1-sigma "
-          f"error at 0.01 mm noise over the workspace {pred['pred_std_workspace_mm']:.4f} mm "
-          f"(random plans: median {rand['pred_std_workspace_mm']:.4f} mm), plate region "
-          f"{pred['pred_std_plate_mm']:.4f} mm")
+          f"x 5) chosen from {len(plan.candidates)} feasible candidates. "
+          f"{predicted_error_sentence(doc)}")
     return plan
 
 

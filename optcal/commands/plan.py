@@ -149,11 +149,11 @@ def _check_touch_options(args) -> None:
         raise DataError(None, "--plate-out is for --placements N")
 
 
-def _print_summary(args, robot, result) -> None:
+def _print_summary(args, robot, result, plan: dict) -> None:
     """The plan's headline figures on standard output."""
-    idx, op = result.indices, result.operator_indices["median"]
+    from optcal.reports.plan import predicted_error_sentence
+
     n = len(result.selection)
-    over = "the region" if result.region is not None else "the workspace"
     print(f"planned {n} touches ({len(result.candidates.groups)} holes x "
           f"{args.touches}) for {robot.name}, criterion {args.criterion} for the calibration "
           f"with {result.calibration.value}, from {len(result.candidates)} feasible candidates "
@@ -161,23 +161,23 @@ def _print_summary(args, robot, result) -> None:
           f"its rim), each drivable from {args.approach:g} mm back; "
           f"{len(result.free_names)} identified parameters")
     print(result.table())
-    print(f"predicted 1-sigma position error over {over} at {args.noise:g} mm seating noise, "
-          f"{args.joint_noise:g} joint noise"
-          + (f", readings to {args.joint_decimals} decimals" if args.joint_decimals is not None
-             else "")
-          + f" and touches {args.orientation_error:g} deg off the plan: "
-          f"{idx['pred_std_mm']:.4g} mm (an operator's hand, one arm branch per placement: "
-          f"median {op['pred_std_mm']:.4g} mm, ratio {idx['pred_std_mm'] / op['pred_std_mm']:.3g}; "
-          f"random plans on every branch: median "
-          f"{result.random_indices['median']['pred_std_mm']:.4g} mm)")
+    print(predicted_error_sentence(plan))
     if result.placement_design:
         names = ", ".join(f"{k} ({v})" for k, v in result.placement_design["chosen"].items())
         print(f"placements chosen: {names}")
 
 
+def _warned(caught) -> tuple[str, ...]:
+    """The distinct messages of caught warnings, each on one line."""
+    return tuple(dict.fromkeys(" ".join(str(w.message).split()) for w in caught))
+
+
 def run(args) -> int:
     import json
+    import sys
     import time
+    import warnings
+    from dataclasses import replace
 
     import numpy as np
 
@@ -199,10 +199,10 @@ def run(args) -> int:
         raise DataError(None, "give PLATE.yaml (a plan of touches) or --points N")
     plate = load_plate(args.plate)
     _check_touch_options(args)
-    write_plan_report = None
+    plan_report_pdf = None
     if args.report:
         try:
-            from optcal.reports.plan import write_plan_report
+            from optcal.reports.plan import plan_report_pdf
         except ImportError as exc:
             raise OptcalError("--report needs optcal.reports.plan (the plan report), which "
                               f"this installation lacks ({exc})") from None
@@ -212,36 +212,46 @@ def run(args) -> int:
     region = None if args.region is None else region_of(
         robot, args.region, np.random.default_rng(args.seed))
     t_load = time.perf_counter() - t0
-    with Progress(total=5, desc="plan", unit="stage") as bar:
+    stages, report_parts = 5, (5 if args.report else 0)  # one bar until the report is made
+    with Progress(total=stages + report_parts, desc="plan", unit="stage") as bar, \
+            warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", UserWarning)
         result = make_plan(robot, plate, touches=args.touches, criterion=args.criterion,
                            candidates=args.candidates, seed=args.seed, noise_mm=args.noise,
                            random_plans=args.random_plans, min_angle_deg=args.min_angle,
                            robot_file=str(args.robot),
                            plate_file=str(args.plate_out or args.plate),
-                           progress=bar, joint_noise_deg=args.joint_noise,
+                           progress=lambda done, total: bar(done, total + report_parts),
+                           joint_noise_deg=args.joint_noise,
                            rim_candidates=args.rim_candidates,
                            calibration="hole points" if args.hole_points else "plate pattern",
                            region=region, joint_decimals=args.joint_decimals,
                            orientation_error_deg=args.orientation_error,
                            approach_mm=args.approach or None, placements=args.placements)
-    t1 = time.perf_counter()
-    plan = result.to_dict()
-    if write_plan_report is not None:  # first: nothing else is written if it fails
-        write_plan_report(plan, result.plate, args.report)
-    files = {args.out: result.frame().to_csv(index=False, lineterminator="\n")}
-    if args.json:
-        files[args.json] = json.dumps(to_plain(plan), indent=1) + "\n"
-    if args.plate_out:
-        files[args.plate_out] = plate_to_yaml(result.plate)
+        result = replace(result, warnings=_warned(caught))
+        t1 = time.perf_counter()
+        plan = result.to_dict()
+        files: dict = {args.out: result.csv_text()}  # every file made before any is written
+        if args.plate_out:
+            files[args.plate_out] = plate_to_yaml(result.plate)
+        if plan_report_pdf is not None:
+            files[args.report] = plan_report_pdf(
+                plan, result.plate, lambda done, total: bar(stages + done, stages + total))
+        t2 = time.perf_counter()
+        if args.json:
+            plan["timing_s"] = dict(plan["timing_s"], report=t2 - t1)
+            files[args.json] = json.dumps(to_plain(plan), indent=1) + "\n"
     atomic_write_texts(files)
-    t2 = time.perf_counter()
-    _print_summary(args, robot, result)
+    t3 = time.perf_counter()
+    _print_summary(args, robot, result, plan)
+    for note in _warned(caught):
+        sys.stderr.write(f"optcal plan: warning: {note}\n")
     timing = dict(result.timing_s)
     timing["load_and_region"] = t_load
-    timing["write"] = t2 - t1
-    timing["total"] = t2 - t0
+    timing["report"] = t2 - t1
+    timing["write"] = t3 - t2
+    timing["total"] = t3 - t0
     print("time (s): " + ", ".join(f"{k} {v:.2f}" for k, v in timing.items())
           + f" (CPU time of this process {time.process_time() - cpu0:.2f} s)")
-    print("wrote " + ", ".join(str(f) for f in [*files, *([args.report] if args.report
-                                                          else [])]))
+    print("wrote " + ", ".join(str(f) for f in files))
     return 0

@@ -186,13 +186,17 @@ def frame_width_mm() -> float:
 
 
 def build_pdf(story: list, path: str | Path, title: str, footer: str) -> None:
-    """Lay out ``story`` on A4 pages (footer with ``footer`` and page numbers) and write the
-    PDF atomically to ``path``."""
+    """Lay out ``story`` (``pdf_bytes``) and write the PDF atomically to ``path``."""
+    from optcal.files.io_utils import atomic_write_bytes
+
+    atomic_write_bytes(path, pdf_bytes(story, title, footer))
+
+
+def pdf_bytes(story: list, title: str, footer: str) -> bytes:
+    """The PDF of ``story`` laid out on A4 pages (footer with ``footer`` and page numbers)."""
     from reportlab.lib.pagesizes import A4
     from reportlab.lib.units import mm
     from reportlab.platypus import SimpleDocTemplate
-
-    from optcal.files.io_utils import atomic_write_bytes
 
     buf = io.BytesIO()
 
@@ -209,7 +213,7 @@ def build_pdf(story: list, path: str | Path, title: str, footer: str) -> None:
                             bottomMargin=18 * mm, title=title,
                             author=f"optcal {__version__}", creator=f"optcal {__version__}")
     doc.build(story, onFirstPage=on_page, onLaterPages=on_page)
-    atomic_write_bytes(path, buf.getvalue())
+    return buf.getvalue()
 
 
 def now_utc() -> str:

@@ -1,14 +1,14 @@
 """The plan report: an A4 PDF of a calibration plan (``planning``'s ``PlanResult.to_dict()``).
 
-``write_plan_report(plan, plate, path)`` writes: a cover with the robot, the plate, the
-criterion and the headline (the predicted error over the region against an operator's hand
-and random plans, the gap to the bound); where the plates go and the predicted error map
-(a top and a side view of the region, the chosen placements among the candidate ones, the
-error at the region's points); the indices table and bar charts against random plans and
-an operator's; the relaxation's bound against the rounded and the exchanged plan (and, when
-the planner chose the placements, that design's); a 3D picture per placement of the plate,
-its holes and the planned stylus directions; and, for each placement and hole, the touches
-with their joint values (the robot file's units) and tilts (deg).
+``plan_report_pdf(plan, plate)`` makes (``write_plan_report`` writes): a cover with the
+robot, the plate, the criterion and the headline (the predicted error against an operator's
+hand and random plans, the gap to the bound); where the plates go and the predicted error
+map (a top and a side view of the region, the chosen placements among the candidate ones,
+the error at the region's points); the figures table and bar charts against random plans
+and an operator's; the relaxation's bound against the rounded and the exchanged plan; a 3D
+picture per placement of the plate, its holes and the planned stylus directions; and, for
+each placement and hole, the touches with their joint values (the robot file's units) and
+tilts (deg).
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ from typing import Any
 from optcal import __version__
 from optcal.exceptions import DataError
 from optcal.reports.common import (
-    build_pdf,
     escape,
     figure_flowable,
     fmt,
@@ -30,48 +29,82 @@ from optcal.reports.common import (
     key_value_table,
     new_figure,
     now_utc,
+    pdf_bytes,
     styles,
     table,
 )
 
 REQUIRED = ("robot", "criterion", "joint_names", "touches", "indices")
 TOUCH_KEYS = ("placement", "hole", "q", "tilt_deg")
+WEIGHED = "each touch weighed by its covariance"
+# key: (name, meaning, unit). "The predicted error" is pred_std_mm, and only it.
 INDEX_LABELS = {
-    "pred_std_mm": ("pred. std (shop floor)",
-                    "predicted 1-sigma position error over the region, the calibration the "
-                    "plan is for, touches made the operator's orientation error off", "mm"),
-    "pred_std_planned_mm": ("pred. std (as planned)",
-                            "the same at the planned orientations", "mm"),
-    "pred_std_design_mm": ("pred. std (design)",
-                           "the design's criterion: touches weighed by their covariance",
-                           "mm"),
-    "pred_median_mm": ("pred. median", "median over calibrations of that error", "mm"),
-    "pred_std_region_mm": ("pred. std, region", "predicted 1-sigma position error over the "
-                           "region, each hole's point eliminated", "mm"),
-    "pred_std_region_pattern_mm": ("pred. std, region, pattern",
-                                   "predicted 1-sigma position error over the region, with "
-                                   "the plate pattern", "mm"),
-    "pred_median_workspace_pattern_mm": ("pred. median, workspace, pattern",
-                                         "median over calibrations, workspace, with the "
-                                         "plate pattern", "mm"),
-    "O1": ("O1", "geometric mean of the singular values / sqrt(touches)", "scaled mm"),
+    "pred_std_mm": ("predicted error",
+                    "1-sigma (RMS) position error over the region (the workspace without one) "
+                    "predicted for what optcal identify gives from the plan, the calibration "
+                    "it is for, with the shop floor's errors: touches up to the operator's "
+                    "orientation error off the plan", "mm"),
+    "pred_std_planned_mm": ("predicted error, as planned",
+                            "the same with every touch exactly at its planned orientation",
+                            "mm"),
+    "pred_median_mm": ("predicted error, median",
+                       "the median over calibrations of the error as planned (whose RMS is "
+                       "the predicted error as planned)", "mm"),
+    "pred_std_design_mm": ("design criterion",
+                           f"the design's I criterion as an error: the same, {WEIGHED} (the "
+                           "relaxation bounds it)", "mm"),
+    "O1": ("O1", "geometric mean of the singular values / sqrt(touches), each hole's point "
+           "eliminated", "scaled mm"),
     "O2": ("O2", "inverse condition number (smallest / largest)", "-"),
     "O3": ("O3", "smallest singular value", "scaled mm"),
     "O4": ("O4", "noise amplification index (smallest^2 / largest)", "scaled mm"),
     "O5": ("O5", "1 / sum(1 / singular value)", "scaled mm"),
-    "log_det": ("log det", "log det of the information (D criterion)", "-"),
-    "pred_std_workspace_mm": ("pred. std, workspace",
-                              "predicted 1-sigma position error, workspace", "mm"),
-    "pred_std_plate_mm": ("pred. std, plate", "predicted 1-sigma position error, plate", "mm"),
-    "pred_std_workspace_pattern_mm": (
-        "pred. std, workspace, pattern",
-        "predicted 1-sigma position error, workspace, fitting with the plate pattern and "
-        "each touch weighed by its noise", "mm"),
-    "pred_std_plate_pattern_mm": (
-        "pred. std, plate, pattern",
-        "predicted 1-sigma position error, plate, fitting with the plate pattern and each "
-        "touch weighed by its noise", "mm"),
+    "log_det": ("log det", "log det of the information, each hole's point eliminated (D "
+                "criterion)", "-"),
 }
+_CALIBRATIONS = {"plate_pattern": ("plate pattern", "with the plate pattern (optcal identify "
+                                   "--plate)"),
+                 "hole_points": ("hole points", "each hole's point unknown (optcal identify "
+                                 "without --plate)")}
+_OVER = {"workspace": ("workspace", "over the workspace (random configurations within the "
+                       "limits)"),
+         "plate": ("at the plates", "at the configurations that seat the probe on the plates"),
+         "region": ("region", "over the region")}
+INDEX_LABELS.update({
+    f"{cal}_{over}_mm": (f"{cal_name}, {over_name}",
+                         f"1-sigma position error {over_text}, calibration {cal_text}, "
+                         f"{WEIGHED}", "mm")
+    for cal, (cal_name, cal_text) in _CALIBRATIONS.items()
+    for over, (over_name, over_text) in _OVER.items()})
+
+
+def predicted_error_sentence(plan: dict) -> str | None:
+    """The plan's headline sentence: its predicted error (``pred_std_mm``) against an
+    operator's hand and random plans; None when the plan has no such figure. The terminal,
+    the demo and the report print this same sentence."""
+    p = plan["indices"].get("plan") or {}
+    if not _is_number(p.get("pred_std_mm")):
+        return None
+    rand = plan["indices"].get("random") or {}
+    med = rand.get("median") or {}
+    omed = (plan["indices"].get("operator") or {}).get("median") or {}
+    shop = plan.get("shop_floor") or {}
+    over = "the region" if plan.get("region") else "the workspace"
+    text = (f"Predicted error over {over}: {fmt_sig(p['pred_std_mm'], 4)} mm (1 sigma, RMS, "
+            f"for optcal identify with the {plan.get('design_calibration', 'plate pattern')}; "
+            f"seating noise {fmt_sig(plan.get('noise_mm'), 3)} mm, joint noise "
+            f"{fmt_sig(shop.get('joint_noise', plan.get('joint_noise_deg')), 3)} deg")
+    if shop.get("joint_decimals") is not None:
+        text += f", readings to {shop['joint_decimals']} decimals"
+    text += f", touches {fmt_sig(shop.get('orientation_error_deg'), 3)} deg off the plan)"
+    if _is_number(omed.get("pred_std_mm")):
+        text += (f"; an operator's hand (one arm branch per placement) "
+                 f"{fmt_sig(omed['pred_std_mm'], 4)} mm (plan / operator "
+                 f"{fmt_sig(p['pred_std_mm'] / omed['pred_std_mm'], 3)})")
+    if _is_number(med.get("pred_std_mm")):
+        text += (f"; median of {rand.get('count', '?')} random plans "
+                 f"{fmt_sig(med['pred_std_mm'], 4)} mm")
+    return text + "."
 
 
 DESIGN_FOR = {"hole points": "each hole's point an unknown (optcal identify without --plate)",
@@ -80,8 +113,8 @@ DESIGN_FOR = {"hole points": "each hole's point an unknown (optcal identify with
 
 
 def lower_is_better(key: str) -> bool:
-    """Predicted errors are better small; the observability indices and log det large."""
-    return key.startswith("pred_")
+    """Predicted errors (mm) are better small; the observability indices and log det large."""
+    return INDEX_LABELS.get(key, ("", "", ""))[2] == "mm"
 STYLUS_DRAW_MM = 40.0
 
 
@@ -252,37 +285,18 @@ def headline_lines(plan: dict) -> list[str]:
     lines = []
     p = plan["indices"].get("plan") or {}
     rand = plan["indices"].get("random") or {}
-    oper = plan["indices"].get("operator") or {}
-    med, omed = rand.get("median") or {}, oper.get("median") or {}
+    med = rand.get("median") or {}
     count = rand.get("count", "?")
-    region = plan.get("region")
-    over = "the region" if region else "the workspace"
-    if _is_number(p.get("pred_std_mm")):
-        shop = plan.get("shop_floor") or {}
-        text = (f"Predicted 1-sigma position error over {over}: plan "
-                f"{fmt_sig(p['pred_std_mm'], 4)} mm (touches "
-                f"{fmt_sig(shop.get('orientation_error_deg'), 3)} deg off the plan")
-        if shop.get("joint_decimals") is not None:
-            text += f", readings to {shop['joint_decimals']} decimals"
-        text += ")"
-        if _is_number(omed.get("pred_std_mm")):
-            text += (f"; an operator's hand (one arm branch per placement) "
-                     f"{fmt_sig(omed['pred_std_mm'], 4)} mm (plan / operator "
-                     f"{fmt_sig(p['pred_std_mm'] / omed['pred_std_mm'], 3)})")
-        if _is_number(med.get("pred_std_mm")):
-            text += f"; median of {count} random plans {fmt_sig(med['pred_std_mm'], 4)} mm"
-        lines.append(text + ".")
-    keys = ("log_det", "O1", "pred_std_workspace_mm", "pred_std_plate_mm")
-    if plan.get("design_calibration") == "plate pattern":
-        keys = ("log_det", "O1", "pred_std_workspace_pattern_mm", "pred_std_plate_pattern_mm")
-    for key in keys:
+    sentence = predicted_error_sentence(plan)
+    if sentence:
+        lines.append(sentence)
+    for key in ("log_det", "O1"):
         if p.get(key) is None:
             continue
-        name, meaning, unit = INDEX_LABELS[key]
-        u = " mm" if unit == "mm" else ""
-        text = f"{meaning[0].upper()}{meaning[1:]}: plan {fmt_sig(p[key], 5)}{u}"
+        _, meaning, _ = INDEX_LABELS[key]
+        text = f"{meaning[0].upper()}{meaning[1:]}: plan {fmt_sig(p[key], 5)}"
         if med.get(key) is not None:
-            text += f", median of {count} random plans {fmt_sig(med[key], 5)}{u}"
+            text += f", median of {count} random plans {fmt_sig(med[key], 5)}"
         lines.append(text + ".")
     relax = plan.get("relaxation")
     if isinstance(relax, dict) and relax.get("bound") is not None:
@@ -290,8 +304,8 @@ def headline_lines(plan: dict) -> list[str]:
                 f"{fmt_sig(relax.get('rounded'), 6)}, after exchange "
                 f"{fmt_sig(relax.get('exchanged'), 6)} (gap {fmt_sig(relax.get('gap'), 4)}")
         if _is_number(relax.get("error_gap")) and math.isfinite(relax["error_gap"]):
-            text += (f": no plan of these candidates predicts an error more than "
-                     f"{fmt(100 * relax['error_gap'], 2)} % smaller")
+            text += (f": no plan of these candidates has a design criterion "
+                     f"more than {fmt(100 * relax['error_gap'], 2)} % smaller")
         lines.append(text + ").")
     placements = plan.get("placements")
     if isinstance(placements, dict) and placements:
@@ -563,16 +577,32 @@ def _touch_tables(plan: dict, st: dict) -> list:
 
 
 # --------------------------------------------------------------------- entry point
-def write_plan_report(plan: dict, plate, path: str | Path) -> None:
-    """Write the plan report of ``plan`` (schema of ``PlanResult.to_dict()``) for ``plate``
-    (an ``optcal.files.plate.Plate``) to ``path`` as an A4 PDF, atomically. Raises DataError when
-    a required key is missing."""
+def plan_report_pdf(plan: dict, plate, progress=None) -> bytes:
+    """The plan report of ``plan`` (schema of ``PlanResult.to_dict()``) for ``plate`` (an
+    ``optcal.files.plate.Plate``): an A4 PDF's bytes. ``progress``: optional
+    callable(done, total) over its parts. Raises DataError when a required key is missing."""
     check_plan(plan)
     st = styles()
-    story = (_cover(plan, plate, st) + _region_section(plan, plate, st)
-             + _indices_section(plan, st) + _touch_tables(plan, st))
+    parts = (lambda: _cover(plan, plate, st), lambda: _region_section(plan, plate, st),
+             lambda: _indices_section(plan, st), lambda: _touch_tables(plan, st))
+    total = len(parts) + 1
+    story: list = []
+    for k, part in enumerate(parts):
+        story += part()
+        if progress is not None:
+            progress(k + 1, total)
     robot = plan["robot"].get("name", "robot") if isinstance(plan["robot"], dict) \
         else str(plan["robot"])
-    build_pdf(story, path, title=f"optcal calibration plan: {robot}",
-              footer=f"optcal {__version__} - calibration plan - {robot} on {plate.name} - "
-                     f"{plan.get('created', '')}")
+    data = pdf_bytes(story, title=f"optcal calibration plan: {robot}",
+                     footer=f"optcal {__version__} - calibration plan - {robot} on "
+                            f"{plate.name} - {plan.get('created', '')}")
+    if progress is not None:
+        progress(total, total)
+    return data
+
+
+def write_plan_report(plan: dict, plate, path: str | Path) -> None:
+    """Write ``plan_report_pdf(plan, plate)`` to ``path`` atomically."""
+    from optcal.files.io_utils import atomic_write_bytes
+
+    atomic_write_bytes(path, plan_report_pdf(plan, plate))
