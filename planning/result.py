@@ -188,7 +188,7 @@ class PlanResult:
             lines.append(f"placements: {pd_['count']} chosen of {pd_['candidates']} candidate "
                          f"placements ({pd_['admissible']} admissible) in the region; "
                          f"their design's gap to the bound over every candidate placement "
-                         f"and touch {pd_['error_gap']:.2%} of the predicted error")
+                         f"and touch {pd_['error_gap']:.2%} of its criterion as an error")
         return "\n".join(lines)
 
     def design_line(self) -> str:
@@ -207,7 +207,7 @@ class PlanResult:
                  f"({d.exchange.swaps} swaps), gap to the all-candidate bound {d.gap:.4g}"
                  + (" (log det)" if d.criterion is Criterion.D else " (relative)"))
         if d.criterion is Criterion.I:
-            text += f", {d.error_gap:.2%} of the predicted error"
+            text += f", {d.error_gap:.2%} of the design criterion as an error"
         return text
 
 

@@ -190,3 +190,6 @@ def test_one_predicted_error_in_the_terminal_the_json_and_the_pdf(cli, tmp_path)
     # no other figure is called the predicted error, on the terminal or in the PDF
     text = proc.stdout + " ".join(page_texts(pdf))
     assert text.count("Predicted error over") == 2
+    # the report of a plan of 60 touches, its imports included, takes under 2 s of CPU
+    # (CPU time: what the report costs, whatever else the machine runs)
+    assert plan["timing_s"]["report_cpu"] < 2.0, plan["timing_s"]

@@ -229,7 +229,7 @@ def run(args) -> int:
                            orientation_error_deg=args.orientation_error,
                            approach_mm=args.approach or None, placements=args.placements)
         result = replace(result, warnings=_warned(caught))
-        t1 = time.perf_counter()
+        t1, cpu1 = time.perf_counter(), time.process_time()
         plan = result.to_dict()
         files: dict = {args.out: result.csv_text()}  # every file made before any is written
         if args.plate_out:
@@ -237,9 +237,10 @@ def run(args) -> int:
         if plan_report_pdf is not None:
             files[args.report] = plan_report_pdf(
                 plan, result.plate, lambda done, total: bar(stages + done, stages + total))
-        t2 = time.perf_counter()
+        t2, cpu2 = time.perf_counter(), time.process_time()
+        report_s = {"report": t2 - t1, "report_cpu": cpu2 - cpu1}  # CPU: load aside
         if args.json:
-            plan["timing_s"] = dict(plan["timing_s"], report=t2 - t1)
+            plan["timing_s"] = dict(plan["timing_s"], **report_s)
             files[args.json] = json.dumps(to_plain(plan), indent=1) + "\n"
     atomic_write_texts(files)
     t3 = time.perf_counter()
@@ -248,7 +249,7 @@ def run(args) -> int:
         sys.stderr.write(f"optcal plan: warning: {note}\n")
     timing = dict(result.timing_s)
     timing["load_and_region"] = t_load
-    timing["report"] = t2 - t1
+    timing.update(report_s)
     timing["write"] = t3 - t2
     timing["total"] = t3 - t0
     print("time (s): " + ", ".join(f"{k} {v:.2f}" for k, v in timing.items())

@@ -175,10 +175,12 @@ def _plate_figure(plan: dict, plate, placements: list[str]):
             ax.add_collection3d(Poly3DCollection([cw[:4]], facecolor="#cbd5e0", alpha=0.5,
                                                  edgecolor="none"))
             hw = holes @ T[:3, :3].T + T[:3, 3]
-            for h, (hid, p) in enumerate(zip(plate.hole_ids, hw, strict=True)):
-                ax.scatter([p[0]], [p[1]], [p[2]], color=cmap[h], s=14, depthshade=False)
+            ax.scatter(hw[:, 0], hw[:, 1], hw[:, 2], color=cmap[:len(hw)], s=14,
+                       depthshade=False)
+            for hid, p in zip(plate.hole_ids, hw, strict=True):
                 ax.text(p[0], p[1], p[2] - 6.0, hid, fontsize=6, color="#222222")
             points += list(cw)
+        segments, colours = [], []  # one collection: a line per touch would draw slowly
         for t in plan["touches"]:
             if t["placement"] != name or t.get("sphere") is None or t.get("axis") is None:
                 continue
@@ -187,8 +189,13 @@ def _plate_figure(plan: dict, plate, placements: list[str]):
             u = u / max(np.linalg.norm(u), 1e-12)
             tail = s - STYLUS_DRAW_MM * u  # the stylus runs from the flange to the tip
             h = plate.hole_ids.index(str(t["hole"])) if str(t["hole"]) in plate.hole_ids else 0
-            ax.plot([tail[0], s[0]], [tail[1], s[1]], [tail[2], s[2]], color=cmap[h], lw=0.9)
+            segments.append([tail, s])
+            colours.append(cmap[h])
             points += [s, tail]
+        if segments:
+            from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+            ax.add_collection3d(Line3DCollection(segments, colors=colours, linewidths=0.9))
         if points:
             P = np.asarray(points)
             centre, half = P.mean(0), (P.max(0) - P.min(0)).max() / 2 + 5.0
@@ -212,22 +219,28 @@ def _colours(count: int):
     return [cmap(k % 10) for k in range(max(count, 1))]
 
 
+FIGURE_KEYS = ("pred_std_mm", "pred_std_design_mm", "log_det")
+FIGURE_DPI = 150  # enough for print at 170 mm; the PDF lays out faster than at 200
+
+
 def _indices_figure(indices: dict):
     plan = indices.get("plan") or {}
     rand = indices.get("random") or {}
-    keys = [k for k in plan if _is_number(plan.get(k))]
-    cols = 4
+    keys = [k for k in FIGURE_KEYS if _is_number(plan.get(k))]
+    cols = 3
     rows = math.ceil(len(keys) / cols)
     fig = new_figure(170, 38 * rows + 6)
     series = [("plan", plan, "#2b6cb0"), ("random best", rand.get("best") or {}, "#68a0cf"),
               ("random median", rand.get("median") or {}, "#a0aec0"),
-              ("random worst", rand.get("worst") or {}, "#c05621")]
+              ("random worst", rand.get("worst") or {}, "#c05621"),
+              ("operator median", (indices.get("operator") or {}).get("median") or {},
+               "#805ad5")]
     for k, key in enumerate(keys):
         ax = fig.add_subplot(rows, cols, k + 1)
         labels, values, colours = [], [], []
         for label, src, colour in series:
             if _is_number(src.get(key)):
-                labels.append(label.replace("random ", "r. "))
+                labels.append(label.replace("random ", "r. ").replace("operator ", "op. "))
                 values.append(float(src[key]))
                 colours.append(colour)
         ax.bar(range(len(values)), values, color=colours)
@@ -245,8 +258,8 @@ def _indices_figure(indices: dict):
             from matplotlib.ticker import FormatStrFormatter
 
             ax.yaxis.set_major_formatter(FormatStrFormatter("%.3g"))
-    fig.suptitle(f"The plan's indices against {rand.get('count', '?')} random plans",
-                 fontsize=8)
+    fig.suptitle(f"The plan against {rand.get('count', '?')} random plans and an operator's "
+                 "hand", fontsize=8)
     fig.tight_layout()
     return fig
 
@@ -340,7 +353,8 @@ def _cover(plan: dict, plate, st: dict) -> list:
                       f"{DESIGN_FOR.get(plan.get('design_calibration'), 'hole points')}"),
         ("Seed", str(plan.get("seed", "-"))),
         ("Assumed noise", f"{fmt(plan.get('noise_mm'), 4)} mm (1 sigma per axis)"),
-        ("Planning time", ", ".join(f"{k} {fmt(v, 2)} s" for k, v in timing.items()) or "-"),
+        ("Planning time", ", ".join(f"{k.replace('_', ' ')} {fmt(v, 2)} s"
+                                    for k, v in timing.items()) or "-"),
         ("Planned", str(plan.get("created", "-"))),
         ("Report written", now_utc()),
         ("optcal version", f"{plan.get('optcal_version', '-')} (plan), {__version__} (report)"),
@@ -361,7 +375,7 @@ def _cover(plan: dict, plate, st: dict) -> list:
     story.append(Paragraph(
         "Units: lengths in mm, angles in deg, joint values in the robot file's units. Tilt = "
         "angle between the stylus and the hole's axis (the plate's -z).", st["small"]))
-    story.append(figure_flowable(_plate_figure(plan, plate, placements)))
+    story.append(figure_flowable(_plate_figure(plan, plate, placements), dpi=FIGURE_DPI))
     return story
 
 
@@ -449,7 +463,7 @@ def _region_section(plan: dict, plate, st: dict) -> list:
                  f"them from in grey (dotted: not every hole reachable with enough orientation "
                  f"spread)")
     story.append(Paragraph(escape(text + "."), st["body"]))
-    story.append(figure_flowable(_region_figure(plan, plate)))
+    story.append(figure_flowable(_region_figure(plan, plate), dpi=FIGURE_DPI))
     pairs = []
     if region:
         box = region.get("box") or []
@@ -480,6 +494,28 @@ def _region_section(plan: dict, plate, st: dict) -> list:
     return story
 
 
+RELAXATION_LABELS = {
+    "bound_screened": "Bound over the screened candidates",
+    "bound_linear": "Bound before the Frank-Wolfe steps",
+    "frank_wolfe_steps": "Frank-Wolfe steps",
+    "screened_candidates": "Candidates the relaxation was solved on",
+    "error_gap": "Gap, share of the design criterion (I, as an error)",
+    "first_exchange": "First plan, after its exchange",
+    "status": "Solver",
+    "swaps": "Swaps in the exchange",
+    "sweeps": "Sweeps of the exchange",
+    "candidates": "Candidates",
+}
+
+
+def _relaxation_value(key: str, value) -> str:
+    if key == "error_gap":
+        return "-" if not _is_number(value) or not math.isfinite(value) \
+            else f"{fmt(100 * value, 2)} %"
+    return fmt_sig(value, 8) if _is_number(value) and not isinstance(value, int) \
+        else str(value)
+
+
 def _indices_section(plan: dict, st: dict) -> list:
     from reportlab.platypus import KeepTogether, PageBreak, Paragraph
 
@@ -487,16 +523,17 @@ def _indices_section(plan: dict, st: dict) -> list:
     p = indices.get("plan") or {}
     rand = indices.get("random") or {}
     operator = (indices.get("operator") or {}).get("median") or {}
-    story = [PageBreak(), Paragraph("Indices against random plans", st["h1"]),
-             Paragraph(escape(f"Observability indices of the identification Jacobian (columns "
-                              f"scaled per robot, each hole's point eliminated; the "
-                              f"'pattern' figures with one plate pose per placement "
-                              f"eliminated instead) of this plan and "
-                              f"of {rand.get('count', '?')} random plans with the same number of "
-                              "touches (stylus directions uniform in the tilt cone)."),
-                       st["body"])]
+    story = [PageBreak(), Paragraph("The plan against random plans and an operator's hand",
+                                    st["h1"]),
+             Paragraph(escape(f"The plan's figures (predicted errors in mm; observability "
+                              f"indices of the identification Jacobian, columns scaled per "
+                              f"robot) against {rand.get('count', '?')} random plans with the "
+                              f"same number of touches (stylus directions uniform in the tilt "
+                              f"cone) and an operator's hand."), st["body"])]
     rows = []
-    for key, value in p.items():
+    order = [k for k in INDEX_LABELS if k in p] + [k for k in p if k not in INDEX_LABELS]
+    for key in order:
+        value = p[key]
         if not _is_number(value):
             continue
         name, meaning, unit = INDEX_LABELS.get(key, (key, "", "-"))
@@ -512,36 +549,36 @@ def _indices_section(plan: dict, st: dict) -> list:
         if operator:
             row.append(fmt_sig(operator.get(key), 5))
         rows.append(row + [ratio])
-    header = ["index", "meaning", "unit", "plan", "random best", "random median",
+    header = ["figure", "meaning", "unit", "plan", "random best", "random median",
               "random worst"] + (["operator median"] if operator else []) + ["plan / median"]
-    widths = [20, 48, 14, 20, 20, 20, 20, 16] if not operator else \
-        [20, 30, 10, 18, 18, 18, 18, 18, 14]
+    widths = [22, 56, 12, 18, 18, 18, 18, 14] if not operator else \
+        [22, 48, 10, 16, 16, 16, 16, 16, 14]
     story.append(table(rows, header, widths, align_right=tuple(range(3, len(header)))))
     story.append(Paragraph("plan / median: ratio to the random plans' median for the "
                            "indices, difference for log det. Operator: an operator's hand, "
                            "stylus orientations at random on one arm branch per placement "
                            "(what optcal simulate does without --plan).", st["small"]))
-    story.append(figure_flowable(_indices_figure(indices)))
+    if any(_is_number(p.get(k)) for k in FIGURE_KEYS):
+        story.append(figure_flowable(_indices_figure(indices), dpi=FIGURE_DPI))
     relax = plan.get("relaxation")
     if isinstance(relax, dict) and relax:
         part = [Paragraph("Relaxation", st["h1"])]
         part.append(Paragraph(
             "The convex relaxation (continuous weights on the candidates) bounds what any "
             "plan can reach; the rounded plan takes its largest weights, the exchange then "
-            "swaps touches while the criterion improves. The gap is bound minus the final "
-            "value.", st["body"]))
+            "swaps touches while the criterion improves. The gap: how far the final value is "
+            "from the bound (relative; for D the difference of log det).", st["body"]))
         part.append(key_value_table([
             ("Criterion", str(relax.get("criterion", plan.get("criterion")))),
             ("Relaxation bound", fmt_sig(relax.get("bound"), 8)),
             ("Rounded", fmt_sig(relax.get("rounded"), 8)),
             ("After exchange", fmt_sig(relax.get("exchanged"), 8)),
             ("Gap", fmt_sig(relax.get("gap"), 6))]
-            + [(key.replace("_", " ").capitalize(),
-                fmt_sig(value, 8) if _is_number(value) else str(value))
+            + [(RELAXATION_LABELS.get(key, key), _relaxation_value(key, value))
                for key, value in relax.items()
                if key not in ("criterion", "bound", "rounded", "exchanged", "gap")
                and not isinstance(value, (list, dict))]))
-        part.append(figure_flowable(_relaxation_figure(relax)))
+        part.append(figure_flowable(_relaxation_figure(relax), dpi=FIGURE_DPI))
         story.append(KeepTogether(part))
     return story
 
