@@ -30,6 +30,8 @@ def test_identify_with_plate_writes_robot_and_schema_b_json(tmp_path, cli):
               PLATE_PATH, "--json", res, "--truth", true)
     assert run.returncode == 0, run.stderr
     assert "identified 21 of 39" in run.stdout and "leave one hole out" in run.stdout
+    # the prior's figure is its allowance, not the nominal's error on this robot
+    assert "the prior's:" not in run.stdout and "not this robot's error" in run.stdout
     cal = load_robot(out)
     assert cal.calibration["method"] == "lm" and cal.calibration["scale_observable"]
     assert "d2" in cal.calibration["fixed"]

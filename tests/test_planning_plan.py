@@ -152,7 +152,8 @@ def test_cli_defaults_and_the_design_options(cli, tmp_path):
     assert d["shop_floor"]["joint_decimals"] == 2
     assert d["shop_floor"]["orientation_error_deg"] == 2.0
     assert len(d["error_map"]["std_mm"]) == d["region"]["configurations"]
-    assert "an operator's hand" in proc.stdout and "of the design criterion as an error" in proc.stdout
+    assert "an operator's hand" in proc.stdout
+    assert "of the design criterion as an error" in proc.stdout
     proc = cli(*base, "--out", tmp_path / "b.csv", "--json", js, "--hole-points")
     assert proc.returncode == 0, proc.stderr
     assert json.loads(js.read_text())["design_calibration"] == "hole points"

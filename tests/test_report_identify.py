@@ -224,3 +224,15 @@ def test_parameter_table_split_over_pages_repeats_its_header(result7, tmp_path):
     assert "YES [-20.000, 20.000]" in " ".join(texts)
     pngs = render_pages(path, tmp_path / "png")
     assert not any(ink_in_side_margins(p) for p in pngs)
+
+
+def test_the_priors_spread_is_named_for_what_it_is(result6, tmp_path):
+    """The prior's figure is the spread of robots it assumes, not the nominal's error."""
+    result = copy.deepcopy(result6)
+    result["uncertainty"]["prior_workspace_mm"] = {"mean": 25.375, "max": 35.25}
+    path = tmp_path / "prior.pdf"
+    write_identify_report(result, path)
+    text = " ".join(page_texts(path))
+    assert "prior_workspace_mm" not in text
+    assert "spread of robots about the nominal that the prior assumes" in text
+    assert "25.3750 35.2500" in text

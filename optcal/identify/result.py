@@ -260,8 +260,9 @@ class IdentificationResult:
                          f"{u['workspace_mm']['mean']:.4f} max {u['workspace_mm']['max']:.4f}"
                          f" mm; plate region mean {u['plate_mm']['mean']:.4f} max "
                          f"{u['plate_mm']['max']:.4f} mm"
-                         + (f" (the prior's: workspace mean {prior['mean']:.4f} mm)"
-                            if prior else ""))
+                         + (f" (before calibration, the prior allows robots off the "
+                            f"nominal by a workspace mean of {prior['mean']:.4f} mm: its "
+                            f"tolerance class, not this robot's error)" if prior else ""))
         v = self.validation
         if v and v.get("pairs") and v.get("summary"):
             sm = v["summary"]

@@ -44,6 +44,9 @@ REQUIRED = ("robot", "data", "parameters", "identifiability", "fit", "touches", 
 PARAMETER_KEYS = ("name", "unit", "nominal", "correction", "calibrated", "std", "status")
 TOUCH_KEYS = ("placement", "hole", "residual_before_mm", "residual_after_mm")
 PAIR_KEYS = ("placement", "hole_a", "hole_b", "before_third_mm", "after_third_mm")
+# what the prior_* uncertainty figures are: not the nominal's error on this robot
+PRIOR_SPREAD = ("before calibration: the spread of robots about the nominal that the prior "
+                "assumes (its tolerance class, not this robot's error)")
 
 
 # --------------------------------------------------------------------- reading, checking
@@ -568,10 +571,13 @@ def _other_sections(result: dict, st: dict) -> list:
         rows = []
         names = {"workspace_mm": "over the workspace (after rigid alignment)",
                  "plate_mm": "around the plate",
-                 "workspace_base_frame_mm": "over the workspace, in the base frame"}
+                 "workspace_base_frame_mm": "over the workspace, in the base frame",
+                 "prior_workspace_mm": PRIOR_SPREAD + ", over the workspace",
+                 "prior_plate_mm": PRIOR_SPREAD + ", around the plate"}
         for key, value in unc.items():
             if isinstance(value, dict):
-                rows.append([names.get(key, key), mm(value.get("mean")), mm(value.get("max"))])
+                rows.append([names.get(key, key.removesuffix("_mm").replace("_", " ")),
+                             mm(value.get("mean")), mm(value.get("max"))])
         story.append(table(rows, ["region", "mean 1 sigma (mm)", "max 1 sigma (mm)"],
                            [90, 40, 40], align_right=(1, 2)))
         if unc.get("definition"):
