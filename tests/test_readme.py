@@ -80,3 +80,49 @@ def test_no_figures_typed_elsewhere_in_the_readme():
     outside = text[:start] + text[end:]
     found = re.findall(r"\b\d+(?:\.\d+)? ?(?:ms|x faster|x better)\b", outside)
     assert not found, found
+
+
+DOCS = README.parent / "docs"
+
+
+def _subparsers() -> dict:
+    import argparse
+
+    parser = build_parser()
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return dict(action.choices)
+
+
+def _command_sections() -> dict[str, str]:
+    """{command: its section of docs/commands.md}."""
+    text = (DOCS / "commands.md").read_text()
+    parts = re.split(r"^## `optcal ([a-z-]+)`\n", text, flags=re.M)
+    return dict(zip(parts[1::2], parts[2::2], strict=True))
+
+
+def test_every_command_is_documented_and_every_documented_command_exists():
+    assert list(_command_sections()) == list(COMMANDS)
+
+
+@pytest.mark.parametrize("name", list(COMMANDS))
+def test_every_option_of_a_command_is_in_its_section_of_the_docs(name):
+    section = _command_sections()[name]
+    options = [o for a in _subparsers()[name]._actions for o in a.option_strings
+               if o.startswith("--") and o not in ("--help", "--debug")]
+    missing = [o for o in options if not re.search(rf"`{re.escape(o)}[ `=]", section)]
+    assert not missing, f"optcal {name}: {missing} not in docs/commands.md"
+
+
+def test_the_options_every_command_takes_are_documented():
+    preamble = (DOCS / "commands.md").read_text().split("\n## ")[0]
+    for option in ("--help", "-h", "--debug", "--version"):
+        assert f"`{option}`" in preamble or f" {option}`" in preamble, option
+
+
+@pytest.mark.parametrize("path", [README, *sorted(DOCS.glob("*.md"))], ids=lambda p: p.name)
+def test_the_docs_point_to_nothing_outside_the_repository(path):
+    text = path.read_text()
+    assert "shared/" not in text and "../" not in text, path.name
+    for target in re.findall(r"\]\(([^)#]+)", text):  # every relative link resolves
+        if "://" not in target:
+            assert (path.parent / target).exists(), f"{path.name}: {target}"
