@@ -175,6 +175,18 @@ def make_executable(robot: Robot, cand: CandidateSet, blocks: GroupBlocks,
     raise PlanningError(None, f"planned touches keep failing the {approach_mm:g} mm approach")
 
 
+def check_enough_candidates(cand: CandidateSet, touches: int) -> None:
+    """PlanningError naming the first hole with fewer uniform candidates than touches (the
+    random plans draw that many from them)."""
+    for g, (placement, hole) in enumerate(cand.groups):
+        found = len(cand.uniform_members(g))
+        if found < touches:
+            raise PlanningError(hole, f"placement {placement}: only {found} feasible stylus "
+                                f"orientations for {touches} touches (reach, joint limits, "
+                                "singularities, the plate guard or the approach): move the "
+                                "placement or plan fewer touches")
+
+
 def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Criterion = "I",
               candidates: int = 200, rng: np.random.Generator | None = None,
               seed: int | None = None, noise_mm: float = 0.01, random_plans: int = 20,
@@ -232,6 +244,7 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
                                    rng, options, at=at)
         plate, placement_design, starts = chosen.plate, chosen.to_dict(), chosen.starts
     cand = generate_candidates(robot, plate, candidates, rng, options=options, starts=starts)
+    check_enough_candidates(cand, touches)
     t1 = time.perf_counter()
     if progress is not None:
         progress(1, stages)

@@ -74,9 +74,13 @@ class PointPlan:
             data[name] = q_file[:, j]
         return pd.DataFrame(data)
 
-    def write_csv(self, path: str | Path) -> None:
-        """The plan file (atomic, exact floats): a measurement-format file with one row per
+    def csv_text(self) -> str:
+        """The plan file's text (exact floats): a measurement-format file with one row per
         configuration to measure, the x, y, z columns left to the instrument."""
+        return self.frame().to_csv(index=False, lineterminator="\n")
+
+    def write_csv(self, path: str | Path) -> None:
+        """The plan file, written atomically."""
         write_table(self.frame(), path)
 
     def to_dict(self) -> dict:

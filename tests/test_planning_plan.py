@@ -191,3 +191,25 @@ def test_cli_plan_warns_in_one_line(cli, tmp_path):
     assert "UserWarning" not in proc.stderr and ".py:" not in proc.stderr
     assert json.loads(js.read_text())["warnings"] == [
         line.removeprefix("optcal plan: warning: ") for line in lines]
+
+
+def test_cli_plan_refuses_a_hole_with_fewer_orientations_than_touches(cli, tmp_path):
+    # placement B at the edge of the reach: hole 6 has 3 feasible orientations of 40
+    text = PLATE_PATH.read_text().replace("B: {xyz: [350, 50, 100]", "B: {xyz: [540, 50, 100]")
+    plate = tmp_path / "far.yaml"
+    plate.write_text(text)
+    proc = cli("plan", robot_path("industrial6r"), plate, "--out", tmp_path / "plan.csv",
+               "--candidates", "40", "--random-plans", "2")
+    assert proc.returncode == 2, proc.stderr
+    error = [line for line in proc.stderr.splitlines() if "error" in line]
+    assert len(error) == 1 and "placement B: only 3 feasible stylus orientations for 5 " \
+        "touches" in error[0] and "internal error" not in proc.stderr, proc.stderr
+    assert not (tmp_path / "plan.csv").exists()
+
+
+def test_cli_point_plan_writes_both_files_or_neither(cli, tmp_path):
+    (tmp_path / "p.json").mkdir()  # the JSON cannot be written: nor is the plan
+    proc = cli("plan", robot_path("industrial6r"), "--points", "5", "--candidates", "50",
+               "--random-plans", "2", "--out", tmp_path / "p.csv", "--json", tmp_path / "p.json")
+    assert proc.returncode == 2 and "is a folder" in proc.stderr, proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.json"]

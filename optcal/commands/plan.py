@@ -81,7 +81,7 @@ def _run_points(args, robot) -> int:
     import math
 
     from optcal.exceptions import DataError
-    from optcal.files.io_utils import atomic_write_text, to_plain
+    from optcal.files.io_utils import atomic_write_texts, to_plain
     from optcal.progress import Progress
     from planning.points import plan_points
 
@@ -98,9 +98,10 @@ def _run_points(args, robot) -> int:
                              candidates=args.candidates, seed=args.seed, noise_mm=noise,
                              random_plans=args.random_plans, robot_file=str(args.robot))
         bar(1)
-    result.write_csv(args.out)
+    files = {args.out: result.csv_text()}  # both files or neither
     if args.json:
-        atomic_write_text(args.json, json.dumps(to_plain(result.to_dict()), indent=1) + "\n")
+        files[args.json] = json.dumps(to_plain(result.to_dict()), indent=1) + "\n"
+    atomic_write_texts(files)
     print(f"planned {len(result.q)} configurations ({args.setups} set-ups x {args.points}) for "
           f"{robot.name}, criterion {args.criterion}, from {args.candidates} candidates per "
           f"set-up; {len(result.free_names)} identified parameters")
