@@ -317,11 +317,10 @@ class Predictor:
 
 def summary(M: np.ndarray, n_touches: int, predictor: Predictor, noise_mm: float
             ) -> dict[str, float]:
-    """The plan's indices: O1..O5, log_det, pred_std_workspace_mm, pred_std_plate_mm."""
+    """A point plan's figures: O1..O5, log_det and ``pred_std_mm``, the predicted 1-sigma
+    (RMS) position error over the workspace (mm)."""
     out = observability(M, n_touches)
-    ws, pl = predictor.std(M, noise_mm)
-    out["pred_std_workspace_mm"] = ws
-    out["pred_std_plate_mm"] = pl
+    out["pred_std_mm"] = predictor.criterion_std(M, noise_mm)
     return out
 
 

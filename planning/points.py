@@ -27,6 +27,7 @@ from optcal.model.kinematics import model_for
 from optcal.model.params import layout_for
 from optcal.model.robot import Robot
 from optcal.observations import InstrumentPoints
+from optcal.reports.plan import INDEX_LABELS
 from optcal.simulate import random_configurations
 from planning.design import Criterion, DesignResult, design
 from planning.information import (
@@ -102,9 +103,11 @@ class PointPlan:
     def table(self) -> str:
         """The plan's predicted errors against random selections."""
         r = self.random_indices
-        lines = [f"{'index':<24}{'plan':>12}{'random median':>15}"]
-        for key in ("O1", "log_det", "pred_std_workspace_mm"):
-            lines.append(f"{key:<24}{self.indices[key]:>12.5g}{r[key]:>15.5g}")
+        lines = [f"{'figure':<24}{'plan':>12}{'random median':>15}"]
+        for key in ("pred_std_mm", "O1", "log_det"):
+            name, _, unit = INDEX_LABELS[key]
+            label = f"{name} ({unit})" if unit == "mm" else name
+            lines.append(f"{label:<24}{self.indices[key]:>12.5g}{r[key]:>15.5g}")
         d = self.design
         lines.append(f"relaxation ({d.criterion.value}): bound over all candidates "
                      f"{d.bound_all:.6g}, plan {d.exchanged:.6g}, gap {d.gap:.4g}"

@@ -285,8 +285,8 @@ def plan_result(nominal: Robot, plate, seed: int = 0, random_count: int = 12) ->
         # predicted 1-sigma (0.01 mm noise) of the fitted positions of the touches, mm
         C = np.linalg.pinv(Js.T @ Js, rcond=1e-8, hermitian=True)
         per = np.einsum("ij,jk,ik->i", Js, C, Js).reshape(-1, 3).sum(axis=1)
-        out["pred_std_workspace_mm"] = float(0.01 * math.sqrt(max(per.max(), 0.0)))
-        out["pred_std_plate_mm"] = float(0.01 * math.sqrt(max(per.mean(), 0.0)))
+        out["hole_points_workspace_mm"] = float(0.01 * math.sqrt(max(per.max(), 0.0)))
+        out["hole_points_plate_mm"] = float(0.01 * math.sqrt(max(per.mean(), 0.0)))
         return out
 
     all_idx = [indices(e) for e in plans]
@@ -299,7 +299,7 @@ def plan_result(nominal: Robot, plate, seed: int = 0, random_count: int = 12) ->
     def pick(fun):
         return {k: float(fun([d[k] for d in rand])) for k in keys}
 
-    better_low = {"pred_std_workspace_mm", "pred_std_plate_mm"}
+    better_low = {"hole_points_workspace_mm", "hole_points_plate_mm"}
     best_d = {k: (min if k in better_low else max)([d[k] for d in rand]) for k in keys}
     worst_d = {k: (max if k in better_low else min)([d[k] for d in rand]) for k in keys}
     q_file = nominal.to_file_units(plan_exp.q_true)

@@ -153,7 +153,7 @@ def test_the_region_the_placements_and_the_error_map(planned_placements, tmp_pat
     res, path = planned_placements
     texts = page_texts(path)
     text = " ".join(texts)
-    assert "Where the plate goes, and the predicted error" in text
+    assert "Where the plate goes, and where the error is" in text
     for name, pl in res.plate.placements.items():
         assert f"Placement {name}" in text
         assert f"xyz [{', '.join(fmt(v, 1) for v in pl.xyz)}] mm" in text

@@ -2,7 +2,7 @@
 
 ``plan_report_pdf(plan, plate)`` makes (``write_plan_report`` writes): a cover with the
 robot, the plate, the criterion and the headline (the predicted error against an operator's
-hand and random plans, the gap to the bound); where the plates go and the predicted error
+hand and random plans, the gap to the bound); where the plates go and the design's error
 map (a top and a side view of the region, the chosen placements among the candidate ones,
 the error at the region's points); the figures table and bar charts against random plans
 and an operator's; the relaxation's bound against the rounded and the exchanged plan; a 3D
@@ -155,9 +155,9 @@ def joint_decimals(unit: str) -> int:
 def _plate_figure(plan: dict, plate, placements: list[str]):
     import numpy as np
 
-    cols = min(2, len(placements))
+    cols = min(3, len(placements))  # three side by side still fit the cover
     rows = math.ceil(len(placements) / cols)
-    fig = new_figure(170, 85 * rows)
+    fig = new_figure(170, (85 if cols < 3 else 62) * rows)
     cmap = _colours(len(plate.hole_ids))
     for k, name in enumerate(placements):
         ax = fig.add_subplot(rows, cols, k + 1, projection="3d")
@@ -203,7 +203,8 @@ def _plate_figure(plan: dict, plate, placements: list[str]):
             ax.set_ylim(centre[1] - half, centre[1] + half)
             ax.set_zlim(centre[2] - half, centre[2] + half)
         ax.set_box_aspect((1, 1, 1))
-        ax.set_title(f"placement {name}: plate, holes, stylus directions", fontsize=8)
+        ax.set_title(f"placement {name}" + (": plate, holes, stylus directions" if cols < 3
+                                            else ""), fontsize=8)
         for axis, label in ((ax.xaxis, "x (mm)"), (ax.yaxis, "y (mm)"), (ax.zaxis, "z (mm)")):
             axis.set_label_text(label, fontsize=6)
         ax.tick_params(labelsize=5.5)
@@ -392,7 +393,7 @@ def _outline(plate, placement):
 
 
 def _region_figure(plan: dict, plate):
-    """Top (x-y) and side (x-z) views: the predicted error at the region's points, the
+    """Top (x-y) and side (x-z) views: the design's error at the region's points, the
     region's box, the candidate placements (grey; dashed: not admissible) and the plates."""
     import numpy as np
     from matplotlib.patches import Rectangle
@@ -439,7 +440,7 @@ def _region_figure(plan: dict, plate):
         ax.set_title(label, fontsize=8)
     if scatter is not None:
         bar = fig.colorbar(scatter, ax=fig.axes, shrink=0.8, pad=0.02)
-        bar.set_label("predicted 1-sigma error (mm)", fontsize=7)
+        bar.set_label("design's 1-sigma error (mm)", fontsize=7)
         bar.ax.tick_params(labelsize=6)
     return fig
 
@@ -452,10 +453,11 @@ def _region_section(plan: dict, plate, st: dict) -> list:
     emap = plan.get("error_map") or {}
     err = np.asarray(emap.get("std_mm") or [], dtype=float)
     over = "the region" if region else "the workspace (random configurations within the limits)"
-    story = [PageBreak(), Paragraph("Where the plate goes, and the predicted error", st["h1"])]
-    text = (f"Each dot is a configuration of {over} where the predicted 1-sigma position "
-            "error of the calibrated model (plan as planned, rigid motion of the world "
-            "removed) is drawn by its colour; the cross is the robot's base origin. The "
+    story = [PageBreak(), Paragraph("Where the plate goes, and where the error is", st["h1"])]
+    text = (f"Each dot is a configuration of {over}, coloured by the 1-sigma position error "
+            "the design predicts there for the calibrated model (touches as planned, each "
+            "weighed by its covariance, rigid motion of the world removed: the RMS over the "
+            "dots is the design criterion); the cross is the robot's base origin. The "
             "plates are outlined in orange")
     placements = plan.get("placements")
     if isinstance(placements, dict) and placements:
@@ -475,7 +477,7 @@ def _region_section(plan: dict, plate, st: dict) -> list:
                          f"down; {region.get('tried')} points tried)"
                          if region.get("tilt_deg") else "")))
     if err.size:
-        pairs.append(("Predicted error at the points", f"median {fmt_sig(np.median(err), 4)} "
+        pairs.append(("Design's error at the points", f"median {fmt_sig(np.median(err), 4)} "
                       f"mm, 90th percentile {fmt_sig(np.percentile(err, 90), 4)} mm, largest "
                       f"{fmt_sig(err.max(), 4)} mm"))
     for name, pl in plate.placements.items():
@@ -485,8 +487,8 @@ def _region_section(plan: dict, plate, st: dict) -> list:
         pairs.append(("Placement design", f"criterion {placements.get('criterion')}: value "
                       f"{fmt_sig(placements.get('value'), 6)}, bound over every candidate "
                       f"placement and touch {fmt_sig(placements.get('bound'), 6)}, gap "
-                      f"{fmt(100 * placements.get('error_gap', math.nan), 2)} % of the "
-                      f"predicted error ({placements.get('coarse_candidates_per_hole')} "
+                      f"{fmt(100 * placements.get('error_gap', math.nan), 2)} % of its "
+                      f"criterion as an error ({placements.get('coarse_candidates_per_hole')} "
                       f"candidate touches per hole and half as many near the rim at each "
                       f"candidate placement; {placements.get('swaps')} placement swaps)"))
     if pairs:
@@ -536,7 +538,7 @@ def _indices_section(plan: dict, st: dict) -> list:
         value = p[key]
         if not _is_number(value):
             continue
-        name, meaning, unit = INDEX_LABELS.get(key, (key, "", "-"))
+        name, meaning, unit = INDEX_LABELS.get(key, (key.replace("_", " "), "", "-"))
         med = (rand.get("median") or {}).get(key)
         ratio = "-"
         if _is_number(med) and med != 0 and key != "log_det":
