@@ -67,6 +67,25 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
+    import warnings
+
+    with warnings.catch_warnings():
+        if not args.debug:  # --debug keeps Python's own form, with the source line
+            warnings.showwarning = _warning_printer(args.command)
+        return _run(args)
+
+
+def _warning_printer(command: str):
+    """A ``warnings.showwarning`` that writes ``optcal COMMAND: warning: ...``, one line."""
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        sys.stderr.write(f"optcal {command}: warning: {_one_line(message)}\n")
+
+    return show
+
+
+def _run(args) -> int:
+    """The command's ``run``, its errors turned into one line and an exit code."""
     from optcal.exceptions import OptcalError
 
     try:

@@ -164,3 +164,19 @@ def test_written_files_get_the_usual_permissions(tmp_path):
         os.umask(mask)
     for name in ("a.txt", "b.pdf"):
         assert stat.S_IMODE((tmp_path / name).stat().st_mode) == 0o644
+
+
+def test_a_warning_is_one_line_without_its_source(monkeypatch, capsys):
+    import warnings
+
+    import optcal.commands.fk as fk
+
+    def run(args):
+        warnings.warn("placement B hole 3:\n  only 39 feasible candidates", UserWarning,
+                      stacklevel=1)
+        return 0
+
+    monkeypatch.setattr(fk, "run", run)
+    assert main(["fk", "robot.yaml", "data.csv", "--out", "pos.csv"]) == 0
+    err = capsys.readouterr().err
+    assert err == "optcal fk: warning: placement B hole 3: only 39 feasible candidates\n"
