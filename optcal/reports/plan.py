@@ -557,9 +557,11 @@ def _indices_section(plan: dict, st: dict) -> list:
         [22, 48, 10, 16, 16, 16, 16, 16, 14]
     story.append(table(rows, header, widths, align_right=tuple(range(3, len(header)))))
     story.append(Paragraph("plan / median: ratio to the random plans' median for the "
-                           "indices, difference for log det. Operator: an operator's hand, "
+                           "figures, difference for log det. Operator: an operator's hand, "
                            "stylus orientations at random on one arm branch per placement "
-                           "(what optcal simulate does without --plan).", st["small"]))
+                           "(what optcal simulate does without --plan). Random plans' and the "
+                           "operator's orientations are random anyway: their predicted error "
+                           "is the one at their own orientations.", st["small"]))
     if any(_is_number(p.get(k)) for k in FIGURE_KEYS):
         story.append(figure_flowable(_indices_figure(indices), dpi=FIGURE_DPI))
     relax = plan.get("relaxation")
