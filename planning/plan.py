@@ -96,21 +96,20 @@ def candidate_information(robot: Robot, plate: Plate, cand: CandidateSet,
 def plan_indices(points: InformationModel, pattern: InformationModel, M_points: np.ndarray,
                  M_pattern: np.ndarray, touches: tuple, calibration: Calibration,
                  planned: bool = True) -> dict:
-    """The indices (``INDEX_KEYS``) of a plan from its information for both calibrations
+    """The indices (``planning.result.INDEX_KEYS``, and ``REGION_KEYS`` with a region) of a
+    plan from its information for both calibrations
     and its ``touches`` (q, placement, hole, seated positions) for the predicted error with
     the operator's orientation error (``planned``; a random plan's orientations made a few
     degrees off are as random: its figure at its own orientations)."""
     noise = points.shop.seat_noise_mm
     n_touches = len(touches[0])
     out = observability(M_points, n_touches)
-    out["pred_std_workspace_mm"], out["pred_std_plate_mm"] = points.predictor.std(M_points,
-                                                                                 noise)
-    out["pred_std_region_mm"] = points.predictor.criterion_std(M_points, noise)
-    ws, pl = pattern.predictor.std(M_pattern, noise)
-    out["pred_std_workspace_pattern_mm"], out["pred_std_plate_pattern_mm"] = ws, pl
-    out["pred_std_region_pattern_mm"] = pattern.predictor.criterion_std(M_pattern, noise)
-    out["pred_median_workspace_pattern_mm"] = pattern.predictor.median_workspace(M_pattern,
-                                                                                 noise)
+    for name, model, M in (("hole_points", points, M_points),
+                           ("plate_pattern", pattern, M_pattern)):
+        ws, pl = model.predictor.std(M, noise)
+        out[f"{name}_workspace_mm"], out[f"{name}_plate_mm"] = ws, pl
+        if model.predictor.gram_region is not None:
+            out[f"{name}_region_mm"] = model.predictor.criterion_std(M, noise)
     chosen, M = (pattern, M_pattern) if calibration is Calibration.PLATE_PATTERN \
         else (points, M_points)
     gram = chosen.predictor.gram_criterion
@@ -173,6 +172,18 @@ def make_executable(robot: Robot, cand: CandidateSet, blocks: GroupBlocks,
         result = replace(result, selection=ex.selection, exchanged=ex.value, exchange=ex,
                          gap=gap_of(result.bound_all, ex.value, criterion))
     raise PlanningError(None, f"planned touches keep failing the {approach_mm:g} mm approach")
+
+
+def check_enough_candidates(cand: CandidateSet, touches: int) -> None:
+    """PlanningError naming the first hole with fewer uniform candidates than touches (the
+    random plans draw that many from them)."""
+    for g, (placement, hole) in enumerate(cand.groups):
+        found = len(cand.uniform_members(g))
+        if found < touches:
+            raise PlanningError(hole, f"placement {placement}: only {found} feasible stylus "
+                                f"orientations for {touches} touches (reach, joint limits, "
+                                "singularities, the plate guard or the approach): move the "
+                                "placement or plan fewer touches")
 
 
 def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Criterion = "I",
@@ -283,6 +294,7 @@ def plan_candidates(robot: Robot, plate: Plate, candidates: int, touches: int,
                                    rng, options, at=at)
         plate, placement_design, starts = chosen.plate, chosen.to_dict(), chosen.starts
     cand = generate_candidates(robot, plate, candidates, rng, options=options, starts=starts)
+    check_enough_candidates(cand, touches)
     return plate, cand, placement_design
 
 

@@ -27,6 +27,7 @@ from optcal.model.kinematics import model_for
 from optcal.model.params import layout_for
 from optcal.model.robot import Robot
 from optcal.observations import InstrumentPoints
+from optcal.reports.plan import INDEX_LABELS
 from optcal.simulate import random_configurations
 from planning.design import Criterion, DesignResult, design
 from planning.information import (
@@ -74,9 +75,13 @@ class PointPlan:
             data[name] = q_file[:, j]
         return pd.DataFrame(data)
 
-    def write_csv(self, path: str | Path) -> None:
-        """The plan file (atomic, exact floats): a measurement-format file with one row per
+    def csv_text(self) -> str:
+        """The plan file's text (exact floats): a measurement-format file with one row per
         configuration to measure, the x, y, z columns left to the instrument."""
+        return self.frame().to_csv(index=False, lineterminator="\n")
+
+    def write_csv(self, path: str | Path) -> None:
+        """The plan file, written atomically."""
         write_table(self.frame(), path)
 
     def to_dict(self) -> dict:
@@ -98,9 +103,11 @@ class PointPlan:
     def table(self) -> str:
         """The plan's predicted errors against random selections."""
         r = self.random_indices
-        lines = [f"{'index':<24}{'plan':>12}{'random median':>15}"]
-        for key in ("O1", "log_det", "pred_std_workspace_mm"):
-            lines.append(f"{key:<24}{self.indices[key]:>12.5g}{r[key]:>15.5g}")
+        lines = [f"{'figure':<24}{'plan':>12}{'random median':>15}"]
+        for key in ("pred_std_mm", "O1", "log_det"):
+            name, _, unit = INDEX_LABELS[key]
+            label = f"{name} ({unit})" if unit == "mm" else name
+            lines.append(f"{label:<24}{self.indices[key]:>12.5g}{r[key]:>15.5g}")
         d = self.design
         lines.append(f"relaxation ({d.criterion.value}): bound over all candidates "
                      f"{d.bound_all:.6g}, plan {d.exchanged:.6g}, gap {d.gap:.4g}"

@@ -1,14 +1,14 @@
 """The plan report: an A4 PDF of a calibration plan (``planning``'s ``PlanResult.to_dict()``).
 
-``write_plan_report(plan, plate, path)`` writes: a cover with the robot, the plate, the
-criterion and the headline (the predicted error over the region against an operator's hand
-and random plans, the gap to the bound); where the plates go and the predicted error map
-(a top and a side view of the region, the chosen placements among the candidate ones, the
-error at the region's points); the indices table and bar charts against random plans and
-an operator's; the relaxation's bound against the rounded and the exchanged plan (and, when
-the planner chose the placements, that design's); a 3D picture per placement of the plate,
-its holes and the planned stylus directions; and, for each placement and hole, the touches
-with their joint values (the robot file's units) and tilts (deg).
+``plan_report_pdf(plan, plate)`` makes (``write_plan_report`` writes): a cover with the
+robot, the plate, the criterion and the headline (the predicted error against an operator's
+hand and random plans, the gap to the bound); where the plates go and the design's error
+map (a top and a side view of the region, the chosen placements among the candidate ones,
+the error at the region's points); the figures table and bar charts against random plans
+and an operator's; the relaxation's bound against the rounded and the exchanged plan; a 3D
+picture per placement of the plate, its holes and the planned stylus directions; and, for
+each placement and hole, the touches with their joint values (the robot file's units) and
+tilts (deg).
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ from typing import Any
 from optcal import __version__
 from optcal.exceptions import DataError
 from optcal.reports.common import (
-    build_pdf,
     escape,
     figure_flowable,
     fmt,
@@ -30,48 +29,82 @@ from optcal.reports.common import (
     key_value_table,
     new_figure,
     now_utc,
+    pdf_bytes,
     styles,
     table,
 )
 
 REQUIRED = ("robot", "criterion", "joint_names", "touches", "indices")
 TOUCH_KEYS = ("placement", "hole", "q", "tilt_deg")
+WEIGHED = "each touch weighed by its covariance"
+# key: (name, meaning, unit). "The predicted error" is pred_std_mm, and only it.
 INDEX_LABELS = {
-    "pred_std_mm": ("pred. std (shop floor)",
-                    "predicted 1-sigma position error over the region, the calibration the "
-                    "plan is for, touches made the operator's orientation error off", "mm"),
-    "pred_std_planned_mm": ("pred. std (as planned)",
-                            "the same at the planned orientations", "mm"),
-    "pred_std_design_mm": ("pred. std (design)",
-                           "the design's criterion: touches weighed by their covariance",
-                           "mm"),
-    "pred_median_mm": ("pred. median", "median over calibrations of that error", "mm"),
-    "pred_std_region_mm": ("pred. std, region", "predicted 1-sigma position error over the "
-                           "region, each hole's point eliminated", "mm"),
-    "pred_std_region_pattern_mm": ("pred. std, region, pattern",
-                                   "predicted 1-sigma position error over the region, with "
-                                   "the plate pattern", "mm"),
-    "pred_median_workspace_pattern_mm": ("pred. median, workspace, pattern",
-                                         "median over calibrations, workspace, with the "
-                                         "plate pattern", "mm"),
-    "O1": ("O1", "geometric mean of the singular values / sqrt(touches)", "scaled mm"),
+    "pred_std_mm": ("predicted error",
+                    "1-sigma (RMS) position error over the region (the workspace without one) "
+                    "predicted for what optcal identify gives from the plan, the calibration "
+                    "it is for, with the shop floor's errors: touches up to the operator's "
+                    "orientation error off the plan", "mm"),
+    "pred_std_planned_mm": ("predicted error, as planned",
+                            "the same with every touch exactly at its planned orientation",
+                            "mm"),
+    "pred_median_mm": ("predicted error, median",
+                       "the median over calibrations of the error as planned (whose RMS is "
+                       "the predicted error as planned)", "mm"),
+    "pred_std_design_mm": ("design criterion",
+                           f"the design's I criterion as an error: the same, {WEIGHED} (the "
+                           "relaxation bounds it)", "mm"),
+    "O1": ("O1", "geometric mean of the singular values / sqrt(touches), each hole's point "
+           "eliminated", "scaled mm"),
     "O2": ("O2", "inverse condition number (smallest / largest)", "-"),
     "O3": ("O3", "smallest singular value", "scaled mm"),
     "O4": ("O4", "noise amplification index (smallest^2 / largest)", "scaled mm"),
     "O5": ("O5", "1 / sum(1 / singular value)", "scaled mm"),
-    "log_det": ("log det", "log det of the information (D criterion)", "-"),
-    "pred_std_workspace_mm": ("pred. std, workspace",
-                              "predicted 1-sigma position error, workspace", "mm"),
-    "pred_std_plate_mm": ("pred. std, plate", "predicted 1-sigma position error, plate", "mm"),
-    "pred_std_workspace_pattern_mm": (
-        "pred. std, workspace, pattern",
-        "predicted 1-sigma position error, workspace, fitting with the plate pattern and "
-        "each touch weighed by its noise", "mm"),
-    "pred_std_plate_pattern_mm": (
-        "pred. std, plate, pattern",
-        "predicted 1-sigma position error, plate, fitting with the plate pattern and each "
-        "touch weighed by its noise", "mm"),
+    "log_det": ("log det", "log det of the information, each hole's point eliminated (D "
+                "criterion)", "-"),
 }
+_CALIBRATIONS = {"plate_pattern": ("plate pattern", "with the plate pattern (optcal identify "
+                                   "--plate)"),
+                 "hole_points": ("hole points", "each hole's point unknown (optcal identify "
+                                 "without --plate)")}
+_OVER = {"workspace": ("workspace", "over the workspace (random configurations within the "
+                       "limits)"),
+         "plate": ("at the plates", "at the configurations that seat the probe on the plates"),
+         "region": ("region", "over the region")}
+INDEX_LABELS.update({
+    f"{cal}_{over}_mm": (f"{cal_name}, {over_name}",
+                         f"1-sigma position error {over_text}, calibration {cal_text}, "
+                         f"{WEIGHED}", "mm")
+    for cal, (cal_name, cal_text) in _CALIBRATIONS.items()
+    for over, (over_name, over_text) in _OVER.items()})
+
+
+def predicted_error_sentence(plan: dict) -> str | None:
+    """The plan's headline sentence: its predicted error (``pred_std_mm``) against an
+    operator's hand and random plans; None when the plan has no such figure. The terminal,
+    the demo and the report print this same sentence."""
+    p = plan["indices"].get("plan") or {}
+    if not _is_number(p.get("pred_std_mm")):
+        return None
+    rand = plan["indices"].get("random") or {}
+    med = rand.get("median") or {}
+    omed = (plan["indices"].get("operator") or {}).get("median") or {}
+    shop = plan.get("shop_floor") or {}
+    over = "the region" if plan.get("region") else "the workspace"
+    text = (f"Predicted error over {over}: {fmt_sig(p['pred_std_mm'], 4)} mm (1 sigma, RMS, "
+            f"for optcal identify with the {plan.get('design_calibration', 'plate pattern')}; "
+            f"seating noise {fmt_sig(plan.get('noise_mm'), 3)} mm, joint noise "
+            f"{fmt_sig(shop.get('joint_noise', plan.get('joint_noise_deg')), 3)} deg")
+    if shop.get("joint_decimals") is not None:
+        text += f", readings to {shop['joint_decimals']} decimals"
+    text += f", touches {fmt_sig(shop.get('orientation_error_deg'), 3)} deg off the plan)"
+    if _is_number(omed.get("pred_std_mm")):
+        text += (f"; an operator's hand (one arm branch per placement) "
+                 f"{fmt_sig(omed['pred_std_mm'], 4)} mm (plan / operator "
+                 f"{fmt_sig(p['pred_std_mm'] / omed['pred_std_mm'], 3)})")
+    if _is_number(med.get("pred_std_mm")):
+        text += (f"; median of {rand.get('count', '?')} random plans "
+                 f"{fmt_sig(med['pred_std_mm'], 4)} mm")
+    return text + "."
 
 
 DESIGN_FOR = {"hole points": "each hole's point an unknown (optcal identify without --plate)",
@@ -80,8 +113,8 @@ DESIGN_FOR = {"hole points": "each hole's point an unknown (optcal identify with
 
 
 def lower_is_better(key: str) -> bool:
-    """Predicted errors are better small; the observability indices and log det large."""
-    return key.startswith("pred_")
+    """Predicted errors (mm) are better small; the observability indices and log det large."""
+    return INDEX_LABELS.get(key, ("", "", ""))[2] == "mm"
 STYLUS_DRAW_MM = 40.0
 
 
@@ -122,9 +155,9 @@ def joint_decimals(unit: str) -> int:
 def _plate_figure(plan: dict, plate, placements: list[str]):
     import numpy as np
 
-    cols = min(2, len(placements))
+    cols = min(3, len(placements))  # three side by side still fit the cover
     rows = math.ceil(len(placements) / cols)
-    fig = new_figure(170, 85 * rows)
+    fig = new_figure(170, (85 if cols < 3 else 62) * rows)
     cmap = _colours(len(plate.hole_ids))
     for k, name in enumerate(placements):
         ax = fig.add_subplot(rows, cols, k + 1, projection="3d")
@@ -142,10 +175,12 @@ def _plate_figure(plan: dict, plate, placements: list[str]):
             ax.add_collection3d(Poly3DCollection([cw[:4]], facecolor="#cbd5e0", alpha=0.5,
                                                  edgecolor="none"))
             hw = holes @ T[:3, :3].T + T[:3, 3]
-            for h, (hid, p) in enumerate(zip(plate.hole_ids, hw, strict=True)):
-                ax.scatter([p[0]], [p[1]], [p[2]], color=cmap[h], s=14, depthshade=False)
+            ax.scatter(hw[:, 0], hw[:, 1], hw[:, 2], color=cmap[:len(hw)], s=14,
+                       depthshade=False)
+            for hid, p in zip(plate.hole_ids, hw, strict=True):
                 ax.text(p[0], p[1], p[2] - 6.0, hid, fontsize=6, color="#222222")
             points += list(cw)
+        segments, colours = [], []  # one collection: a line per touch would draw slowly
         for t in plan["touches"]:
             if t["placement"] != name or t.get("sphere") is None or t.get("axis") is None:
                 continue
@@ -154,8 +189,13 @@ def _plate_figure(plan: dict, plate, placements: list[str]):
             u = u / max(np.linalg.norm(u), 1e-12)
             tail = s - STYLUS_DRAW_MM * u  # the stylus runs from the flange to the tip
             h = plate.hole_ids.index(str(t["hole"])) if str(t["hole"]) in plate.hole_ids else 0
-            ax.plot([tail[0], s[0]], [tail[1], s[1]], [tail[2], s[2]], color=cmap[h], lw=0.9)
+            segments.append([tail, s])
+            colours.append(cmap[h])
             points += [s, tail]
+        if segments:
+            from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+            ax.add_collection3d(Line3DCollection(segments, colors=colours, linewidths=0.9))
         if points:
             P = np.asarray(points)
             centre, half = P.mean(0), (P.max(0) - P.min(0)).max() / 2 + 5.0
@@ -163,7 +203,8 @@ def _plate_figure(plan: dict, plate, placements: list[str]):
             ax.set_ylim(centre[1] - half, centre[1] + half)
             ax.set_zlim(centre[2] - half, centre[2] + half)
         ax.set_box_aspect((1, 1, 1))
-        ax.set_title(f"placement {name}: plate, holes, stylus directions", fontsize=8)
+        ax.set_title(f"placement {name}" + (": plate, holes, stylus directions" if cols < 3
+                                            else ""), fontsize=8)
         for axis, label in ((ax.xaxis, "x (mm)"), (ax.yaxis, "y (mm)"), (ax.zaxis, "z (mm)")):
             axis.set_label_text(label, fontsize=6)
         ax.tick_params(labelsize=5.5)
@@ -179,22 +220,28 @@ def _colours(count: int):
     return [cmap(k % 10) for k in range(max(count, 1))]
 
 
+FIGURE_KEYS = ("pred_std_mm", "pred_std_design_mm", "log_det")
+FIGURE_DPI = 150  # enough for print at 170 mm; the PDF lays out faster than at 200
+
+
 def _indices_figure(indices: dict):
     plan = indices.get("plan") or {}
     rand = indices.get("random") or {}
-    keys = [k for k in plan if _is_number(plan.get(k))]
-    cols = 4
+    keys = [k for k in FIGURE_KEYS if _is_number(plan.get(k))]
+    cols = 3
     rows = math.ceil(len(keys) / cols)
     fig = new_figure(170, 38 * rows + 6)
     series = [("plan", plan, "#2b6cb0"), ("random best", rand.get("best") or {}, "#68a0cf"),
               ("random median", rand.get("median") or {}, "#a0aec0"),
-              ("random worst", rand.get("worst") or {}, "#c05621")]
+              ("random worst", rand.get("worst") or {}, "#c05621"),
+              ("operator median", (indices.get("operator") or {}).get("median") or {},
+               "#805ad5")]
     for k, key in enumerate(keys):
         ax = fig.add_subplot(rows, cols, k + 1)
         labels, values, colours = [], [], []
         for label, src, colour in series:
             if _is_number(src.get(key)):
-                labels.append(label.replace("random ", "r. "))
+                labels.append(label.replace("random ", "r. ").replace("operator ", "op. "))
                 values.append(float(src[key]))
                 colours.append(colour)
         ax.bar(range(len(values)), values, color=colours)
@@ -212,8 +259,8 @@ def _indices_figure(indices: dict):
             from matplotlib.ticker import FormatStrFormatter
 
             ax.yaxis.set_major_formatter(FormatStrFormatter("%.3g"))
-    fig.suptitle(f"The plan's indices against {rand.get('count', '?')} random plans",
-                 fontsize=8)
+    fig.suptitle(f"The plan against {rand.get('count', '?')} random plans and an operator's "
+                 "hand", fontsize=8)
     fig.tight_layout()
     return fig
 
@@ -252,37 +299,18 @@ def headline_lines(plan: dict) -> list[str]:
     lines = []
     p = plan["indices"].get("plan") or {}
     rand = plan["indices"].get("random") or {}
-    oper = plan["indices"].get("operator") or {}
-    med, omed = rand.get("median") or {}, oper.get("median") or {}
+    med = rand.get("median") or {}
     count = rand.get("count", "?")
-    region = plan.get("region")
-    over = "the region" if region else "the workspace"
-    if _is_number(p.get("pred_std_mm")):
-        shop = plan.get("shop_floor") or {}
-        text = (f"Predicted 1-sigma position error over {over}: plan "
-                f"{fmt_sig(p['pred_std_mm'], 4)} mm (touches "
-                f"{fmt_sig(shop.get('orientation_error_deg'), 3)} deg off the plan")
-        if shop.get("joint_decimals") is not None:
-            text += f", readings to {shop['joint_decimals']} decimals"
-        text += ")"
-        if _is_number(omed.get("pred_std_mm")):
-            text += (f"; an operator's hand (one arm branch per placement) "
-                     f"{fmt_sig(omed['pred_std_mm'], 4)} mm (plan / operator "
-                     f"{fmt_sig(p['pred_std_mm'] / omed['pred_std_mm'], 3)})")
-        if _is_number(med.get("pred_std_mm")):
-            text += f"; median of {count} random plans {fmt_sig(med['pred_std_mm'], 4)} mm"
-        lines.append(text + ".")
-    keys = ("log_det", "O1", "pred_std_workspace_mm", "pred_std_plate_mm")
-    if plan.get("design_calibration") == "plate pattern":
-        keys = ("log_det", "O1", "pred_std_workspace_pattern_mm", "pred_std_plate_pattern_mm")
-    for key in keys:
+    sentence = predicted_error_sentence(plan)
+    if sentence:
+        lines.append(sentence)
+    for key in ("log_det", "O1"):
         if p.get(key) is None:
             continue
-        name, meaning, unit = INDEX_LABELS[key]
-        u = " mm" if unit == "mm" else ""
-        text = f"{meaning[0].upper()}{meaning[1:]}: plan {fmt_sig(p[key], 5)}{u}"
+        _, meaning, _ = INDEX_LABELS[key]
+        text = f"{meaning[0].upper()}{meaning[1:]}: plan {fmt_sig(p[key], 5)}"
         if med.get(key) is not None:
-            text += f", median of {count} random plans {fmt_sig(med[key], 5)}{u}"
+            text += f", median of {count} random plans {fmt_sig(med[key], 5)}"
         lines.append(text + ".")
     relax = plan.get("relaxation")
     if isinstance(relax, dict) and relax.get("bound") is not None:
@@ -290,8 +318,8 @@ def headline_lines(plan: dict) -> list[str]:
                 f"{fmt_sig(relax.get('rounded'), 6)}, after exchange "
                 f"{fmt_sig(relax.get('exchanged'), 6)} (gap {fmt_sig(relax.get('gap'), 4)}")
         if _is_number(relax.get("error_gap")) and math.isfinite(relax["error_gap"]):
-            text += (f": no plan of these candidates predicts an error more than "
-                     f"{fmt(100 * relax['error_gap'], 2)} % smaller")
+            text += (f": no plan of these candidates has a design criterion "
+                     f"more than {fmt(100 * relax['error_gap'], 2)} % smaller")
         lines.append(text + ").")
     placements = plan.get("placements")
     if isinstance(placements, dict) and placements:
@@ -326,7 +354,8 @@ def _cover(plan: dict, plate, st: dict) -> list:
                       f"{DESIGN_FOR.get(plan.get('design_calibration'), 'hole points')}"),
         ("Seed", str(plan.get("seed", "-"))),
         ("Assumed noise", f"{fmt(plan.get('noise_mm'), 4)} mm (1 sigma per axis)"),
-        ("Planning time", ", ".join(f"{k} {fmt(v, 2)} s" for k, v in timing.items()) or "-"),
+        ("Planning time", ", ".join(f"{k.replace('_', ' ')} {fmt(v, 2)} s"
+                                    for k, v in timing.items()) or "-"),
         ("Planned", str(plan.get("created", "-"))),
         ("Report written", now_utc()),
         ("optcal version", f"{plan.get('optcal_version', '-')} (plan), {__version__} (report)"),
@@ -347,7 +376,7 @@ def _cover(plan: dict, plate, st: dict) -> list:
     story.append(Paragraph(
         "Units: lengths in mm, angles in deg, joint values in the robot file's units. Tilt = "
         "angle between the stylus and the hole's axis (the plate's -z).", st["small"]))
-    story.append(figure_flowable(_plate_figure(plan, plate, placements)))
+    story.append(figure_flowable(_plate_figure(plan, plate, placements), dpi=FIGURE_DPI))
     return story
 
 
@@ -364,7 +393,7 @@ def _outline(plate, placement):
 
 
 def _region_figure(plan: dict, plate):
-    """Top (x-y) and side (x-z) views: the predicted error at the region's points, the
+    """Top (x-y) and side (x-z) views: the design's error at the region's points, the
     region's box, the candidate placements (grey; dashed: not admissible) and the plates."""
     import numpy as np
     from matplotlib.patches import Rectangle
@@ -411,7 +440,7 @@ def _region_figure(plan: dict, plate):
         ax.set_title(label, fontsize=8)
     if scatter is not None:
         bar = fig.colorbar(scatter, ax=fig.axes, shrink=0.8, pad=0.02)
-        bar.set_label("predicted 1-sigma error (mm)", fontsize=7)
+        bar.set_label("design's 1-sigma error (mm)", fontsize=7)
         bar.ax.tick_params(labelsize=6)
     return fig
 
@@ -424,10 +453,11 @@ def _region_section(plan: dict, plate, st: dict) -> list:
     emap = plan.get("error_map") or {}
     err = np.asarray(emap.get("std_mm") or [], dtype=float)
     over = "the region" if region else "the workspace (random configurations within the limits)"
-    story = [PageBreak(), Paragraph("Where the plate goes, and the predicted error", st["h1"])]
-    text = (f"Each dot is a configuration of {over} where the predicted 1-sigma position "
-            "error of the calibrated model (plan as planned, rigid motion of the world "
-            "removed) is drawn by its colour; the cross is the robot's base origin. The "
+    story = [PageBreak(), Paragraph("Where the plate goes, and where the error is", st["h1"])]
+    text = (f"Each dot is a configuration of {over}, coloured by the 1-sigma position error "
+            "the design predicts there for the calibrated model (touches as planned, each "
+            "weighed by its covariance, rigid motion of the world removed: the RMS over the "
+            "dots is the design criterion); the cross is the robot's base origin. The "
             "plates are outlined in orange")
     placements = plan.get("placements")
     if isinstance(placements, dict) and placements:
@@ -435,7 +465,7 @@ def _region_section(plan: dict, plate, st: dict) -> list:
                  f"them from in grey (dotted: not every hole reachable with enough orientation "
                  f"spread)")
     story.append(Paragraph(escape(text + "."), st["body"]))
-    story.append(figure_flowable(_region_figure(plan, plate)))
+    story.append(figure_flowable(_region_figure(plan, plate), dpi=FIGURE_DPI))
     pairs = []
     if region:
         box = region.get("box") or []
@@ -447,7 +477,7 @@ def _region_section(plan: dict, plate, st: dict) -> list:
                          f"down; {region.get('tried')} points tried)"
                          if region.get("tilt_deg") else "")))
     if err.size:
-        pairs.append(("Predicted error at the points", f"median {fmt_sig(np.median(err), 4)} "
+        pairs.append(("Design's error at the points", f"median {fmt_sig(np.median(err), 4)} "
                       f"mm, 90th percentile {fmt_sig(np.percentile(err, 90), 4)} mm, largest "
                       f"{fmt_sig(err.max(), 4)} mm"))
     for name, pl in plate.placements.items():
@@ -457,13 +487,35 @@ def _region_section(plan: dict, plate, st: dict) -> list:
         pairs.append(("Placement design", f"criterion {placements.get('criterion')}: value "
                       f"{fmt_sig(placements.get('value'), 6)}, bound over every candidate "
                       f"placement and touch {fmt_sig(placements.get('bound'), 6)}, gap "
-                      f"{fmt(100 * placements.get('error_gap', math.nan), 2)} % of the "
-                      f"predicted error ({placements.get('coarse_candidates_per_hole')} "
+                      f"{fmt(100 * placements.get('error_gap', math.nan), 2)} % of its "
+                      f"criterion as an error ({placements.get('coarse_candidates_per_hole')} "
                       f"candidate touches per hole and half as many near the rim at each "
                       f"candidate placement; {placements.get('swaps')} placement swaps)"))
     if pairs:
         story.append(key_value_table(pairs))
     return story
+
+
+RELAXATION_LABELS = {
+    "bound_screened": "Bound over the screened candidates",
+    "bound_linear": "Bound before the Frank-Wolfe steps",
+    "frank_wolfe_steps": "Frank-Wolfe steps",
+    "screened_candidates": "Candidates the relaxation was solved on",
+    "error_gap": "Gap, share of the design criterion (I, as an error)",
+    "first_exchange": "First plan, after its exchange",
+    "status": "Solver",
+    "swaps": "Swaps in the exchange",
+    "sweeps": "Sweeps of the exchange",
+    "candidates": "Candidates",
+}
+
+
+def _relaxation_value(key: str, value) -> str:
+    if key == "error_gap":
+        return "-" if not _is_number(value) or not math.isfinite(value) \
+            else f"{fmt(100 * value, 2)} %"
+    return fmt_sig(value, 8) if _is_number(value) and not isinstance(value, int) \
+        else str(value)
 
 
 def _indices_section(plan: dict, st: dict) -> list:
@@ -473,19 +525,20 @@ def _indices_section(plan: dict, st: dict) -> list:
     p = indices.get("plan") or {}
     rand = indices.get("random") or {}
     operator = (indices.get("operator") or {}).get("median") or {}
-    story = [PageBreak(), Paragraph("Indices against random plans", st["h1"]),
-             Paragraph(escape(f"Observability indices of the identification Jacobian (columns "
-                              f"scaled per robot, each hole's point eliminated; the "
-                              f"'pattern' figures with one plate pose per placement "
-                              f"eliminated instead) of this plan and "
-                              f"of {rand.get('count', '?')} random plans with the same number of "
-                              "touches (stylus directions uniform in the tilt cone)."),
-                       st["body"])]
+    story = [PageBreak(), Paragraph("The plan against random plans and an operator's hand",
+                                    st["h1"]),
+             Paragraph(escape(f"The plan's figures (predicted errors in mm; observability "
+                              f"indices of the identification Jacobian, columns scaled per "
+                              f"robot) against {rand.get('count', '?')} random plans with the "
+                              f"same number of touches (stylus directions uniform in the tilt "
+                              f"cone) and an operator's hand."), st["body"])]
     rows = []
-    for key, value in p.items():
+    order = [k for k in INDEX_LABELS if k in p] + [k for k in p if k not in INDEX_LABELS]
+    for key in order:
+        value = p[key]
         if not _is_number(value):
             continue
-        name, meaning, unit = INDEX_LABELS.get(key, (key, "", "-"))
+        name, meaning, unit = INDEX_LABELS.get(key, (key.replace("_", " "), "", "-"))
         med = (rand.get("median") or {}).get(key)
         ratio = "-"
         if _is_number(med) and med != 0 and key != "log_det":
@@ -498,36 +551,38 @@ def _indices_section(plan: dict, st: dict) -> list:
         if operator:
             row.append(fmt_sig(operator.get(key), 5))
         rows.append(row + [ratio])
-    header = ["index", "meaning", "unit", "plan", "random best", "random median",
+    header = ["figure", "meaning", "unit", "plan", "random best", "random median",
               "random worst"] + (["operator median"] if operator else []) + ["plan / median"]
-    widths = [20, 48, 14, 20, 20, 20, 20, 16] if not operator else \
-        [20, 30, 10, 18, 18, 18, 18, 18, 14]
+    widths = [22, 56, 12, 18, 18, 18, 18, 14] if not operator else \
+        [22, 48, 10, 16, 16, 16, 16, 16, 14]
     story.append(table(rows, header, widths, align_right=tuple(range(3, len(header)))))
     story.append(Paragraph("plan / median: ratio to the random plans' median for the "
-                           "indices, difference for log det. Operator: an operator's hand, "
+                           "figures, difference for log det. Operator: an operator's hand, "
                            "stylus orientations at random on one arm branch per placement "
-                           "(what optcal simulate does without --plan).", st["small"]))
-    story.append(figure_flowable(_indices_figure(indices)))
+                           "(what optcal simulate does without --plan). Random plans' and the "
+                           "operator's orientations are random anyway: their predicted error "
+                           "is the one at their own orientations.", st["small"]))
+    if any(_is_number(p.get(k)) for k in FIGURE_KEYS):
+        story.append(figure_flowable(_indices_figure(indices), dpi=FIGURE_DPI))
     relax = plan.get("relaxation")
     if isinstance(relax, dict) and relax:
         part = [Paragraph("Relaxation", st["h1"])]
         part.append(Paragraph(
             "The convex relaxation (continuous weights on the candidates) bounds what any "
             "plan can reach; the rounded plan takes its largest weights, the exchange then "
-            "swaps touches while the criterion improves. The gap is bound minus the final "
-            "value.", st["body"]))
+            "swaps touches while the criterion improves. The gap: how far the final value is "
+            "from the bound (relative; for D the difference of log det).", st["body"]))
         part.append(key_value_table([
             ("Criterion", str(relax.get("criterion", plan.get("criterion")))),
             ("Relaxation bound", fmt_sig(relax.get("bound"), 8)),
             ("Rounded", fmt_sig(relax.get("rounded"), 8)),
             ("After exchange", fmt_sig(relax.get("exchanged"), 8)),
             ("Gap", fmt_sig(relax.get("gap"), 6))]
-            + [(key.replace("_", " ").capitalize(),
-                fmt_sig(value, 8) if _is_number(value) else str(value))
+            + [(RELAXATION_LABELS.get(key, key), _relaxation_value(key, value))
                for key, value in relax.items()
                if key not in ("criterion", "bound", "rounded", "exchanged", "gap")
                and not isinstance(value, (list, dict))]))
-        part.append(figure_flowable(_relaxation_figure(relax)))
+        part.append(figure_flowable(_relaxation_figure(relax), dpi=FIGURE_DPI))
         story.append(KeepTogether(part))
     return story
 
@@ -563,16 +618,32 @@ def _touch_tables(plan: dict, st: dict) -> list:
 
 
 # --------------------------------------------------------------------- entry point
-def write_plan_report(plan: dict, plate, path: str | Path) -> None:
-    """Write the plan report of ``plan`` (schema of ``PlanResult.to_dict()``) for ``plate``
-    (an ``optcal.files.plate.Plate``) to ``path`` as an A4 PDF, atomically. Raises DataError when
-    a required key is missing."""
+def plan_report_pdf(plan: dict, plate, progress=None) -> bytes:
+    """The plan report of ``plan`` (schema of ``PlanResult.to_dict()``) for ``plate`` (an
+    ``optcal.files.plate.Plate``): an A4 PDF's bytes. ``progress``: optional
+    callable(done, total) over its parts. Raises DataError when a required key is missing."""
     check_plan(plan)
     st = styles()
-    story = (_cover(plan, plate, st) + _region_section(plan, plate, st)
-             + _indices_section(plan, st) + _touch_tables(plan, st))
+    parts = (lambda: _cover(plan, plate, st), lambda: _region_section(plan, plate, st),
+             lambda: _indices_section(plan, st), lambda: _touch_tables(plan, st))
+    total = len(parts) + 1
+    story: list = []
+    for k, part in enumerate(parts):
+        story += part()
+        if progress is not None:
+            progress(k + 1, total)
     robot = plan["robot"].get("name", "robot") if isinstance(plan["robot"], dict) \
         else str(plan["robot"])
-    build_pdf(story, path, title=f"optcal calibration plan: {robot}",
-              footer=f"optcal {__version__} - calibration plan - {robot} on {plate.name} - "
-                     f"{plan.get('created', '')}")
+    data = pdf_bytes(story, title=f"optcal calibration plan: {robot}",
+                     footer=f"optcal {__version__} - calibration plan - {robot} on "
+                            f"{plate.name} - {plan.get('created', '')}")
+    if progress is not None:
+        progress(total, total)
+    return data
+
+
+def write_plan_report(plan: dict, plate, path: str | Path) -> None:
+    """Write ``plan_report_pdf(plan, plate)`` to ``path`` atomically."""
+    from optcal.files.io_utils import atomic_write_bytes
+
+    atomic_write_bytes(path, plan_report_pdf(plan, plate))
