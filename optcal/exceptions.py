@@ -8,13 +8,15 @@ class OptcalError(Exception):
 
 
 class DataError(OptcalError):
-    """Bad input in a file: names the file, the 1-based line and the column (or key)."""
+    """Bad input in a file: names the file, the 1-based line and the column of a table or
+    the key of a YAML file (``tool.xyz``, ``joints[2].type``)."""
 
     def __init__(self, file: str | None, reason: str, line: int | None = None,
-                 column: str | None = None):
+                 column: str | None = None, key: str | None = None):
         self.file = None if file is None else str(file)
         self.line = line
         self.column = column
+        self.key = key
         self.reason = " ".join(str(reason).splitlines())  # messages are one line
         where = []
         if self.file is not None:
@@ -23,6 +25,8 @@ class DataError(OptcalError):
             where.append(f"line {line}")
         if column is not None:
             where.append(f"column '{column}'")
+        if key is not None:
+            where.append(f"key '{key}'")
         prefix = ", ".join(where)
         super().__init__(f"{prefix}: {self.reason}" if prefix else self.reason)
 

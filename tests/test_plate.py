@@ -72,7 +72,7 @@ def test_max_tilt_limit_follows_the_probe():
     doc["probe"]["max_tilt"] = limit + 1e-6
     with pytest.raises(DataError, match="48.2") as err:
         plate_from_dict(doc, "tilt.yaml")
-    assert err.value.column == "probe.max_tilt"
+    assert err.value.key == "probe.max_tilt"
     doc["probe"]["hole_diameter"] = 2.0  # a smaller hole allows more tilt (70.5 deg)
     doc["probe"]["max_tilt"] = 70.0
     assert plate_from_dict(doc, "ok.yaml").max_tilt == pytest.approx(math.radians(70))
@@ -130,7 +130,7 @@ def test_bad_plate_files_name_file_and_key(case, tmp_path):
         load_plate(path)
     assert err.value.file == str(path)
     assert str(path) in str(err.value)
-    assert err.value.column == key
+    assert err.value.key == key
     assert "\n" not in str(err.value)
 
 

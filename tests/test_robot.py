@@ -191,7 +191,7 @@ def test_bad_robot_files_name_file_and_key(case, tmp_path):
         load_robot(path)
     assert err.value.file == str(path)
     assert str(path) in str(err.value)
-    assert err.value.column == key
+    assert err.value.key == key
     if key is not None:
         assert f"'{key}'" in str(err.value)
     assert "\n" not in str(err.value)
@@ -203,7 +203,7 @@ def test_duplicated_joint_name(tmp_path):
     path.write_text(yaml.safe_dump(doc))
     with pytest.raises(DataError, match="duplicated joint name") as err:
         load_robot(path)
-    assert err.value.column == "joints[2].name"
+    assert err.value.key == "joints[2].name"
 
 
 def test_missing_and_unreadable_robot_files(tmp_path):

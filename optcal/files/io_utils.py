@@ -105,21 +105,37 @@ def number_value(file: str, key: str, value: Any) -> float:
             try:
                 value = float(value)
             except ValueError:
-                raise DataError(file, column=key, reason=f"'{value}' is not a number") from None
+                raise DataError(file, key=key, reason=f"'{value}' is not a number") from None
         else:
-            raise DataError(file, column=key, reason=f"{value!r} is not a number")
+            raise DataError(file, key=key, reason=f"{value!r} is not a number")
     value = float(value)
     if not math.isfinite(value):
-        raise DataError(file, column=key, reason=f"{value} is not a finite number")
+        raise DataError(file, key=key, reason=f"{value} is not a finite number")
     return value
 
 
 def vector_value(file: str, key: str, value: Any, size: int = 3) -> tuple[float, ...]:
     """A list of ``size`` finite numbers read from a YAML value; DataError otherwise."""
     if not isinstance(value, (list, tuple)) or len(value) != size:
-        raise DataError(file, column=key,
+        raise DataError(file, key=key,
                         reason=f"must be a list of {size} numbers, got {value!r}")
     return tuple(number_value(file, f"{key}[{k}]", v) for k, v in enumerate(value))
+
+
+def check_keys(file: str, where: str, mapping: dict, known: tuple[str, ...]) -> None:
+    """DataError naming the first key of ``mapping`` (the YAML mapping at ``where``, "" for
+    the top level) that is not in ``known``, with the closest known key (a typo such as
+    ``rqy`` for ``rpy`` is never silently ignored)."""
+    import difflib
+
+    for key in mapping:
+        if key in known:
+            continue
+        name = str(key)
+        close = difflib.get_close_matches(name, known, n=1, cutoff=0.5)
+        hint = f"did you mean '{close[0]}'?" if close else f"known keys: {', '.join(known)}"
+        raise DataError(file, f"unknown key ({hint})",
+                        key=f"{where}.{name}" if where else name)
 
 
 def load_yaml_mapping(path: str | Path, what: str) -> dict:

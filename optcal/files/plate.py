@@ -16,6 +16,7 @@ import numpy as np
 from optcal.exceptions import DataError
 from optcal.files.io_utils import (
     atomic_write_text,
+    check_keys,
     dump_yaml,
     exact_angle,
     load_yaml_mapping,
@@ -115,57 +116,66 @@ class Plate:
         return [(ids[i], ids[j]) for i, j in sorted(found)]
 
 
+# every key a plate file may hold, per mapping (any other is an error naming the closest)
+FILE_KEYS = ("name", "holes", "probe", "placements", "faces")
+PROBE_KEYS = ("sphere_diameter", "hole_diameter", "max_tilt")
+PLACEMENT_KEYS = ("xyz", "rpy")
+
+
 def plate_from_dict(doc: dict, file: str = "<plate>") -> Plate:
     """Build a Plate from the parsed plate YAML; DataError naming the key otherwise."""
+    check_keys(file, "", doc, FILE_KEYS)
     holes_doc = doc.get("holes")
     if holes_doc is None:
-        raise DataError(file, "missing required key", column="holes")
+        raise DataError(file, "missing required key", key="holes")
     if not isinstance(holes_doc, dict) or not holes_doc:
         raise DataError(file, "must be a non-empty mapping of hole id to [x, y, z]",
-                        column="holes")
+                        key="holes")
     holes: dict[str, tuple[float, float, float]] = {}
     for key, value in holes_doc.items():
         hid = hole_id(key)
         if hid in holes:
-            raise DataError(file, f"duplicated hole id '{hid}'", column=f"holes.{hid}")
+            raise DataError(file, f"duplicated hole id '{hid}'", key=f"holes.{hid}")
         holes[hid] = vector_value(file, f"holes.{hid}", value)
 
     probe = doc.get("probe")
     if probe is None:
-        raise DataError(file, "missing required key", column="probe")
+        raise DataError(file, "missing required key", key="probe")
     if not isinstance(probe, dict):
-        raise DataError(file, "must be a mapping", column="probe")
+        raise DataError(file, "must be a mapping", key="probe")
+    check_keys(file, "probe", probe, PROBE_KEYS)
     values = {}
-    for key in ("sphere_diameter", "hole_diameter", "max_tilt"):
+    for key in PROBE_KEYS:
         if key not in probe:
-            raise DataError(file, "missing required key", column=f"probe.{key}")
+            raise DataError(file, "missing required key", key=f"probe.{key}")
         values[key] = number_value(file, f"probe.{key}", probe[key])
     R, r = values["sphere_diameter"] / 2.0, values["hole_diameter"] / 2.0
     if R <= 0:
-        raise DataError(file, "must be positive", column="probe.sphere_diameter")
+        raise DataError(file, "must be positive", key="probe.sphere_diameter")
     if not 0 < r < R:
         raise DataError(file, "must be positive and smaller than the sphere diameter",
-                        column="probe.hole_diameter")
+                        key="probe.hole_diameter")
     tilt_max = 90.0 - math.degrees(math.asin(r / R))
     if not 0 <= values["max_tilt"] <= tilt_max:
         raise DataError(file, f"{values['max_tilt']} deg is above {tilt_max:.1f} deg, where the "
                         "stylus would touch the hole's edge (90 - asin(r/R))",
-                        column="probe.max_tilt")
+                        key="probe.max_tilt")
 
     placements_doc = doc.get("placements")
     if placements_doc is None:
-        raise DataError(file, "missing required key", column="placements")
+        raise DataError(file, "missing required key", key="placements")
     if not isinstance(placements_doc, dict) or not placements_doc:
         raise DataError(file, "must be a non-empty mapping of name to {xyz, rpy}",
-                        column="placements")
+                        key="placements")
     placements = {}
     for key, value in placements_doc.items():
         name = str(key)
         where = f"placements.{name}"
         if not isinstance(value, dict):
-            raise DataError(file, "must be a mapping with xyz and rpy", column=where)
+            raise DataError(file, "must be a mapping with xyz and rpy", key=where)
+        check_keys(file, where, value, PLACEMENT_KEYS)
         if "xyz" not in value:
-            raise DataError(file, "missing required key", column=f"{where}.xyz")
+            raise DataError(file, "missing required key", key=f"{where}.xyz")
         xyz = vector_value(file, f"{where}.xyz", value["xyz"])
         rpy = tuple(math.radians(v) for v in vector_value(file, f"{where}.rpy",
                                                       value.get("rpy", [0, 0, 0])))

@@ -119,21 +119,21 @@ def prior_from_file(doc, file: str, angle_to_rad: float) -> PriorSpec | None:
         return None
     if not isinstance(doc, dict):
         raise DataError(file, "must be a mapping such as {class: industrial, sigma: {a2: 0.3}}",
-                        column="prior")
+                        key="prior")
     try:
         tol = tolerance_class(doc.get("class"))
     except ModelError as exc:
-        raise DataError(file, str(exc), column="prior.class") from None
+        raise DataError(file, str(exc), key="prior.class") from None
     sigma_doc = doc.get("sigma") or {}
     if not isinstance(sigma_doc, dict):
         raise DataError(file, "must be a mapping of parameter name to 1-sigma",
-                        column="prior.sigma")
+                        key="prior.sigma")
     sigma = {}
     for name, value in sigma_doc.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)) or \
                 not (math.isfinite(value) and value > 0):
             raise DataError(file, f"{value!r} is not a positive number",
-                            column=f"prior.sigma.{name}")
+                            key=f"prior.sigma.{name}")
         sigma[str(name)] = float(value) * (angle_to_rad if _is_angle(str(name)) else 1.0)
     return PriorSpec(tol, sigma)
 

@@ -27,6 +27,7 @@ import numpy as np
 from optcal.exceptions import DataError, ModelError
 from optcal.files.io_utils import (
     atomic_write_text,
+    check_keys,
     dump_yaml,
     exact_angle,
     load_yaml_mapping,
@@ -38,6 +39,13 @@ from optcal.model.priors import PriorSpec, prior_from_file
 
 ROW_KEYS = ("alpha", "a", "theta", "d", "beta")
 ANGLE_KEYS = ("alpha", "theta", "beta")
+# every key a robot file may hold, per mapping (any other is an error naming the closest)
+FILE_KEYS = ("name", "units", "joints", "tool", "base", "gravity", "prior", "calibration")
+JOINT_KEYS = ("name", "type", *ROW_KEYS, "limits", "compliance", "harmonic", "mass", "com")
+TOOL_KEYS = ("xyz", "axis", "mass")
+BASE_KEYS = ("xyz", "rpy")
+UNITS_KEYS = ("length", "angle")
+PRIOR_KEYS = ("class", "sigma")
 
 
 class JointType(enum.Enum):
@@ -199,7 +207,7 @@ class Robot:
 
 # --------------------------------------------------------------------- reading
 def _fail(file: str, key: str, reason: str) -> DataError:
-    return DataError(file, reason, column=key)
+    return DataError(file, reason, key=key)
 
 
 def joint_from_dict(file: str, i: int, row: Any, to_rad: float) -> Joint:
@@ -208,6 +216,7 @@ def joint_from_dict(file: str, i: int, row: Any, to_rad: float) -> Joint:
     where = f"joints[{i}]"
     if not isinstance(row, dict):
         raise _fail(file, where, "each joint must be a mapping")
+    check_keys(file, where, row, JOINT_KEYS)
     name = row.get("name", f"j{i}")
     if not isinstance(name, (str, int)) or str(name).strip() == "":
         raise _fail(file, f"{where}.name", f"bad joint name {name!r}")
@@ -270,9 +279,11 @@ def _joint_extras(file: str, where: str, row: dict, to_rad: float, jtype: JointT
 
 def robot_from_dict(doc: dict, file: str = "<robot>") -> Robot:
     """Build a Robot from the parsed robot YAML; DataError naming the key otherwise."""
+    check_keys(file, "", doc, FILE_KEYS)
     units = doc.get("units") or {}
     if not isinstance(units, dict):
         raise _fail(file, "units", "must be a mapping such as {length: mm, angle: deg}")
+    check_keys(file, "units", units, UNITS_KEYS)
     length_unit = units.get("length", "mm")
     if length_unit != "mm":
         raise _fail(file, "units.length", f"only 'mm' is accepted, got {length_unit!r}")
@@ -296,6 +307,7 @@ def robot_from_dict(doc: dict, file: str = "<robot>") -> Robot:
         raise _fail(file, "tool", "missing required key")
     if not isinstance(tool, dict):
         raise _fail(file, "tool", "must be a mapping with xyz and axis")
+    check_keys(file, "tool", tool, TOOL_KEYS)
     if "xyz" not in tool:
         raise _fail(file, "tool.xyz", "missing required key")
     tool_xyz = vector_value(file, "tool.xyz", tool["xyz"])
@@ -310,10 +322,13 @@ def robot_from_dict(doc: dict, file: str = "<robot>") -> Robot:
     base = doc.get("base") or {}
     if not isinstance(base, dict):
         raise _fail(file, "base", "must be a mapping with xyz and rpy")
+    check_keys(file, "base", base, BASE_KEYS)
     base_xyz = vector_value(file, "base.xyz", base.get("xyz", [0, 0, 0]))
     base_rpy = tuple(v * to_rad for v in vector_value(file, "base.rpy", base.get("rpy", [0, 0, 0])))
     name = str(doc.get("name", Path(file).stem))
     calibration = doc.get("calibration")
+    if isinstance(doc.get("prior"), dict):
+        check_keys(file, "prior", doc["prior"], PRIOR_KEYS)
     prior = prior_from_file(doc.get("prior"), file, to_rad)
     return Robot(name=name, joints=tuple(joints), tool_xyz=tool_xyz, tool_axis=tool_axis,
                  base_xyz=base_xyz, base_rpy=base_rpy, angle_unit=angle_unit,
