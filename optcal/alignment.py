@@ -26,7 +26,7 @@ import numpy as np
 from optcal.exceptions import ModelError, PlanningError
 from optcal.files.plate import Plate
 from optcal.model.kinematics import sphere_positions
-from optcal.model.robot import Robot
+from optcal.model.robot import Robot, check_same_joints
 from optcal.model.transforms import kabsch
 from optcal.simulate import random_configurations, reference_configuration, seat_from_reference
 
@@ -185,13 +185,6 @@ def region_errors(region: str, description: str, q: np.ndarray, nominal: Robot,
                         nominal_rms_mm=rms(e_nominal), nominal_max_mm=float(e_nominal.max()))
 
 
-def _check_same_structure(*robots: Robot) -> None:
-    kinds = {tuple(j.type for j in r.joints) for r in robots}
-    if len(kinds) != 1:
-        raise ModelError("the nominal, true and model robots must have the same joints: "
-                         + ", ".join(f"'{r.name}' ({r.n_joints} joints)" for r in robots))
-
-
 def evaluate_models(nominal: Robot, truth: Robot, model: Robot, plate: Plate | None = None,
                     rng: np.random.Generator | None = None, count: int = DEFAULT_COUNT
                     ) -> ModelEvaluation:
@@ -208,7 +201,8 @@ def evaluate_models(nominal: Robot, truth: Robot, model: Robot, plate: Plate | N
     -------
     ModelEvaluation with the ``workspace`` region and, with a plate, the ``plate`` region.
     """
-    _check_same_structure(nominal, truth, model)
+    for robot in (truth, model):
+        check_same_joints(robot, nominal, what=f"the nominal robot '{nominal.name}'")
     if count < 3:
         raise ModelError(f"count must be at least 3, got {count}")
     rng = np.random.default_rng(0) if rng is None else rng

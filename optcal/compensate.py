@@ -43,7 +43,7 @@ from optcal.model.ik import rotation_error
 from optcal.model.joint_terms import commanded_joints, effective_joints
 from optcal.model.kinematics import model_for
 from optcal.model.params import layout_for
-from optcal.model.robot import Robot
+from optcal.model.robot import Robot, check_same_joints
 from optcal.model.transforms import angular_jacobian
 
 # Exact-penalty weight of the position error in the step acceptance merit (mm^2 per mm).
@@ -119,13 +119,6 @@ def base_frame_parameters(robot: Robot) -> np.ndarray:
     return p
 
 
-def _check_pair(calibrated: Robot, nominal: Robot) -> None:
-    if calibrated.n_joints != nominal.n_joints or any(
-            a.type is not b.type for a, b in zip(calibrated.joints, nominal.joints, strict=False)):
-        raise ModelError(f"the calibrated robot '{calibrated.name}' and the nominal robot "
-                         f"'{nominal.name}' do not have the same joints")
-
-
 def compensate(calibrated: Robot, nominal: Robot, q_target: np.ndarray,
                settings: CompensationSettings | None = None, progress=None) -> Compensation:
     """Joint commands ``q_cmd`` with ``p_cal(q_cmd) = p_nom(q_target)`` (base frames).
@@ -142,7 +135,7 @@ def compensate(calibrated: Robot, nominal: Robot, q_target: np.ndarray,
     Compensation, with ``ok`` False for rows that cannot be compensated within the joint
     limits (their ``q`` is the best found, within the limits).
     """
-    _check_pair(calibrated, nominal)
+    check_same_joints(calibrated, nominal, what=f"the nominal robot '{nominal.name}'")
     s = settings or CompensationSettings()
     q_target = np.atleast_2d(np.asarray(q_target, dtype=float))
     N, n = q_target.shape
@@ -322,11 +315,12 @@ def _project_position(model, p, q, target, lo, hi, D, tol, iterations: int = 5) 
     return q
 
 
-def load_targets(path: str | Path, robot: Robot):
+def load_targets(path: str | Path, robot: Robot, angle_unit: str | None = None):
     """Read a file of joint targets: any measurement-format file (any dialect that
     ``load_measurements`` reads), where (unlike for identification) the ``hole`` column is
-    optional too. Returns ``Measurements`` whose ``table`` has exactly the file's columns.
+    optional too; ``angle_unit`` that of its revolute joint values (default the robot
+    file's). Returns ``Measurements`` whose ``table`` has exactly the file's columns.
     Raises DataError naming file, line, column."""
     from optcal.files.measurements import load_measurements
 
-    return load_measurements(path, robot, hole_required=False)
+    return load_measurements(path, robot, hole_required=False, angle_unit=angle_unit)

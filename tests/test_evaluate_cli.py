@@ -77,7 +77,7 @@ def test_bad_input_is_one_line_and_writes_nothing(cli, files):
                "--json", out)
     assert done.returncode == 2
     assert len(done.stderr.strip().splitlines()) == 1
-    assert "same joint types" in done.stderr
+    assert "differ from those of the nominal robot" in done.stderr
     assert not out.exists()
     done = cli("evaluate", robot_path("ur5"), paths["folder"] / "missing.yaml",
                paths["truth"], "--json", out)

@@ -8,7 +8,7 @@ import yaml
 from optcal.exceptions import DataError
 from optcal.files.plate import load_plate
 from optcal.model.robot import load_robot
-from tests.conftest import PLATE_PATH, robot_path
+from tests.conftest import PLATE_PATH, SEED_TABLE, robot_path
 
 
 def _yaml_with(path, tmp_path, change):
@@ -53,3 +53,163 @@ def test_yaml_messages_say_key_not_column(tmp_path):
     with pytest.raises(DataError) as err:
         load_robot(path)
     assert "key 'tool.xyz'" in str(err.value) and "column" not in str(err.value)
+
+
+# ------------------------------------------------------------------ data against the robot
+def _csv(path, header, rows):
+    path.write_text(",".join(header) + "\n" + "".join(",".join(map(str, r)) + "\n"
+                                                      for r in rows))
+    return path
+
+
+SIX = ["j1", "j2", "j3", "j4", "j5", "j6"]
+
+
+def test_a_six_axis_file_for_a_five_axis_robot_is_refused_before_any_work(cli, tmp_path):
+    robot = _yaml_with(robot_path("paper-p5r"), tmp_path, lambda d: d["joints"].pop())
+    data = tmp_path / "six.csv"
+    data.write_text(SEED_TABLE.read_text())
+    out = tmp_path / "cal.yaml"
+    proc = cli("identify", robot, data, "--out", out)
+    assert proc.returncode == 2 and not out.exists()
+    assert len(proc.stderr.splitlines()) == 1, proc.stderr
+    assert "column 'j6'" in proc.stderr and "another robot" in proc.stderr
+    assert "5 joints (j1..j5)" in proc.stderr
+
+
+def test_extra_joint_columns_are_named(tmp_path):
+    from optcal.files.measurements import load_measurements
+
+    data = _csv(tmp_path / "q.csv", ["hole", "q1", "q2", "q3", "q4", "q5", "q6", "q7", "note"],
+                [[1, 0, 0, 0, 0, 0, 0, 0, "ok"]])
+    with pytest.raises(DataError) as err:
+        load_measurements(data, load_robot(robot_path("ur5")))
+    assert err.value.column == "q7" and err.value.line == 1
+
+
+def test_a_five_axis_file_for_a_six_axis_robot_names_what_it_has(tmp_path):
+    from optcal.files.measurements import load_measurements
+
+    data = _csv(tmp_path / "five.csv", ["hole", *SIX[:5]], [[1, 0, 0, 0, 0, 0]])
+    with pytest.raises(DataError) as err:
+        load_measurements(data, load_robot(robot_path("industrial6r")))
+    assert err.value.column == "j6" and "the file has j1..j5" in str(err.value)
+
+
+def test_fk_keeps_rows_without_a_hole_column(cli, tmp_path):
+    data = _csv(tmp_path / "targets.csv", SIX, [[50, 10, 20, 30, 40, 0], [60, 0, 0, 0, 0, 0]])
+    out = tmp_path / "pos.csv"
+    proc = cli("fk", robot_path("paper-p5r"), data, "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    lines = out.read_text().splitlines()
+    assert lines[0] == "j1,j2,j3,j4,j5,j6,x,y,z" and len(lines) == 3
+
+
+def test_same_joint_structure_is_one_check(tmp_path):
+    from optcal.exceptions import ModelError
+    from optcal.model.robot import check_same_joints
+
+    p5r, ur5 = load_robot(robot_path("paper-p5r")), load_robot(robot_path("ur5"))
+    check_same_joints(ur5, ur5, "a.yaml", names=True)
+    with pytest.raises(DataError) as err:
+        check_same_joints(p5r, ur5, "a.yaml", "b.yaml")
+    assert err.value.key == "joints" and "PRRRR" in str(err.value) and "b.yaml" in str(err)
+    with pytest.raises(ModelError):
+        check_same_joints(p5r, ur5)
+
+
+# ------------------------------------------------------------------ the data's angle unit
+@pytest.fixture(scope="module")
+def touches():
+    from optcal.simulate import ErrorPreset
+    from tests.sim_data import simulated
+
+    nominal = load_robot(robot_path("industrial6r"))
+    plate = load_plate(PLATE_PATH)
+    truth, exp, meas = simulated(nominal, plate, 21, ErrorPreset.INDUSTRIAL)
+    return nominal, plate, exp, meas
+
+
+def _radians_file(touches, path, joints):
+    import numpy as np
+
+    from optcal.files.measurements import measurements_frame, write_table
+
+    nominal, _, exp, meas = touches
+    frame = measurements_frame(nominal, exp.placement, exp.hole, exp.touch, meas.q)
+    for name in joints:
+        frame[name] = np.radians(frame[name])
+    write_table(frame, path)
+    return path
+
+
+def test_radian_data_for_a_degree_robot_file_read_with_angle_unit(touches, tmp_path, cli):
+    data = _radians_file(touches, tmp_path / "rad.csv", touches[0].joint_names)
+    out = tmp_path / "cal.yaml"
+    done = cli("identify", robot_path("industrial6r"), data, "--plate", PLATE_PATH,
+               "--out", out)
+    assert done.returncode == 2 and "look like radians" in done.stderr
+    assert "--angle-unit rad" in done.stderr and "units: {angle: rad}" not in done.stderr
+    done = cli("identify", robot_path("industrial6r"), data, "--plate", PLATE_PATH,
+               "--out", out, "--angle-unit", "rad", "--no-leave-one-out")
+    assert done.returncode == 0, done.stderr
+    assert load_robot(out).angle_unit == "deg"  # the robot file keeps its own unit
+
+
+def test_the_one_joint_in_radians_is_named(touches, tmp_path):
+    import warnings
+
+    from optcal.files.measurements import load_measurements
+    from optcal.identify import identify
+
+    nominal, plate, _, _ = touches
+    data = _radians_file(touches, tmp_path / "j4rad.csv", ["j4"])
+    meas = load_measurements(data, nominal, plate)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = identify(nominal, meas, plate, validation=False)
+    assert not result.writable
+    assert "joint j4 look like radians" in result.refusal
+
+
+def test_fk_and_compensate_read_and_write_the_stated_unit(touches, tmp_path, cli):
+    import numpy as np
+
+    from optcal.files.measurements import measurements_frame, write_table
+
+    nominal, _, exp, meas = touches
+    deg = tmp_path / "deg.csv"
+    write_table(measurements_frame(nominal, exp.placement, exp.hole, exp.touch, meas.q)[:6],
+                deg)
+    rad = _radians_file(touches, tmp_path / "rad.csv", nominal.joint_names)
+    rad.write_text("".join(rad.read_text().splitlines(keepends=True)[:7]))
+    for name, args in (("deg", (deg,)), ("rad", (rad, "--angle-unit", "rad"))):
+        done = cli("fk", robot_path("industrial6r"), args[0], "--out", tmp_path / f"{name}.pos",
+                   *args[1:])
+        assert done.returncode == 0, done.stderr
+    xyz = [np.loadtxt(tmp_path / f"{n}.pos", delimiter=",", skiprows=1, usecols=(-3, -2, -1),
+                      dtype=float) for n in ("deg", "rad")]
+    np.testing.assert_allclose(xyz[1], xyz[0], atol=1e-9)
+    out = tmp_path / "cmd.csv"
+    done = cli("compensate", robot_path("industrial6r"), robot_path("industrial6r"), rad,
+               "--out", out, "--angle-unit", "rad")
+    assert done.returncode == 0, done.stderr
+    written = np.loadtxt(out, delimiter=",", skiprows=1, usecols=range(3, 9))
+    given = np.loadtxt(rad, delimiter=",", skiprows=1, usecols=range(3, 9))
+    np.testing.assert_allclose(written, given, atol=1e-9)  # the same robot: the same joints
+
+
+@pytest.mark.parametrize("header, words", [
+    (["placement", "X", "Y", "Z", *SIX], "name the coordinate columns (X, Y, Z) x, y, z"),
+    (["placement", "measurement_x", "measurement_y", "measurement_z", *SIX],
+     "(measurement_x, measurement_y, measurement_z) x, y, z"),
+    (["placement", *SIX], "a row with x, y, z filled is a point and needs none"),
+])
+def test_a_file_without_holes_says_what_makes_a_point(header, words, tmp_path):
+    from optcal.files.measurements import load_measurements
+
+    rows = [["T1"] + [1.5] * (len(header) - 1)]
+    data = _csv(tmp_path / "export.csv", header, rows)
+    with pytest.raises(DataError) as err:
+        load_measurements(data, load_robot(robot_path("industrial6r")))
+    assert "missing column 'hole'" in str(err.value) and words in str(err.value)

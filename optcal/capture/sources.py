@@ -20,7 +20,7 @@ import numpy as np
 from optcal.capture.plan import PlannedTouch, TouchKey
 from optcal.exceptions import DataError, ModelError, OptcalError
 from optcal.files.plate import Plate, hole_id
-from optcal.model.robot import Robot
+from optcal.model.robot import Robot, check_same_joints
 
 
 class SourceError(OptcalError):
@@ -121,8 +121,7 @@ class SimulatedSource:
     def __init__(self, truth: Robot, nominal: Robot, plate: Plate, seed: int = 0,
                  seat_noise: float = 0.01, joint_noise: float = 0.002,
                  misseats: tuple[MisSeat, ...] = (), file: str = "TRUE.yaml"):
-        if tuple(j.type for j in truth.joints) != tuple(j.type for j in nominal.joints):
-            raise ModelError(f"{file}: the true robot's joints differ from the nominal's")
+        check_same_joints(truth, nominal, file)
         for flag, value in (("--seat-noise", seat_noise), ("--joint-noise", joint_noise)):
             if not (math.isfinite(value) and value >= 0):
                 raise DataError(None, f"{flag} must be a finite number >= 0, got {value}")

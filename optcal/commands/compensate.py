@@ -8,6 +8,8 @@ rest of the file unchanged (``optcal.programs.compensation``).
 
 from __future__ import annotations
 
+from optcal.commands.arguments import angle_unit_option
+
 HELP = ("joint commands that put the calibrated robot's sphere centre where the nominal "
         "robot puts it at the target joints (same rows and columns, new joint values), or a "
         "URScript, KRL or RAPID program with every target compensated")
@@ -41,6 +43,7 @@ def add_arguments(parser) -> None:
                         help="programs only: the frame the Cartesian targets are written in "
                         "(KRL $BASE, RAPID \\WObj), in the robot's base frame, mm and deg; "
                         "default: the base frame")
+    angle_unit_option(parser)
 
 
 def run(args) -> int:
@@ -49,16 +52,12 @@ def run(args) -> int:
     from optcal.compensate import CompensationSettings, compensate, load_targets
     from optcal.exceptions import DataError, ModelError
     from optcal.files.measurements import write_table
-    from optcal.model.robot import load_robot
+    from optcal.model.robot import check_same_joints, load_robot
     from optcal.progress import Progress
 
     calibrated = load_robot(args.calibrated)
     nominal = load_robot(args.nominal)
-    if calibrated.joint_names != nominal.joint_names or any(
-            a.type is not b.type for a, b in zip(calibrated.joints, nominal.joints, strict=False)):
-        raise DataError(args.calibrated, f"its joints ({', '.join(calibrated.joint_names)}) "
-                        f"differ from the nominal robot's in {args.nominal} "
-                        f"({', '.join(nominal.joint_names)})", column="joints")
+    check_same_joints(calibrated, nominal, args.calibrated, args.nominal, names=True)
     for flag, value in (("--orientation-weight", args.orientation_weight),
                         ("--spin-weight", args.spin_weight)):
         if not np.isfinite(value) or value < 0:
@@ -67,12 +66,15 @@ def run(args) -> int:
                                     spin_weight=args.spin_weight)
     language = _program_language(args.targets)
     if language is not None:
+        if args.angle_unit is not None:
+            raise DataError(None, "--angle-unit applies to a table of joint targets; a "
+                            "program's joint values are in its language's unit")
         return _run_program(args, calibrated, nominal, language, settings)
     for flag, value in (("--tcp", args.tcp), ("--work-object", args.work_object)):
         if value is not None:
             raise DataError(None, f"{flag} applies to programs only (the targets file is a "
                             "table of joint values)")
-    targets = load_targets(args.targets, nominal)
+    targets = load_targets(args.targets, nominal, angle_unit=args.angle_unit)
     try:
         with Progress(total=settings.max_iter, desc="compensate", unit="step") as bar:
             result = compensate(calibrated, nominal, targets.q, settings, progress=bar)
@@ -89,7 +91,7 @@ def run(args) -> int:
         raise DataError(args.targets, f"cannot compensate this target: {why}{more}",
                         line=int(targets.lines[k]))
     table = targets.table.copy()
-    q_file = nominal.to_file_units(result.q)  # the targets' own units
+    q_file = nominal.to_file_units(result.q, targets.angle_unit)  # the targets' own units
     for j, col in enumerate(targets.joint_columns):
         table[col] = q_file[:, j]
     if args.keep_failed:

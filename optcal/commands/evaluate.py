@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from optcal.commands.arguments import angle_unit_option
+
 HELP = ("for simulation studies: position error of a model (and of the nominal) against the "
         "true robot after the best rigid alignment, and the hole-spacing figure")
 
@@ -20,6 +22,7 @@ def add_arguments(parser) -> None:
                         help="seed of the random configurations (default 0)")
     parser.add_argument("--count", type=int, default=300, metavar="N",
                         help="configurations per region (default 300)")
+    angle_unit_option(parser)
 
 
 def run(args) -> int:
@@ -35,7 +38,7 @@ def run(args) -> int:
     from optcal.files.measurements import load_measurements
     from optcal.files.plate import load_plate
     from optcal.hole_spacing import ValidationWarning, validate
-    from optcal.model.robot import load_robot
+    from optcal.model.robot import check_same_joints, load_robot
 
     if args.count < 3:
         raise DataError(None, f"--count must be at least 3, got {args.count}")
@@ -43,11 +46,10 @@ def run(args) -> int:
     truth = load_robot(args.truth)
     model = load_robot(args.model)
     for path, robot in ((args.truth, truth), (args.model, model)):
-        if tuple(j.type for j in robot.joints) != tuple(j.type for j in nominal.joints):
-            raise DataError(path, f"the robot has joints {_kinds(robot)}, the nominal "
-                            f"{_kinds(nominal)}: they must have the same joint types")
+        check_same_joints(robot, nominal, path, args.nominal)
     plate = load_plate(args.plate) if args.plate else None
-    meas = load_measurements(args.data, nominal, plate) if args.data else None
+    meas = load_measurements(args.data, nominal, plate, angle_unit=args.angle_unit) \
+        if args.data else None
     rng = np.random.default_rng(args.seed)
     evaluation = evaluate_models(nominal, truth, model, plate, rng=rng, count=args.count)
     doc = {"nominal": {"file": str(args.nominal)}, "truth": {"file": str(args.truth)},
@@ -75,7 +77,3 @@ def run(args) -> int:
         atomic_write_text(args.json, json.dumps(to_plain(doc), indent=2) + "\n")
         print(f"wrote {args.json}")
     return 0
-
-
-def _kinds(robot) -> str:
-    return "".join("R" if j.is_revolute else "P" for j in robot.joints)

@@ -1,9 +1,11 @@
 """``optcal identify ROBOT.yaml DATA.csv --out CALIBRATED.yaml [--plate PLATE.yaml]
 [--json RESULT.json] [--report REPORT.pdf] [--truth TRUE.yaml] [--keep-outliers]
 [--method nlp|lm|paper] [--fix NAMES] [--free NAMES] [--bound NAME=VALUE ...]
-[--terms none|auto|compliance|harmonic|compliance,harmonic]``."""
+[--terms none|auto|compliance|harmonic|compliance,harmonic] [--angle-unit deg|rad]``."""
 
 from __future__ import annotations
+
+from optcal.commands.arguments import angle_unit_option
 
 HELP = ("identify the parameter corrections from the touches of the holes and write the "
         "calibrated robot")
@@ -55,6 +57,7 @@ def add_arguments(parser) -> None:
                         "or compliance, harmonic, compliance,harmonic (fitted as asked)")
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the identifiability perturbation and samples")
+    angle_unit_option(parser)
 
 
 def _names(text: str) -> tuple[str, ...]:
@@ -117,21 +120,20 @@ def run(args) -> int:
     import sys
     import warnings
 
-    from optcal.exceptions import ModelError, OptcalError
+    from optcal.exceptions import OptcalError
     from optcal.files.io_utils import atomic_write_text, to_plain
     from optcal.files.measurements import load_measurements
     from optcal.files.plate import load_plate
     from optcal.identify import identify
-    from optcal.model.robot import load_robot, robot_to_yaml
+    from optcal.model.robot import check_same_joints, load_robot, robot_to_yaml
     from optcal.progress import Progress
 
     robot = load_robot(args.robot)
     plate = load_plate(args.plate) if args.plate else None
-    meas = load_measurements(args.data, robot, plate)
+    meas = load_measurements(args.data, robot, plate, angle_unit=args.angle_unit)
     truth = load_robot(args.truth) if args.truth else None
-    if truth is not None and tuple(j.type for j in truth.joints) != \
-            tuple(j.type for j in robot.joints):
-        raise ModelError(f"{args.truth}: the true robot's joints differ from the nominal's")
+    if truth is not None:
+        check_same_joints(truth, robot, args.truth, args.robot)
     layout = robot.layout(terms=True)
     for name in _names(args.fix) + _names(args.free):
         layout.index(name)  # one clear error for an unknown name

@@ -13,6 +13,7 @@ with decimal commas (``optcal.files.tabular``). Bad input raises DataError namin
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -76,6 +77,8 @@ class Measurements:
     unchanged as CSV (the numbers of a decimal-comma file with a decimal point): a pandas
     DataFrame, built from ``cells`` (a DataFrame or ``TextCells``) when first asked for.
     ``point`` (N, 3) is the measured point in the instrument's frame, mm, NaN on touch rows.
+    ``angle_unit``: the unit the file's revolute joint values were read in (``deg`` or
+    ``rad``), None for the robot file's; joint values written back go in the same unit.
     """
 
     file: str
@@ -88,6 +91,7 @@ class Measurements:
     joint_columns: tuple[str, ...]
     has_placement: bool
     point: np.ndarray = field(default=None)  # type: ignore[assignment]  # NaN when None
+    angle_unit: str | None = None
 
     def __post_init__(self):
         if self.point is None:
@@ -157,7 +161,8 @@ def make_measurements(q: np.ndarray, placement: str | Sequence[str] = DEFAULT_PL
                       table: pd.DataFrame | TextCells | None = None,
                       robot: Robot | None = None,
                       joint_columns: Sequence[str] | None = None, file: str = "<data>",
-                      has_placement: bool | None = None) -> Measurements:
+                      has_placement: bool | None = None, angle_unit: str | None = None
+                      ) -> Measurements:
     """Measurements from arrays: the one place that builds ``Measurements``.
 
     Parameters
@@ -174,6 +179,7 @@ def make_measurements(q: np.ndarray, placement: str | Sequence[str] = DEFAULT_PL
         any row is a point), as ``write_table`` would write them.
     joint_columns : default ``robot.joint_names`` (or q1..qn without a robot).
     has_placement : whether the placement was given (default: True unless it is one id).
+    angle_unit : the unit of the file's revolute joint values (default the robot file's).
     """
     q = np.atleast_2d(np.asarray(q, dtype=float))
     count = len(q)
@@ -203,14 +209,14 @@ def make_measurements(q: np.ndarray, placement: str | Sequence[str] = DEFAULT_PL
         joint_columns = (robot.joint_names if robot is not None
                          else tuple(f"q{i}" for i in range(1, q.shape[1] + 1)))
     if table is None:
-        table = _table_of(q, placement_arr, hole_arr, touch_arr, point_arr, robot)
+        table = _table_of(q, placement_arr, hole_arr, touch_arr, point_arr, robot, angle_unit)
     return Measurements(file=file, placement=placement_arr, hole=hole_arr, touch=touch_arr,
                         q=q, lines=lines_arr, cells=table, joint_columns=tuple(joint_columns),
                         has_placement=True if has_placement is None else has_placement,
-                        point=point_arr)
+                        point=point_arr, angle_unit=angle_unit)
 
 
-def _table_of(q, placement, hole, touch, point, robot) -> TextCells:
+def _table_of(q, placement, hole, touch, point, robot, angle_unit) -> TextCells:
     def text(values):
         return ["" if not math.isfinite(v) else
                 (str(int(v)) if float(v).is_integer() and abs(v) < 2 ** 53 else repr(float(v)))
@@ -219,7 +225,7 @@ def _table_of(q, placement, hole, touch, point, robot) -> TextCells:
     data: dict[str, list[str]] = {"placement": list(placement), "hole": list(hole),
                                   "touch": text(touch)}
     if robot is not None:
-        q_file = robot.to_file_units(q)
+        q_file = robot.to_file_units(q, angle_unit)
         for j, name in enumerate(robot.joint_names):
             data[name] = [repr(float(v)) for v in q_file[:, j]]
     if np.isfinite(point).any():
@@ -228,13 +234,54 @@ def _table_of(q, placement, hole, touch, point, robot) -> TextCells:
     return TextCells(tuple(data), [list(row) for row in zip(*data.values(), strict=True)])
 
 
-def _joint_columns(header: list[str], robot: Robot, file: str) -> tuple[str, ...]:
+def _numbered(name: str) -> tuple[str, int] | None:
+    """(prefix, number) of a name such as ``j6``, ``A6`` or ``q6``; None otherwise."""
+    match = re.fullmatch(r"(\D*?)(\d+)", name)
+    return None if match is None else (match.group(1), int(match.group(2)))
+
+
+def _joint_like(column: str, robot: Robot) -> bool:
+    """A column that names a joint of a robot like this one: ``q<k>``, the robot's own
+    numbered names continued (``j6`` beside ``j1..j5``), or ``<...>_joint`` beside joints
+    named so."""
+    numbered = _numbered(column)
+    if numbered is not None and numbered[0] == "q":
+        return True
+    prefixes = {p[0] for p in map(_numbered, robot.joint_names) if p is not None}
+    if numbered is not None and numbered[0] in prefixes:
+        return True
+    return column.endswith("_joint") and all(n.endswith("_joint") for n in robot.joint_names)
+
+
+def _span(names) -> str:
+    names = list(names)
+    return f"{names[0]}..{names[-1]}" if len(names) > 3 else ", ".join(names)
+
+
+def check_columns(header: Sequence[str], robot: Robot, file: str) -> tuple[str, ...]:
+    """The joint columns of a measurement file's header for ``robot`` (its joint names, or
+    q1..qn): the one check of a data file against the robot, made before any value is
+    read. DataError naming the columns when one is missing or when the header holds joint
+    columns the robot lacks (the file of another robot)."""
+    header = list(header)
     names = robot.joint_names
-    if all(n in header for n in names):
-        return names
     alt = tuple(f"q{i}" for i in range(1, robot.n_joints + 1))
-    if all(n in header for n in alt):
-        return alt
+    used = next((cols for cols in (names, alt) if all(n in header for n in cols)), None)
+    if used is None:
+        _missing_joint(header, robot, file)
+    extra = [c for c in header if c and c not in used and _joint_like(c, robot)]
+    if extra:
+        listed = ", ".join(f"'{c}'" for c in extra)
+        raise DataError(file, f"column{'s' if len(extra) > 1 else ''} {listed} look like "
+                        f"joint values, but the robot '{robot.name}' has {robot.n_joints} "
+                        f"joints ({_span(used)}): is this the file of another robot?",
+                        line=1, column=extra[0])
+    return used
+
+
+def _missing_joint(header: list[str], robot: Robot, file: str) -> None:
+    names = robot.joint_names
+    alt = tuple(f"q{i}" for i in range(1, robot.n_joints + 1))
     missing = [n for n in names if n not in header]
     for cell in header:  # 'hole;touch;j1' in a ','-separated header: say so
         for separator in (",", ";", "\t"):
@@ -243,8 +290,11 @@ def _joint_columns(header: list[str], robot: Robot, file: str) -> tuple[str, ...
                                 f"'{missing[0]}' after {separator!r}, a different separator "
                                 "from the rest of the header: use one separator", line=1,
                                 column=missing[0])
-    raise DataError(file, f"missing joint column '{missing[0]}' (expected {', '.join(names)} "
-                    f"or {', '.join(alt)})", line=1, column=missing[0])
+    present = [c for c in header if c in names or c in alt or _joint_like(c, robot)]
+    seen = f"; the file has {_span(present)}" if present else ""
+    raise DataError(file, f"missing joint column '{missing[0]}' (the robot '{robot.name}' has "
+                    f"{robot.n_joints} joints: {', '.join(names)} or {', '.join(alt)}{seen})",
+                    line=1, column=missing[0])
 
 
 def _number_cell(cell: str, decimal: str, file: str, line: int, column: str, what: str
@@ -326,9 +376,8 @@ def _holes(table: Table, placement: list[str], is_point: np.ndarray, file: str,
     if "hole" not in table.header:
         touches = np.flatnonzero(~is_point)
         if touches.size and hole_required:
-            because = (f" (line {lines[touches[0]]} is a touch: x, y, z empty)"
-                       if is_point.any() else "")
-            raise DataError(file, f"missing column 'hole'{because}", line=1, column="hole")
+            raise DataError(file, f"missing column 'hole' ({_no_hole_hint(table, is_point)})",
+                            line=1, column="hole")
         return [""] * len(table.rows)
     at = table.header.index("hole")
     hole: list[str] = []
@@ -352,6 +401,21 @@ def _holes(table: Table, placement: list[str], is_point: np.ndarray, file: str,
     return hole
 
 
+def _no_hole_hint(table: Table, is_point: np.ndarray) -> str:
+    """Why a row without a hole is not a point, for the missing-hole message."""
+    if is_point.any():
+        return f"line {table.lines[int(np.flatnonzero(~is_point)[0])]} is a touch: x, y, z empty"
+    rule = "a touch needs its hole; a row with x, y, z filled is a point and needs none"
+    if all(c in table.header for c in POINT_COLUMNS):
+        return rule
+    alike = [c for c in table.header if c not in POINT_COLUMNS and not c.startswith(
+        ("fk_", "axis_")) and re.fullmatch(r"(.*[_ ])?[xyz]", c.lower())]
+    if alike:
+        return (f"{rule}: name the coordinate columns ({', '.join(alike[:3])}) x, y, z "
+                "(mm, the instrument's frame)")
+    return f"{rule}: this file has no x, y, z columns"
+
+
 def _touch_numbers(table: Table, file: str) -> np.ndarray:
     touch = np.full(len(table.rows), np.nan)
     if "touch" not in table.header:
@@ -368,18 +432,20 @@ def _touch_numbers(table: Table, file: str) -> np.ndarray:
 
 
 def parse_measurements(text: str, robot: Robot, file: str = "<data>",
-                       plate: Plate | None = None, *, hole_required: bool = True
-                       ) -> Measurements:
+                       plate: Plate | None = None, *, hole_required: bool = True,
+                       angle_unit: str | None = None) -> Measurements:
     """Parse measurement text (``,``, ``;`` or tab separated, decimal point or comma).
 
     ``hole_required=False``: a file without a ``hole`` column is read too, its touches with
-    hole "" (joint targets, ``optcal compensate``). Raises DataError on bad input."""
+    hole "" (joint targets, ``optcal compensate``, ``optcal fk``). ``angle_unit`` (``deg``
+    or ``rad``): the unit of the revolute joint values, when it is not the robot file's.
+    Raises DataError on bad input."""
     if not text.strip():
         raise DataError(file, "the measurement file is empty", line=1)
     alt = tuple(f"q{i}" for i in range(1, robot.n_joints + 1))
     numeric = set(robot.joint_names) | set(alt) | set(POINT_COLUMNS) | {"touch"}
     table = read_table(text, file, numeric_columns=numeric)
-    joint_cols = _joint_columns(table.header, robot, file)
+    joint_cols = check_columns(table.header, robot, file)
     point = _points(table, file)
     is_point = np.all(np.isfinite(point), axis=1)
     if not table.rows:
@@ -390,10 +456,10 @@ def parse_measurements(text: str, robot: Robot, file: str = "<data>",
     _check_one_kind_per_placement(placement, is_point, table.lines, file)
     hole = _holes(table, placement, is_point, file, plate, hole_required)
     frame = _plain_numbers(TextCells(tuple(table.header), table.rows), table)
-    return make_measurements(robot.to_internal(q_file), placement, hole, point=point,
-                             touch=_touch_numbers(table, file), lines=table.lines,
+    return make_measurements(robot.to_internal(q_file, angle_unit), placement, hole,
+                             point=point, touch=_touch_numbers(table, file), lines=table.lines,
                              table=frame, joint_columns=joint_cols, file=file,
-                             has_placement=has_placement)
+                             has_placement=has_placement, angle_unit=angle_unit)
 
 
 def _plain_numbers(cells: TextCells, table: Table) -> TextCells:
@@ -426,12 +492,13 @@ def _fill_down(table: Table, column: str, default: str) -> list[str]:
 
 
 def load_measurements(path: str | Path, robot: Robot, plate: Plate | None = None, *,
-                      hole_required: bool = True) -> Measurements:
-    """Read a measurement (or plan) file: every command that reads one goes through here.
-    Raises DataError naming file, line and column."""
+                      hole_required: bool = True, angle_unit: str | None = None
+                      ) -> Measurements:
+    """Read a measurement (or plan) file: every command that reads one goes through here
+    (see ``parse_measurements``). Raises DataError naming file, line and column."""
     text = read_text(path, "measurement file")
     return parse_measurements(text, robot, file=str(path), plate=plate,
-                              hole_required=hole_required)
+                              hole_required=hole_required, angle_unit=angle_unit)
 
 
 def measurements_frame(robot: Robot, placement, hole, touch, q: np.ndarray,

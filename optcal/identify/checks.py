@@ -62,17 +62,22 @@ def _readings(robot: Robot, meas: Measurements):
     """(description, data read that way) of the likely mistakes in a robot file or data."""
     n = robot.n_joints
     rev = robot.revolute_mask
-    deg = math.pi / 180.0
-    unit = robot.angle_unit
-    if unit == "deg":
-        yield ("the joint values look like radians while the robot file says degrees (set "
-               "units: {angle: rad} in the robot file, or convert the data)",
-               np.where(rev, meas.q / deg, meas.q))
-    else:
-        yield ("the joint values look like degrees while the robot file says radians (set "
-               "units: {angle: deg} in the robot file, or convert the data)",
-               np.where(rev, meas.q * deg, meas.q))
+    unit = meas.angle_unit or robot.angle_unit
+    other = "rad" if unit == "deg" else "deg"
+    words = {"deg": "degrees", "rad": "radians"}
+    to_other = math.pi / 180.0 if unit == "rad" else 180.0 / math.pi  # internal, reread
+    where = ("the robot file says" if meas.angle_unit is None
+             else "they were read as (--angle-unit)")
+    yield (f"the joint values look like {words[other]} while {where} {words[unit]} (give the "
+           f"data's unit with --angle-unit {other}, or convert the data)",
+           np.where(rev, meas.q * to_other, meas.q))
     names = robot.joint_names
+    alone = _other_unit_joints(robot, meas, unit)
+    if len(alone) == 1:
+        j = alone[0]
+        yield (f"the values of joint {names[j]} look like {words[other]}, the other joints' "
+               f"like {words[unit]} (convert that column to {words[unit]})",
+               np.where(np.arange(n) == j, meas.q * to_other, meas.q))
     for i in range(n - 1):
         if robot.joints[i].type is robot.joints[i + 1].type:
             order = list(range(n))
@@ -81,6 +86,20 @@ def _readings(robot: Robot, meas: Measurements):
                    "joint order differs from the robot file's)", meas.q[:, order])
     if all(j.type is robot.joints[0].type for j in robot.joints):
         yield ("the joint columns look reversed (last joint first)", meas.q[:, ::-1])
+
+
+def _other_unit_joints(robot: Robot, meas: Measurements, unit: str) -> list[int]:
+    """The revolute joints whose values look written in the other angle unit: in a file
+    read as degrees, values that move yet stay within +-2 pi (radians); read as radians,
+    values beyond +-2 pi (degrees)."""
+    q_file = robot.to_file_units(meas.q, unit)
+    span = np.ptp(q_file, axis=0) if len(q_file) else np.zeros(robot.n_joints)
+    biggest = np.max(np.abs(q_file), axis=0) if len(q_file) else np.zeros(robot.n_joints)
+    if unit == "deg":
+        looks = (biggest <= 2 * math.pi) & (span > 0.05)
+    else:
+        looks = biggest > 2 * math.pi
+    return [int(j) for j in np.flatnonzero(looks & robot.revolute_mask)]
 
 
 def diagnose_mismatch(robot: Robot, meas: Measurements, plate: Plate | None,

@@ -37,10 +37,12 @@ from optcal.files.io_utils import (
 from optcal.model.params import layout_for
 from optcal.model.priors import PriorSpec, prior_from_file
 
+ANGLE_UNITS = ("deg", "rad")
 ROW_KEYS = ("alpha", "a", "theta", "d", "beta")
 ANGLE_KEYS = ("alpha", "theta", "beta")
 # every key a robot file may hold, per mapping (any other is an error naming the closest)
-FILE_KEYS = ("name", "units", "joints", "tool", "base", "gravity", "prior", "calibration")
+FILE_KEYS = ("name", "units", "joints", "tool", "base", "gravity", "prior", "calibration",
+             "simulation")  # calibration, simulation: free-form records, not read
 JOINT_KEYS = ("name", "type", *ROW_KEYS, "limits", "compliance", "harmonic", "mass", "com")
 TOOL_KEYS = ("xyz", "axis", "mass")
 BASE_KEYS = ("xyz", "rpy")
@@ -108,6 +110,10 @@ class Robot:
     def revolute_mask(self) -> np.ndarray:
         return np.array([j.is_revolute for j in self.joints], dtype=bool)
 
+    def joint_kinds(self) -> str:
+        """The joint types in order, one letter each: ``PRRRR`` (P prismatic, R revolute)."""
+        return "".join("R" if j.is_revolute else "P" for j in self.joints)
+
     @property
     def has_prismatic(self) -> bool:
         return not bool(np.all(self.revolute_mask))
@@ -123,18 +129,23 @@ class Robot:
         return axis / np.linalg.norm(axis)
 
     # ----------------------------------------------------------------- joint units
-    def joint_scale(self) -> np.ndarray:
-        """Multiply file-unit joint values by this to get internal units."""
-        deg = math.pi / 180.0 if self.angle_unit == "deg" else 1.0
+    def joint_scale(self, angle_unit: str | None = None) -> np.ndarray:
+        """Multiply joint values whose revolute ones are in ``angle_unit`` (``deg`` or
+        ``rad``; default the robot file's) by this to get internal units."""
+        unit = self.angle_unit if angle_unit is None else angle_unit
+        if unit not in ANGLE_UNITS:
+            raise ModelError(f"the angle unit must be 'deg' or 'rad', got {unit!r}")
+        deg = math.pi / 180.0 if unit == "deg" else 1.0
         return np.where(self.revolute_mask, deg, 1.0)
 
-    def to_internal(self, q_file: np.ndarray) -> np.ndarray:
-        """Joint values in the file's units (deg or rad, mm) to internal (rad, mm)."""
-        return np.asarray(q_file, dtype=float) * self.joint_scale()
+    def to_internal(self, q_file: np.ndarray, angle_unit: str | None = None) -> np.ndarray:
+        """Joint values in the file's units (deg or rad, mm; revolute ones in
+        ``angle_unit`` when given) to internal (rad, mm)."""
+        return np.asarray(q_file, dtype=float) * self.joint_scale(angle_unit)
 
-    def to_file_units(self, q: np.ndarray) -> np.ndarray:
-        """Internal joint values (rad, mm) to the file's units."""
-        return np.asarray(q, dtype=float) / self.joint_scale()
+    def to_file_units(self, q: np.ndarray, angle_unit: str | None = None) -> np.ndarray:
+        """Internal joint values (rad, mm) to the file's units (or to ``angle_unit``)."""
+        return np.asarray(q, dtype=float) / self.joint_scale(angle_unit)
 
     @property
     def term_joints(self) -> tuple[int, ...]:
@@ -203,6 +214,29 @@ class Robot:
             out = replace(out, base_xyz=tuple(float(v) for v in values[layout.base_xyz]),
                           base_rpy=tuple(float(v) for v in values[layout.base_rpy]))
         return out
+
+
+def check_same_joints(robot: Robot, reference: Robot, file: str | None = None,
+                      reference_file: str | None = None, what: str = "the nominal robot",
+                      names: bool = False) -> None:
+    """The one check that two robots have the same joint structure (count and types, in
+    order; with ``names`` also the joint names, as a data file's columns need). Otherwise
+    DataError naming ``file`` (the robot's file) and the first difference, or ModelError
+    for robots that come from no file (``file`` None)."""
+    other = f"{what} ({reference_file})" if reference_file else what
+    reason = None
+    if robot.n_joints != reference.n_joints or robot.joint_kinds() != reference.joint_kinds():
+        reason = (f"its joints ({robot.n_joints}: {robot.joint_kinds()}, P prismatic, R "
+                  f"revolute) differ from those of {other} ({reference.n_joints}: "
+                  f"{reference.joint_kinds()})")
+    elif names and robot.joint_names != reference.joint_names:
+        reason = (f"its joint names ({', '.join(robot.joint_names)}) differ from those of "
+                  f"{other} ({', '.join(reference.joint_names)})")
+    if reason is None:
+        return
+    if file is None:
+        raise ModelError(f"robot '{robot.name}': {reason}")
+    raise DataError(file, reason, key="joints")
 
 
 # --------------------------------------------------------------------- reading
