@@ -28,6 +28,38 @@ def test_layouts_that_read_one_way(text, expected):
     assert parse_joint_text(text, 6, NAMES) == expected
 
 
+@pytest.mark.parametrize(("text", "n", "values"), [
+    ("-16,5095;30,25", 2, (-16.5095, 30.25)),
+    ("-16.5, 30.25", 2, (-16.5, 30.25)),
+    ("-16.5,30.25", 2, (-16.5, 30.25)),
+    ("-16,5 30,25", 2, (-16.5, 30.25)),
+    ("-16,5\t30,25\t", 2, (-16.5, 30.25)),
+    ("1;2;3;", 3, (1.0, 2.0, 3.0)),
+    ("  [0.1, 0.2, 0.3] ", 3, (0.1, 0.2, 0.3)),
+    ("1,5,2,5", 4, (1.0, 5.0, 2.0, 5.0)),
+    ("1,5", 1, (1.5,)),
+    ("64 -38,2 63,8 16,09 90,78 0", 6, (64, -38.2, 63.8, 16.09, 90.78, 0)),
+])
+def test_any_count_of_values(text, n, values):
+    assert parse_joint_text(text, n) == values
+
+
+@pytest.mark.parametrize(("text", "n", "words"), [
+    ("1,5,2,5", 2, "seen 4 field(s)"),
+    ("1,2,3", 2, "expected 2 joint values"),
+    ("1;x;3", 3, "'x' is not a number"),
+    ("1,5;2.5", 2, "with '.' and ','"),
+    ("1 inf", 2, "not a finite number"),
+    ("[]", 2, "no joint values"),
+    ("1;;3", 3, "'' is not a number"),
+    ("1.234,5 2", 2, "'5 2' is not a number"),
+])
+def test_any_count_refused_in_one_line(text, n, words):
+    with pytest.raises(ReadingError) as err:
+        parse_joint_text(text, n)
+    assert words in str(err.value) and "\n" not in str(err.value)
+
+
 @pytest.mark.parametrize("text, count, words", [
     ("1,5,2,5,3,5,4,5,5,5,6,5", 6, ["expected 6 joint values (j1..j6)", "12 field(s)",
                                      "separated by ','", "separate the values by ';'"]),

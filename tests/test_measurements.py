@@ -18,6 +18,12 @@ from optcal.model.robot import load_robot
 from tests.conftest import SEED_TABLE, any_robot_path, robot_path
 
 
+def _setups(meas):
+    """(placement, row indices) of each instrument set-up (point rows), in order."""
+    return [(pl, np.flatnonzero(meas.is_point & (meas.placement == pl)))
+            for pl in meas.placements() if (meas.is_point & (meas.placement == pl)).any()]
+
+
 @pytest.fixture
 def p5r():
     return load_robot(robot_path("paper-p5r"))
@@ -311,14 +317,14 @@ def test_points_and_touches_in_one_file(p5r):
     assert list(m.hole) == ["1", "1", "", "", "2", ""]
     assert [(pl, h, list(r)) for pl, h, r in m.groups()] == [("A", "1", [0, 1]),
                                                              ("A", "2", [4])]
-    assert [(pl, list(r)) for pl, r in m.point_groups()] == [("T1", [2, 3]), ("T2", [5])]
+    assert [(pl, list(r)) for pl, r in _setups(m)] == [("T1", [2, 3]), ("T2", [5])]
     assert m.point[2].tolist() == [-1056.032, 542.466, 395.448]
     assert np.isnan(m.point[[0, 1, 4]]).all()
     assert m.has_point_columns and m.placements() == ["A", "T1", "T2"]
     sub = m.subset(np.array([3, 4]))
     assert list(sub.is_point) == [True, False] and sub.point[0].tolist() == [-1056.5, 542, 395]
     assert list(sub.lines) == [5, 6] and list(sub.hole) == ["", "2"]
-    assert m.subset(m.is_point).point_groups()[0][0] == "T1"
+    assert _setups(m.subset(m.is_point))[0][0] == "T1"
 
 
 def test_points_need_no_hole_column(p5r, tmp_path):
@@ -334,7 +340,7 @@ def test_points_need_no_hole_column(p5r, tmp_path):
 
 def test_files_without_xyz_have_no_points(p5r):
     m = load_measurements(SEED_TABLE, p5r)
-    assert not m.is_point.any() and m.point.shape == (30, 3) and m.point_groups() == []
+    assert not m.is_point.any() and m.point.shape == (30, 3) and _setups(m) == []
     assert not m.has_point_columns
     # one or two of x, y, z are just other columns
     m = parse_measurements("hole,x,y,j1,j2,j3,j4,j5,j6\n1,a,,1,2,3,4,5,6\n", p5r, "o.csv")

@@ -82,7 +82,7 @@ def _check_measurements(text):
     touches = ~m.is_point
     assert set(m.hole[touches]) <= set(PLATE.holes) and set(m.hole[m.is_point]) <= {""}
     assert not np.isfinite(m.point[touches]).any()
-    for placement, _ in m.point_groups():  # a placement holds one kind only
+    for placement in set(m.placement[m.is_point]):  # a placement holds one kind only
         assert all(pl != placement for pl, _, _ in m.groups())
 
 
@@ -181,21 +181,21 @@ def readings(draw):
 @SETTINGS
 @given(readings())
 def test_pasted_readings_read_their_numbers(case):
-    from optcal.files.tabular import parse_reading
+    from optcal.capture.readings import parse_joint_text
 
     text, values = case
-    assert parse_reading(text, len(values)) == values
+    assert parse_joint_text(text, len(values)) == tuple(values)
 
 
 @SETTINGS
 @given(st.one_of(st.text(max_size=30), st.lists(cells, max_size=8).map(",".join),
                  st.lists(cells, max_size=8).map(";".join)), st.integers(1, 7))
-def test_any_pasted_text_gives_numbers_or_data_error(text, n):
-    from optcal.files.tabular import parse_reading
+def test_any_pasted_text_gives_numbers_or_a_one_line_error(text, n):
+    from optcal.capture.readings import ReadingError, parse_joint_text
 
     try:
-        values = parse_reading(text, n)
-    except DataError as exc:
+        values = parse_joint_text(text, n)
+    except ReadingError as exc:
         assert "\n" not in str(exc)
         return
     assert len(values) == n and all(math.isfinite(v) for v in values)

@@ -11,6 +11,12 @@ from optcal.simulate import ErrorPreset, perturb_robot, simulate_touches, tilt_o
 from tests.conftest import PLATE_PATH, robot_path
 
 
+def _setups(meas):
+    """(placement, row indices) of each instrument set-up (point rows), in order."""
+    return [(pl, np.flatnonzero(meas.is_point & (meas.placement == pl)))
+            for pl in meas.placements() if (meas.is_point & (meas.placement == pl)).any()]
+
+
 def test_perturb_robot_has_the_preset_size(industrial):
     rng = np.random.default_rng(0)
     deltas = []
@@ -263,11 +269,11 @@ def test_cli_points_read_back_and_agree_with_the_truth(cli, tmp_path):
         load_robot(robot).joint_names) + ",x,y,z"
     truth = load_robot(truth_file)
     meas = load_measurements(data, truth)
-    assert meas.is_point.all() and [pl for pl, _ in meas.point_groups()] == ["T1", "T2"]
+    assert meas.is_point.all() and [pl for pl, _ in _setups(meas)] == ["T1", "T2"]
     instruments, doc = _truth_instruments(truth_file)
     p_world = sphere_positions(truth, meas.q)
     errors = []
-    for name, rows in meas.point_groups():
+    for name, rows in _setups(meas):
         T = instruments[name]
         # the readable pose is the same transform
         np.testing.assert_allclose(pose_matrix(doc[name]["xyz"], np.radians(doc[name]["rpy"])),
@@ -297,12 +303,12 @@ def test_cli_hybrid_file_has_touches_and_points(cli, tmp_path):
     truth = load_robot(truth_file)
     meas = load_measurements(data, truth)
     assert [(pl, h, len(r)) for pl, h, r in meas.groups()] == [("A", h, 2) for h in "123456"]
-    assert [(pl, len(r)) for pl, r in meas.point_groups()] == [("T1", 4), ("T2", 4)]
+    assert [(pl, len(r)) for pl, r in _setups(meas)] == [("T1", 4), ("T2", 4)]
     touches = sphere_positions(truth, meas.q[~meas.is_point])
     seated = np.repeat(load_plate_seated("A"), 2, axis=0)
     assert np.abs(touches - seated).max() < 1e-6
     instruments, _ = _truth_instruments(truth_file)
-    for name, rows in meas.point_groups():
+    for name, rows in _setups(meas):
         expected = _in_instrument_frame(instruments[name], sphere_positions(truth, meas.q[rows]))
         assert np.abs(meas.point[rows] - expected).max() < 1e-9
     # fk on a file with x,y,z appends fk_x, fk_y, fk_z and keeps the measured points

@@ -1,5 +1,4 @@
-"""Dialects of text tables (separator, decimal mark), numbers in a dialect, and one pasted
-line of joint readings."""
+"""Dialects of text tables (separator, decimal mark) and numbers in a dialect."""
 
 import pytest
 
@@ -8,10 +7,8 @@ from optcal.files.tabular import (
     Dialect,
     decimal_shown,
     parse_number,
-    parse_reading,
     read_table,
     read_text,
-    sniff,
 )
 
 HEADER = ["placement", "hole", "touch", "j1", "j2"]
@@ -29,8 +26,8 @@ def _text(separator, rows, eol="\n"):
     ("\t", ["A", "1", "1", "-16,5095", "30,25"], Dialect("\t", ",")),
     (";", ["A", "1", "1", "-16", "30"], Dialect(";", ".")),  # integers tell nothing
 ])
-def test_sniff(separator, cells, expected):
-    assert sniff(_text(separator, [cells]), "f.csv") == expected
+def test_the_dialect_is_read(separator, cells, expected):
+    assert read_table(_text(separator, [cells]), "f.csv").dialect == expected
 
 
 def test_dialect_describes_itself():
@@ -41,8 +38,9 @@ def test_dialect_describes_itself():
 def test_only_numeric_columns_tell_the_decimal_mark():
     text = _text(";", [["A", "1", "1", "-16,5", "3"], ["A", "1.5", "2", "1,25", "2"]])
     with pytest.raises(DataError):
-        sniff(text, "f.csv")  # the hole '1.5' contradicts the joints' decimal commas
-    assert sniff(text, "f.csv", numeric_columns={"j1", "j2", "touch"}) == Dialect(";", ",")
+        read_table(text, "f.csv")  # the hole '1.5' contradicts the joints' decimal commas
+    assert read_table(text, "f.csv", numeric_columns={"j1", "j2", "touch"}).dialect == \
+        Dialect(";", ",")
 
 
 def test_mixed_decimal_marks_name_both_cells():
@@ -117,44 +115,3 @@ def test_read_text_encodings(tmp_path):
         read_text(bad)
     with pytest.raises(DataError, match="not found"):
         read_text(tmp_path / "none.csv")
-
-
-# ------------------------------------------------------------------ one pasted reading
-@pytest.mark.parametrize(("text", "n", "values"), [
-    ("-16,5095;30,25", 2, [-16.5095, 30.25]),
-    ("-16.5 30.25", 2, [-16.5, 30.25]),
-    ("-16.5, 30.25", 2, [-16.5, 30.25]),
-    ("-16.5,30.25", 2, [-16.5, 30.25]),
-    ("-16,5 30,25", 2, [-16.5, 30.25]),
-    ("-16,5\t30,25\t", 2, [-16.5, 30.25]),
-    ("-16.5\t30.25", 2, [-16.5, 30.25]),
-    ("1;2;3;", 3, [1.0, 2.0, 3.0]),
-    ("  [0.1, 0.2, 0.3] ", 3, [0.1, 0.2, 0.3]),
-    ("1,5,2,5", 4, [1.0, 5.0, 2.0, 5.0]),
-    ("1,5", 1, [1.5]),
-    ("64 -38,2 63,8 16,09 90,78 0", 6, [64, -38.2, 63.8, 16.09, 90.78, 0]),
-])
-def test_parse_reading(text, n, values):
-    assert parse_reading(text, n) == values
-
-
-@pytest.mark.parametrize(("text", "n", "words"), [
-    ("1,5,2,5", 2, "ambiguous"),
-    ("1,2,3", 2, "expected 2 joint values, got 3"),
-    ("1;2", 3, "expected 3 joint values, got 2"),
-    ("1;x;3", 3, "value 2 of 3 ('x') is not a number"),
-    ("1,5;2.5", 2, "mixes ',' and '.'"),
-    ("1 nan", 2, "not finite"),
-    ("1 inf", 2, "not finite"),
-    ("", 2, "empty"),
-    ("[]", 2, "empty"),
-    ("1;;3", 3, "value 2 of 3 is empty"),
-    ("1\n2", 2, "one line"),
-    ("1.234,5 2", 2, "not a number"),
-])
-def test_parse_reading_refuses(text, n, words):
-    with pytest.raises(DataError) as err:
-        parse_reading(text, n, source="pasted reading")
-    assert words in str(err.value)
-    assert str(err.value).startswith("pasted reading: ")
-    assert "\n" not in str(err.value)

@@ -12,7 +12,7 @@ from optcal.exceptions import DataError
 from optcal.files.urdf import (
     UNLIMITED_M,
     load_urdf_chain,
-    robot_from_urdf,
+    robot_from_chain,
     robot_to_urdf,
 )
 from optcal.model.kinematics import sphere_positions, stylus_directions
@@ -22,6 +22,11 @@ from optcal.simulate import random_configurations
 from tests.conftest import ALL_ROBOT_NAMES, TEST_DATA, any_robot_path
 
 ODD_ARM = TEST_DATA / "odd_arm.urdf"
+
+
+def _robot_from_urdf(path, base, tip):
+    """The robot of a URDF's chain from link base to link tip, as import-urdf reads it."""
+    return robot_from_chain(load_urdf_chain(path, base, tip))
 
 
 def _pin_tip_positions(model, robot, q, tip="probe_tip"):
@@ -100,7 +105,7 @@ def test_unlimited_prismatic_joint(tmp_path):
     assert float(limit.get("upper")) == UNLIMITED_M
     path = tmp_path / "free.urdf"
     path.write_text(text)
-    back = robot_from_urdf(path, "base_link", "probe_tip")
+    back = _robot_from_urdf(path, "base_link", "probe_tip")
     assert back.joints[0].limits is None
 
 
@@ -109,7 +114,7 @@ def test_export_import_round_trip(name, tmp_path):
     robot = load_robot(any_robot_path(name))
     path = tmp_path / "r.urdf"
     path.write_text(robot_to_urdf(robot))
-    back = robot_from_urdf(path, "base_link", "probe_tip")
+    back = _robot_from_urdf(path, "base_link", "probe_tip")
     assert back.joint_names == robot.joint_names
     assert [j.type for j in back.joints] == [j.type for j in robot.joints]
     np.testing.assert_allclose(back.joint_limits(), robot.joint_limits(), rtol=1e-15)
@@ -132,7 +137,7 @@ def test_export_import_round_trip(name, tmp_path):
 
 def test_hand_written_urdf_with_odd_axes_and_a_gripper():
     chain = load_urdf_chain(ODD_ARM, "base_link", "probe")
-    robot = robot_from_urdf(ODD_ARM, "base_link", "probe")
+    robot = _robot_from_urdf(ODD_ARM, "base_link", "probe")
     # the gripper fingers and the fixed joints are not joints of the robot
     assert robot.joint_names == ("turn", "lift", "elbow", "elbow_2", "roll", "slide", "flip")
     assert [j.type for j in robot.joints] == [JointType.REVOLUTE] * 5 + [
@@ -167,7 +172,7 @@ def test_chain_from_an_intermediate_link():
     """From the shoulder link on, the first joint is not part of the robot."""
     chain = load_urdf_chain(ODD_ARM, "shoulder", "tool0")
     assert chain.names == ("lift", "elbow", "elbow_2", "roll", "slide", "flip")
-    robot = robot_from_urdf(ODD_ARM, "shoulder", "tool0")
+    robot = _robot_from_urdf(ODD_ARM, "shoulder", "tool0")
     q = random_configurations(robot, 100, np.random.default_rng(5))
     assert np.max(np.abs(sphere_positions(robot, q) - chain.positions(q))) < 1e-9
 
@@ -295,7 +300,7 @@ def test_random_chains_import_exactly(tmp_path):
         path = tmp_path / f"random{trial}.urdf"
         path.write_text(text)
         chain = load_urdf_chain(path, "base", "tip")
-        robot = robot_from_urdf(path, "base", "tip")
+        robot = _robot_from_urdf(path, "base", "tip")
         assert robot.n_joints == n
         q = random_configurations(robot, 50, rng)
         T = chain.tip_poses(q)

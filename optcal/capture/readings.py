@@ -1,5 +1,5 @@
 """Joint readings as the operator gives them: a JSON list, or a line typed or pasted from a
-pendant.
+pendant (the one parser of a pasted line of joint values).
 
 A pasted line may separate its values by ``,`` ``;`` tab or spaces and write decimals with a
 point or a comma (``-16,5095;30,25;...``). Every reading of the line that gives exactly the
@@ -14,7 +14,7 @@ import re
 from dataclasses import dataclass
 
 from optcal.exceptions import OptcalError
-from optcal.files.measurements import parse_number
+from optcal.files.tabular import parse_number
 
 
 class ReadingError(OptcalError):
@@ -73,6 +73,9 @@ def parse_joint_text(text: str, count: int, names: tuple[str, ...] = ()) -> tupl
         raise ReadingError(f"{len(lines)} lines pasted: give the {count} readings of one "
                            "touch on one line")
     line = lines[0].strip().strip(_BRACKETS).strip()
+    if not line:
+        raise ReadingError(f"no joint values: type or paste the {count} readings "
+                           f"({_names(names, count)})")
     readings: dict[tuple[str, ...], tuple[tuple[float, ...], _Layout]] = {}
     for layout in _LAYOUTS:
         values = _read(line, layout)

@@ -133,14 +133,6 @@ class Measurements:
             object.__setattr__(self, "_groups", cached)
         return [(pl, h, idx.copy()) for pl, h, idx in cached]
 
-    def point_groups(self) -> list[tuple[str, np.ndarray]]:
-        """(placement, row indices) for each instrument set-up, in order of appearance
-        (point rows only)."""
-        seen: dict[str, list[int]] = {}
-        for k in np.flatnonzero(self.is_point):
-            seen.setdefault(self.placement[k], []).append(int(k))
-        return [(pl, np.array(idx)) for pl, idx in seen.items()]
-
     def placements(self) -> list[str]:
         """Every placement (plate placements and instrument set-ups), in order."""
         return list(dict.fromkeys(self.placement.tolist()))

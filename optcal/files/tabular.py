@@ -9,8 +9,8 @@ paste from a pendant export, in UTF-16 ("Unicode text"), with a BOM and CRLF lin
 - The decimal mark is ``.`` for a ``,``-separated table. For ``;`` or tab it is what the
   numeric cells show: ``,`` when they hold decimal commas, ``.`` when they hold decimal
   points (integers say nothing); a table showing both is an error naming both cells.
-- ``parse_number`` reads one cell in a dialect; ``parse_reading`` reads ONE line of pasted
-  joint values (``-16,5095;30,25``, ``-16.5 30.25``, ``[0.1, 0.2]``).
+- ``parse_number`` reads one cell in a dialect (``optcal.capture.readings`` reads one pasted
+  line of joint values with it).
 
 Errors are ``DataError`` naming the file, the 1-based line and the column.
 """
@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 import re
 from collections.abc import Collection
 from dataclasses import dataclass
@@ -241,17 +240,10 @@ def sniff_decimal(separator: str, header: list[str], rows: list[list[str]], line
     return "." if first is None else first[0]
 
 
-def sniff(text: str, file: str = "<data>", numeric_columns: Collection[str] | None = None
-          ) -> Dialect:
-    """The dialect of a table's text (see the module docstring). ``numeric_columns``: the
-    header names whose cells are numbers (default every column), the only ones that tell the
-    decimal mark. Raises DataError when the text is ambiguous or inconsistent."""
-    return read_table(text, file, numeric_columns).dialect
-
-
 def read_table(text: str, file: str = "<data>",
                numeric_columns: Collection[str] | None = None) -> Table:
-    """Header and records of a table's text in its own dialect (``sniff``). Raises DataError
+    """Header and records of a table's text in its own dialect (``Table.dialect``, found as
+    the module docstring says). Raises DataError
     (file, line, column) on an empty file, a bad or duplicated header, a record wider than
     the header, a record written with another separator, or mixed decimal marks."""
     if not text.strip():
@@ -261,87 +253,3 @@ def read_table(text: str, file: str = "<data>",
     rows, lines = _records(text, separator, file, len(header))
     decimal = sniff_decimal(separator, header, rows, lines, file, numeric_columns)
     return Table(Dialect(separator, decimal), header, rows, lines)
-
-
-# ------------------------------------------------------------------ one pasted reading
-_BRACKETS = ("[]", "()", "{}")
-
-
-def _numbers(tokens: list[str], decimal: str) -> list[float] | None:
-    try:
-        return [parse_number(t, decimal) for t in tokens]
-    except ValueError:
-        return None
-
-
-def parse_reading(text: str, n_joints: int, source: str | None = None) -> list[float]:
-    """Joint values from ONE pasted line: ``n_joints`` numbers separated by ``,`` ``;``
-    tab or spaces, with ``.`` or (where unambiguous) ``,`` as decimal mark, optionally in
-    brackets: ``-16,5095;30,25``, ``-16.5 30.25``, ``-16.5, 30.25``, ``[0.1, 0.2]``.
-
-    A comma is a separator when splitting at it gives the ``n_joints`` numbers, a decimal
-    mark when the values are separated by ``;``, tab or spaces; ``1,5,2,5`` for two joints is
-    neither and is refused as ambiguous. Raises DataError (``source`` as its file) on
-    anything else: the wrong count, a non-number, a non-finite value, mixed decimal marks.
-    """
-    line = text.strip()
-    if line[:1] + line[-1:] in _BRACKETS:
-        line = line[1:-1].strip()
-    if not line:
-        raise DataError(source, f"the reading is empty: expected {n_joints} joint values")
-    if "\n" in line or "\r" in line:
-        raise DataError(source, "the reading must be one line of joint values")
-    if ";" in line or "\t" in line:
-        tokens = [t.strip() for t in re.split(r"[;\t]", line)]
-        if tokens and tokens[-1] == "" and len(tokens) == n_joints + 1:
-            tokens = tokens[:-1]  # a trailing separator, as spreadsheets copy rows
-        return _checked(tokens, _token_decimal(tokens, source), n_joints, source)
-    if "," not in line:
-        return _checked(line.split(), ".", n_joints, source)
-    by_comma = [t.strip() for t in line.split(",")]
-    by_space = line.split()
-    as_separator = _numbers(by_comma, ".") if len(by_comma) == n_joints else None
-    as_decimal = (_numbers(by_space, ",") if len(by_space) == n_joints
-                  and all(decimal_shown(t) != "." for t in by_space) else None)
-    if as_separator is not None and as_decimal is not None and as_separator != as_decimal:
-        raise DataError(source, f"the reading {line!r} is ambiguous: ',' could separate the "
-                        "values or be their decimal mark; separate them with ';' or tab")
-    if as_separator is not None:
-        return _checked(by_comma, ".", n_joints, source)
-    if as_decimal is not None:
-        return _checked(by_space, ",", n_joints, source)
-    if len(by_space) == n_joints:  # spaces between the values: report their own errors
-        return _checked(by_space, _token_decimal(by_space, source), n_joints, source)
-    if len(by_comma) == 2 * n_joints and len(by_space) == 1 and all(
-            t.isdigit() or (t[:1] in "+-" and t[1:].isdigit()) for t in by_comma):
-        raise DataError(source, f"the reading {line!r} is ambiguous: {len(by_comma)} "
-                        f"comma-separated numbers for {n_joints} joints; if ',' is the "
-                        "decimal mark, separate the values with ';', tab or spaces")
-    return _checked(by_comma, ".", n_joints, source)
-
-
-def _token_decimal(tokens: list[str], source: str | None) -> str:
-    marks = {m for m in map(decimal_shown, tokens) if m is not None}
-    if len(marks) > 1:
-        raise DataError(source, "the reading mixes ',' and '.' as decimal marks")
-    return marks.pop() if marks else "."
-
-
-def _checked(tokens: list[str], decimal: str, n_joints: int, source: str | None
-             ) -> list[float]:
-    if len(tokens) != n_joints:
-        raise DataError(source, f"expected {n_joints} joint values, got {len(tokens)}")
-    values = []
-    for k, token in enumerate(tokens, start=1):
-        if token == "":
-            raise DataError(source, f"value {k} of {n_joints} is empty")
-        try:
-            value = parse_number(token, decimal)
-        except ValueError:
-            raise DataError(source, f"value {k} of {n_joints} ({token!r}) is not a number"
-                            + (" (the decimal mark here is ',')" if decimal == "," else "")
-                            ) from None
-        if not math.isfinite(value):
-            raise DataError(source, f"value {k} of {n_joints} ({token!r}) is not finite")
-        values.append(value)
-    return values

@@ -9,17 +9,17 @@ axis is the stylus direction. Limits are the robot file's (prismatic in metres);
 joint without limits gets +-``UNLIMITED_M`` (read back as no limit). URDF requires effort and
 velocity limits, which optcal does not know: they are written as placeholders.
 
-Import (``robot_from_urdf``): Pinocchio loads the URDF; the serial chain of joints from the
-``base`` link to the ``tip`` link is kept (other branches, e.g. gripper fingers, are ignored;
-fixed joints in the chain fold into the placements). From the joint axes (any directions) at
-q = 0, expressed in the base link's frame, the MDH rows are built (Craig's common normals;
-Hayati's beta, with d = 0, where consecutive axes are within ``PARALLEL_TOL_DEG`` of
-parallel); frame 0 is the URDF's parent link of joint 1 when that link's z axis is axis 1 and its
-origin lies on it, else z along axis 1 and its origin at the foot of the base link's origin
-on that axis; where a choice of sign is free, the joint frame of the URDF decides, so that an
-exported robot comes back with its own parameters. ``tool.xyz`` is the tip link's origin and
-``tool.axis`` its z axis, in frame n. ``UrdfChain.positions`` gives the tip by Pinocchio, to
-verify the result.
+Import (``load_urdf_chain``, then ``robot_from_chain``): Pinocchio loads the URDF; the
+serial chain of joints from the ``base`` link to the ``tip`` link is kept (other branches,
+e.g. gripper fingers, are ignored; fixed joints in the chain fold into the placements). From
+the joint axes (any directions) at q = 0, expressed in the base link's frame, the MDH rows
+are built (Craig's common normals; Hayati's beta, with d = 0, where consecutive axes are
+within ``PARALLEL_TOL_DEG`` of parallel); frame 0 is the URDF's parent link of joint 1 when
+that link's z axis is axis 1 and its origin lies on it, else z along axis 1 and its origin
+at the foot of the base link's origin on that axis; where a choice of sign is free, the
+joint frame of the URDF decides, so that an exported robot comes back with its own
+parameters. ``tool.xyz`` is the tip link's origin and ``tool.axis`` its z axis, in frame n.
+``UrdfChain.positions`` gives the tip by Pinocchio, to verify the result.
 
 Inertials (``with_chain_inertials``): each chain joint's ``mass`` and ``com`` (MDH frame i) are
 the total mass and centre of mass of every body that moves with it and with no later chain
@@ -526,8 +526,3 @@ def gravity_check(robot: Robot, chain: UrdfChain, rng: np.random.Generator,
     q = random_configurations(robot, count, rng)
     ours, theirs = gravity_torques(robot, q), chain.gravity_torques(q)
     return float(np.abs(ours - theirs).max()), float(np.abs(theirs).max())
-
-
-def robot_from_urdf(path: str | Path, base: str, tip: str, name: str | None = None) -> Robot:
-    """Read the serial chain from link ``base`` to link ``tip`` of a URDF as an MDH robot."""
-    return robot_from_chain(load_urdf_chain(path, base, tip), name)
