@@ -32,6 +32,7 @@ readings at which they stand there (``commanded_joints``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,6 +49,9 @@ from optcal.model.transforms import angular_jacobian
 
 # Exact-penalty weight of the position error in the step acceptance merit (mm^2 per mm).
 PENALTY = 1e4
+
+
+MIN_ORIENTATION_WEIGHT = 1e-6  # a weight of 0 is solved with this one (the steps stay regular)
 
 
 @dataclass(frozen=True)
@@ -76,6 +80,22 @@ class CompensationSettings:
     max_step: float = 0.3
     tol_mm: float = 1e-9
     max_iter: int = 40
+
+    def __post_init__(self):
+        """ModelError for a setting the command line would refuse, with its message."""
+        for what, value, zero_ok in (("the orientation weight", self.orientation_weight, True),
+                                     ("the spin weight", self.spin_weight, True),
+                                     ("the stay weight", self.stay_weight, True),
+                                     ("the length scale", self.length_scale, False),
+                                     ("the step limit max_step", self.max_step, False),
+                                     ("the tolerance tol_mm", self.tol_mm, False)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                    not (math.isfinite(value) and (value >= 0 if zero_ok else value > 0)):
+                raise ModelError(f"{what} must be a finite number {'>=' if zero_ok else '>'} "
+                                 f"0, got {value!r}")
+        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or \
+                self.max_iter < 1:
+            raise ModelError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
 
 
 @dataclass(frozen=True)
@@ -151,9 +171,10 @@ def compensate(calibrated: Robot, nominal: Robot, q_target: np.ndarray,
     D = np.where(rev, 1.0, 1.0 / s.length_scale)  # joint steps in rad-equivalents
     step = s.max_step / D
     q = np.clip(q_target, lo, hi)
-    weights = s.length_scale * s.orientation_weight * np.array([1.0, 1.0, s.spin_weight])
-    mu0 = 1e-6 * (s.length_scale * s.orientation_weight) ** 2
-    stay = s.length_scale * s.orientation_weight * s.stay_weight
+    w_rot = s.length_scale * max(s.orientation_weight, MIN_ORIENTATION_WEIGHT)
+    weights = w_rot * np.array([1.0, 1.0, s.spin_weight])
+    mu0 = 1e-6 * w_rot ** 2
+    stay = w_rot * s.stay_weight
 
     def state(qq, idx):
         ev = model.evaluate_joint(qq, p_cal)

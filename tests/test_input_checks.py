@@ -213,3 +213,76 @@ def test_a_file_without_holes_says_what_makes_a_point(header, words, tmp_path):
     with pytest.raises(DataError) as err:
         load_measurements(data, load_robot(robot_path("industrial6r")))
     assert "missing column 'hole'" in str(err.value) and words in str(err.value)
+
+
+# ------------------------------------------------------------------ settings check themselves
+@pytest.mark.parametrize("kwargs, words", [
+    ({"bounds": {"a2": 0.0}}, "the bound of a2 must be a finite number > 0, got 0 mm"),
+    ({"bounds": {"theta2": -0.5 * 3.141592653589793 / 180}}, "got -0.5 deg"),
+    ({"prior": {"d1": float("nan")}}, "the prior 1-sigma of d1"),
+    ({"huber_k": -1.0}, "huber_k must be a finite number > 0"),
+    ({"max_iter": 0}, "max_iter must be an integer >= 1"),
+    ({"seed": -1}, "the seed must be an integer >= 0"),
+    ({"method": "fast"}, "method must be one of"),
+    ({"prior_class": "tight"}, "unknown prior class"),
+])
+def test_identify_options_refuse_what_the_command_line_refuses(kwargs, words):
+    from optcal.exceptions import ModelError
+    from optcal.identify.options import IdentifyOptions
+
+    with pytest.raises(ModelError) as err:
+        IdentifyOptions(**kwargs)
+    assert words in str(err.value)
+
+
+def test_identify_cli_shows_the_options_message(cli, tmp_path):
+    data = tmp_path / "data.csv"
+    data.write_text(SEED_TABLE.read_text())
+    done = cli("identify", robot_path("paper-p5r"), data, "--out", tmp_path / "c.yaml",
+               "--bound", "theta2=-0.5")
+    assert done.returncode == 2
+    assert "the bound of theta2 must be a finite number > 0, got -0.5 deg" in done.stderr
+
+
+@pytest.mark.parametrize("kwargs, words", [
+    ({"seat_noise_mm": -0.01}, "the seat noise (mm) must be a finite number >= 0"),
+    ({"joint_noise": float("inf")}, "the joint noise must be a finite number >= 0"),
+    ({"error_scale": -1.0}, "the error scale must be"),
+    ({"joint_decimals": 13}, "the joint decimals must be a whole number 0..12"),
+    ({"preset": "huge"}, "the error preset must be one of"),
+    ({"eval_count": 2}, "eval_count"),
+])
+def test_study_settings_refuse_what_the_command_line_refuses(kwargs, words):
+    from optcal.exceptions import OptcalError
+    from optcal.study import StudySettings
+
+    with pytest.raises(OptcalError) as err:
+        StudySettings(**kwargs)
+    assert words in str(err.value)
+
+
+def test_study_cli_shows_the_settings_message(cli, tmp_path):
+    done = cli("study", robot_path("ur5"), PLATE_PATH, tmp_path / "missing.csv",
+               "--seat-noise", "-1", "--workers", "1")
+    assert done.returncode == 2
+    assert "the seat noise (mm) must be a finite number >= 0, got -1.0" in done.stderr
+
+
+@pytest.mark.parametrize("kwargs, words", [
+    ({"orientation_weight": -1.0}, "the orientation weight must be a finite number >= 0"),
+    ({"spin_weight": float("nan")}, "the spin weight"),
+    ({"max_iter": 0}, "max_iter must be an integer >= 1"),
+])
+def test_compensation_settings_check_themselves(kwargs, words, cli, tmp_path):
+    from optcal.compensate import CompensationSettings
+    from optcal.exceptions import ModelError
+
+    with pytest.raises(ModelError) as err:
+        CompensationSettings(**kwargs)
+    assert words in str(err.value)
+    if "orientation_weight" in kwargs:
+        targets = tmp_path / "t.csv"
+        targets.write_text(SEED_TABLE.read_text())
+        done = cli("compensate", robot_path("paper-p5r"), robot_path("paper-p5r"), targets,
+                   "--out", tmp_path / "o.csv", "--orientation-weight", "-1")
+        assert done.returncode == 2 and words in done.stderr

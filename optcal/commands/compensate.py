@@ -47,8 +47,6 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    import numpy as np
-
     from optcal.compensate import CompensationSettings, compensate, load_targets
     from optcal.exceptions import DataError, ModelError
     from optcal.files.measurements import write_table
@@ -58,11 +56,7 @@ def run(args) -> int:
     calibrated = load_robot(args.calibrated)
     nominal = load_robot(args.nominal)
     check_same_joints(calibrated, nominal, args.calibrated, args.nominal, names=True)
-    for flag, value in (("--orientation-weight", args.orientation_weight),
-                        ("--spin-weight", args.spin_weight)):
-        if not np.isfinite(value) or value < 0:
-            raise DataError(None, f"{flag} must be a finite number >= 0, got {value}")
-    settings = CompensationSettings(orientation_weight=max(args.orientation_weight, 1e-6),
+    settings = CompensationSettings(orientation_weight=args.orientation_weight,
                                     spin_weight=args.spin_weight)
     language = _program_language(args.targets)
     if language is not None:

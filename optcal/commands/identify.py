@@ -65,7 +65,8 @@ def _names(text: str) -> tuple[str, ...]:
 
 
 def _named_values(items: list[str], robot, flag: str) -> dict[str, float]:
-    """{parameter: value} of ``NAME=VALUE`` options (mm, deg), in internal units (mm, rad)."""
+    """{parameter: value} of ``NAME=VALUE`` options (mm, deg), in internal units (mm, rad);
+    their values are checked by ``IdentifyOptions``, as in the Python API."""
     import math
 
     from optcal.exceptions import DataError
@@ -82,8 +83,6 @@ def _named_values(items: list[str], robot, flag: str) -> dict[str, float]:
             number = float(value)
         except ValueError:
             raise DataError(None, f"{flag} '{item}': '{value}' is not a number") from None
-        if not (math.isfinite(number) and number > 0):
-            raise DataError(None, f"{flag} '{item}': the value must be positive")
         k = layout.index(name)
         out[name] = number if layout.is_length()[k] else math.radians(number)
     return out

@@ -54,7 +54,6 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     import json
-    import math
 
     from optcal.exceptions import DataError
     from optcal.files.io_utils import atomic_write_text, to_plain
@@ -62,28 +61,20 @@ def run(args) -> int:
     from optcal.model.robot import load_robot
     from optcal.progress import Progress
     from optcal.simulate import ErrorPreset
-    from optcal.study import StudySettings, make_spec, run_study
+    from optcal.study import StudySettings, check_seed, check_trials, make_spec, run_study
     from optcal.study.engines import make_engine
 
-    if args.trials < 1:
-        raise DataError(None, f"--trials must be at least 1, got {args.trials}")
-    if args.seed < 0:
-        raise DataError(None, f"--seed must be at least 0, got {args.seed}")
-    for flag, value in (("--seat-noise", args.seat_noise), ("--joint-noise", args.joint_noise),
-                        ("--error-scale", args.error_scale)):
-        if not (math.isfinite(value) and value >= 0):
-            raise DataError(None, f"{flag} must be a finite number >= 0, got {value}")
-    if args.joint_decimals is not None and not 0 <= args.joint_decimals <= 12:
-        raise DataError(None, f"--joint-decimals must be 0..12, got {args.joint_decimals}")
+    check_trials(args.trials)  # the study's own checks, before any work
+    check_seed(args.seed)
+    settings = StudySettings(preset=ErrorPreset(args.preset), error_scale=args.error_scale,
+                             seat_noise_mm=args.seat_noise, joint_noise=args.joint_noise,
+                             joint_decimals=args.joint_decimals)
     if args.random_candidates < 1:
         raise DataError(None, f"--random-candidates must be at least 1, got "
                         f"{args.random_candidates}")
     engine = make_engine(args.workers, args.scheduler)
     robot = load_robot(args.robot)
     plate = load_plate(args.plate)
-    settings = StudySettings(preset=ErrorPreset(args.preset), error_scale=args.error_scale,
-                             seat_noise_mm=args.seat_noise, joint_noise=args.joint_noise,
-                             joint_decimals=args.joint_decimals)
     region = _region(args, robot)
     arms, predicted = _arms(args, robot, plate, settings,
                             None if region is None else region.q)

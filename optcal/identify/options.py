@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from optcal.exceptions import ModelError
 from optcal.identify.losses import Loss
 from optcal.model.joint_terms import TermFamily
+from optcal.model.priors import is_angle_name, tolerance_class
 
 DEFAULT_LENGTH_BOUND_MM = 20.0
 DEFAULT_ANGLE_BOUND_DEG = 10.0
@@ -77,33 +78,69 @@ class IdentifyOptions:
     choose_terms: bool = False
     compliance_bound: float = math.radians(DEFAULT_COMPLIANCE_BOUND_DEG_PER_NM)
 
+    def __post_init__(self):
+        """Modes given as text become their enums; anything the command line would refuse
+        is a ModelError with the message the command line shows."""
+        for key, kind in _ENUMS.items():
+            value = getattr(self, key)
+            if not isinstance(value, kind):
+                try:
+                    object.__setattr__(self, key, kind(str(value)))
+                except ValueError:
+                    allowed = ", ".join(repr(m.value) for m in kind)
+                    raise ModelError(f"{key} must be one of {allowed}, got {value!r}") from None
+        for key in ("fixed", "free"):
+            object.__setattr__(self, key, tuple(str(n) for n in getattr(self, key)))
+        try:
+            object.__setattr__(self, "terms", tuple(dict.fromkeys(
+                TermFamily(str(getattr(t, "value", t))) for t in self.terms)))
+        except ValueError:
+            allowed = ", ".join(repr(m.value) for m in TermFamily)
+            raise ModelError(f"terms must be among {allowed}, got {self.terms!r}") from None
+        if self.prior_class is not None:
+            tolerance_class(self.prior_class)
+        for what, value in (("the Huber constant huber_k", self.huber_k),
+                            ("the outlier threshold outlier_sigma", self.outlier_sigma),
+                            ("the tolerance tol", self.tol),
+                            ("the rank tolerance", self.rank_tolerance)):
+            if value is not None:
+                _check_positive(what, value)
+        for name, value in (("length_bound", self.length_bound),
+                            ("angle_bound", self.angle_bound),
+                            ("compliance_bound", self.compliance_bound)):
+            _check_positive(f"the default bound {name}", value,
+                            {"length_bound": "a", "angle_bound": "alpha"}.get(name, "compliance"))
+        for what, mapping in (("bound", self.bounds), ("prior 1-sigma", self.prior)):
+            for name, value in mapping.items():
+                _check_positive(f"the {what} of {name}", value, name)
+        for what, value, low in (("max_iter", self.max_iter, 1), ("max_refits",
+                                 self.max_refits, 0), ("the seed", self.seed, 0)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ModelError(f"{what} must be an integer >= {low}, got {value!r}")
+
+
+def _check_positive(what: str, value, name: str | None = None) -> None:
+    """ModelError unless ``value`` is a finite number > 0; an angle parameter's (``name``)
+    value is shown in degrees, as it is given on the command line."""
+    ok = not isinstance(value, bool) and isinstance(value, (int, float)) and \
+        math.isfinite(value) and value > 0
+    if ok:
+        return
+    shown = repr(value)
+    if name is not None and isinstance(value, (int, float)) and not isinstance(value, bool):
+        unit = "deg/Nm" if name.startswith("compliance") else "deg"
+        shown = (f"{math.degrees(value):.6g} {unit}" if is_angle_name(name)
+                 else f"{value:.6g} mm")
+    raise ModelError(f"{what} must be a finite number > 0, got {shown}")
+
 
 _ENUMS = {"method": Method, "loss": Loss, "hessian": Hessian, "first_stage": FirstStage}
 
 
 def make_options(**kwargs) -> IdentifyOptions:
-    """IdentifyOptions from keywords; the modes also accept their text values."""
-    names = set(IdentifyOptions.__dataclass_fields__)
-    unknown = set(kwargs) - names
+    """IdentifyOptions from keywords (the modes also accept their text values); the options
+    check themselves. ModelError for an unknown keyword."""
+    unknown = set(kwargs) - set(IdentifyOptions.__dataclass_fields__)
     if unknown:
         raise ModelError(f"unknown identification option(s): {', '.join(sorted(unknown))}")
-    for key, kind in _ENUMS.items():
-        if key in kwargs and not isinstance(kwargs[key], kind):
-            try:
-                kwargs[key] = kind(str(kwargs[key]))
-            except ValueError:
-                allowed = ", ".join(repr(m.value) for m in kind)
-                raise ModelError(f"{key} must be one of {allowed}, got {kwargs[key]!r}") \
-                    from None
-    for key in ("fixed", "free"):
-        if key in kwargs:
-            kwargs[key] = tuple(kwargs[key])
-    if "terms" in kwargs:
-        try:
-            kwargs["terms"] = tuple(dict.fromkeys(TermFamily(str(getattr(t, "value", t)))
-                                                  for t in kwargs["terms"]))
-        except ValueError:
-            allowed = ", ".join(repr(m.value) for m in TermFamily)
-            raise ModelError(f"terms must be among {allowed}, got {kwargs['terms']!r}") \
-                from None
     return IdentifyOptions(**kwargs)

@@ -102,13 +102,14 @@ class PriorSpec:
         """The robot file's ``prior:`` mapping (mm, the file's angle unit)."""
         out: dict = {"class": self.tolerance.value}
         if self.sigma:
-            out["sigma"] = {name: math.degrees(v) if _is_angle(name) and angle_unit == "deg"
+            out["sigma"] = {name: math.degrees(v) if is_angle_name(name) and angle_unit == "deg"
                             else float(v) for name, v in self.sigma.items()}
         return out
 
 
-def _is_angle(name: str) -> bool:
-    """Angles and compliances (angle per N m) are in the file's angle unit."""
+def is_angle_name(name: str) -> bool:
+    """A parameter whose value is an angle or a compliance (angle per N m): in the file's
+    angle unit in files, in degrees in messages."""
     return name.startswith(("alpha", "theta", "beta", "base_roll", "base_pitch", "base_yaw",
                             "compliance", "hsin", "hcos"))
 
@@ -134,7 +135,7 @@ def prior_from_file(doc, file: str, angle_to_rad: float) -> PriorSpec | None:
                 not (math.isfinite(value) and value > 0):
             raise DataError(file, f"{value!r} is not a positive number",
                             key=f"prior.sigma.{name}")
-        sigma[str(name)] = float(value) * (angle_to_rad if _is_angle(str(name)) else 1.0)
+        sigma[str(name)] = float(value) * (angle_to_rad if is_angle_name(str(name)) else 1.0)
     return PriorSpec(tol, sigma)
 
 

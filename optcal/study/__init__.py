@@ -42,9 +42,21 @@ from optcal.study.trial import (
 )
 
 __all__ = ["Arm", "OneBranch", "PlannedTouches", "RandomPlans", "StudyResult",
-           "StudySettings", "StudySpec", "Task", "TrialOutcome", "distribution",
-           "load_plan", "make_engine", "make_spec",
+           "StudySettings", "StudySpec", "Task", "TrialOutcome", "check_seed", "check_trials",
+           "distribution", "load_plan", "make_engine", "make_spec",
            "most_common_count", "one_branch", "run_study", "run_task", "trial_rng"]
+
+
+def check_seed(seed) -> None:
+    """A study's seed is an integer >= 0 (OptcalError otherwise)."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise OptcalError(f"the seed must be an integer >= 0, got {seed!r}")
+
+
+def check_trials(trials) -> None:
+    """A study runs at least one trial per arm (OptcalError otherwise)."""
+    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
+        raise OptcalError(f"a study needs at least one trial, got {trials!r}")
 
 
 def make_spec(robot: Robot, plate: Plate, arms, settings: StudySettings | None = None,
@@ -55,8 +67,7 @@ def make_spec(robot: Robot, plate: Plate, arms, settings: StudySettings | None =
     in every trial after their own best rigid alignment, ``region`` its description."""
     from optcal.model import compiled
 
-    if not (isinstance(seed, int) and seed >= 0):
-        raise OptcalError(f"the seed must be an integer >= 0, got {seed!r}")
+    check_seed(seed)
     jit = compiled.enabled() and compiled.compiler() is not None
     return StudySpec(robot=robot, plate=plate, arms=tuple(arms),
                      settings=StudySettings() if settings is None else settings, seed=seed,
@@ -99,8 +110,7 @@ def run_study(spec: StudySpec, trials: int, engine: Engine | None = None, progre
     progress : optional callable(done, total) after each trial.
     predicted : the planner's prediction per arm name (``planning.study.predicted_errors``).
     """
-    if trials < 1:
-        raise OptcalError(f"a study needs at least one trial, got {trials}")
+    check_trials(trials)
     engine = make_engine() if engine is None else engine
     tasks = [Task(arm, k) for arm in range(len(spec.arms)) for k in range(trials)]
     outcomes = engine.run(spec, tasks, progress)

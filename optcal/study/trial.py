@@ -12,6 +12,7 @@ CasADi's virtual machine, ``optcal.model.compiled``), so every engine computes t
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import threading
@@ -27,6 +28,7 @@ from optcal.model.robot import Robot
 from optcal.simulate import ErrorPreset
 
 DEFAULT_EVAL_COUNT = 300  # configurations per region of the score (optcal evaluate's default)
+MAX_JOINT_DECIMALS = 12  # readings rounded to at most this many decimals
 Plan = dict[tuple[str, str], np.ndarray]  # (placement, hole) -> (K, n) nominal joints, rad/mm
 
 
@@ -95,6 +97,31 @@ class StudySettings:
     joint_noise: float = 0.002
     joint_decimals: int | None = None
     eval_count: int = DEFAULT_EVAL_COUNT
+
+    def __post_init__(self):
+        """The checks every study's settings pass, from the command line or from Python."""
+        if not isinstance(self.preset, ErrorPreset):
+            try:
+                object.__setattr__(self, "preset", ErrorPreset(str(self.preset)))
+            except ValueError:
+                allowed = ", ".join(p.value for p in ErrorPreset)
+                raise OptcalError(f"the error preset must be one of {allowed}, got "
+                                  f"{self.preset!r}") from None
+        for what, value in (("the error scale", self.error_scale),
+                            ("the seat noise (mm)", self.seat_noise_mm),
+                            ("the joint noise", self.joint_noise)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                    not (math.isfinite(value) and value >= 0):
+                raise OptcalError(f"{what} must be a finite number >= 0, got {value!r}")
+        decimals = self.joint_decimals
+        if decimals is not None and (isinstance(decimals, bool) or not isinstance(decimals, int)
+                                     or not 0 <= decimals <= MAX_JOINT_DECIMALS):
+            raise OptcalError(f"the joint decimals must be a whole number 0..{MAX_JOINT_DECIMALS}"
+                              f", got {decimals!r}")
+        if isinstance(self.eval_count, bool) or not isinstance(self.eval_count, int) or \
+                self.eval_count < 3:
+            raise OptcalError(f"the configurations per region (eval_count) must be an integer "
+                              f">= 3, got {self.eval_count!r}")
 
     def to_dict(self) -> dict:
         return {"preset": self.preset.value, "error_scale": self.error_scale,
