@@ -109,7 +109,7 @@ def terms_option(text: str, robot, file: str) -> dict:
     if TermFamily.COMPLIANCE in families and not robot.has_inertials:
         raise DataError(file, "--terms compliance needs link masses (mass and com on "
                         "the joints of the robot file; optcal import-urdf carries a URDF's "
-                        "inertials)", column="joints")
+                        "inertials)", key="joints")
     return {"terms": families, "choose_terms": False}
 
 

@@ -183,7 +183,7 @@ def run(args) -> int:
             truth = perturb_terms(truth, rng, math.radians(args.compliance) / 1e3,
                                   math.radians(args.harmonic))
         except ModelError as exc:
-            raise DataError(args.robot, str(exc), column="joints") from None
+            raise DataError(args.robot, str(exc), key="joints") from None
     truth = replace(truth, name=f"{robot.name}-true")
     frames, counts = [], []
     if plate is not None:

@@ -1,4 +1,4 @@
-"""Measurement files: one row per touch or point (shared/INTERFACE.md).
+"""Measurement files: one row per touch or point.
 
 ``placement`` (optional, blank repeats the row above), ``hole`` (blank repeats the row above),
 ``touch`` (optional), one column per joint (robot joint names, or q1..qn), in the robot file's

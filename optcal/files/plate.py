@@ -187,7 +187,7 @@ def plate_from_dict(doc: dict, file: str = "<plate>") -> Plate:
 
 
 def load_plate(path: str | Path) -> Plate:
-    """Read a plate YAML file (shared/INTERFACE.md). Raises DataError on bad input."""
+    """Read a plate YAML file. Raises DataError naming the file and the key on bad input."""
     return plate_from_dict(load_yaml_mapping(path, "plate"), file=str(path))
 
 

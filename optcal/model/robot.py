@@ -1,6 +1,6 @@
 """The robot: an MDH serial chain with a probe, read from and written to the robot YAML.
 
-Conventions (shared/INTERFACE.md), stated once here:
+Conventions, stated once here:
 
 - lengths in mm; angles in radians inside optcal; the file's angle unit is degrees unless
   ``units: {angle: rad}``;
@@ -371,7 +371,7 @@ def robot_from_dict(doc: dict, file: str = "<robot>") -> Robot:
 
 
 def load_robot(path: str | Path) -> Robot:
-    """Read a robot YAML file (shared/INTERFACE.md). Raises DataError on bad input."""
+    """Read a robot YAML file. Raises DataError naming the file and the key on bad input."""
     return robot_from_dict(load_yaml_mapping(path, "robot"), file=str(path))
 
 

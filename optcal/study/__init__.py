@@ -7,9 +7,9 @@ the calibrated model against the truth after the best rigid alignment
 (``optcal.alignment.evaluate_models``: workspace and plate-region RMS) and by the hole
 spacing (3rd touch, mean over the adjacent pairs). ``run_study(spec, trials, engine)``
 runs the trials on an engine (``optcal.study.engines``: serial, local processes, a Dask
-cluster) and returns a ``StudyResult``, whose ``to_dict()`` (the STUDY.json layout of
-shared/INTERFACE.md) holds nothing that depends on the engine: the same seed gives the same
-file, bit for bit, whatever ran it. Lengths in mm.
+cluster) and returns a ``StudyResult``, whose ``to_dict()`` (the STUDY.json layout) holds
+nothing that depends on the engine: the same seed gives the same file, bit for bit, whatever
+ran it. Lengths in mm.
 
 The planner's prediction of the same figures is not computed here (optcal's library never
 imports ``planning``): ``planning.study.predicted_errors`` gives it and ``run_study`` takes

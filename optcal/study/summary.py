@@ -100,7 +100,7 @@ class StudyResult:
         return doc
 
     def to_dict(self) -> dict:
-        """STUDY.json (shared/INTERFACE.md): engine independent, mm; a non-finite number
+        """STUDY.json: engine independent, mm; a non-finite number
         (a singular prediction) is None."""
         s = self.spec
         doc = {"trials": self.trials, "seed": s.seed,
