@@ -74,7 +74,7 @@ def test_a_six_axis_file_for_a_five_axis_robot_is_refused_before_any_work(cli, t
     assert proc.returncode == 2 and not out.exists()
     assert len(proc.stderr.splitlines()) == 1, proc.stderr
     assert "column 'j6'" in proc.stderr and "another robot" in proc.stderr
-    assert "5 joints (j1..j5)" in proc.stderr
+    assert "(5 joints: j1..j5) lacks" in proc.stderr
 
 
 def test_extra_joint_columns_are_named(tmp_path):

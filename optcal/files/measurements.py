@@ -264,10 +264,10 @@ def check_columns(header: Sequence[str], robot: Robot, file: str) -> tuple[str, 
     extra = [c for c in header if c and c not in used and _joint_like(c, robot)]
     if extra:
         listed = ", ".join(f"'{c}'" for c in extra)
-        raise DataError(file, f"column{'s' if len(extra) > 1 else ''} {listed} look like "
-                        f"joint values, but the robot '{robot.name}' has {robot.n_joints} "
-                        f"joints ({_span(used)}): is this the file of another robot?",
-                        line=1, column=extra[0])
+        what = f"joint columns {listed} that" if len(extra) > 1 else "a joint column that"
+        raise DataError(file, f"{what} the robot '{robot.name}' ({robot.n_joints} joints: "
+                        f"{_span(used)}) lacks: is this the file of another robot?", line=1,
+                        column=extra[0])
     return used
 
 
