@@ -200,9 +200,11 @@ def test_fk_and_compensate_read_and_write_the_stated_unit(touches, tmp_path, cli
 
 
 @pytest.mark.parametrize("header, words", [
-    (["placement", "X", "Y", "Z", *SIX], "name the coordinate columns (X, Y, Z) x, y, z"),
-    (["placement", "measurement_x", "measurement_y", "measurement_z", *SIX],
-     "(measurement_x, measurement_y, measurement_z) x, y, z"),
+    (["placement", "X", "Y", "Z", *SIX], "name the measured point's columns ('X', 'Y', 'Z') "
+     "x, y, z"),
+    (["placement", "measurement_x", "measurement_std_x", "measurement_y", "measurement_std_y",
+      "measurement_z", "measurement_std_z", *SIX],
+     "('measurement_x', 'measurement_y', 'measurement_z') x, y, z"),
     (["placement", *SIX], "a row with x, y, z filled is a point and needs none"),
 ])
 def test_a_file_without_holes_says_what_makes_a_point(header, words, tmp_path):
@@ -286,3 +288,33 @@ def test_compensation_settings_check_themselves(kwargs, words, cli, tmp_path):
         done = cli("compensate", robot_path("paper-p5r"), robot_path("paper-p5r"), targets,
                    "--out", tmp_path / "o.csv", "--orientation-weight", "-1")
         assert done.returncode == 2 and words in done.stderr
+
+
+def test_real_tracker_rows_in_radians_for_a_robot_file_in_degrees(cli, tmp_path):
+    """IPA's UR10 (datasets/ipa_ur10, Series B): joints recorded in radians, the robot file
+    in degrees; the raw export gets the point hint, the converted file the unit advice."""
+    import csv
+
+    from tests.conftest import REPO
+
+    folder = REPO / "datasets" / "ipa_ur10"
+    raw = folder / "Series_B" / "measurements_joint_configurations.csv"
+    done = cli("identify", folder / "ur10.yaml", raw, "--out", tmp_path / "c.yaml")
+    assert done.returncode == 2
+    assert "or 'measurement_x', 'measurement_y', 'measurement_z') x, y, z" in done.stderr
+    rows = list(csv.reader(raw.open(), delimiter=";"))
+    joints = [c for c in rows[0] if c.endswith("_joint")]
+    data = tmp_path / "b.csv"
+    with data.open("w") as fh:  # 200 rows, as the shop floor writes them (';', decimal commas)
+        fh.write(";".join(["placement", "x", "y", "z", *joints]) + "\n")
+        for row in rows[1:201]:
+            cell = dict(zip(rows[0], row, strict=True))
+            fh.write(";".join(["B", *(cell[f"measurement_{a}"] for a in "xyz"),
+                               *(cell[j] for j in joints)]) + "\n")
+    done = cli("fk", folder / "ur10.yaml", data, "--out", tmp_path / "fk.csv")
+    assert done.returncode == 0 and "--angle-unit rad reads them so" in done.stderr
+    done = cli("identify", folder / "ur10.yaml", data, "--out", tmp_path / "c.yaml")
+    assert done.returncode == 2 and "--angle-unit rad" in done.stderr
+    done = cli("identify", folder / "ur10.yaml", data, "--out", tmp_path / "c.yaml",
+               "--angle-unit", "rad")
+    assert done.returncode == 0, done.stderr

@@ -47,9 +47,11 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    import sys
+
     from optcal.compensate import CompensationSettings, compensate, load_targets
     from optcal.exceptions import DataError, ModelError
-    from optcal.files.measurements import write_table
+    from optcal.files.measurements import angle_unit_hint, write_table
     from optcal.model.robot import check_same_joints, load_robot
     from optcal.progress import Progress
 
@@ -69,6 +71,9 @@ def run(args) -> int:
             raise DataError(None, f"{flag} applies to programs only (the targets file is a "
                             "table of joint values)")
     targets = load_targets(args.targets, nominal, angle_unit=args.angle_unit)
+    hint = angle_unit_hint(targets, nominal)
+    if hint:
+        sys.stderr.write(f"optcal compensate: warning: {hint}\n")
     try:
         with Progress(total=settings.max_iter, desc="compensate", unit="step") as bar:
             result = compensate(calibrated, nominal, targets.q, settings, progress=bar)

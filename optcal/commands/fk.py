@@ -19,13 +19,18 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from optcal.files.measurements import load_measurements, write_table
+    import sys
+
+    from optcal.files.measurements import angle_unit_hint, load_measurements, write_table
     from optcal.model.kinematics import sphere_positions
     from optcal.model.robot import load_robot
 
     robot = load_robot(args.robot)
     data = load_measurements(args.data, robot, hole_required=False,  # every row, any hole
                              angle_unit=args.angle_unit)
+    hint = angle_unit_hint(data, robot)
+    if hint:
+        sys.stderr.write(f"optcal fk: warning: {hint}\n")
     pos = sphere_positions(robot, data.q)
     table = data.table.copy()
     names = POINT_FILE_COLUMNS if data.has_point_columns else ("x", "y", "z")

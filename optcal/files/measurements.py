@@ -39,9 +39,9 @@ if TYPE_CHECKING:
 DEFAULT_PLACEMENT = "A"
 POINT_COLUMNS = ("x", "y", "z")
 
-__all__ = ["DEFAULT_PLACEMENT", "POINT_COLUMNS", "Measurements", "load_measurements",
-           "make_measurements", "measurements_frame", "parse_measurements", "parse_number",
-           "write_table"]
+__all__ = ["DEFAULT_PLACEMENT", "POINT_COLUMNS", "Measurements", "angle_unit_hint",
+           "check_columns", "joints_in_other_unit", "load_measurements", "make_measurements",
+           "measurements_frame", "parse_measurements", "parse_number", "write_table"]
 
 
 @dataclass(frozen=True)
@@ -400,12 +400,24 @@ def _no_hole_hint(table: Table, is_point: np.ndarray) -> str:
     rule = "a touch needs its hole; a row with x, y, z filled is a point and needs none"
     if all(c in table.header for c in POINT_COLUMNS):
         return rule
-    alike = [c for c in table.header if c not in POINT_COLUMNS and not c.startswith(
-        ("fk_", "axis_")) and re.fullmatch(r"(.*[_ ])?[xyz]", c.lower())]
-    if alike:
-        return (f"{rule}: name the coordinate columns ({', '.join(alike[:3])}) x, y, z "
+    triples = [", ".join(f"'{c[:-1]}{a if c[-1] == 'x' else a.upper()}'" for a in "xyz")
+               for c in table.header if _point_like(c, table.header)]
+    if triples:
+        return (f"{rule}: name the measured point's columns ({' or '.join(triples)}) x, y, z "
                 "(mm, the instrument's frame)")
     return f"{rule}: this file has no x, y, z columns"
+
+
+def _point_like(column: str, header: list[str]) -> bool:
+    """``column`` is the x of a triple of coordinate columns other than x, y, z (``X``,
+    ``measurement_x``, ``Goal x``; not ``fk_x``, ``axis_x`` or a standard deviation)."""
+    prefix, last = column[:-1], column[-1:]
+    if last not in ("x", "X") or column in POINT_COLUMNS or (prefix and prefix[-1] not in "_ "):
+        return False
+    if prefix.lower().startswith(("fk_", "axis_")) or "std" in prefix.lower() or \
+            "sigma" in prefix.lower():
+        return False
+    return all(prefix + (a if last == "x" else a.upper()) in header for a in "yz")
 
 
 def _touch_numbers(table: Table, file: str) -> np.ndarray:
@@ -491,6 +503,40 @@ def load_measurements(path: str | Path, robot: Robot, plate: Plate | None = None
     text = read_text(path, "measurement file")
     return parse_measurements(text, robot, file=str(path), plate=plate,
                               hole_required=hole_required, angle_unit=angle_unit)
+
+
+def joints_in_other_unit(meas: Measurements, robot: Robot) -> list[int]:
+    """The revolute joints (0-based) whose values look written in the other angle unit than
+    they were read in: read as degrees, values that move by over 0.5 yet stay within +-2 pi
+    (radians); read as radians, values beyond +-2 pi (degrees)."""
+    if not len(meas):
+        return []
+    unit = meas.angle_unit or robot.angle_unit
+    q_file = robot.to_file_units(meas.q, unit)
+    biggest = np.max(np.abs(q_file), axis=0)
+    if unit == "deg":
+        looks = (biggest <= 2 * math.pi) & (np.ptp(q_file, axis=0) > 0.5)
+    else:
+        looks = biggest > 2 * math.pi
+    return [int(j) for j in np.flatnonzero(looks & robot.revolute_mask)]
+
+
+def angle_unit_hint(meas: Measurements, robot: Robot) -> str | None:
+    """One line when the revolute joint values look written in the other angle unit (all
+    of them, or only one, named), None otherwise."""
+    unit = meas.angle_unit or robot.angle_unit
+    words = {"deg": "degrees", "rad": "radians"}
+    other = "rad" if unit == "deg" else "deg"
+    looks = joints_in_other_unit(meas, robot)
+    revolute = np.flatnonzero(robot.revolute_mask)
+    read = "the robot file's unit" if meas.angle_unit is None else "--angle-unit"
+    if looks and len(looks) == len(revolute):
+        return (f"the joint values look like {words[other]}, read as {words[unit]} ({read}): "
+                f"--angle-unit {other} reads them so")
+    if len(looks) == 1 and len(revolute) > 1:
+        return (f"the values of joint {robot.joint_names[looks[0]]} look like {words[other]}, "
+                f"the other joints' like {words[unit]}")
+    return None
 
 
 def measurements_frame(robot: Robot, placement, hole, touch, q: np.ndarray,

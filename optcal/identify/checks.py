@@ -23,7 +23,7 @@ from dataclasses import replace
 import numpy as np
 
 from optcal.exceptions import OptcalError
-from optcal.files.measurements import Measurements
+from optcal.files.measurements import Measurements, joints_in_other_unit
 from optcal.files.plate import Plate
 from optcal.identify.options import IdentifyOptions, Method
 from optcal.identify.problem import build_problem
@@ -72,7 +72,7 @@ def _readings(robot: Robot, meas: Measurements):
            f"data's unit with --angle-unit {other}, or convert the data)",
            np.where(rev, meas.q * to_other, meas.q))
     names = robot.joint_names
-    alone = _other_unit_joints(robot, meas, unit)
+    alone = joints_in_other_unit(meas, robot)
     if len(alone) == 1:
         j = alone[0]
         yield (f"the values of joint {names[j]} look like {words[other]}, the other joints' "
@@ -86,20 +86,6 @@ def _readings(robot: Robot, meas: Measurements):
                    "joint order differs from the robot file's)", meas.q[:, order])
     if all(j.type is robot.joints[0].type for j in robot.joints):
         yield ("the joint columns look reversed (last joint first)", meas.q[:, ::-1])
-
-
-def _other_unit_joints(robot: Robot, meas: Measurements, unit: str) -> list[int]:
-    """The revolute joints whose values look written in the other angle unit: in a file
-    read as degrees, values that move yet stay within +-2 pi (radians); read as radians,
-    values beyond +-2 pi (degrees)."""
-    q_file = robot.to_file_units(meas.q, unit)
-    span = np.ptp(q_file, axis=0) if len(q_file) else np.zeros(robot.n_joints)
-    biggest = np.max(np.abs(q_file), axis=0) if len(q_file) else np.zeros(robot.n_joints)
-    if unit == "deg":
-        looks = (biggest <= 2 * math.pi) & (span > 0.05)
-    else:
-        looks = biggest > 2 * math.pi
-    return [int(j) for j in np.flatnonzero(looks & robot.revolute_mask)]
 
 
 def diagnose_mismatch(robot: Robot, meas: Measurements, plate: Plate | None,
