@@ -22,11 +22,11 @@ def optional_positional(parser, name: str) -> None:
     parser.parse_known_args = parse
 
 
-def angle_unit_option(parser) -> None:
-    """``--angle-unit deg|rad``: the unit of the revolute joint values in the data file,
-    stated apart from the robot file's own angle unit (``args.angle_unit``, None: the robot
-    file's)."""
+def angle_unit_option(parser, data: str = "the data file", more: str = "") -> None:
+    """``--angle-unit deg|rad``: the unit of the revolute joint values in ``data``, stated
+    apart from the robot file's own angle unit (``args.angle_unit``, None: the robot
+    file's); ``more`` ends the help text."""
     parser.add_argument("--angle-unit", choices=("deg", "rad"), default=None,
-                        help="unit of the revolute joint values in the data file (default: "
-                        "the robot file's units.angle, degrees unless it says rad); the robot "
-                        "file's own angles keep its unit")
+                        help=f"unit of the revolute joint values in {data} (default: the "
+                        "robot file's units.angle, degrees unless it says rad); the robot "
+                        f"file's own angles keep its unit{more}")

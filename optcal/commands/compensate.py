@@ -43,7 +43,8 @@ def add_arguments(parser) -> None:
                         help="programs only: the frame the Cartesian targets are written in "
                         "(KRL $BASE, RAPID \\WObj), in the robot's base frame, mm and deg; "
                         "default: the base frame")
-    angle_unit_option(parser)
+    angle_unit_option(parser, "a table of joint targets",
+                      "; the commands are written in the same unit")
 
 
 def run(args) -> int:

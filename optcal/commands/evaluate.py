@@ -22,7 +22,7 @@ def add_arguments(parser) -> None:
                         help="seed of the random configurations (default 0)")
     parser.add_argument("--count", type=int, default=300, metavar="N",
                         help="configurations per region (default 300)")
-    angle_unit_option(parser)
+    angle_unit_option(parser, "--data")
 
 
 def run(args) -> int:
