@@ -33,6 +33,7 @@ readings at which they stand there (``commanded_joints``).
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -89,11 +90,11 @@ class CompensationSettings:
                                      ("the length scale", self.length_scale, False),
                                      ("the step limit max_step", self.max_step, False),
                                      ("the tolerance tol_mm", self.tol_mm, False)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or \
                     not (math.isfinite(value) and (value >= 0 if zero_ok else value > 0)):
                 raise ModelError(f"{what} must be a finite number {'>=' if zero_ok else '>'} "
                                  f"0, got {value!r}")
-        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or \
+        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, numbers.Integral) or \
                 self.max_iter < 1:
             raise ModelError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import enum
 import math
+import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -115,19 +116,19 @@ class IdentifyOptions:
                 _check_positive(f"the {what} of {name}", value, name)
         for what, value, low in (("max_iter", self.max_iter, 1), ("max_refits",
                                  self.max_refits, 0), ("the seed", self.seed, 0)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
                 raise ModelError(f"{what} must be an integer >= {low}, got {value!r}")
 
 
 def _check_positive(what: str, value, name: str | None = None) -> None:
     """ModelError unless ``value`` is a finite number > 0; an angle parameter's (``name``)
     value is shown in degrees, as it is given on the command line."""
-    ok = not isinstance(value, bool) and isinstance(value, (int, float)) and \
+    ok = not isinstance(value, bool) and isinstance(value, numbers.Real) and \
         math.isfinite(value) and value > 0
     if ok:
         return
     shown = repr(value)
-    if name is not None and isinstance(value, (int, float)) and not isinstance(value, bool):
+    if name is not None and isinstance(value, numbers.Real) and not isinstance(value, bool):
         unit = "deg/Nm" if name.startswith("compliance") else "deg"
         shown = (f"{math.degrees(value):.6g} {unit}" if is_angle_name(name)
                  else f"{value:.6g} mm")

@@ -18,6 +18,7 @@ it as ``predicted``.
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Mapping
 
 import numpy as np
@@ -49,13 +50,13 @@ __all__ = ["Arm", "OneBranch", "PlannedTouches", "RandomPlans", "StudyResult",
 
 def check_seed(seed) -> None:
     """A study's seed is an integer >= 0 (OptcalError otherwise)."""
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
         raise OptcalError(f"the seed must be an integer >= 0, got {seed!r}")
 
 
 def check_trials(trials) -> None:
     """A study runs at least one trial per arm (OptcalError otherwise)."""
-    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
+    if isinstance(trials, bool) or not isinstance(trials, numbers.Integral) or trials < 1:
         raise OptcalError(f"a study needs at least one trial, got {trials!r}")
 
 

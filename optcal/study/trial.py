@@ -13,6 +13,7 @@ CasADi's virtual machine, ``optcal.model.compiled``), so every engine computes t
 from __future__ import annotations
 
 import math
+import numbers
 import os
 import sys
 import threading
@@ -110,16 +111,14 @@ class StudySettings:
         for what, value in (("the error scale", self.error_scale),
                             ("the seat noise (mm)", self.seat_noise_mm),
                             ("the joint noise", self.joint_noise)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or \
                     not (math.isfinite(value) and value >= 0):
                 raise OptcalError(f"{what} must be a finite number >= 0, got {value!r}")
-        decimals = self.joint_decimals
-        if decimals is not None and (isinstance(decimals, bool) or not isinstance(decimals, int)
-                                     or not 0 <= decimals <= MAX_JOINT_DECIMALS):
-            raise OptcalError(f"the joint decimals must be a whole number 0..{MAX_JOINT_DECIMALS}"
-                              f", got {decimals!r}")
-        if isinstance(self.eval_count, bool) or not isinstance(self.eval_count, int) or \
-                self.eval_count < 3:
+        if self.joint_decimals is not None and not _whole(self.joint_decimals, 0,
+                                                          MAX_JOINT_DECIMALS):
+            raise OptcalError(f"the joint decimals must be a whole number 0.."
+                              f"{MAX_JOINT_DECIMALS}, got {self.joint_decimals!r}")
+        if not _whole(self.eval_count, 3):
             raise OptcalError(f"the configurations per region (eval_count) must be an integer "
                               f">= 3, got {self.eval_count!r}")
 
@@ -127,6 +126,12 @@ class StudySettings:
         return {"preset": self.preset.value, "error_scale": self.error_scale,
                 "seat_noise_mm": self.seat_noise_mm, "joint_noise": self.joint_noise,
                 "joint_decimals": self.joint_decimals, "eval_count": self.eval_count}
+
+
+def _whole(value, low: int, high: int | None = None) -> bool:
+    """``value`` is an integer (not a bool) in [low, high]."""
+    return not isinstance(value, bool) and isinstance(value, numbers.Integral) and \
+        low <= value and (high is None or value <= high)
 
 
 @dataclass(frozen=True)
