@@ -2,12 +2,13 @@
 
 ``placement`` (optional, blank repeats the row above), ``hole`` (blank repeats the row above),
 ``touch`` (optional), one column per joint (robot joint names, or q1..qn), in the robot file's
-joint units; optionally ``x,y,z``, a point measured by an external instrument (mm, in the
-instrument's frame; each placement of point rows is one set-up of the instrument). A row
-with x, y, z filled is a point and needs no hole; a row without them is a touch; a placement
-holds one kind only. The file may be written with ``,`` ``;`` or tab between the cells and
-with decimal commas (``optcal.files.tabular``). Bad input raises DataError naming the file, the
-1-based line (header = line 1) and the column.
+joint units unless ``angle_unit`` says otherwise; optionally ``x,y,z``, a point measured by an
+external instrument (mm, in the instrument's frame; each placement of point rows is one set-up
+of the instrument). A row with x, y, z filled is a point and needs no hole; a row without them
+is a touch; a placement holds one kind only. The file may be written with ``,`` ``;`` or tab
+between the cells and with decimal commas (``optcal.files.tabular``). The joint columns are
+checked against the robot before anything else (``check_columns``). Bad input raises DataError
+naming the file, the 1-based line (header = line 1) and the column.
 """
 
 from __future__ import annotations
