@@ -318,3 +318,27 @@ def test_real_tracker_rows_in_radians_for_a_robot_file_in_degrees(cli, tmp_path)
     done = cli("identify", folder / "ur10.yaml", data, "--out", tmp_path / "c.yaml",
                "--angle-unit", "rad")
     assert done.returncode == 0, done.stderr
+
+
+@pytest.mark.parametrize("command", ["fk", "identify", "compensate", "evaluate", "simulate",
+                                     "program", "study"])
+def test_every_command_that_reads_joints_refuses_another_robots_file(command, cli, tmp_path):
+    """A 7-joint file for the 6-joint industrial6r: the one check, before any work, the same
+    one-line error from every command that reads joint values."""
+    rows = [["A", hole, touch, 10, -20, 30, 5, 40, 0, 7] for hole in range(1, 7)
+            for touch in (1, 2)]
+    data = _csv(tmp_path / "seven.csv", ["placement", "hole", "touch", *SIX, "j7"], rows)
+    robot, out = robot_path("industrial6r"), tmp_path / "out"
+    args = {"fk": (robot, data, "--out", out),
+            "identify": (robot, data, "--out", out),
+            "compensate": (robot, robot, data, "--out", out),
+            "evaluate": (robot, robot, robot, "--data", data, "--json", out),
+            "simulate": (robot, PLATE_PATH, "--plan", data, "--out", out, "--truth",
+                         tmp_path / "t.yaml"),
+            "program": (data, robot, "--format", "krl", "--out", out),
+            "study": (robot, PLATE_PATH, data, "--trials", "1", "--workers", "1",
+                      "--json", out)}[command]
+    done = cli(command, *args)
+    assert done.returncode == 2 and len(done.stderr.splitlines()) == 1, done.stderr
+    assert "column 'j7': a joint column that the robot 'industrial6r'" in done.stderr
+    assert not out.exists()
