@@ -138,6 +138,20 @@ def check_keys(file: str, where: str, mapping: dict, known: tuple[str, ...]) -> 
                         key=f"{where}.{name}" if where else name)
 
 
+def mapping_value(file: str, key: str, value: Any, known: tuple[str, ...] | None = None, *,
+                  what: str = "a mapping", non_empty: bool = False) -> dict:
+    """A required YAML mapping (the value at ``key``, None when the key is absent) whose keys
+    are among ``known``; DataError naming ``key`` when it is missing, not a mapping, or
+    empty (``non_empty``): "must be ``what``"."""
+    if value is None:
+        raise DataError(file, "missing required key", key=key)
+    if not isinstance(value, dict) or (non_empty and not value):
+        raise DataError(file, f"must be {what}", key=key)
+    if known is not None:
+        check_keys(file, key, value, known)
+    return value
+
+
 def load_yaml_mapping(path: str | Path, what: str) -> dict:
     """Read a YAML file that must hold a mapping; DataError naming the file otherwise."""
     import yaml

@@ -20,6 +20,7 @@ from optcal.files.io_utils import (
     dump_yaml,
     exact_angle,
     load_yaml_mapping,
+    mapping_value,
     number_value,
     vector_value,
 )
@@ -125,30 +126,34 @@ PLACEMENT_KEYS = ("xyz", "rpy")
 def plate_from_dict(doc: dict, file: str = "<plate>") -> Plate:
     """Build a Plate from the parsed plate YAML; DataError naming the key otherwise."""
     check_keys(file, "", doc, FILE_KEYS)
-    holes_doc = doc.get("holes")
-    if holes_doc is None:
-        raise DataError(file, "missing required key", key="holes")
-    if not isinstance(holes_doc, dict) or not holes_doc:
-        raise DataError(file, "must be a non-empty mapping of hole id to [x, y, z]",
-                        key="holes")
+    holes = _holes(file, doc.get("holes"))
+    probe = _probe(file, doc.get("probe"))
+    placements = _placements(file, doc.get("placements"))
+    return Plate(name=str(doc.get("name", Path(file).stem)), holes=holes, **probe,
+                 placements=placements)
+
+
+def _holes(file: str, doc) -> dict[str, tuple[float, float, float]]:
+    doc = mapping_value(file, "holes", doc, what="a non-empty mapping of hole id to [x, y, z]",
+                        non_empty=True)
     holes: dict[str, tuple[float, float, float]] = {}
-    for key, value in holes_doc.items():
+    for key, value in doc.items():
         hid = hole_id(key)
         if hid in holes:
             raise DataError(file, f"duplicated hole id '{hid}'", key=f"holes.{hid}")
         holes[hid] = vector_value(file, f"holes.{hid}", value)
+    return holes
 
-    probe = doc.get("probe")
-    if probe is None:
-        raise DataError(file, "missing required key", key="probe")
-    if not isinstance(probe, dict):
-        raise DataError(file, "must be a mapping", key="probe")
-    check_keys(file, "probe", probe, PROBE_KEYS)
+
+def _probe(file: str, doc) -> dict[str, float]:
+    """The probe's Plate fields: diameters (mm) and ``max_tilt`` (rad), checked against the
+    seated-centre rule."""
+    doc = mapping_value(file, "probe", doc, PROBE_KEYS)
     values = {}
     for key in PROBE_KEYS:
-        if key not in probe:
+        if key not in doc:
             raise DataError(file, "missing required key", key=f"probe.{key}")
-        values[key] = number_value(file, f"probe.{key}", probe[key])
+        values[key] = number_value(file, f"probe.{key}", doc[key])
     R, r = values["sphere_diameter"] / 2.0, values["hole_diameter"] / 2.0
     if R <= 0:
         raise DataError(file, "must be positive", key="probe.sphere_diameter")
@@ -160,30 +165,25 @@ def plate_from_dict(doc: dict, file: str = "<plate>") -> Plate:
         raise DataError(file, f"{values['max_tilt']} deg is above {tilt_max:.1f} deg, where the "
                         "stylus would touch the hole's edge (90 - asin(r/R))",
                         key="probe.max_tilt")
+    return dict(values, max_tilt=math.radians(values["max_tilt"]))
 
-    placements_doc = doc.get("placements")
-    if placements_doc is None:
-        raise DataError(file, "missing required key", key="placements")
-    if not isinstance(placements_doc, dict) or not placements_doc:
-        raise DataError(file, "must be a non-empty mapping of name to {xyz, rpy}",
-                        key="placements")
+
+def _placements(file: str, doc) -> dict[str, Placement]:
+    doc = mapping_value(file, "placements", doc, what="a non-empty mapping of name to "
+                        "{xyz, rpy}", non_empty=True)
     placements = {}
-    for key, value in placements_doc.items():
+    for key, value in doc.items():
         name = str(key)
         where = f"placements.{name}"
-        if not isinstance(value, dict):
-            raise DataError(file, "must be a mapping with xyz and rpy", key=where)
-        check_keys(file, where, value, PLACEMENT_KEYS)
+        value = mapping_value(file, where, value, PLACEMENT_KEYS,
+                              what="a mapping with xyz and rpy")
         if "xyz" not in value:
             raise DataError(file, "missing required key", key=f"{where}.xyz")
         xyz = vector_value(file, f"{where}.xyz", value["xyz"])
         rpy = tuple(math.radians(v) for v in vector_value(file, f"{where}.rpy",
                                                       value.get("rpy", [0, 0, 0])))
         placements[name] = Placement(name, xyz, rpy)
-    return Plate(name=str(doc.get("name", Path(file).stem)), holes=holes,
-                 sphere_diameter=values["sphere_diameter"],
-                 hole_diameter=values["hole_diameter"],
-                 max_tilt=math.radians(values["max_tilt"]), placements=placements)
+    return placements
 
 
 def load_plate(path: str | Path) -> Plate:

@@ -31,6 +31,7 @@ from optcal.files.io_utils import (
     dump_yaml,
     exact_angle,
     load_yaml_mapping,
+    mapping_value,
     number_value,
     vector_value,
 )
@@ -336,12 +337,8 @@ def robot_from_dict(doc: dict, file: str = "<robot>") -> Robot:
         if j.name in {k.name for k in joints[:i - 1]}:
             raise _fail(file, f"joints[{i}].name", f"duplicated joint name '{j.name}'")
 
-    tool = doc.get("tool")
-    if tool is None:
-        raise _fail(file, "tool", "missing required key")
-    if not isinstance(tool, dict):
-        raise _fail(file, "tool", "must be a mapping with xyz and axis")
-    check_keys(file, "tool", tool, TOOL_KEYS)
+    tool = mapping_value(file, "tool", doc.get("tool"), TOOL_KEYS,
+                         what="a mapping with xyz and axis")
     if "xyz" not in tool:
         raise _fail(file, "tool.xyz", "missing required key")
     tool_xyz = vector_value(file, "tool.xyz", tool["xyz"])
