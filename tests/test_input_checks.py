@@ -342,3 +342,10 @@ def test_every_command_that_reads_joints_refuses_another_robots_file(command, cl
     assert done.returncode == 2 and len(done.stderr.splitlines()) == 1, done.stderr
     assert "column 'j7': a joint column that the robot 'industrial6r'" in done.stderr
     assert not out.exists()
+
+
+def test_an_unknown_key_with_a_line_break_is_one_line(tmp_path):
+    path = _yaml_with(robot_path("ur5"), tmp_path, lambda d: d["units"].update({"\n\n": None}))
+    with pytest.raises(DataError) as err:
+        load_robot(path)
+    assert "\n" not in str(err.value) and "units.'\\n\\n'" in str(err.value)

@@ -132,6 +132,8 @@ def check_keys(file: str, where: str, mapping: dict, known: tuple[str, ...]) -> 
         if key in known:
             continue
         name = str(key)
+        if not name.isprintable() or name.strip() != name or not name:
+            name = repr(name)  # a key with a line break or blanks, shown as written
         close = difflib.get_close_matches(name, known, n=1, cutoff=0.5)
         hint = f"did you mean '{close[0]}'?" if close else f"known keys: {', '.join(known)}"
         raise DataError(file, f"unknown key ({hint})",
