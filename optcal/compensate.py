@@ -32,6 +32,8 @@ readings at which they stand there (``commanded_joints``).
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,11 +45,14 @@ from optcal.model.ik import rotation_error
 from optcal.model.joint_terms import commanded_joints, effective_joints
 from optcal.model.kinematics import model_for
 from optcal.model.params import layout_for
-from optcal.model.robot import Robot
+from optcal.model.robot import Robot, check_same_joints
 from optcal.model.transforms import angular_jacobian
 
 # Exact-penalty weight of the position error in the step acceptance merit (mm^2 per mm).
 PENALTY = 1e4
+
+
+MIN_ORIENTATION_WEIGHT = 1e-6  # a weight of 0 is solved with this one (the steps stay regular)
 
 
 @dataclass(frozen=True)
@@ -76,6 +81,22 @@ class CompensationSettings:
     max_step: float = 0.3
     tol_mm: float = 1e-9
     max_iter: int = 40
+
+    def __post_init__(self):
+        """ModelError for a setting the command line would refuse, with its message."""
+        for what, value, zero_ok in (("the orientation weight", self.orientation_weight, True),
+                                     ("the spin weight", self.spin_weight, True),
+                                     ("the stay weight", self.stay_weight, True),
+                                     ("the length scale", self.length_scale, False),
+                                     ("the step limit max_step", self.max_step, False),
+                                     ("the tolerance tol_mm", self.tol_mm, False)):
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or \
+                    not (math.isfinite(value) and (value >= 0 if zero_ok else value > 0)):
+                raise ModelError(f"{what} must be a finite number {'>=' if zero_ok else '>'} "
+                                 f"0, got {value!r}")
+        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, numbers.Integral) or \
+                self.max_iter < 1:
+            raise ModelError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
 
 
 @dataclass(frozen=True)
@@ -119,13 +140,6 @@ def base_frame_parameters(robot: Robot) -> np.ndarray:
     return p
 
 
-def _check_pair(calibrated: Robot, nominal: Robot) -> None:
-    if calibrated.n_joints != nominal.n_joints or any(
-            a.type is not b.type for a, b in zip(calibrated.joints, nominal.joints, strict=False)):
-        raise ModelError(f"the calibrated robot '{calibrated.name}' and the nominal robot "
-                         f"'{nominal.name}' do not have the same joints")
-
-
 def compensate(calibrated: Robot, nominal: Robot, q_target: np.ndarray,
                settings: CompensationSettings | None = None, progress=None) -> Compensation:
     """Joint commands ``q_cmd`` with ``p_cal(q_cmd) = p_nom(q_target)`` (base frames).
@@ -142,7 +156,7 @@ def compensate(calibrated: Robot, nominal: Robot, q_target: np.ndarray,
     Compensation, with ``ok`` False for rows that cannot be compensated within the joint
     limits (their ``q`` is the best found, within the limits).
     """
-    _check_pair(calibrated, nominal)
+    check_same_joints(calibrated, nominal, what=f"the nominal robot '{nominal.name}'")
     s = settings or CompensationSettings()
     q_target = np.atleast_2d(np.asarray(q_target, dtype=float))
     if q_target.shape[1] != nominal.n_joints:
@@ -185,7 +199,7 @@ class _Problem:
                                                    base_frame_parameters(nominal))
         lo, hi = calibrated.joint_limits()
         D = np.where(calibrated.revolute_mask, 1.0, 1.0 / s.length_scale)
-        scale = s.length_scale * s.orientation_weight
+        scale = s.length_scale * max(s.orientation_weight, MIN_ORIENTATION_WEIGHT)
         return cls(model=model_for(calibrated), p_cal=base_frame_parameters(calibrated),
                    q_target=q_target, target_pos=ev_nom["pos"], target_rot=ev_nom["rot"],
                    lo=lo, hi=hi, D=D, step=s.max_step / D,
@@ -374,11 +388,12 @@ def _project_position(model, p, q, target, lo, hi, D, tol, iterations: int = 5) 
     return q
 
 
-def load_targets(path: str | Path, robot: Robot):
+def load_targets(path: str | Path, robot: Robot, angle_unit: str | None = None):
     """Read a file of joint targets: any measurement-format file (any dialect that
     ``load_measurements`` reads), where (unlike for identification) the ``hole`` column is
-    optional too. Returns ``Measurements`` whose ``table`` has exactly the file's columns.
+    optional too; ``angle_unit`` that of its revolute joint values (default the robot
+    file's). Returns ``Measurements`` whose ``table`` has exactly the file's columns.
     Raises DataError naming file, line, column."""
     from optcal.files.measurements import load_measurements
 
-    return load_measurements(path, robot, hole_required=False)
+    return load_measurements(path, robot, hole_required=False, angle_unit=angle_unit)

@@ -20,3 +20,13 @@ def optional_positional(parser, name: str) -> None:
         return namespace, extras
 
     parser.parse_known_args = parse
+
+
+def angle_unit_option(parser, data: str = "the data file", more: str = "") -> None:
+    """``--angle-unit deg|rad``: the unit of the revolute joint values in ``data``, stated
+    apart from the robot file's own angle unit (``args.angle_unit``, None: the robot
+    file's); ``more`` ends the help text."""
+    parser.add_argument("--angle-unit", choices=("deg", "rad"), default=None,
+                        help=f"unit of the revolute joint values in {data} (default: the "
+                        "robot file's units.angle, degrees unless it says rad); the robot "
+                        f"file's own angles keep its unit{more}")

@@ -1,9 +1,12 @@
 """``optcal identify ROBOT.yaml DATA.csv --out CALIBRATED.yaml [--plate PLATE.yaml]
 [--json RESULT.json] [--report REPORT.pdf] [--truth TRUE.yaml] [--keep-outliers]
 [--method nlp|lm|paper] [--fix NAMES] [--free NAMES] [--bound NAME=VALUE ...]
-[--terms none|auto|compliance|harmonic|compliance,harmonic] [--max-iter N]``."""
+[--terms none|auto|compliance|harmonic|compliance,harmonic] [--max-iter N]
+[--angle-unit deg|rad]``."""
 
 from __future__ import annotations
+
+from optcal.commands.arguments import angle_unit_option
 
 HELP = ("identify the parameter corrections from the touches of the holes (or instrument "
         "points) and write the calibrated robot")
@@ -59,6 +62,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--max-iter", type=int, metavar="N",
                         help="iterations per solver stage (default: the solver's own limit, "
                         "100 for lm, 300 for nlp); a fit that reaches it is a warning")
+    angle_unit_option(parser)
 
 
 def _names(text: str) -> tuple[str, ...]:
@@ -66,7 +70,8 @@ def _names(text: str) -> tuple[str, ...]:
 
 
 def _named_values(items: list[str], robot, flag: str) -> dict[str, float]:
-    """{parameter: value} of ``NAME=VALUE`` options (mm, deg), in internal units (mm, rad)."""
+    """{parameter: value} of ``NAME=VALUE`` options (mm, deg), in internal units (mm, rad);
+    their values are checked by ``IdentifyOptions``, as in the Python API."""
     import math
 
     from optcal.exceptions import DataError
@@ -83,8 +88,6 @@ def _named_values(items: list[str], robot, flag: str) -> dict[str, float]:
             number = float(value)
         except ValueError:
             raise DataError(None, f"{flag} '{item}': '{value}' is not a number") from None
-        if not (math.isfinite(number) and number > 0):
-            raise DataError(None, f"{flag} '{item}': the value must be positive")
         k = layout.index(name)
         out[name] = number if layout.is_length()[k] else math.radians(number)
     return out
@@ -111,7 +114,7 @@ def terms_option(text: str, robot, file: str) -> dict:
     if TermFamily.COMPLIANCE in families and not robot.has_inertials:
         raise DataError(file, "--terms compliance needs link masses (mass and com on "
                         "the joints of the robot file; optcal import-urdf carries a URDF's "
-                        "inertials)", column="joints")
+                        "inertials)", key="joints")
     return {"terms": families, "choose_terms": False}
 
 
@@ -182,19 +185,18 @@ def warning_lines(result) -> list[str]:
 def run(args) -> int:
     import sys
 
-    from optcal.exceptions import ModelError, OptcalError
+    from optcal.exceptions import OptcalError
     from optcal.files.io_utils import atomic_write_texts
     from optcal.files.measurements import load_measurements
     from optcal.files.plate import load_plate
-    from optcal.model.robot import load_robot
+    from optcal.model.robot import check_same_joints, load_robot
 
     robot = load_robot(args.robot)
     plate = load_plate(args.plate) if args.plate else None
-    meas = load_measurements(args.data, robot, plate)
+    meas = load_measurements(args.data, robot, plate, angle_unit=args.angle_unit)
     truth = load_robot(args.truth) if args.truth else None
-    if truth is not None and tuple(j.type for j in truth.joints) != \
-            tuple(j.type for j in robot.joints):
-        raise ModelError(f"{args.truth}: the true robot's joints differ from the nominal's")
+    if truth is not None:
+        check_same_joints(truth, robot, args.truth, args.robot)
     layout = robot.layout(terms=True)
     for name in _names(args.fix) + _names(args.free):
         layout.index(name)  # one clear error for an unknown name

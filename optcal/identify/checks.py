@@ -23,7 +23,7 @@ from dataclasses import replace
 import numpy as np
 
 from optcal.exceptions import OptcalError
-from optcal.files.measurements import Measurements
+from optcal.files.measurements import Measurements, joints_in_other_unit
 from optcal.files.plate import Plate
 from optcal.identify.options import IdentifyOptions, Method
 from optcal.identify.problem import build_problem
@@ -62,17 +62,22 @@ def _readings(robot: Robot, meas: Measurements):
     """(description, data read that way) of the likely mistakes in a robot file or data."""
     n = robot.n_joints
     rev = robot.revolute_mask
-    deg = math.pi / 180.0
-    unit = robot.angle_unit
-    if unit == "deg":
-        yield ("the joint values look like radians while the robot file says degrees (set "
-               "units: {angle: rad} in the robot file, or convert the data)",
-               np.where(rev, meas.q / deg, meas.q))
-    else:
-        yield ("the joint values look like degrees while the robot file says radians (set "
-               "units: {angle: deg} in the robot file, or convert the data)",
-               np.where(rev, meas.q * deg, meas.q))
+    unit = meas.angle_unit or robot.angle_unit
+    other = "rad" if unit == "deg" else "deg"
+    words = {"deg": "degrees", "rad": "radians"}
+    to_other = math.pi / 180.0 if unit == "rad" else 180.0 / math.pi  # internal, reread
+    where = ("the robot file says" if meas.angle_unit is None
+             else "they were read as (--angle-unit)")
+    yield (f"the joint values look like {words[other]} while {where} {words[unit]} (give the "
+           f"data's unit with --angle-unit {other}, or convert the data)",
+           np.where(rev, meas.q * to_other, meas.q))
     names = robot.joint_names
+    alone = joints_in_other_unit(meas, robot)
+    if len(alone) == 1:
+        j = alone[0]
+        yield (f"the values of joint {names[j]} look like {words[other]}, the other joints' "
+               f"like {words[unit]} (convert that column to {words[unit]})",
+               np.where(np.arange(n) == j, meas.q * to_other, meas.q))
     for i in range(n - 1):
         if robot.joints[i].type is robot.joints[i + 1].type:
             order = list(range(n))

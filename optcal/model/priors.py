@@ -102,13 +102,14 @@ class PriorSpec:
         """The robot file's ``prior:`` mapping (mm, the file's angle unit)."""
         out: dict = {"class": self.tolerance.value}
         if self.sigma:
-            out["sigma"] = {name: math.degrees(v) if _is_angle(name) and angle_unit == "deg"
+            out["sigma"] = {name: math.degrees(v) if is_angle_name(name) and angle_unit == "deg"
                             else float(v) for name, v in self.sigma.items()}
         return out
 
 
-def _is_angle(name: str) -> bool:
-    """Angles and compliances (angle per N m) are in the file's angle unit."""
+def is_angle_name(name: str) -> bool:
+    """A parameter whose value is an angle or a compliance (angle per N m): in the file's
+    angle unit in files, in degrees in messages."""
     return name.startswith(("alpha", "theta", "beta", "base_roll", "base_pitch", "base_yaw",
                             "compliance", "hsin", "hcos"))
 
@@ -119,22 +120,22 @@ def prior_from_file(doc, file: str, angle_to_rad: float) -> PriorSpec | None:
         return None
     if not isinstance(doc, dict):
         raise DataError(file, "must be a mapping such as {class: industrial, sigma: {a2: 0.3}}",
-                        column="prior")
+                        key="prior")
     try:
         tol = tolerance_class(doc.get("class"))
     except ModelError as exc:
-        raise DataError(file, str(exc), column="prior.class") from None
+        raise DataError(file, str(exc), key="prior.class") from None
     sigma_doc = doc.get("sigma") or {}
     if not isinstance(sigma_doc, dict):
         raise DataError(file, "must be a mapping of parameter name to 1-sigma",
-                        column="prior.sigma")
+                        key="prior.sigma")
     sigma = {}
     for name, value in sigma_doc.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)) or \
                 not (math.isfinite(value) and value > 0):
             raise DataError(file, f"{value!r} is not a positive number",
-                            column=f"prior.sigma.{name}")
-        sigma[str(name)] = float(value) * (angle_to_rad if _is_angle(str(name)) else 1.0)
+                            key=f"prior.sigma.{name}")
+        sigma[str(name)] = float(value) * (angle_to_rad if is_angle_name(str(name)) else 1.0)
     return PriorSpec(tol, sigma)
 
 

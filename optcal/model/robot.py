@@ -1,6 +1,6 @@
 """The robot: an MDH serial chain with a probe, read from and written to the robot YAML.
 
-Conventions (shared/INTERFACE.md), stated once here:
+Conventions, stated once here:
 
 - lengths in mm; angles in radians inside optcal; the file's angle unit is degrees unless
   ``units: {angle: rad}``;
@@ -27,17 +27,28 @@ import numpy as np
 from optcal.exceptions import DataError, ModelError
 from optcal.files.io_utils import (
     atomic_write_text,
+    check_keys,
     dump_yaml,
     exact_angle,
     load_yaml_mapping,
+    mapping_value,
     number_value,
     vector_value,
 )
 from optcal.model.params import layout_for
 from optcal.model.priors import PriorSpec, prior_from_file
 
+ANGLE_UNITS = ("deg", "rad")
 ROW_KEYS = ("alpha", "a", "theta", "d", "beta")
 ANGLE_KEYS = ("alpha", "theta", "beta")
+# every key a robot file may hold, per mapping (any other is an error naming the closest)
+FILE_KEYS = ("name", "units", "joints", "tool", "base", "gravity", "prior", "calibration",
+             "simulation")  # calibration, simulation: free-form records, not read
+JOINT_KEYS = ("name", "type", *ROW_KEYS, "limits", "compliance", "harmonic", "mass", "com")
+TOOL_KEYS = ("xyz", "axis", "mass")
+BASE_KEYS = ("xyz", "rpy")
+UNITS_KEYS = ("length", "angle")
+PRIOR_KEYS = ("class", "sigma")
 
 
 class JointType(enum.Enum):
@@ -100,6 +111,10 @@ class Robot:
     def revolute_mask(self) -> np.ndarray:
         return np.array([j.is_revolute for j in self.joints], dtype=bool)
 
+    def joint_kinds(self) -> str:
+        """The joint types in order, one letter each: ``PRRRR`` (P prismatic, R revolute)."""
+        return "".join("R" if j.is_revolute else "P" for j in self.joints)
+
     @property
     def has_prismatic(self) -> bool:
         return not bool(np.all(self.revolute_mask))
@@ -115,18 +130,23 @@ class Robot:
         return axis / np.linalg.norm(axis)
 
     # ----------------------------------------------------------------- joint units
-    def joint_scale(self) -> np.ndarray:
-        """Multiply file-unit joint values by this to get internal units."""
-        deg = math.pi / 180.0 if self.angle_unit == "deg" else 1.0
+    def joint_scale(self, angle_unit: str | None = None) -> np.ndarray:
+        """Multiply joint values whose revolute ones are in ``angle_unit`` (``deg`` or
+        ``rad``; default the robot file's) by this to get internal units."""
+        unit = self.angle_unit if angle_unit is None else angle_unit
+        if unit not in ANGLE_UNITS:
+            raise ModelError(f"the angle unit must be 'deg' or 'rad', got {unit!r}")
+        deg = math.pi / 180.0 if unit == "deg" else 1.0
         return np.where(self.revolute_mask, deg, 1.0)
 
-    def to_internal(self, q_file: np.ndarray) -> np.ndarray:
-        """Joint values in the file's units (deg or rad, mm) to internal (rad, mm)."""
-        return np.asarray(q_file, dtype=float) * self.joint_scale()
+    def to_internal(self, q_file: np.ndarray, angle_unit: str | None = None) -> np.ndarray:
+        """Joint values in the file's units (deg or rad, mm; revolute ones in
+        ``angle_unit`` when given) to internal (rad, mm)."""
+        return np.asarray(q_file, dtype=float) * self.joint_scale(angle_unit)
 
-    def to_file_units(self, q: np.ndarray) -> np.ndarray:
-        """Internal joint values (rad, mm) to the file's units."""
-        return np.asarray(q, dtype=float) / self.joint_scale()
+    def to_file_units(self, q: np.ndarray, angle_unit: str | None = None) -> np.ndarray:
+        """Internal joint values (rad, mm) to the file's units (or to ``angle_unit``)."""
+        return np.asarray(q, dtype=float) / self.joint_scale(angle_unit)
 
     @property
     def term_joints(self) -> tuple[int, ...]:
@@ -197,9 +217,32 @@ class Robot:
         return out
 
 
+def check_same_joints(robot: Robot, reference: Robot, file: str | None = None,
+                      reference_file: str | None = None, what: str = "the nominal robot",
+                      names: bool = False) -> None:
+    """The one check that two robots have the same joint structure (count and types, in
+    order; with ``names`` also the joint names, as a data file's columns need). Otherwise
+    DataError naming ``file`` (the robot's file) and the first difference, or ModelError
+    for robots that come from no file (``file`` None)."""
+    other = f"{what} ({reference_file})" if reference_file else what
+    reason = None
+    if robot.n_joints != reference.n_joints or robot.joint_kinds() != reference.joint_kinds():
+        reason = (f"its joints ({robot.n_joints}: {robot.joint_kinds()}, P prismatic, R "
+                  f"revolute) differ from those of {other} ({reference.n_joints}: "
+                  f"{reference.joint_kinds()})")
+    elif names and robot.joint_names != reference.joint_names:
+        reason = (f"its joint names ({', '.join(robot.joint_names)}) differ from those of "
+                  f"{other} ({', '.join(reference.joint_names)})")
+    if reason is None:
+        return
+    if file is None:
+        raise ModelError(f"robot '{robot.name}': {reason}")
+    raise DataError(file, reason, key="joints")
+
+
 # --------------------------------------------------------------------- reading
 def _fail(file: str, key: str, reason: str) -> DataError:
-    return DataError(file, reason, column=key)
+    return DataError(file, reason, key=key)
 
 
 def joint_from_dict(file: str, i: int, row: Any, to_rad: float) -> Joint:
@@ -208,6 +251,7 @@ def joint_from_dict(file: str, i: int, row: Any, to_rad: float) -> Joint:
     where = f"joints[{i}]"
     if not isinstance(row, dict):
         raise _fail(file, where, "each joint must be a mapping")
+    check_keys(file, where, row, JOINT_KEYS)
     name = row.get("name", f"j{i}")
     if not isinstance(name, (str, int)) or str(name).strip() == "":
         raise _fail(file, f"{where}.name", f"bad joint name {name!r}")
@@ -270,9 +314,11 @@ def _joint_extras(file: str, where: str, row: dict, to_rad: float, jtype: JointT
 
 def robot_from_dict(doc: dict, file: str = "<robot>") -> Robot:
     """Build a Robot from the parsed robot YAML; DataError naming the key otherwise."""
+    check_keys(file, "", doc, FILE_KEYS)
     units = doc.get("units") or {}
     if not isinstance(units, dict):
         raise _fail(file, "units", "must be a mapping such as {length: mm, angle: deg}")
+    check_keys(file, "units", units, UNITS_KEYS)
     length_unit = units.get("length", "mm")
     if length_unit != "mm":
         raise _fail(file, "units.length", f"only 'mm' is accepted, got {length_unit!r}")
@@ -291,11 +337,8 @@ def robot_from_dict(doc: dict, file: str = "<robot>") -> Robot:
         if j.name in {k.name for k in joints[:i - 1]}:
             raise _fail(file, f"joints[{i}].name", f"duplicated joint name '{j.name}'")
 
-    tool = doc.get("tool")
-    if tool is None:
-        raise _fail(file, "tool", "missing required key")
-    if not isinstance(tool, dict):
-        raise _fail(file, "tool", "must be a mapping with xyz and axis")
+    tool = mapping_value(file, "tool", doc.get("tool"), TOOL_KEYS,
+                         what="a mapping with xyz and axis")
     if "xyz" not in tool:
         raise _fail(file, "tool.xyz", "missing required key")
     tool_xyz = vector_value(file, "tool.xyz", tool["xyz"])
@@ -310,10 +353,13 @@ def robot_from_dict(doc: dict, file: str = "<robot>") -> Robot:
     base = doc.get("base") or {}
     if not isinstance(base, dict):
         raise _fail(file, "base", "must be a mapping with xyz and rpy")
+    check_keys(file, "base", base, BASE_KEYS)
     base_xyz = vector_value(file, "base.xyz", base.get("xyz", [0, 0, 0]))
     base_rpy = tuple(v * to_rad for v in vector_value(file, "base.rpy", base.get("rpy", [0, 0, 0])))
     name = str(doc.get("name", Path(file).stem))
     calibration = doc.get("calibration")
+    if isinstance(doc.get("prior"), dict):
+        check_keys(file, "prior", doc["prior"], PRIOR_KEYS)
     prior = prior_from_file(doc.get("prior"), file, to_rad)
     return Robot(name=name, joints=tuple(joints), tool_xyz=tool_xyz, tool_axis=tool_axis,
                  base_xyz=base_xyz, base_rpy=base_rpy, angle_unit=angle_unit,
@@ -322,7 +368,7 @@ def robot_from_dict(doc: dict, file: str = "<robot>") -> Robot:
 
 
 def load_robot(path: str | Path) -> Robot:
-    """Read a robot YAML file (shared/INTERFACE.md). Raises DataError on bad input."""
+    """Read a robot YAML file. Raises DataError naming the file and the key on bad input."""
     return robot_from_dict(load_yaml_mapping(path, "robot"), file=str(path))
 
 

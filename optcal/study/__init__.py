@@ -7,9 +7,9 @@ the calibrated model against the truth after the best rigid alignment
 (``optcal.alignment.evaluate_models``: workspace and plate-region RMS) and by the hole
 spacing (3rd touch, mean over the adjacent pairs). ``run_study(spec, trials, engine)``
 runs the trials on an engine (``optcal.study.engines``: serial, local processes, a Dask
-cluster) and returns a ``StudyResult``, whose ``to_dict()`` (the STUDY.json layout of
-shared/INTERFACE.md) holds nothing that depends on the engine: the same seed gives the same
-file, bit for bit, whatever ran it. Lengths in mm.
+cluster) and returns a ``StudyResult``, whose ``to_dict()`` (the STUDY.json layout) holds
+nothing that depends on the engine: the same seed gives the same file, bit for bit, whatever
+ran it. Lengths in mm.
 
 The planner's prediction of the same figures is not computed here (optcal's library never
 imports ``planning``): ``planning.study.predicted_errors`` gives it and ``run_study`` takes
@@ -18,6 +18,7 @@ it as ``predicted``.
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Mapping
 
 import numpy as np
@@ -42,9 +43,21 @@ from optcal.study.trial import (
 )
 
 __all__ = ["Arm", "OneBranch", "PlannedTouches", "RandomPlans", "StudyResult",
-           "StudySettings", "StudySpec", "Task", "TrialOutcome", "distribution",
-           "load_plan", "make_engine", "make_spec",
+           "StudySettings", "StudySpec", "Task", "TrialOutcome", "check_seed", "check_trials",
+           "distribution", "load_plan", "make_engine", "make_spec",
            "most_common_count", "one_branch", "run_study", "run_task", "trial_rng"]
+
+
+def check_seed(seed) -> None:
+    """A study's seed is an integer >= 0 (OptcalError otherwise)."""
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise OptcalError(f"the seed must be an integer >= 0, got {seed!r}")
+
+
+def check_trials(trials) -> None:
+    """A study runs at least one trial per arm (OptcalError otherwise)."""
+    if isinstance(trials, bool) or not isinstance(trials, numbers.Integral) or trials < 1:
+        raise OptcalError(f"a study needs at least one trial, got {trials!r}")
 
 
 def make_spec(robot: Robot, plate: Plate, arms, settings: StudySettings | None = None,
@@ -55,8 +68,7 @@ def make_spec(robot: Robot, plate: Plate, arms, settings: StudySettings | None =
     in every trial after their own best rigid alignment, ``region`` its description."""
     from optcal.model import compiled
 
-    if not (isinstance(seed, int) and seed >= 0):
-        raise OptcalError(f"the seed must be an integer >= 0, got {seed!r}")
+    check_seed(seed)
     jit = compiled.enabled() and compiled.compiler() is not None
     return StudySpec(robot=robot, plate=plate, arms=tuple(arms),
                      settings=StudySettings() if settings is None else settings, seed=seed,
@@ -99,8 +111,7 @@ def run_study(spec: StudySpec, trials: int, engine: Engine | None = None, progre
     progress : optional callable(done, total) after each trial.
     predicted : the planner's prediction per arm name (``planning.study.predicted_errors``).
     """
-    if trials < 1:
-        raise OptcalError(f"a study needs at least one trial, got {trials}")
+    check_trials(trials)
     engine = make_engine() if engine is None else engine
     tasks = [Task(arm, k) for arm in range(len(spec.arms)) for k in range(trials)]
     outcomes = engine.run(spec, tasks, progress)

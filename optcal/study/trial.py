@@ -12,6 +12,8 @@ CasADi's virtual machine, ``optcal.model.compiled``), so every engine computes t
 
 from __future__ import annotations
 
+import math
+import numbers
 import os
 import sys
 import threading
@@ -27,6 +29,7 @@ from optcal.model.robot import Robot
 from optcal.simulate import ErrorPreset
 
 DEFAULT_EVAL_COUNT = 300  # configurations per region of the score (optcal evaluate's default)
+MAX_JOINT_DECIMALS = 12  # readings rounded to at most this many decimals
 Plan = dict[tuple[str, str], np.ndarray]  # (placement, hole) -> (K, n) nominal joints, rad/mm
 
 
@@ -96,10 +99,39 @@ class StudySettings:
     joint_decimals: int | None = None
     eval_count: int = DEFAULT_EVAL_COUNT
 
+    def __post_init__(self):
+        """The checks every study's settings pass, from the command line or from Python."""
+        if not isinstance(self.preset, ErrorPreset):
+            try:
+                object.__setattr__(self, "preset", ErrorPreset(str(self.preset)))
+            except ValueError:
+                allowed = ", ".join(p.value for p in ErrorPreset)
+                raise OptcalError(f"the error preset must be one of {allowed}, got "
+                                  f"{self.preset!r}") from None
+        for what, value in (("the error scale", self.error_scale),
+                            ("the seat noise (mm)", self.seat_noise_mm),
+                            ("the joint noise", self.joint_noise)):
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or \
+                    not (math.isfinite(value) and value >= 0):
+                raise OptcalError(f"{what} must be a finite number >= 0, got {value!r}")
+        if self.joint_decimals is not None and not _whole(self.joint_decimals, 0,
+                                                          MAX_JOINT_DECIMALS):
+            raise OptcalError(f"the joint decimals must be a whole number 0.."
+                              f"{MAX_JOINT_DECIMALS}, got {self.joint_decimals!r}")
+        if not _whole(self.eval_count, 3):
+            raise OptcalError(f"the configurations per region (eval_count) must be an integer "
+                              f">= 3, got {self.eval_count!r}")
+
     def to_dict(self) -> dict:
         return {"preset": self.preset.value, "error_scale": self.error_scale,
                 "seat_noise_mm": self.seat_noise_mm, "joint_noise": self.joint_noise,
                 "joint_decimals": self.joint_decimals, "eval_count": self.eval_count}
+
+
+def _whole(value, low: int, high: int | None = None) -> bool:
+    """``value`` is an integer (not a bool) in [low, high]."""
+    return not isinstance(value, bool) and isinstance(value, numbers.Integral) and \
+        low <= value and (high is None or value <= high)
 
 
 @dataclass(frozen=True)
