@@ -1,7 +1,7 @@
 """Accuracy against a known truth, after the best rigid alignment (simulation studies).
 
 Touching holes tells the robot nothing about where its base is, so a calibrated model is
-only determined up to a rigid motion of the world (shared/INTERFACE.md). Its accuracy
+only determined up to a rigid motion of the world. Its accuracy
 against the true robot is therefore judged on the sphere centres of many configurations
 after moving the model's points by the best rigid motion onto the truth's (Kabsch/Umeyama
 without scale): ``p_truth ~ R_truth_model p_model + t_truth_model``.

@@ -146,7 +146,7 @@ def _default_plan(cli, tmp_path, name):
 @pytest.mark.parametrize("name", ["industrial6r", "ur5"])
 def test_optcal_program_accepts_the_default_plans(cli, tmp_path, name):
     """The default plan of every bundled 6R robot drives with a 20 mm approach (before
-    issue 13, 3 of industrial6r's 60 touches near full reach had none)."""
+    3 of industrial6r's 60 touches near full reach had none)."""
     plan = _default_plan(cli, tmp_path, name)
     proc = cli("program", plan, robot_path(name), "--format", "krl", "--out",
                tmp_path / "touches.src", "--approach", "20")
