@@ -10,12 +10,14 @@ touched at several plate placements per robot. The authors' figures, per placeme
 - distance error: ``| |mean_0 - mean_1| - 50 mm |``.
 
 Models: the nominal URDF, the authors' calibrated URDF (both through optcal's URDF import)
-and optcal (``optcal.identify.identify`` with the plate of ``optcal import-sockets``: the
-pattern, one unknown pose per placement): geometry only, and ``--terms auto`` (joint
-compliance under gravity and first-harmonic joint errors, kept where leave-one-placement-out
-over at least three training placements shows they pay; the link masses from
-example-robot-data's Panda, as ``optcal import-urdf --inertials``, when it is installed,
-else harmonics only). The targets are judged on ``--terms auto``. Protocols, each scored
+and optcal (``optcal.identify.identify``
+with the plate of ``optcal import-sockets``: the pattern, one unknown pose per placement):
+geometry only (``terms=()``) and the default flags (the robust loss and the touches'
+exclusion, joint compliance under gravity and first-harmonic joint errors with their
+physical priors, each chosen by the blocked held-out validation, ``optcal.identify.choices``;
+the link masses from example-robot-data's Panda, as ``optcal import-urdf --inertials``,
+when it is installed, else harmonics only). The targets are judged on the default flags.
+Protocols, each scored
 only on placements the fit did not see:
 
 - (a) the authors': panda_6 fitted on ``front`` (their config.yaml), scored on ``left`` and
@@ -28,8 +30,10 @@ The authors' reference in (b) and (c) is their URDF scored on every placement (i
 one included), as in the shared README; the summary also gives (b) against the authors on
 their held-out placements only (panda_6: not ``front``; panda_3: not the placement where
 their URDF scores best, ``frontcenter``, 0.151 mm and 0.001 mm distance error, presumably
-theirs). The targets are the issue's (real robots): (a)
-<= 1.0x, (b) <= 0.8x, (c) mean <= 1.1x the authors'. Exit code 1 when one is missed.
+theirs). The targets: (a) <= 0.90x, (b) <= 0.85x, (c) mean <= 1.05x the authors', and no
+written model worse than the nominal on a held-out placement. The defaults were tuned
+looking at panda_3 only; panda_6 is held out (judged, never tuned on). Exit code 1 when a
+target is missed.
 
 The module is also a small library for the research scripts (``benchmarks/research``): any
 model is a function ``positions(q) -> (N, 3)`` mm, and any fit a function
@@ -60,7 +64,7 @@ MUKCA = REPO / "datasets" / "mukca"
 ROBOTS = ("panda_3", "panda_6")
 SPACING_MM = 50.0
 AUTHORS_TRAINING = {"panda_6": ("front",), "panda_3": None}  # None: not recorded
-TARGETS = {"a": 1.0, "b": 0.8, "c": 1.1}
+TARGETS = {"a": 0.90, "b": 0.85, "c": 1.05}
 
 Positions = Callable[[np.ndarray], np.ndarray]  # q (N, n) rad -> sphere centres (N, 3) mm
 Fit = Callable[[tuple[str, ...]], Positions]
@@ -378,29 +382,32 @@ def main(argv: list[str] | None = None) -> int:
     summaries, bad_written = {}, {}
     source = inertials_urdf()
     print("link inertials: " + (f"{source}" if source else "none (pip install "
-                                "example-robot-data): --terms auto tries harmonics only"))
+                                "example-robot-data): the default tries harmonics only"))
     for name in args.robots.split(","):
         data = load_robot_data(name)
-        auto = {"terms": ("harmonic", "compliance") if data.nominal.has_inertials
-                else ("harmonic",), "choose_terms": True}
+        auto: dict = {}  # the default flags
         methods = {"nominal": run_protocols(data, nominal_fit(data)),
-                   "geometry": run_protocols(data, optcal_fit(data)),
-                   "terms-auto": run_protocols(data, optcal_fit(data, **auto))}
-        worse, written, refused = written_worse(data, methods["terms-auto"], auto)
+                   "geometry": run_protocols(data, optcal_fit(data, terms=())),
+                   "default": run_protocols(data, optcal_fit(data, **auto))}
+        worse, written, refused = written_worse(data, methods["default"], auto)
         print(f"{name}: fitted on one placement (c), {written} calibrations written, "
               f"{refused} refused; written and worse than the nominal on a held-out "
               f"placement: {worse}")
         bad_written[name] = worse
-        print_robot_table(data, {k: methods[k] for k in ("geometry", "terms-auto")})
+        print_robot_table(data, {k: methods[k] for k in ("geometry", "default")})
         for method, res in methods.items():
             s = summarise(res, data)
             print_summary(data, method, s, res.seconds)
-        summaries[name] = summarise(methods["terms-auto"], data)
+        summaries[name] = summarise(methods["default"], data)
     missed = check_targets(summaries)
     missed += [f"{robot}: {n} written calibration(s) worse than the nominal held out"
                for robot, n in bad_written.items() if n]
-    print("targets (optcal --terms auto / authors): (a) <= 1.0x, (b) <= 0.8x, (c) mean "
-          "<= 1.1x: " + ("all met" if not missed else "missed: " + "; ".join(missed)))
+    print(f"targets (optcal default flags / authors): (a) <= {TARGETS['a']}x, (b) <= "
+          f"{TARGETS['b']}x, (c) mean <= {TARGETS['c']}x: "
+          + ("all met" if not missed else "missed: " + "; ".join(missed)))
+    print("tuning: the defaults were tuned looking at panda_3 only (and IPA series B); "
+          "panda_6 is held out: " + ("all panda_6 targets met" if not any(
+              m.startswith("panda_6") for m in missed) else "panda_6 missed"))
     from results import record
 
     parts = []
@@ -411,7 +418,8 @@ def main(argv: list[str] | None = None) -> int:
                      f"{s.c_worst:.3f}), {bad_written[robot]} written calibration(s) worse "
                      "than the nominal on a held-out placement")
     record("mukca", "Real data (the shared MUKCa Pandas), consistency on held-out placements, "
-           "optcal --terms auto against the authors' calibrated URDF: " + "; ".join(parts)
+           "optcal with default flags against the authors' calibrated URDF (tuned on panda_3; "
+           "panda_6 held out): " + "; ".join(parts)
            + f". Link inertials: {'example-robot-data' if source else 'none'}.",
            [(f"{robot} ({key}) {value:.2f}x <= {TARGETS[key]}x", value <= TARGETS[key])
             for robot, s in summaries.items()

@@ -156,15 +156,14 @@ def test_identify_recovers_joint_terms_that_geometry_misses():
     rng = np.random.default_rng(3)
     truth = with_terms(perturb_robot(nominal, rng), rng)
     meas = _sim(truth, nominal, plate, 4)
-    geometry = add_truth(identify(nominal, meas, plate), truth, plate)
-    auto = identify(nominal, meas, plate, terms=("compliance", "harmonic"), choose_terms=True)
-    auto = add_truth(auto, truth, plate)
+    geometry = add_truth(identify(nominal, meas, plate, terms=()), truth, plate)
+    auto = add_truth(identify(nominal, meas, plate), truth, plate)  # the default: auto
     err = {k: r.truth["regions"]["workspace"]["model"]["rms_mm"]
            for k, r in (("geometry", geometry), ("auto", auto))}
-    assert auto.fit["terms"]["chosen"], auto.fit["terms"]
+    choice = auto.fit["choices"]["terms"]
+    assert choice["chosen"] != "geometry only", choice
     assert err["auto"] < 0.5 * err["geometry"], err
-    assert auto.robot.has_terms and "joint terms:" in auto.table()
-    # the compliances the fit keeps have the sign and size of the truth's
+    assert auto.robot.has_terms and "choice of terms:" in auto.table()
     kept = [p for p in auto.parameters if p.name.startswith("compliance")
             and p.status == "identified"]
     assert kept and all(p.unit == "deg/Nm" for p in kept)
@@ -176,11 +175,16 @@ def test_terms_auto_keeps_a_plain_robot_geometric_and_says_why():
     truth = perturb_robot(nominal, np.random.default_rng(5))
     meas = _sim(truth, nominal, plate, 6)
     auto = identify(nominal, meas, plate, terms=("compliance", "harmonic"), choose_terms=True)
-    assert auto.fit["terms"]["chosen"] == [] and not auto.robot.has_terms
-    assert len(auto.fit["terms"]["candidates"]) == 4
+    choice = auto.fit["choices"]["terms"]
+    assert choice["chosen"] == "geometry only" and not auto.robot.has_terms
+    assert len(choice["candidates"]) == 4 and choice["folds"] == "placements"
+    assert "default" in choice["reason"]
+    # two placements: still chosen by the held-out placements, the candidates side by side
     two = meas.subset(np.flatnonzero(np.isin(meas.placement, ["A", "B"])))
     few = identify(nominal, two, plate, terms=("harmonic",), choose_terms=True)
-    assert few.fit["terms"]["chosen"] == [] and "at least 3" in few.fit["terms"]["reason"]
+    assert [c["label"] for c in few.fit["choices"]["terms"]["candidates"]] == \
+        ["geometry only", "harmonic"]
+    assert all(c["predicted_rms_mm"] > 0 for c in few.fit["choices"]["terms"]["candidates"])
 
 
 def test_compensation_with_terms_is_exact(rng):
@@ -231,7 +235,7 @@ def test_cli_terms_from_simulation_to_urdf(tmp_path, cli):
     done = cli("identify", robot, "d.csv", "--plate", "plate.yaml", "--out", "c.yaml",
                "--truth", "t.yaml", "--terms", "auto", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
-    assert "joint terms: " in done.stdout
+    assert "choice of terms: " in done.stdout
     assert load_robot(tmp_path / "c.yaml").has_terms
     done = cli("export-urdf", "c.yaml", "--out", "c.urdf", cwd=tmp_path)
     assert done.returncode == 0 and "no place for joint terms" in done.stdout

@@ -48,11 +48,12 @@ def add_arguments(parser) -> None:
                         help="write the calibrated robot even when the data do not fit the "
                         "robot file, or the model is predicted or shown worse than the "
                         "nominal away from the data")
-    parser.add_argument("--terms", metavar="TERMS", default="none",
-                        help="joint terms beyond the geometry: none (default); auto (joint "
+    parser.add_argument("--terms", metavar="TERMS", default="auto",
+                        help="joint terms beyond the geometry: auto (default: joint "
                         "compliance under gravity, with link masses, and first-harmonic joint "
-                        "errors, each kept only where leave-one-placement-out shows it pays); "
-                        "or compliance, harmonic, compliance,harmonic (fitted as asked)")
+                        "errors, with priors of the size real drives have, each kept only "
+                        "where it predicts held-out poses better); none; or compliance, "
+                        "harmonic, compliance,harmonic (fitted as asked, same priors)")
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the identifiability perturbation and samples")
 

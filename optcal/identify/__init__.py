@@ -10,7 +10,9 @@ against the truth.
 
 The package's modules, in the order they depend on each other: ``losses``, ``options``,
 ``problem`` (below everything that solves), ``fit`` (the staged robust fit), ``result`` and
-``assemble`` (the result of a fit), ``solvers``; this module drives them.
+``assemble`` (the result of a fit), ``solvers``, ``downdate`` and ``crossval`` (the fit
+without some rows; the blocked held-out validation, "predicted on new poses"), ``choices``
+(every default model choice made by that validation); this module drives them.
 """
 
 from __future__ import annotations
@@ -34,13 +36,14 @@ from optcal.identify.checks import (
     bad_placements,
     diagnose_mismatch,
 )
+from optcal.identify.choices import choose_families, choose_loss, with_physical_priors
+from optcal.identify.crossval import new_poses
 from optcal.identify.holdout import Holdout
 from optcal.identify.losses import Loss
 from optcal.identify.options import FirstStage, Hessian, IdentifyOptions, Method, make_options
 from optcal.identify.problem import IdentificationProblem, build_problem
 from optcal.identify.result import IdentificationResult, ParameterEstimate
 from optcal.identify.solvers import solver_for
-from optcal.identify.terms import choose_terms
 from optcal.model.robot import Robot
 
 __all__ = ["FirstStage", "Hessian", "IdentificationProblem", "IdentificationResult",
@@ -80,25 +83,37 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
     Keywords are the fields of ``IdentifyOptions`` (``method='lm'|'nlp'|'paper'``,
     ``loss``, ``bounds``, ``fixed``, ``free``, ``keep_outliers``, ``prior``, ``terms``: the
     joint-term families fitted with the geometry, ``optcal.model.joint_terms``; with
-    ``choose_terms=True`` kept only where leave-one-placement-out shows they pay,
-    ``optcal.identify.terms``, ...), plus ``validation`` (the hole-spacing figures,
+    ``choose_terms=True`` kept only where the held-out validation shows they pay,
+    ``optcal.identify.choices``; by default every family that applies, so chosen, with
+    physical priors; the loss and the touches' exclusion are chosen the same way, ...), plus ``validation`` (the hole-spacing figures,
     ``optcal.hole_spacing``), ``leave_one_out`` (with the plate: refit without each hole in
     turn) and ``truth`` (a true robot, for
     simulations: errors after rigid alignment, ``optcal.alignment``).
     Returns an ``IdentificationResult`` (``.robot`` the calibrated robot).
     """
-    opts = make_options(**options)
+    opts = make_options(**default_terms(robot, options))
+    if opts.terms:
+        opts = with_physical_priors(robot, opts)
     with one_blas_thread():
         first = replace(opts, terms=()) if opts.choose_terms else opts
         result = fit_informed(robot, meas, plate, first)
         mismatch, excluded = None, []
+        choices = {}
         if result.fit_state is not None and opts.method is not Method.PAPER:
             mismatch = diagnose_mismatch(robot, meas, plate, first, result)
             if mismatch is None:
                 result, meas, excluded = without_bad_placements(robot, meas, plate, first,
                                                                 result)
+            if mismatch is None:
+                result, first, choices["loss"] = choose_loss(robot, meas, plate, first,
+                                                             result, fit_informed)
+                opts = replace(opts, loss=first.loss, keep_outliers=first.keep_outliers)
             if mismatch is None and opts.choose_terms and opts.terms:
-                result = choose_terms(robot, meas, plate, opts, result, fit_informed)
+                result, choices["terms"] = choose_families(robot, meas, plate, opts, result,
+                                                           fit_informed)
+        choices = {k: v for k, v in choices.items() if v is not None}
+        if choices:
+            result = result.with_sections(fit={**result.fit, "choices": choices})
         if validation:
             result = add_validation(result, meas, plate, leave_one_out)
         verdict = assess(result)
@@ -115,6 +130,18 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
         if truth is not None:
             result = add_truth(result, truth, plate, seed=opts.seed)
     return result
+
+
+def default_terms(robot: Robot, options: dict) -> dict:
+    """The options with the default joint terms where none are asked for: every family that
+    applies to the robot, each kept where it pays on held-out poses (``--terms auto``); none
+    for the seed paper's method."""
+    if "terms" in options or "choose_terms" in options or \
+            str(getattr(options.get("method"), "value", options.get("method"))) == "paper":
+        return options
+    families = ["harmonic"] + (["compliance"] if robot.has_inertials else [])
+    return {**options, "terms": tuple(families) if robot.term_joints else (),
+            "choose_terms": bool(robot.term_joints)}
 
 
 def fit_informed(robot: Robot, meas: Measurements, plate: Plate | None,
@@ -169,6 +196,8 @@ def add_validation(result: IdentificationResult, meas: Measurements, plate: Plat
         figures = validate(result.nominal, result.robot, meas, plate, leave_one_out=loo)
     notes = list(dict.fromkeys(str(w.message) for w in caught))
     section = figures.to_dict()
+    if holdout is not None:
+        section["new_poses"] = new_poses(result, holdout.downdates)
     for key, figure in (("held_out_points", holdout and holdout.points()),
                         ("leave_one_placement_out", holdout and holdout.placements())):
         if figure is not None:

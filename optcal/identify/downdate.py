@@ -84,15 +84,28 @@ class Downdates:
         Y = np.linalg.solve(Hnn, np.column_stack([Hxn, gn]))
         return Hxn.T @ Y[:, :-1], Hxn.T @ Y[:, -1]
 
-    def without(self, held: np.ndarray) -> np.ndarray:
+    def without(self, held: np.ndarray, extra: np.ndarray | None = None) -> np.ndarray:
         """The variables' corrections part (m,) of the fit without the rows ``held`` (indices
         into the problem's rows or a bool mask over them). Costs in proportion to the rows
-        held out, whatever the size of the data."""
+        held out, whatever the size of the data. ``extra`` (m,): a precision added to the
+        prior of the corrections (zero mean, in the objective's scale; large values pin a
+        correction at zero, negative ones widen the prior)."""
         held = np.asarray(held)
         rows = np.flatnonzero(held) if held.dtype == bool else held.astype(int)
-        if rows.size == 0:
+        if rows.size == 0 and extra is None:
             return self.x[:self.problem.n_free].copy()
+        S, b = self.reduced(rows)
+        if extra is not None:
+            S.flat[::len(S) + 1] += extra
+            b += extra * self.x[:self.problem.n_free]
+        return self.x[:self.problem.n_free] - np.linalg.solve(S, b)
+
+    def reduced(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The reduced Gauss-Newton system (S (m, m), b (m,)) of the fit without the problem
+        rows ``rows`` (indices): its step is ``-S^-1 b``."""
         S, b = self.S.copy(), self.b.copy()
+        if rows.size == 0:
+            return S, b
         S -= np.einsum("nki,nkj->ij", self.Jx[rows], self.KJx[rows])
         b -= np.einsum("nki,nk->i", self.Jx[rows], self.grad[rows])
         blocks = self.block_of_row[rows]
@@ -108,7 +121,7 @@ class Downdates:
             old = self.schur[block]
             S += old[0] - new[0]
             b += old[1] - new[1]
-        return self.x[:self.problem.n_free] - np.linalg.solve(S, b)
+        return S, b
 
     def without_each(self, helds: list[np.ndarray]) -> np.ndarray:
         """``without`` for many row sets at once (H, m): each set (indices into the problem's

@@ -50,8 +50,8 @@ class IdentifyOptions:
     prior_class : the tolerance class of the prior (default: the robot file's, else
         ``standard``; ``none``: no prior, maximum likelihood).
     terms : joint-term families fitted with the geometry (``optcal.model.joint_terms``); with
-        ``choose_terms`` each family is kept only where leave-one-placement-out shows it
-        pays (``optcal.identify.terms``).
+        ``choose_terms`` each family is kept only where it
+        pays on held-out poses (``optcal.identify.choices``).
     """
 
     method: Method = Method.LM

@@ -285,6 +285,7 @@ class IdentificationResult:
             lines.append(f"instrument points predicted by fits without them ({held['folds']} "
                          f"folds): RMS {held['rms_mm']:.4f} mm, max {held['max_mm']:.4f} mm "
                          f"(fitted: RMS {held['in_sample_rms_mm']:.4f} mm)")
+        lines += validation_lines(self.fit, v)
         if self.truth:
             t = self.truth
             lines.append(f"against the truth ({t.get('region')}, after rigid alignment): "
@@ -323,3 +324,33 @@ def _num(value, digits: int = 4) -> str:
 
 def _now() -> str:
     return _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def validation_lines(fit: dict | None, validation: dict | None) -> list[str]:
+    """The block of the held-out validation and the choices it made, for the terminal."""
+    new = (validation or {}).get("new_poses") or {}
+    choices = (fit or {}).get("choices") or {}
+    if not new and not choices:
+        return []
+    out = ["-- validation on poses the fit did not see --"]
+    if new.get("predicted_rms_mm") is not None:
+        out.append(f"predicted on new poses: RMS {new['predicted_rms_mm']:.4f} mm, spread "
+                   f"{new['spread_mm']:.4f} mm over {len(new['folds'])} folds "
+                   f"({new['fold_kind']})")
+    cover = new.get("coverage") or {}
+    for reason in cover.get("not_reached") or []:
+        out.append(f"the data do not reach: {reason}")
+    unc = cover.get("uncertainty") or {}
+    if (unc.get("outside") or {}).get("mean_mm") is not None:
+        out.append(f"extrapolation: {100 * cover['outside_share']:.0f} % of random poses "
+                   f"within the limits lie outside the data; predicted 1-sigma there mean "
+                   f"{unc['outside']['mean_mm']:.4f} mm (at the data's poses "
+                   f"{_num((unc.get('inside') or {}).get('mean_mm'))} mm)")
+    for key, doc in choices.items():
+        cands = ", ".join(f"{c['label']} {_num(c['predicted_rms_mm'])}"
+                          for c in doc.get("candidates", []))
+        out.append(f"choice of {key}: {doc['chosen']} ({doc['reason']})"
+                   + (f"; candidates, predicted RMS mm: {cands}" if cands else ""))
+        if doc.get("excluded_touches"):
+            out.append(f"  touches excluded as outliers: {', '.join(doc['excluded_touches'])}")
+    return out

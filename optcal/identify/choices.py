@@ -1,0 +1,302 @@
+"""Every default model choice made by the held-out validation, the candidates side by side.
+
+A choice is a list of candidate settings, each scored by the blocked folds of
+``optcal.identify.crossval`` from one linearisation of the fit (an extra prior precision on
+the corrections, the row weights and the loss), so a candidate costs a few small solves,
+not a fit. The candidate with the lowest "predicted on new poses" RMS is chosen, except
+that a candidate must beat the default of its choice (the simpler model; every touch kept)
+by ``MIN_GAIN`` of its RMS and by the folds' standard error of the difference to displace
+it: where the validation cannot tell them apart, the default stays. The chosen setting is
+then fitted for real (``fit``); the choice and every candidate's figures go into
+``result.fit["choices"]``.
+
+Choices:
+
+- ``loss``, only where the fit excluded touches: the exclusion as fitted (robust loss, rows
+  beyond ``outlier_sigma`` times the residual scale the data show), every touch kept with
+  the robust loss, every touch kept with the squared loss; scored on the rows every
+  candidate uses, so a touch stays excluded only where that pays on held-out data. The
+  excluded touches are named.
+- ``terms``: joint-term families (``optcal.model.joint_terms``: compliance under gravity,
+  for a robot with link masses; first-harmonic joint errors), every subset, each with the
+  physical prior of ``physical_term_priors``: a family is on and shrunk to the size real
+  drives have, not all or nothing, and kept only where it pays on held-out poses.
+
+Physical priors of the joint terms (1 sigma, overridden by ``--prior``):
+
+- harmonic: ``HARMONIC_SIGMA_DEG`` (2 mdeg) on every sine and cosine coefficient: the
+  few-millidegree eccentricity of a gear or encoder stage;
+- compliance, every joint: ``DEFLECTION_DEG / tau_max`` with ``tau_max`` the largest
+  gravity torque (N m) the link masses put on any joint over random configurations within
+  the limits: a deflection of ``DEFLECTION_DEG`` (0.07 deg) of the most loaded joint at its
+  full gravity load, the other drives as stiff per N m (a wrist drive is smaller but carries
+  a small fraction of its rating); for the UR10 it gives 0.0005 deg/Nm, for the Panda
+  0.0012 deg/Nm. Scaling each joint by its own largest torque instead gave the wrists
+  priors 30-50 times wider, which fit the session and not the next.
+
+The prior sizes are not chosen by the in-session validation: within one session wider
+priors always predict the session's own held-out poses better and another session worse
+(``benchmarks/ipa_ur10.py`` shows it). They were set on MUKCa's panda_3 and IPA's series B.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from optcal.files.measurements import Measurements
+from optcal.files.plate import Plate
+from optcal.identify.crossval import CrossValidation, Scores
+from optcal.identify.identifiability import column_scales
+from optcal.identify.losses import Loss
+from optcal.identify.options import IdentifyOptions
+from optcal.identify.outcome import FitOutcome
+from optcal.identify.problem import IdentificationProblem
+from optcal.identify.result import IdentificationResult
+from optcal.model.joint_terms import TermFamily, term_basis, term_names
+from optcal.model.priors import prior_sigmas
+from optcal.model.robot import Robot
+
+MIN_GAIN = 0.01  # relative drop of the predicted RMS a candidate needs to displace the default
+HARMONIC_SIGMA_DEG = 0.002
+DEFLECTION_DEG = 0.07
+TAU_FLOOR_NM = 1.0  # torques below this do not scale a compliance prior up further
+TORQUE_SAMPLES = 500
+
+Fit = Callable[[Robot, Measurements, Plate | None, IdentifyOptions], IdentificationResult]
+
+
+_PRIORS: dict[int, tuple[Robot, dict[str, float]]] = {}  # id(robot) -> (robot, priors)
+
+
+def physical_term_priors(robot: Robot) -> dict[str, float]:
+    """The 1-sigma (rad, rad per N m) of every joint term of the robot (module docstring)."""
+    known = _PRIORS.get(id(robot))
+    if known is None or known[0] is not robot:
+        if len(_PRIORS) > 64:
+            _PRIORS.clear()
+        known = _PRIORS[id(robot)] = (robot, _physical_term_priors(robot))
+    return dict(known[1])
+
+
+def _physical_term_priors(robot: Robot) -> dict[str, float]:
+    from optcal.simulate import random_configurations
+
+    out = {}
+    joints = robot.term_joints
+    if not joints:
+        return out
+    harmonic = math.radians(HARMONIC_SIGMA_DEG)
+    for name in term_names(robot, (TermFamily.HARMONIC,)):
+        out[name] = harmonic
+    if robot.has_inertials:
+        q = random_configurations(robot, TORQUE_SAMPLES, np.random.default_rng(0))
+        tau = float(np.abs(term_basis(robot, q)[:, :, 0]).max())
+        for j in joints:
+            out[f"compliance{j}"] = math.radians(DEFLECTION_DEG) / max(tau, TAU_FLOOR_NM)
+    return out
+
+
+def with_physical_priors(robot: Robot, opts: IdentifyOptions) -> IdentifyOptions:
+    """The options with the joint terms' physical priors under the user's own (none with
+    the prior class ``none``)."""
+    if opts.prior_class == "none":
+        return opts
+    return replace(opts, prior={**physical_term_priors(robot), **dict(opts.prior)})
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One setting of a choice: its label, the options a fit of it takes, and how the
+    linearised validation sees it (extra prior precision, row weights, loss)."""
+
+    label: str
+    options: IdentifyOptions
+    extra: np.ndarray | None = None
+    weights: np.ndarray | None = None
+    loss: Loss | None = None
+
+
+def _validation(problem, outcome: FitOutcome, c: Candidate, folds) -> CrossValidation:
+    """The cross-validation of a candidate, linearised at the fit's solution."""
+    if c.loss is not None and c.loss is not problem.options.loss:
+        problem = replace(problem, options=replace(problem.options, loss=c.loss))
+        outcome = replace(outcome, loss_scale=1.0 if c.loss is Loss.SQUARED
+                          else outcome.loss_scale)
+    if c.weights is not None:
+        outcome = replace(outcome, weights=np.asarray(c.weights, dtype=float))
+    return CrossValidation(problem, outcome, folds)
+
+
+def rank(problem, outcome: FitOutcome, candidates: list[Candidate],
+         scored: np.ndarray | None = None) -> tuple[list[Scores | None], object]:
+    """Each candidate's held-out scores (same folds, same scored rows) and the folds."""
+    base = CrossValidation(problem, outcome)
+    if base.folds is None:
+        return [None] * len(candidates), None
+    out = []
+    for c in candidates:
+        cv = base if c.loss is None and c.weights is None else _validation(
+            problem, outcome, c, base.folds)
+        out.append(cv.score(c.extra, scored))
+    return out, base.folds
+
+
+def pick(scores: list[Scores | None], default: int = 0,
+         smaller: Callable[[int, int], bool] | None = None) -> tuple[int, str]:
+    """(index, why) of the chosen candidate: the lowest predicted RMS among those that beat
+    the default (and, with ``smaller(i, j)``: j is a simpler model than i, every simpler
+    one) by ``MIN_GAIN`` and by the standard error of the folds' paired difference."""
+    def beats(i: int, j: int) -> bool:
+        a, b = scores[i], scores[j]
+        if a is None or b is None or not math.isfinite(a.rms) or not math.isfinite(b.rms):
+            return False
+        diff = a.fold_rms - b.fold_rms
+        diff = diff[np.isfinite(diff)]
+        se = float(np.std(diff, ddof=1) / math.sqrt(diff.size)) if diff.size > 1 else 0.0
+        return a.rms <= (1.0 - MIN_GAIN) * b.rms and b.rms - a.rms > se
+
+    best = default
+    for i, s in enumerate(scores):
+        if i == default or s is None:
+            continue
+        rivals = [default] + ([j for j in range(len(scores)) if j != i and smaller(i, j)]
+                              if smaller else [])
+        if all(beats(i, j) for j in set(rivals)) and s.rms < scores[best].rms:
+            best = i
+    if scores[default] is None:
+        return default, "no held-out folds: the default stays"
+    if best == default:
+        return default, (f"no candidate predicts new poses {MIN_GAIN:.0%} and a standard "
+                         "error better than the default")
+    return best, (f"predicts new poses {scores[best].rms:.3g} mm against the default's "
+                  f"{scores[default].rms:.3g} mm")
+
+
+def _doc(candidates: list[Candidate], scores, chosen: int, why: str, folds, **extra) -> dict:
+    return {"candidates": [{"label": c.label,
+                            "predicted_rms_mm": None if s is None else s.rms,
+                            "spread_mm": None if s is None else s.spread}
+                           for c, s in zip(candidates, scores, strict=True)],
+            "chosen": candidates[chosen].label, "reason": why,
+            "folds": None if folds is None else folds.kind, **extra}
+
+
+# --------------------------------------------------------------------- the loss
+def choose_loss(robot: Robot, meas: Measurements, plate: Plate | None, opts: IdentifyOptions,
+                result: IdentificationResult, fit: Fit
+                ) -> tuple[IdentificationResult, IdentifyOptions, dict | None]:
+    """(result, options, choice) of the loss and the touches' exclusion (module docstring);
+    nothing to choose (None) when the fit excluded no row or the user kept them."""
+    if result.fit_state is None or opts.keep_outliers:
+        return result, opts, None
+    problem, outcome = result.fit_state
+    excluded = outcome.weights <= 0
+    if not excluded.any():
+        return result, opts, None
+    sigma = float(outcome.sigma)
+    ones = np.ones(problem.n_touches)
+    candidates = [
+        Candidate(f"{opts.loss.value}, {int(excluded.sum())} touch(es) beyond "
+                  f"{opts.outlier_sigma:g} x the residual scale ({sigma:.3g} mm) excluded",
+                  opts),
+        Candidate(f"{opts.loss.value}, every touch kept", replace(opts, keep_outliers=True),
+                  weights=ones),
+        Candidate("squared, every touch kept", replace(opts, keep_outliers=True,
+                                                      loss=Loss.SQUARED),
+                  weights=ones, loss=Loss.SQUARED)]
+    scores, folds = rank(problem, outcome, candidates, scored=~excluded)
+    # the default is to keep every touch: exclusion must pay on held-out data
+    chosen, why = pick(scores, default=1)
+    named = [f"{problem.meas.placement[problem.rows[k]]}/{problem.meas.hole[problem.rows[k]]}"
+             f" line {int(problem.meas.lines[problem.rows[k]])}"
+             if problem.meas.lines is not None else str(int(problem.rows[k]))
+             for k in np.flatnonzero(excluded)]
+    doc = _doc(candidates, scores, chosen, why, folds,
+               **{"excluded_touches" if chosen == 0 else "kept_touches": named})
+    if chosen == 0:
+        return result, opts, doc
+    new_opts = candidates[chosen].options
+    return fit(robot, meas, plate, new_opts), new_opts, doc
+
+
+# --------------------------------------------------------------------- joint terms
+def with_terms(problem: IdentificationProblem, outcome: FitOutcome, families,
+               opts: IdentifyOptions):
+    """The geometric fit's problem and outcome extended by the term families (their
+    parameters free at zero with their priors, the geometric ones as fitted: what the
+    fitted geometry leaves free stays free, what it fixed stays fixed), for scoring the
+    families from one linearisation; None when no term parameter applies."""
+    robot = problem.robot
+    layout = robot.layout(terms=True)
+    at = {n: k for k, n in enumerate(layout.names)}
+    geo_free = [at[problem.layout.names[k]] for k in problem.free]
+    term = [at[n] for n in term_names(robot, families) if n in at]
+    basis = term_basis(robot, problem.q)
+    if not term or basis.size == 0:
+        return None
+    free = np.array(geo_free + term, dtype=int)
+    scales = column_scales(robot, layout)[free]
+    sigma = prior_sigmas(robot, overrides=opts.prior, tolerance=opts.prior_class,
+                         layout=layout)
+    precision = np.zeros(len(free)) if sigma is None else (scales / sigma[free]) ** 2
+    m_geo = problem.n_free
+    x = np.concatenate([outcome.x[:m_geo], np.zeros(len(term)), outcome.x[m_geo:]])
+    n_nu = problem.n_nuisance
+    bound = np.full(len(free), np.inf)
+    extended = replace(problem, layout=layout, basis=basis, free=free, scales=scales,
+                       p0=robot.parameters(terms=True), bound_internal=bound,
+                       lbx=np.full(len(free) + n_nu, -np.inf),
+                       ubx=np.full(len(free) + n_nu, np.inf),
+                       x0=np.concatenate([np.zeros(len(free)), problem.x0[m_geo:]]),
+                       prior_precision=precision,
+                       options=replace(problem.options, terms=tuple(families)))
+    extended_names = tuple(layout.names[k] for k in free)
+    return extended, replace(outcome, x=x), extended_names
+
+
+def choose_families(robot: Robot, meas: Measurements, plate: Plate | None,
+                    opts: IdentifyOptions, result: IdentificationResult, fit: Fit
+                    ) -> tuple[IdentificationResult, dict]:
+    """(result, choice) of the joint-term families (module docstring), from the geometric
+    fit ``result``: every subset scored from one linearisation of the fit with every family
+    (``with_terms``), the chosen one fitted."""
+    families = [TermFamily(f) for f in opts.terms]
+    skipped = []
+    if TermFamily.COMPLIANCE in families and not robot.has_inertials:
+        families.remove(TermFamily.COMPLIANCE)
+        skipped.append("compliance: the robot file has no link masses")
+    doc: dict = {"asked": [f.value for f in opts.terms], "skipped": skipped,
+                 "min_gain": MIN_GAIN}
+    extended = None if result.fit_state is None or not families else \
+        with_terms(*result.fit_state, families, opts)
+    if extended is None:
+        return result, {**doc, "chosen": "geometry only", "candidates": [],
+                        "reason": "no joint-term family applies to this robot"}
+    problem, outcome, names = extended
+    subsets = [s for size in range(len(families) + 1)
+               for s in itertools.combinations(families, size)]
+    cv = CrossValidation(problem, outcome)
+    candidates = []
+    for subset in subsets:
+        off = term_names(robot, [f for f in families if f not in subset])
+        label = "+".join(f.value for f in subset) or "geometry only"
+        candidates.append(Candidate(label, replace(opts, terms=subset, choose_terms=False),
+                                    extra=cv.pinning(tuple(off), names)))
+    scores = cv.scores([c.extra for c in candidates])
+
+    def smaller(i: int, j: int) -> bool:
+        return set(subsets[j]) < set(subsets[i])
+
+    chosen, why = pick(scores, default=0, smaller=smaller)
+    doc.update(_doc(candidates, scores, chosen, why, cv.folds))
+    doc["priors"] = {k: math.degrees(v) for k, v in opts.prior.items()
+                     if k.startswith(("compliance", "hsin", "hcos"))}
+    doc["prior_unit"] = "deg (harmonic), deg per N m (compliance)"
+    if chosen == 0:
+        return result, doc
+    return fit(robot, meas, plate, candidates[chosen].options), doc

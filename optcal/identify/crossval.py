@@ -1,0 +1,327 @@
+"""How a model does on poses it has not seen: blocked cross-validation by linearised downdates.
+
+Folds hold out whole blocks, never random rows (random rows of one session predict nothing
+about other poses):
+
+- two or more placements (plate placements, instrument set-ups): leave one placement out;
+- one placement: the used rows dealt into ``FOLDS`` regions of the joint space (k-means on
+  ``cos q, sin q`` of every joint); touches of holes go by whole holes when there are at least
+  ``2 FOLDS`` of them (the region of a hole: the mean of its touches), else by blocks of
+  configurations within the holes; instrument points by regions of their joint values.
+
+Each fold is the fit without its rows, one linearised step from the fit's solution
+(``optcal.identify.downdate.Downdates``, exact for the linearised problem); its rows are
+predicted with their group's nuisance (hole point, plate or instrument pose) fitted to the
+group's other rows, the model fixed, or, where the fold took the whole group, to the rows
+themselves (a held-out placement's own rigid fit; a held-out hole's own centre: the
+consistency of its touches). The figure, "predicted on new poses", is the RMS over every
+held-out row, with the spread of the folds' RMS.
+
+``score`` takes a linearised candidate: an extra prior precision on the corrections (a
+term family pinned at zero, a prior widened or tightened) and the row weights (touches
+excluded or kept), so that any list of candidate settings is ranked by the same folds from
+one linearisation (``optcal.identify.choices``).
+
+``coverage`` says where the data reach: the range of every joint and which branches
+(elbow, wrist flip) they visit; ``outside`` tells poses beyond it (extrapolation).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from optcal.identify.downdate import Downdates
+from optcal.identify.outcome import FitOutcome
+from optcal.identify.problem import IdentificationProblem
+
+FOLDS = 5  # regions of the joint space within one placement
+KMEANS_ROUNDS = 20
+RANGE_MARGIN_DEG = 5.0  # a joint value this far beyond the data's range is outside them
+
+
+@dataclass(frozen=True)
+class Folds:
+    """Blocks of problem rows held out in turn: ``held`` one bool mask (N,) per fold."""
+
+    kind: str  # "placements" | "holes by joint-space region" | "joint-space regions"
+    names: tuple[str, ...]
+    held: tuple[np.ndarray, ...]
+
+    def __len__(self) -> int:
+        return len(self.held)
+
+
+def _features(q: np.ndarray) -> np.ndarray:
+    """Joint-space features (N, 2n): cos and sin of every joint (a revolute joint's branch
+    and range alike; a prismatic value's scale matters little to a k-means of regions)."""
+    q = np.asarray(q, dtype=float)
+    return np.concatenate([np.cos(q), np.sin(q)], axis=1)
+
+
+def kmeans(points: np.ndarray, k: int, rounds: int = KMEANS_ROUNDS) -> np.ndarray:
+    """Labels (N,) of ``k`` regions of the points (N, d): farthest-point start from the
+    first point, then Lloyd rounds; deterministic."""
+    points = np.asarray(points, dtype=float)
+    n = len(points)
+    k = min(k, n)
+    centres = [points[0]]
+    dist = np.sum((points - centres[0]) ** 2, axis=1)
+    for _ in range(1, k):
+        centres.append(points[int(np.argmax(dist))])
+        dist = np.minimum(dist, np.sum((points - centres[-1]) ** 2, axis=1))
+    centres = np.array(centres)
+    labels = np.zeros(n, dtype=int)
+    for it in range(rounds):
+        d = np.sum((points[:, None, :] - centres[None]) ** 2, axis=2)
+        new = np.argmin(d, axis=1)
+        if it and np.array_equal(new, labels):
+            break
+        labels = new
+        for c in range(k):
+            if np.any(labels == c):
+                centres[c] = points[labels == c].mean(axis=0)
+    return labels
+
+
+def blocked_folds(problem: IdentificationProblem, used: np.ndarray, folds: int = FOLDS
+                  ) -> Folds | None:
+    """The folds of a problem's used rows (see the module docstring), None when there are
+    too few rows to hold any out."""
+    used = np.asarray(used, dtype=bool)
+    placement = problem.meas.placement[problem.rows]
+    names = list(dict.fromkeys(placement[used].tolist()))
+    if len(names) >= 2:
+        return Folds("placements", tuple(str(n) for n in names),
+                     tuple(used & (placement == n) for n in names))
+    if used.sum() < 3 * folds:
+        return None
+    hole = problem.meas.hole[problem.rows]
+    is_touch = hole != ""
+    units = np.full(problem.n_touches, -1)
+    feats = _features(problem.q)
+    keys = sorted({h for h in hole[used & is_touch].tolist()})
+    if len(keys) >= 2 * folds:  # whole holes, by the region of their mean configuration
+        at = {h: k for k, h in enumerate(keys)}
+        unit_of = np.array([at.get(h, -1) for h in hole.tolist()])
+        sel = used & is_touch
+        units[sel] = unit_of[sel]
+        centre = np.array([feats[sel & (unit_of == k)].mean(axis=0) for k in range(len(keys))])
+        region = kmeans(centre, folds)
+        label = np.full(problem.n_touches, -1)
+        label[sel] = region[units[sel]]
+        kind = "holes by joint-space region"
+    else:
+        label = np.full(problem.n_touches, -1)
+        sel = used & is_touch
+        kind = "joint-space regions"
+    rest = used & ~(label >= 0)
+    if rest.any():  # touches within few holes, instrument points: regions of rows
+        label[rest] = kmeans(feats[rest], folds)
+    held = tuple(label == k for k in range(folds) if np.any(label == k))
+    if len(held) < 2:
+        return None
+    return Folds(kind, tuple(f"region {k + 1}" for k in range(len(held))), held)
+
+
+@dataclass(frozen=True)
+class Scores:
+    """Held-out residuals of one candidate: per row (N,) mm (NaN where not scored), and the
+    folds' RMS."""
+
+    rows: np.ndarray
+    fold_rms: np.ndarray
+
+    @property
+    def rms(self) -> float:
+        r = self.rows[np.isfinite(self.rows)]
+        return float(np.sqrt(np.mean(r ** 2))) if r.size else math.nan
+
+    @property
+    def spread(self) -> float:
+        """The standard deviation (mm) of the folds' RMS."""
+        f = self.fold_rms[np.isfinite(self.fold_rms)]
+        return float(np.std(f)) if f.size > 1 else 0.0
+
+
+class CrossValidation:
+    """The folds of one fit, each predicted by the fit without it (linearised)."""
+
+    def __init__(self, problem: IdentificationProblem, outcome: FitOutcome,
+                 folds: Folds | None = None, downdates: Downdates | None = None):
+        self.problem, self.outcome = problem, outcome
+        self.downdates = downdates if downdates is not None else Downdates(problem, outcome)
+        self.folds = folds if folds is not None else blocked_folds(problem,
+                                                                   outcome.weights > 0)
+
+    def score(self, extra: np.ndarray | None = None, scored: np.ndarray | None = None
+              ) -> Scores | None:
+        """The held-out residuals of the fit with the extra prior precision ``extra`` (m,)
+        (objective scale, ``Downdates.without``), scored on the rows ``scored`` (N, bool;
+        default the used ones); None without folds."""
+        return self.scores([extra], scored)[0]
+
+    def scores(self, extras: list[np.ndarray | None], scored: np.ndarray | None = None
+               ) -> list[Scores | None]:
+        """``score`` for several extra precisions, each fold reduced once."""
+        if self.folds is None:
+            return [None] * len(extras)
+        dd, problem = self.downdates, self.problem
+        m = problem.n_free
+        scored = dd.used if scored is None else np.asarray(scored, dtype=bool)
+        out = [np.full(problem.n_touches, np.nan) for _ in extras]
+        fold_rms = np.full((len(extras), len(self.folds)), np.nan)
+        x = dd.x[:m]
+        for f, held in enumerate(self.folds.held):
+            S, b = dd.reduced(np.flatnonzero(held))
+            rows = np.flatnonzero(held & scored)
+            blocks = np.unique(dd.block_of_row[rows])
+            for c, extra in enumerate(extras):
+                if extra is None:
+                    step = -np.linalg.solve(S, b)
+                else:
+                    step = -np.linalg.solve(S + np.diag(extra), b + extra * x)
+                for block in blocks:
+                    o_index, _, members = dd.groups[block]
+                    o = problem.observations.observations[o_index]
+                    pts = dd.points[members] + dd.Jx[members] @ step
+                    fit = dd.used[members] & ~held[members]
+                    if fit.sum() < o.min_rows:  # the whole group held out: its own nuisance
+                        fit = dd.used[members] & held[members]
+                    targets = o.subset(members - dd.start[o_index]).fitted_targets(pts, fit)
+                    mine = held[members] & scored[members]
+                    out[c][members[mine]] = np.linalg.norm(pts[mine] - targets[mine], axis=1)
+                values = out[c][rows]
+                values = values[np.isfinite(values)]
+                if values.size:
+                    fold_rms[c, f] = float(np.sqrt(np.mean(values ** 2)))
+        return [Scores(o, r) for o, r in zip(out, fold_rms, strict=True)]
+
+    def pinning(self, names: tuple[str, ...], free: tuple[str, ...] | None = None
+                ) -> np.ndarray:
+        """The extra precision (m,) that pins the free corrections ``names`` at zero
+        (``free``: the names of the free corrections, default the problem's)."""
+        diag = np.abs(np.diag(self.downdates.S))
+        big = 1e8 * max(float(diag.max()) if diag.size else 1.0, 1.0)
+        free = self.problem.free_names if free is None else free
+        return np.array([big if n in names else 0.0 for n in free])
+
+
+def figures(scores: Scores, folds: Folds) -> dict:
+    """The "predicted on new poses" section of a result: RMS, spread, folds."""
+    return {"predicted_rms_mm": scores.rms, "spread_mm": scores.spread,
+            "fold_kind": folds.kind, "folds": [
+                {"fold": name, "rows": int(held.sum()),
+                 "rms_mm": None if not math.isfinite(v) else float(v)}
+                for name, held, v in zip(folds.names, folds.held, scores.fold_rms,
+                                         strict=True)],
+            "definition": "each fold (a whole placement, or a region of the joint space "
+                          "within one) predicted by the fit without it (linearised "
+                          "downdate), its group's nuisance fitted to the group's other "
+                          "rows; RMS over every held-out row, spread: the folds' standard "
+                          "deviation"}
+
+
+# --------------------------------------------------------------------- coverage
+def branch_joints(n_joints: int) -> dict[str, int]:
+    """The joints (0-based) whose sign picks an arm's branch: the elbow (joint 3 of a 6-axis
+    arm, 4 of a 7-axis one) and the wrist flip (the second-last joint)."""
+    if n_joints < 5:
+        return {}
+    return {"elbow": 2 if n_joints <= 6 else 3, "wrist": n_joints - 2}
+
+
+def coverage(robot, q: np.ndarray) -> dict:
+    """Where joint values q (N, n) rad/mm reach: each joint's range (file units) and the
+    branches (sign of sin q of the branch joints) visited."""
+    q = np.asarray(q, dtype=float)
+    rev = robot.revolute_mask
+    ranges = []
+    for j, name in enumerate(robot.joint_names):
+        lo, hi = float(q[:, j].min()), float(q[:, j].max())
+        if rev[j]:
+            lo, hi = math.degrees(lo), math.degrees(hi)
+        ranges.append({"joint": name, "min": lo, "max": hi,
+                       "unit": "deg" if rev[j] else "mm"})
+    branches = {}
+    for label, j in branch_joints(robot.n_joints).items():
+        signs = np.sign(np.sin(q[:, j]))
+        branches[label] = {"joint": robot.joint_names[j],
+                           "positive": int(np.sum(signs > 0)),
+                           "negative": int(np.sum(signs < 0))}
+    return {"rows": int(len(q)), "joint_ranges": ranges, "branches": branches}
+
+
+def outside(robot, cover: dict, q: np.ndarray, margin_deg: float = RANGE_MARGIN_DEG
+            ) -> tuple[np.ndarray, list[str]]:
+    """(N,) bool: the poses q (N, n) beyond the coverage ``cover`` (a joint beyond its range
+    by more than the margin, or a branch the data never visit), and the reasons."""
+    q = np.asarray(q, dtype=float)
+    rev = robot.revolute_mask
+    out = np.zeros(len(q), dtype=bool)
+    reasons = []
+    for j, r in enumerate(cover["joint_ranges"]):
+        v = np.degrees(q[:, j]) if rev[j] else q[:, j]
+        pad = margin_deg if rev[j] else 5.0
+        beyond = (v < r["min"] - pad) | (v > r["max"] + pad)
+        if beyond.any():
+            reasons.append(f"{r['joint']} beyond the data's {r['min']:.0f} to {r['max']:.0f} "
+                           f"{r['unit']} ({int(beyond.sum())} poses)")
+        out |= beyond
+    for label, b in cover["branches"].items():
+        j = robot.joint_names.index(b["joint"])
+        signs = np.sign(np.sin(q[:, j]))
+        for side, s in (("positive", 1), ("negative", -1)):
+            if b[side] == 0 and np.any(signs == s):
+                n = int(np.sum(signs == s))
+                reasons.append(f"the {label} branch with {b['joint']} {side}, which the data "
+                               f"never visit ({n} poses)")
+                out |= signs == s
+    return out, reasons
+
+
+COVERAGE_SAMPLES = 100  # random configurations within the limits for the uncertainty
+COVERAGE_ROWS = 100  # at most this many of the data's poses for the uncertainty inside
+
+
+def new_poses(result, downdates: Downdates | None = None) -> dict | None:
+    """The "predicted on new poses" section of a result: the blocked folds' figure and
+    spread, the data's coverage, and the model's predicted 1-sigma position uncertainty
+    (``optcal.identify.assemble.position_std``) inside it (at the data's poses) and outside
+    it (at random configurations within the limits beyond it)."""
+    from optcal.identify.assemble import position_std
+    from optcal.simulate import random_configurations
+
+    if result.fit_state is None:
+        return None
+    problem, outcome = result.fit_state
+    used = outcome.weights > 0
+    cv = CrossValidation(problem, outcome, downdates=downdates)
+    out: dict = {}
+    scores = cv.score()
+    if scores is not None:
+        out.update(figures(scores, cv.folds))
+    cover = coverage(problem.robot, problem.q[used])
+    q = random_configurations(result.robot, COVERAGE_SAMPLES,
+                              np.random.default_rng(problem.options.seed))
+    beyond, reasons = outside(problem.robot, cover, q)
+    cov = np.asarray(result.covariance)
+    unc = {}
+    if cov.size and len(q):
+        inside = problem.q[used]
+        inside = inside[np.unique(np.linspace(0, len(inside) - 1, min(len(inside),
+                                                                     COVERAGE_ROWS)).astype(int))]
+        for key, qs in (("inside", inside), ("outside", q[beyond])):
+            if len(qs) == 0:
+                unc[key] = {"samples": 0, "mean_mm": None, "max_mm": None}
+                continue
+            pos, J = problem.position_jacobian(outcome.x, qs)
+            std = position_std(J, cov, pos)
+            unc[key] = {"samples": int(len(qs)), "mean_mm": float(std.mean()),
+                        "max_mm": float(std.max())}
+    cover.update(outside_share=float(beyond.mean()) if len(q) else 0.0,
+                 not_reached=reasons, uncertainty=unc)
+    out["coverage"] = cover
+    return out
