@@ -39,7 +39,6 @@ sys.path.insert(0, str(REPO))
 import argparse
 import math
 import os
-import pickle
 import time
 import warnings
 from functools import cache
@@ -59,8 +58,9 @@ JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_j
 TARGETS_MM = {"B": 0.51, "C": 0.55}  # fitted on the key, scored on the other series
 GEOMETRY_MARGIN = 1.02  # the default never worse than geometry-only by more than this
 PREDICTED_WITHIN = 0.20  # predicted-on-new-poses within this of the measured, in coverage
-HAND_SET = {"terms": ("compliance", "harmonic")}  # with the issue's hand-set priors below
 HAND_PRIOR = {"compliance": math.radians(0.0005), "harmonic": math.radians(0.002)}
+WIDE_PRIOR = {"compliance": math.radians(0.006), "harmonic": math.radians(0.01)}  # the
+# prior class's (standard) term sigmas: the terms as good as unregularised
 
 
 def _number(text: str) -> float:
@@ -97,7 +97,6 @@ def nominal() -> Robot:
 
 def measurements(names: tuple[str, ...]) -> Measurements:
     """The series as optcal's instrument-point rows, one set-up per series."""
-    robot = nominal()
     qs, ps, placement = [], [], []
     for name in names:
         q, p, _ = read_series(name)
@@ -115,3 +114,154 @@ def rigid_rms(model: Robot, name: str) -> float:
     pos = sphere_positions(model, q)
     R, t = kabsch(p, pos)
     return float(np.sqrt(np.mean(np.sum((pos - (p @ R.T + t)) ** 2, axis=1))))
+
+
+def term_prior(sizes: dict[str, float]) -> dict[str, float]:
+    """A prior on every joint term of the UR10 (rad, rad/Nm) from one size per family."""
+    names = [n for n in nominal().layout(terms=True).names
+             if n.startswith(("compliance", "hsin", "hcos"))]
+    return {n: sizes["compliance" if n.startswith("compliance") else "harmonic"]
+            for n in names}
+
+
+def models(quick: bool) -> dict[str, dict]:
+    """The identify() options of each model compared (the default: none)."""
+    out = {"geometry only": {"terms": ()}, "default": {}}
+    if not quick:
+        out["hand-set shrinkage"] = {"terms": ("compliance", "harmonic"),
+                                     "prior": term_prior(HAND_PRIOR)}
+        out["wide priors"] = {"terms": ("compliance", "harmonic"),
+                              "prior": term_prior(WIDE_PRIOR)}
+    return out
+
+
+def inside_rms(model: Robot, fitted: tuple[str, ...], name: str) -> tuple[float, float,
+                                                                          list[str]]:
+    """(RMS mm over the poses of series ``name`` inside the coverage of the series
+    ``fitted``, the share of its poses inside, the reasons the others lie outside): the
+    rigid fit over all of the series' points."""
+    from optcal.identify.crossval import coverage, outside
+
+    q_fit = np.concatenate([read_series(n)[0] for n in fitted])
+    cover = coverage(model, q_fit)
+    q, p, _ = read_series(name)
+    beyond, reasons = outside(model, cover, q)
+    pos = sphere_positions(model, q)
+    R, t = kabsch(p, pos)
+    err = np.linalg.norm(pos - (p @ R.T + t), axis=1)
+    inside = ~beyond
+    rms = float(np.sqrt(np.mean(err[inside] ** 2))) if inside.any() else math.nan
+    return rms, float(inside.mean()), reasons
+
+
+def run(quick: bool) -> tuple[dict, list[str]]:
+    """Every model fitted on B, on C and on both; the figures and the missed targets."""
+    from optcal.identify import identify
+
+    robot = nominal()
+    figures: dict = {}
+    for name in SERIES:
+        print(f"series {name}: {len(read_series(name)[0])} rows read, stale repeats left "
+              f"out at lines {read_series(name)[2] or 'none'}")
+    print(f"nominal: B {rigid_rms(robot, 'B'):.3f} mm, C {rigid_rms(robot, 'C'):.3f} mm")
+    print(f"{'fitted on':9s} {'model':20s} {'other':>6s} {'on other':>9s} {'inside':>8s} "
+          f"{'share in':>8s} {'predicted':>10s} {'spread':>7s} {'own RMS':>8s} "
+          f"{'s':>5s}  solver; terms chosen")
+    for fitted in (("B",), ("C",), ("B", "C")):
+        meas = measurements(fitted)
+        others = [n for n in SERIES if n not in fitted]
+        for label, options in models(quick).items():
+            start = time.perf_counter()
+            result = identify(robot, meas, **options)
+            seconds = time.perf_counter() - start
+            new = (result.validation or {}).get("new_poses") or {}
+            choice = ((result.fit or {}).get("choices") or {}).get("terms") or {}
+            solver = result.solver
+            entry = {"predicted": new.get("predicted_rms_mm"), "spread": new.get("spread_mm"),
+                     "own": float(result.fit.get("rms_after_mm") or math.nan),
+                     "converged": bool(solver.get("success")), "status": solver.get("status"),
+                     "chosen": choice.get("chosen", "-"), "seconds": seconds}
+            other = others[0] if others else None
+            if other:
+                inside, share, reasons = inside_rms(result.robot, fitted, other)
+                entry.update(other=other, on_other=rigid_rms(result.robot, other),
+                             inside=inside, share=share, reasons=reasons)
+            figures[("+".join(fitted), label)] = entry
+            print(f"{'+'.join(fitted):9s} {label:20s} {other or '-':>6s} "
+                  f"{entry.get('on_other', math.nan):9.4f} {entry.get('inside', math.nan):8.4f} "
+                  f"{entry.get('share', math.nan):8.2f} {_f(entry['predicted']):>10s} "
+                  f"{_f(entry['spread']):>7s} {entry['own']:8.4f} {seconds:5.1f}  "
+                  f"{entry['status']}; {entry['chosen']}")
+    return figures, check(figures)
+
+
+def _f(value) -> str:
+    return "-" if value is None else f"{value:.4f}"
+
+
+def check(figures: dict) -> list[str]:
+    """The missed targets (text with by how much)."""
+    missed = []
+    for fitted, limit in TARGETS_MM.items():
+        d, g = figures[(fitted, "default")], figures[(fitted, "geometry only")]
+        if d["on_other"] > limit:
+            missed.append(f"fitted on {fitted}: {d['on_other']:.4f} mm on {d['other']} > "
+                          f"{limit} mm (by {d['on_other'] - limit:.4f})")
+        if d["on_other"] > GEOMETRY_MARGIN * g["on_other"]:
+            missed.append(f"fitted on {fitted}: the default {d['on_other']:.4f} mm is worse "
+                          f"than geometry-only {g['on_other']:.4f} by more than 2 %")
+        if d["share"] < 0.9:  # mostly outside the fitted data's coverage: must be flagged
+            if d["share"] < 1.0 and not d["reasons"]:
+                missed.append(f"fitted on {fitted}: extrapolation not flagged")
+        pred, meas = d["predicted"], d["inside"]
+        if pred is not None and math.isfinite(meas) and d["share"] >= 0.1 and \
+                abs(pred / meas - 1.0) > PREDICTED_WITHIN:
+            missed.append(f"fitted on {fitted}: predicted on new poses {pred:.4f} mm against "
+                          f"{meas:.4f} mm measured on {d['other']} inside the coverage "
+                          f"({100 * (pred / meas - 1):+.0f} %, limit "
+                          f"{100 * PREDICTED_WITHIN:.0f} %)")
+    for (fitted, label), e in figures.items():
+        if not e["converged"]:
+            missed.append(f"fitted on {fitted}, {label}: did not converge ({e['status']})")
+    return missed
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true",
+                        help="the default and geometry-only models only")
+    args = parser.parse_args(argv)
+    os.environ.setdefault("OPTCAL_NO_PROGRESS", "1")
+    warnings.simplefilter("ignore")
+    print(f"load average {os.getloadavg()[0]:.2f}")
+    figures, missed = run(args.quick)
+    for fitted in ("B", "C"):
+        d = figures[(fitted, "default")]
+        print(f"fitted on {fitted}, scored on {d['other']} (held out): {100 * d['share']:.0f} % "
+              f"of its poses inside the coverage of {fitted}"
+              + (f"; outside: {'; '.join(d['reasons'][:3])}" if d["reasons"] else ""))
+    print("tuning: candidate lists, thresholds and prior sizes were set looking at MUKCa "
+          "panda_3 and series B's internal folds only; every cross-series figure above is "
+          "held out")
+    print("targets (default flags): fitted on B, on C <= 0.51 mm; fitted on C, on B <= "
+          "0.55 mm; never worse than geometry-only by more than 2 %; predicted within 20 % "
+          "inside the coverage: " + ("all met" if not missed else "missed: "
+                                     + "; ".join(missed)))
+    from results import record
+
+    record("ipa_ur10", "Real laser-tracker data (the shared IPA UR10), optcal with default "
+           "flags fitted on one series and scored on the other (RMS after the best rigid fit "
+           "of that series alone): " + "; ".join(
+               f"fitted on {f}: {figures[(f, 'default')]['on_other']:.3f} mm on "
+               f"{figures[(f, 'default')]['other']} (geometry only "
+               f"{figures[(f, 'geometry only')]['on_other']:.3f}), predicted on new poses "
+               f"{_f(figures[(f, 'default')]['predicted'])} mm"
+               for f in ("B", "C")) + ".",
+           [(f"fitted on {f} <= {TARGETS_MM[f]} mm "
+             f"({figures[(f, 'default')]['on_other']:.3f})",
+             figures[(f, 'default')]['on_other'] <= TARGETS_MM[f]) for f in ("B", "C")])
+    return 1 if missed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

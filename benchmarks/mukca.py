@@ -246,6 +246,7 @@ def authors_reference(data: RobotData) -> dict[str, Figures]:
 
 
 WRITTEN: dict[tuple[str, str, tuple[str, ...]], bool] = {}  # (robot, options, fit) -> writable
+FITS: dict[tuple[str, str, tuple[str, ...]], dict] = {}  # the same -> solver, choices
 
 
 def optcal_fit(data: RobotData, **options) -> Fit:
@@ -257,6 +258,12 @@ def optcal_fit(data: RobotData, **options) -> Fit:
     def fit(placements: tuple[str, ...]) -> Positions:
         result = identify(data.nominal, data.subset(placements), data.plate, **options)
         WRITTEN[(data.name, repr(sorted(options.items())), placements)] = result.writable
+        choices = (result.fit or {}).get("choices") or {}
+        FITS[(data.name, repr(sorted(options.items())), placements)] = {
+            "converged": bool(result.solver.get("success")),
+            "status": result.solver.get("status"),
+            "terms": (choices.get("terms") or {}).get("chosen", "-"),
+            "loss": choices.get("loss")}
         return robot_positions(result.robot)
 
     return fit
@@ -379,13 +386,14 @@ def main(argv: list[str] | None = None) -> int:
     import warnings
     warnings.simplefilter("ignore")
     print(f"load average {os.getloadavg()[0]:.2f}")
-    summaries, bad_written = {}, {}
+    summaries, bad_written, convergence = {}, {}, {}
     source = inertials_urdf()
     print("link inertials: " + (f"{source}" if source else "none (pip install "
                                 "example-robot-data): the default tries harmonics only"))
     for name in args.robots.split(","):
         data = load_robot_data(name)
         auto: dict = {}  # the default flags
+        optcal_fit(data, **auto)(data.placements)  # all together (convergence)
         methods = {"nominal": run_protocols(data, nominal_fit(data)),
                    "geometry": run_protocols(data, optcal_fit(data, terms=())),
                    "default": run_protocols(data, optcal_fit(data, **auto))}
@@ -394,6 +402,19 @@ def main(argv: list[str] | None = None) -> int:
               f"{refused} refused; written and worse than the nominal on a held-out "
               f"placement: {worse}")
         bad_written[name] = worse
+        mine = {k[2]: v for k, v in FITS.items() if k[0] == name and k[1] == repr([])}
+        stuck = [f"{'+'.join(k)}: {v['status']}" for k, v in mine.items() if not v["converged"]]
+        print(f"{name}: {len(mine)} default fits (each placement, all but one, all), "
+              f"{len(mine) - len(stuck)} converged" + (f"; not: {'; '.join(stuck)}"
+                                                       if stuck else ""))
+        for k, v in mine.items():
+            loss = v["loss"]
+            line = f"  fitted on {'+'.join(k)}: terms {v['terms']}"
+            if loss:
+                line += (f"; loss: {loss['chosen']} ({loss['reason']}); touches "
+                         + ", ".join(loss.get("excluded_touches") or loss.get("kept_touches")))
+            print(line)
+        convergence[name] = stuck
         print_robot_table(data, {k: methods[k] for k in ("geometry", "default")})
         for method, res in methods.items():
             s = summarise(res, data)
@@ -402,12 +423,16 @@ def main(argv: list[str] | None = None) -> int:
     missed = check_targets(summaries)
     missed += [f"{robot}: {n} written calibration(s) worse than the nominal held out"
                for robot, n in bad_written.items() if n]
+    missed += [f"{robot}: {len(s)} fit(s) did not converge" for robot, s in
+               convergence.items() if s]
     print(f"targets (optcal default flags / authors): (a) <= {TARGETS['a']}x, (b) <= "
           f"{TARGETS['b']}x, (c) mean <= {TARGETS['c']}x: "
           + ("all met" if not missed else "missed: " + "; ".join(missed)))
+    held = "not run" if "panda_6" not in summaries else (
+        "all its targets met" if not any(m.startswith("panda_6") for m in missed)
+        else "missed: " + "; ".join(m for m in missed if m.startswith("panda_6")))
     print("tuning: the defaults were tuned looking at panda_3 only (and IPA series B); "
-          "panda_6 is held out: " + ("all panda_6 targets met" if not any(
-              m.startswith("panda_6") for m in missed) else "panda_6 missed"))
+          f"panda_6 is held out: {held}")
     from results import record
 
     parts = []
