@@ -87,9 +87,9 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
     ``optcal.identify.choices``; by default every family that applies, so chosen, with
     physical priors; the loss and the touches' exclusion are chosen the same way, ...),
     plus ``validation`` (the hole-spacing figures, ``optcal.hole_spacing``, and the
-    blocked held-out validation, ``optcal.identify.crossval``), ``leave_one_out`` (with the plate: refit without each hole in
-    turn) and ``truth`` (a true robot, for
-    simulations: errors after rigid alignment, ``optcal.alignment``).
+    blocked held-out validation, ``optcal.identify.crossval``), ``leave_one_out`` (with the
+    plate: refit without each hole in turn) and ``truth`` (a true robot, for simulations:
+    errors after rigid alignment, ``optcal.alignment``).
     Returns an ``IdentificationResult`` (``.robot`` the calibrated robot).
     """
     opts = make_options(**default_terms(robot, options))
