@@ -471,13 +471,61 @@ def _fit_section(result: dict, st: dict) -> list:
     return story
 
 
+def _new_poses_section(result: dict, st: dict) -> list:
+    """The held-out validation on new poses and the choices it made (one block)."""
+    from reportlab.platypus import Paragraph
+
+    new = (result.get("validation") or {}).get("new_poses") or {}
+    choices = (result.get("fit") or {}).get("choices") or {}
+    if not new and not choices:
+        return []
+    story = [Paragraph("Predicted on new poses", st["h1"])]
+    if new.get("predicted_rms_mm") is not None:
+        story += [Paragraph(escape(
+            f"Each fold ({new['fold_kind']}: whole blocks of poses, never random rows) "
+            f"predicted by the fit that did not see it, its group's pose or point fitted to "
+            f"the group's other rows: RMS {mm(new['predicted_rms_mm'])} mm, spread "
+            f"{mm(new['spread_mm'])} mm over {len(new['folds'])} folds."), st["body"]),
+                  table([[f["fold"], str(f["rows"]), mm(f["rms_mm"])] for f in new["folds"]],
+                        ["fold", "rows", "held out (mm)"], [50, 24, 40],
+                        align_right=(1, 2))]
+    cover = new.get("coverage") or {}
+    reached = [f"{r['joint']} {r['min']:.0f} to {r['max']:.0f} {r['unit']}"
+               for r in cover.get("joint_ranges") or []]
+    if reached:
+        text = "The data reach " + "; ".join(reached) + "."
+        unc = cover.get("uncertainty") or {}
+        if cover.get("not_reached"):
+            text += " They do not reach: " + "; ".join(cover["not_reached"]) + "."
+        if (unc.get("outside") or {}).get("mean_mm") is not None:
+            text += (f" Extrapolation: {100 * cover['outside_share']:.0f} % of random poses "
+                     f"within the limits lie outside the data, where the predicted 1-sigma "
+                     f"position uncertainty is {mm(unc['outside']['mean_mm'])} mm on "
+                     f"average (at the data's poses "
+                     f"{mm((unc.get('inside') or {}).get('mean_mm'))} mm).")
+        story.append(Paragraph(escape(text), st["body"]))
+    for key, doc in choices.items():
+        rows = [[c["label"], mm(c["predicted_rms_mm"]), mm(c["spread_mm"]),
+                 "chosen" if c["label"] == doc["chosen"] else ""]
+                for c in doc.get("candidates", [])]
+        story.append(Paragraph(escape(f"Choice of {key}: {doc['chosen']} ({doc['reason']})."
+                                      + (f" Touches excluded: "
+                                         f"{', '.join(doc['excluded_touches'])}."
+                                         if doc.get("excluded_touches") else "")),
+                               st["body"]))
+        if rows:
+            story.append(table(rows, ["candidate", "predicted (mm)", "spread (mm)", ""],
+                               [80, 32, 28, 20], align_right=(1, 2)))
+    return story
+
+
 def _validation_section(result: dict, st: dict) -> list:
     from reportlab.lib.units import mm as MM
     from reportlab.platypus import CondPageBreak, Paragraph
 
     val = result["validation"]
     pairs = val.get("pairs") or []
-    story = [CondPageBreak(80 * MM)]
+    story = [CondPageBreak(80 * MM)] + _new_poses_section(result, st)
     held = val.get("held_out_points")
     if held:
         story += [Paragraph("Held-out instrument points", st["h1"]),
