@@ -177,13 +177,16 @@ def test_terms_auto_keeps_a_plain_robot_geometric_and_says_why():
     auto = identify(nominal, meas, plate, terms=("compliance", "harmonic"), choose_terms=True)
     choice = auto.fit["choices"]["terms"]
     assert choice["chosen"] == "geometry only" and not auto.robot.has_terms
-    assert len(choice["candidates"]) == 4 and choice["folds"] == "placements"
-    assert "default" in choice["reason"]
-    # two placements: still chosen by the held-out placements, the candidates side by side
-    two = meas.subset(np.flatnonzero(np.isin(meas.placement, ["A", "B"])))
-    few = identify(nominal, two, plate, terms=("harmonic",), choose_terms=True)
+    assert choice["folds"] == "placements" and choice["signal"] < 1.0
+    assert "no joint-term signal" in choice["reason"] and not choice["candidates"]
+    # with a signal, two placements: chosen by the held-out placements, side by side
+    rng = np.random.default_rng(8)
+    truth = with_terms(perturb_robot(nominal, rng), rng)
+    two = _sim(truth, nominal, plate, 9)
+    two = two.subset(np.flatnonzero(np.isin(two.placement, ["A", "B"])))
+    few = identify(nominal, two, plate)
     assert [c["label"] for c in few.fit["choices"]["terms"]["candidates"]] == \
-        ["geometry only", "harmonic"]
+        ["geometry only", "harmonic", "compliance", "harmonic+compliance"]
     assert all(c["predicted_rms_mm"] > 0 for c in few.fit["choices"]["terms"]["candidates"])
 
 

@@ -259,6 +259,21 @@ def with_terms(problem: IdentificationProblem, outcome: FitOutcome, families,
     return extended, replace(outcome, x=x), extended_names
 
 
+def signal(cv: CrossValidation, k: int, sigma: float) -> float | None:
+    """The drop of the objective (linearised, all data) that freeing the ``k`` term
+    parameters brings, over what noise of per-axis ``sigma`` (mm) brings with as many
+    parameters (``k sigma^2``): below 1 the terms have nothing to explain. None without
+    the noise."""
+    if k <= 0 or not sigma > 0:
+        return None
+    S, b = cv.downdates.reduced(np.zeros(0, dtype=int))
+    try:
+        drop = float(b @ np.linalg.solve(S, b))
+    except np.linalg.LinAlgError:
+        return None
+    return drop / (k * sigma ** 2)
+
+
 def choose_families(robot: Robot, meas: Measurements, plate: Plate | None,
                     opts: IdentifyOptions, result: IdentificationResult, fit: Fit
                     ) -> tuple[IdentificationResult, dict]:
@@ -281,6 +296,14 @@ def choose_families(robot: Robot, meas: Measurements, plate: Plate | None,
     subsets = [s for size in range(len(families) + 1)
                for s in itertools.combinations(families, size)]
     cv = CrossValidation(problem, outcome)
+    gain = signal(cv, len(names) - result.fit_state[0].n_free, outcome.sigma)
+    doc["signal"] = gain
+    if gain is not None and gain < 1.0:
+        return result, {**doc, "chosen": "geometry only", "candidates": [],
+                        "folds": None if cv.folds is None else cv.folds.kind,
+                        "reason": f"no joint-term signal: with every family the fit would "
+                                  f"explain {gain:.2g} times what noise explains with as many "
+                                  "parameters"}
     candidates = []
     for subset in subsets:
         off = term_names(robot, [f for f in families if f not in subset])

@@ -282,15 +282,14 @@ def outside(robot, cover: dict, q: np.ndarray, margin_deg: float = RANGE_MARGIN_
     return out, reasons
 
 
-COVERAGE_SAMPLES = 100  # random configurations within the limits for the uncertainty
-COVERAGE_ROWS = 100  # at most this many of the data's poses for the uncertainty inside
+COVERAGE_SAMPLES = 60  # random configurations within the limits for the uncertainty
 
 
 def new_poses(result, downdates: Downdates | None = None) -> dict | None:
     """The "predicted on new poses" section of a result: the blocked folds' figure and
     spread, the data's coverage, and the model's predicted 1-sigma position uncertainty
-    (``optcal.identify.assemble.position_std``) inside it (at the data's poses) and outside
-    it (at random configurations within the limits beyond it)."""
+    (``optcal.identify.assemble.position_std``) inside it (at the data's poses: the result's
+    ``plate_mm``) and outside it (at random configurations within the limits beyond it)."""
     from optcal.identify.assemble import position_std
     from optcal.simulate import random_configurations
 
@@ -308,19 +307,14 @@ def new_poses(result, downdates: Downdates | None = None) -> dict | None:
                               np.random.default_rng(problem.options.seed))
     beyond, reasons = outside(problem.robot, cover, q)
     cov = np.asarray(result.covariance)
-    unc = {}
-    if cov.size and len(q):
-        inside = problem.q[used]
-        inside = inside[np.unique(np.linspace(0, len(inside) - 1, min(len(inside),
-                                                                     COVERAGE_ROWS)).astype(int))]
-        for key, qs in (("inside", inside), ("outside", q[beyond])):
-            if len(qs) == 0:
-                unc[key] = {"samples": 0, "mean_mm": None, "max_mm": None}
-                continue
-            pos, J = problem.position_jacobian(outcome.x, qs)
-            std = position_std(J, cov, pos)
-            unc[key] = {"samples": int(len(qs)), "mean_mm": float(std.mean()),
-                        "max_mm": float(std.max())}
+    plate = (result.uncertainty or {}).get("plate_mm") or {}  # at the used rows' poses
+    unc = {"inside": {"samples": int(used.sum()), "mean_mm": plate.get("mean"),
+                      "max_mm": plate.get("max")},
+           "outside": {"samples": int(beyond.sum()), "mean_mm": None, "max_mm": None}}
+    if cov.size and beyond.any():
+        pos, J = problem.position_jacobian(outcome.x, q[beyond])
+        std = position_std(J, cov, pos)
+        unc["outside"].update(mean_mm=float(std.mean()), max_mm=float(std.max()))
     cover.update(outside_share=float(beyond.mean()) if len(q) else 0.0,
                  not_reached=reasons, uncertainty=unc)
     out["coverage"] = cover
