@@ -138,3 +138,14 @@ def test_physical_priors_scale_compliance_from_the_link_masses():
     assert math.radians(DEFLECTION_DEG) / comp[0] > 10.0  # the largest gravity torque, N m
     assert all(math.isclose(v, math.radians(0.002)) for k, v in priors.items()
                if k.startswith(("hsin", "hcos")))
+
+
+def test_a_fit_that_does_not_converge_says_what_to_change(industrial, plate):
+    _, _, meas = simulated(industrial, plate, 5)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = identify(industrial, meas, plate, terms=(), method="nlp", max_iter=1)
+    note = next(w for w in result.warnings if "did not converge" in w)
+    assert "--fix" in note and "--prior-class" in note

@@ -242,6 +242,13 @@ def _identifiability_section(problem: IdentificationProblem, A: np.ndarray, n_us
     return section, notes
 
 
+NOT_CONVERGED_ADVICE = (
+    "the objective is flat along directions the data barely inform (their parameters move "
+    "without changing the fit) or the data are far from the model; fix the weakly informed "
+    "parameters (--fix, see the identifiability section), tighten the prior (--prior-class "
+    "industrial) or check the robot file's units and joint order")
+
+
 def assemble_result(problem: IdentificationProblem, outcome: FitOutcome,
                     total_time_s: float = 0.0) -> IdentificationResult:
     """The IdentificationResult of a fitted problem."""
@@ -263,7 +270,8 @@ def assemble_result(problem: IdentificationProblem, outcome: FitOutcome,
     solver = _solver_section(outcome, total_time_s)
     notes += cov_notes + ident_notes + bound_notes + outlier_notes
     if not solver["success"]:
-        notes.append(f"the solver did not converge ({solver['status']})")
+        notes.append(f"the solver did not converge ({solver['status']}): "
+                     + NOT_CONVERGED_ADVICE)
     for w in notes:
         warnings.warn(w, stacklevel=3)
     fit = {"loss": opts.loss.value, "noise_sigma_mm": sigma,
