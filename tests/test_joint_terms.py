@@ -177,7 +177,7 @@ def test_terms_auto_keeps_a_plain_robot_geometric_and_says_why():
     auto = identify(nominal, meas, plate, terms=("compliance", "harmonic"), choose_terms=True)
     choice = auto.fit["choices"]["terms"]
     assert choice["chosen"] == "geometry only" and not auto.robot.has_terms
-    assert choice["folds"] == "placements" and choice["signal"] < 1.0
+    assert choice["signal"] < 1.0
     assert "no joint-term signal" in choice["reason"] and not choice["candidates"]
     # with a signal, two placements: chosen by the held-out placements, side by side
     rng = np.random.default_rng(8)

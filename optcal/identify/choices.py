@@ -51,11 +51,12 @@ import numpy as np
 from optcal.files.measurements import Measurements
 from optcal.files.plate import Plate
 from optcal.identify.crossval import CrossValidation, Scores
+from optcal.identify.downdate import Downdates
 from optcal.identify.identifiability import column_scales
 from optcal.identify.losses import Loss
 from optcal.identify.options import IdentifyOptions
 from optcal.identify.outcome import FitOutcome
-from optcal.identify.problem import IdentificationProblem
+from optcal.identify.problem import IdentificationProblem, thin_rows
 from optcal.identify.result import IdentificationResult
 from optcal.model.joint_terms import TermFamily, term_basis, term_names
 from optcal.model.priors import prior_sigmas
@@ -259,19 +260,23 @@ def with_terms(problem: IdentificationProblem, outcome: FitOutcome, families,
     return extended, replace(outcome, x=x), extended_names
 
 
-def signal(cv: CrossValidation, k: int, sigma: float) -> float | None:
-    """The drop of the objective (linearised, all data) that freeing the ``k`` term
-    parameters brings, over what noise of per-axis ``sigma`` (mm) brings with as many
-    parameters (``k sigma^2``): below 1 the terms have nothing to explain. None without
-    the noise."""
+def signal(dd: Downdates, k: int, sigma: float) -> float | None:
+    """The drop of the objective (linearised, at the fit ``dd``, on its rows: at most about
+    ``SUBSAMPLE_TOUCHES``) that freeing its last ``k`` parameters (the joint terms) brings
+    beyond refitting the others, over what noise of per-axis ``sigma`` (mm) brings with as
+    many parameters (``k sigma^2``, whatever the number of rows): below 1 the terms have
+    nothing to explain. None without the noise."""
     if k <= 0 or not sigma > 0:
         return None
-    S, b = cv.downdates.reduced(np.zeros(0, dtype=int))
+    S, b = dd.reduced(np.zeros(0, dtype=int))
+    m = len(b)
     try:
         drop = float(b @ np.linalg.solve(S, b))
+        g = m - k  # the others alone: the Schur complement's leading block
+        drop_others = float(b[:g] @ np.linalg.solve(S[:g, :g], b[:g])) if g else 0.0
     except np.linalg.LinAlgError:
         return None
-    return drop / (k * sigma ** 2)
+    return max(drop - drop_others, 0.0) / (k * sigma ** 2)
 
 
 def choose_families(robot: Robot, meas: Measurements, plate: Plate | None,
@@ -287,23 +292,30 @@ def choose_families(robot: Robot, meas: Measurements, plate: Plate | None,
         skipped.append("compliance: the robot file has no link masses")
     doc: dict = {"asked": [f.value for f in opts.terms], "skipped": skipped,
                  "min_gain": MIN_GAIN}
-    extended = None if result.fit_state is None or not families else \
-        with_terms(*result.fit_state, families, opts)
+    extended = None  # the signal is judged on at most about SUBSAMPLE_TOUCHES rows
+    geo_problem, geo_outcome = result.fit_state if result.fit_state else (None, None)
+    if geo_problem is not None and families:
+        few = thin_rows(geo_problem.observations.row_groups())
+        sub = geo_problem if len(few) == geo_problem.n_touches else geo_problem.subproblem(few)
+        extended = with_terms(sub, replace(geo_outcome, weights=geo_outcome.weights[few]),
+                              families, opts)
     if extended is None:
         return result, {**doc, "chosen": "geometry only", "candidates": [],
                         "reason": "no joint-term family applies to this robot"}
+    gain = signal(Downdates(*extended[:2]), len(extended[2]) - geo_problem.n_free,
+                  geo_outcome.sigma)
+    doc["signal"] = gain
+    if gain is not None and gain < 1.0:
+        return result, {**doc, "chosen": "geometry only", "candidates": [],
+                        "reason": f"no joint-term signal: with every family the fit would "
+                                  f"explain {gain:.2g} times what noise explains with as many "
+                                  "parameters"}
+    if len(few) < geo_problem.n_touches:
+        extended = with_terms(geo_problem, geo_outcome, families, opts)
     problem, outcome, names = extended
     subsets = [s for size in range(len(families) + 1)
                for s in itertools.combinations(families, size)]
     cv = CrossValidation(problem, outcome)
-    gain = signal(cv, len(names) - result.fit_state[0].n_free, outcome.sigma)
-    doc["signal"] = gain
-    if gain is not None and gain < 1.0:
-        return result, {**doc, "chosen": "geometry only", "candidates": [],
-                        "folds": None if cv.folds is None else cv.folds.kind,
-                        "reason": f"no joint-term signal: with every family the fit would "
-                                  f"explain {gain:.2g} times what noise explains with as many "
-                                  "parameters"}
     candidates = []
     for subset in subsets:
         off = term_names(robot, [f for f in families if f not in subset])
