@@ -36,10 +36,12 @@ import numpy as np
 from optcal.identify.downdate import Downdates
 from optcal.identify.outcome import FitOutcome
 from optcal.identify.problem import IdentificationProblem
+from optcal.model.kinematics import sphere_positions
 
 FOLDS = 5  # regions of the joint space within one placement
 KMEANS_ROUNDS = 20
 RANGE_MARGIN_DEG = 5.0  # a joint value this far beyond the data's range is outside them
+WORKSPACE_MARGIN_MM = 50.0  # a probe point this far outside the data's box is outside them
 
 
 @dataclass(frozen=True)
@@ -234,8 +236,9 @@ def branch_joints(n_joints: int) -> dict[str, int]:
 
 
 def coverage(robot, q: np.ndarray) -> dict:
-    """Where joint values q (N, n) rad/mm reach: each joint's range (file units) and the
-    branches (sign of sin q of the branch joints) visited."""
+    """Where joint values q (N, n) rad/mm reach: each joint's range (file units), the
+    branches (sign of sin q of the branch joints) visited and the box (base frame, mm) of
+    the probe points."""
     q = np.asarray(q, dtype=float)
     rev = robot.revolute_mask
     ranges = []
@@ -251,13 +254,18 @@ def coverage(robot, q: np.ndarray) -> dict:
         branches[label] = {"joint": robot.joint_names[j],
                            "positive": int(np.sum(signs > 0)),
                            "negative": int(np.sum(signs < 0))}
-    return {"rows": int(len(q)), "joint_ranges": ranges, "branches": branches}
+    pos = sphere_positions(robot, q) if len(q) else np.zeros((0, 3))
+    box = {"min_mm": pos.min(axis=0).tolist(), "max_mm": pos.max(axis=0).tolist()} \
+        if len(q) else None
+    return {"rows": int(len(q)), "joint_ranges": ranges, "branches": branches,
+            "workspace_box": box}
 
 
 def outside(robot, cover: dict, q: np.ndarray, margin_deg: float = RANGE_MARGIN_DEG
             ) -> tuple[np.ndarray, list[str]]:
     """(N,) bool: the poses q (N, n) beyond the coverage ``cover`` (a joint beyond its range
-    by more than the margin, or a branch the data never visit), and the reasons."""
+    by more than the margin, a branch the data never visit, or a probe point outside the
+    data's box by more than its margin), and the reasons."""
     q = np.asarray(q, dtype=float)
     rev = robot.revolute_mask
     out = np.zeros(len(q), dtype=bool)
@@ -279,6 +287,16 @@ def outside(robot, cover: dict, q: np.ndarray, margin_deg: float = RANGE_MARGIN_
                 reasons.append(f"the {label} branch with {b['joint']} {side}, which the data "
                                f"never visit ({n} poses)")
                 out |= signs == s
+    box = cover.get("workspace_box")
+    if box is not None and len(q):
+        pos = sphere_positions(robot, q)
+        away = np.any((pos < np.array(box["min_mm"]) - WORKSPACE_MARGIN_MM)
+                      | (pos > np.array(box["max_mm"]) + WORKSPACE_MARGIN_MM), axis=1)
+        if away.any():
+            reasons.append(f"the workspace beyond the box of the data's probe points "
+                           f"({int(away.sum())} poses more than {WORKSPACE_MARGIN_MM:g} mm "
+                           "outside it)")
+        out |= away
     return out, reasons
 
 
