@@ -237,9 +237,12 @@ def main(argv: list[str] | None = None) -> int:
     figures, missed = run(args.quick)
     for fitted in ("B", "C"):
         d = figures[(fitted, "default")]
-        print(f"fitted on {fitted}, scored on {d['other']} (held out): {100 * d['share']:.0f} % "
+        print(f"fitted on {fitted}, scored on {d['other']} (held out): predicted on new poses "
+              f"{_f(d['predicted'])} mm, measured {d['on_other']:.4f} mm "
+              f"({100 * (d['predicted'] / d['on_other'] - 1):+.0f} %); {100 * d['share']:.0f} % "
               f"of its poses inside the coverage of {fitted}"
-              + (f"; outside: {'; '.join(d['reasons'][:3])}" if d["reasons"] else ""))
+              + (f" (extrapolation, flagged: {'; '.join(d['reasons'][:3])})" if d["reasons"]
+                 else ""))
     print("tuning: candidate lists, thresholds and prior sizes were set looking at MUKCa "
           "panda_3 and series B's internal folds only; every cross-series figure above is "
           "held out")
