@@ -14,7 +14,8 @@ Choices:
 
 - ``loss``, only where the fit excluded touches: the exclusion as fitted (robust loss, rows
   beyond ``outlier_sigma`` times the residual scale the data show), every touch kept with
-  the robust loss, every touch kept with the squared loss; scored on the rows every
+  the robust loss, every touch kept with the squared loss, and where it differs the
+  exclusion beyond ``WIDE_OUTLIER_SIGMA`` times that scale; scored on the rows every
   candidate uses, so a touch stays excluded only where that pays on held-out data. The
   excluded touches are named.
 - ``terms``: joint-term families (``optcal.model.joint_terms``: compliance under gravity,
@@ -62,6 +63,7 @@ from optcal.model.joint_terms import TermFamily, term_basis, term_names
 from optcal.model.priors import prior_sigmas
 from optcal.model.robot import Robot
 
+WIDE_OUTLIER_SIGMA = 8.0  # the wider exclusion threshold a candidate tries
 MIN_GAIN = 0.01  # relative drop of the predicted RMS a candidate needs to displace the default
 HARMONIC_SIGMA_DEG = 0.002
 DEFLECTION_DEG = 0.07
@@ -210,6 +212,13 @@ def choose_loss(robot: Robot, meas: Measurements, plate: Plate | None, opts: Ide
         Candidate("squared, every touch kept", replace(opts, keep_outliers=True,
                                                       loss=Loss.SQUARED),
                   weights=ones, loss=Loss.SQUARED)]
+    norm = np.linalg.norm(problem.residuals(outcome.x), axis=1)
+    far = excluded & (norm > WIDE_OUTLIER_SIGMA * sigma * math.sqrt(3.0))
+    if far.any() and far.sum() < excluded.sum():  # a wider threshold excludes fewer
+        candidates.append(Candidate(
+            f"{opts.loss.value}, {int(far.sum())} touch(es) beyond {WIDE_OUTLIER_SIGMA:g} x "
+            "the residual scale excluded", replace(opts, outlier_sigma=WIDE_OUTLIER_SIGMA),
+            weights=np.where(far, 0.0, 1.0)))
     scores, folds = rank(problem, outcome, candidates, scored=~excluded)
     # the default is to keep every touch: exclusion must pay on held-out data
     chosen, why = pick(scores, default=1)
