@@ -73,6 +73,13 @@ def workspace_rms(result) -> float:
     return float(result.truth["regions"]["workspace"]["model"]["rms_mm"])
 
 
+def _chosen(result) -> list[str]:
+    """The term families the choice kept ([] for the geometry only or no choice)."""
+    doc = ((result.fit or {}).get("choices") or {}).get("terms") or {}
+    chosen = doc.get("chosen", "geometry only")
+    return [] if chosen == "geometry only" else chosen.split("+")
+
+
 def run(robot_name: str, seed: int, plate) -> dict:
     nominal = load_robot(ROOT / "optcal" / "data" / "robots" / f"{robot_name}.yaml")
     rng = np.random.default_rng(seed)
@@ -83,7 +90,7 @@ def run(robot_name: str, seed: int, plate) -> dict:
     for kind, truth in (("terms", terms), ("plain", plain)):
         meas = measurements(nominal, truth, plate, np.random.default_rng(seed + 1000))
         row = {}
-        for label, options in (("geometry", {}),
+        for label, options in (("geometry", {"terms": ()}),
                                ("forced", {"terms": ("compliance", "harmonic")}),
                                ("auto", {"terms": ("compliance", "harmonic"),
                                          "choose_terms": True})):
@@ -92,7 +99,7 @@ def run(robot_name: str, seed: int, plate) -> dict:
             seconds = time.perf_counter() - start
             result = add_truth(result, truth, plate, seed=seed)
             row[label] = {"rms": workspace_rms(result), "s": seconds,
-                          "chosen": (result.fit.get("terms") or {}).get("chosen")}
+                          "chosen": _chosen(result)}
         row["nominal"] = float(result.truth["regions"]["workspace"]["nominal"]["rms_mm"])
         out[kind] = row
     return out

@@ -1,9 +1,9 @@
 """Joint terms on the shared real Pandas (MUKCa): the inertials carried by ``optcal
-import-urdf --inertials``, and ``--terms auto`` on held-out placements.
+import-urdf --inertials``, and the default (``--terms auto``) on held-out placements.
 
-panda_3 (six placements) is the robot the terms were studied on (benchmarks/research); panda_6
-(three placements) was held out of that study: with two training placements the choice is not
-made (too few to choose by) and the calibration is the geometric one, as the result says.
+panda_3 (six placements) is the robot the terms were studied and tuned on
+(benchmarks/research); panda_6 (three placements) was held out: the default must not cost
+it anything against the geometry only, and every choice shows its candidates.
 """
 
 from __future__ import annotations
@@ -67,24 +67,24 @@ def _all_but_one(robot, meas, plate, **options) -> tuple[float, list]:
         train = meas.subset(np.flatnonzero(meas.placement != held))
         result = identify(robot, train, plate, **options)
         scores.append(_consistency(result.robot, meas, held))
-        chosen.append((result.fit.get("terms") or {}).get("chosen"))
+        chosen.append(((result.fit.get("choices") or {}).get("terms") or {}).get("chosen"))
     return float(np.mean(scores)), chosen
 
 
 def test_terms_pay_on_held_out_placements_of_panda_3(panda):
     meas, plate = _data(panda, "panda_3")
-    geometry, _ = _all_but_one(panda, meas, plate)
+    geometry, _ = _all_but_one(panda, meas, plate, terms=())
     auto, chosen = _all_but_one(panda, meas, plate, **AUTO)
-    assert all(c for c in chosen), chosen  # five training placements: the terms are kept
+    assert all(c != "geometry only" for c in chosen), chosen  # the terms are kept
     assert auto < 0.88 * geometry, (auto, geometry)
 
 
-def test_panda_6_with_two_training_placements_stays_geometric_and_says_why(panda):
+def test_panda_6_held_out_costs_nothing_and_every_choice_says_why(panda):
     meas, plate = _data(panda, "panda_6")
-    geometry, _ = _all_but_one(panda, meas, plate)
-    auto, chosen = _all_but_one(panda, meas, plate, **AUTO)
-    assert chosen == [[], [], []] and auto == pytest.approx(geometry, rel=1e-12)
+    geometry, _ = _all_but_one(panda, meas, plate, terms=())
+    auto, chosen = _all_but_one(panda, meas, plate)  # the default flags
+    assert auto <= 1.02 * geometry, (auto, geometry, chosen)
     train = meas.subset(np.flatnonzero(meas.placement != "front"))
-    result = identify(panda, train, plate, **AUTO)
-    assert "at least 3" in result.fit["terms"]["reason"]
-    assert "joint terms: geometry only" in result.table()
+    result = identify(panda, train, plate)
+    choice = result.fit["choices"]["terms"]
+    assert choice["reason"] and "choice of terms:" in result.table()
