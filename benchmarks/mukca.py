@@ -259,7 +259,9 @@ def optcal_fit(data: RobotData, **options) -> Fit:
         result = identify(data.nominal, data.subset(placements), data.plate, **options)
         WRITTEN[(data.name, repr(sorted(options.items())), placements)] = result.writable
         choices = (result.fit or {}).get("choices") or {}
+        new = (result.validation or {}).get("new_poses") or {}
         FITS[(data.name, repr(sorted(options.items())), placements)] = {
+            "predicted": new.get("predicted_rms_mm"), "robot": result.robot,
             "converged": bool(result.solver.get("success")),
             "status": result.solver.get("status"),
             "terms": (choices.get("terms") or {}).get("chosen", "-"),
@@ -282,6 +284,54 @@ def written_worse(data: RobotData, result: ProtocolResult, options: dict) -> tup
         else:
             refused += 1
     return worse, written, refused
+
+
+def held_out_rms(data: RobotData, model: Robot, placement: str) -> float:
+    """The RMS distance (mm) of a placement's touches from their targets, the plate pattern's
+    pose fitted to the model's sphere centres: the figure "predicted on new poses" predicts."""
+    from optcal.identify import build_problem, make_options
+
+    problem = build_problem(data.nominal, data.subset([placement]), data.plate,
+                            make_options(terms=()))
+    pos = sphere_positions(model, problem.q)
+    targets = problem.observations.observations[0].fitted_targets(pos)
+    return float(np.sqrt(np.mean(np.sum((pos - targets) ** 2, axis=1))))
+
+
+def prediction_check(data: RobotData) -> list[str]:
+    """The default's "predicted on new poses" of each all-but-one fit against the RMS on the
+    placement it left out; printed; the misses where that placement lies inside the
+    training data's coverage (or extrapolation not flagged)."""
+    from optcal.identify.crossval import coverage, outside
+
+    missed = []
+    names = data.placements
+    pairs = [(tuple(sorted(p for p in names if p != held)), (held,)) for held in names] + \
+        [((one,), tuple(p for p in names if p != one)) for one in names]
+    for train, held in pairs:
+        fit = FITS.get((data.name, repr([]), train))
+        if fit is None or fit["predicted"] is None:
+            continue
+        measured = float(np.sqrt(np.mean([held_out_rms(data, fit["robot"], h) ** 2
+                                          for h in held])))
+        beyond, reasons = outside(data.nominal, coverage(data.nominal,
+                                                         data.subset(train).q),
+                                  data.subset(held).q)
+        share = 1.0 - float(beyond.mean())
+        ratio = fit["predicted"] / measured
+        inside = share >= 0.9
+        what = f"fitted on {train[0]}" if len(train) == 1 else "without " + held[0]
+        where = held[0] if len(held) == 1 else "the others"
+        print(f"  {data.name} {what}: predicted on new poses {fit['predicted']:.4f} "
+              f"mm, measured on {where} {measured:.4f} mm ({100 * (ratio - 1):+.0f} %), "
+              f"{100 * share:.0f} % of those poses inside the training coverage"
+              + ("" if inside else f" (extrapolation: {reasons[0]})"))
+        if inside and abs(ratio - 1.0) > 0.2:
+            missed.append(f"{data.name} {what}: predicted {fit['predicted']:.4f} mm against "
+                          f"{measured:.4f} mm on {where} ({100 * (ratio - 1):+.0f} %)")
+        if not inside and not reasons:
+            missed.append(f"{data.name} {what}: extrapolation not flagged")
+    return missed
 
 
 def nominal_fit(data: RobotData) -> Fit:
@@ -386,7 +436,7 @@ def main(argv: list[str] | None = None) -> int:
     import warnings
     warnings.simplefilter("ignore")
     print(f"load average {os.getloadavg()[0]:.2f}")
-    summaries, bad_written, convergence = {}, {}, {}
+    summaries, bad_written, convergence, predictions = {}, {}, {}, {}
     source = inertials_urdf()
     print("link inertials: " + (f"{source}" if source else "none (pip install "
                                 "example-robot-data): the default tries harmonics only"))
@@ -415,6 +465,7 @@ def main(argv: list[str] | None = None) -> int:
                          + ", ".join(loss.get("excluded_touches") or loss.get("kept_touches")))
             print(line)
         convergence[name] = stuck
+        predictions[name] = prediction_check(data)
         print_robot_table(data, {k: methods[k] for k in ("geometry", "default")})
         for method, res in methods.items():
             s = summarise(res, data)
@@ -425,6 +476,7 @@ def main(argv: list[str] | None = None) -> int:
                for robot, n in bad_written.items() if n]
     missed += [f"{robot}: {len(s)} fit(s) did not converge" for robot, s in
                convergence.items() if s]
+    missed += [m for ms in predictions.values() for m in ms]
     print(f"targets (optcal default flags / authors): (a) <= {TARGETS['a']}x, (b) <= "
           f"{TARGETS['b']}x, (c) mean <= {TARGETS['c']}x: "
           + ("all met" if not missed else "missed: " + "; ".join(missed)))

@@ -293,7 +293,7 @@ def outside(robot, cover: dict, q: np.ndarray, margin_deg: float = RANGE_MARGIN_
         away = np.any((pos < np.array(box["min_mm"]) - WORKSPACE_MARGIN_MM)
                       | (pos > np.array(box["max_mm"]) + WORKSPACE_MARGIN_MM), axis=1)
         if away.any():
-            reasons.append(f"the workspace beyond the box of the data's probe points "
+            reasons.insert(0, f"the workspace beyond the box of the data's probe points "
                            f"({int(away.sum())} poses more than {WORKSPACE_MARGIN_MM:g} mm "
                            "outside it)")
         out |= away
