@@ -15,8 +15,9 @@ Figure of merit: the RMS distance between the model's tool point and the tracker
 after the best rigid fit (rotation and translation) of that series' points alone.
 
 Models: the nominal; optcal's geometry-only fit (``terms=()``), the hand-set shrinkage of
-the issue (compliance and harmonics with 0.0005 deg/Nm and 0.002 deg priors) and optcal's
-default (``identify`` with no options). Targets (default flags): fitted on B, on C <=
+the issue (compliance and harmonics with 0.0005 deg/Nm and 0.002 deg priors), the same
+terms with the prior class's wide term priors, the default's choice with the second
+harmonic among the families, and optcal's default (``identify`` with no options). Targets (default flags): fitted on B, on C <=
 0.51 mm; fitted on C, on B <= 0.55 mm; the default never worse than geometry-only on the
 other series by more than 2 %; its "predicted on new poses" figure within 20 % of the
 error on the other series where that lies inside the data's coverage, flagged as
@@ -132,6 +133,8 @@ def models(quick: bool) -> dict[str, dict]:
                                      "prior": term_prior(HAND_PRIOR)}
         out["wide priors"] = {"terms": ("compliance", "harmonic"),
                               "prior": term_prior(WIDE_PRIOR)}
+        out["auto + harmonic2"] = {"terms": ("harmonic", "harmonic2", "compliance"),
+                                   "choose_terms": True}
     return out
 
 

@@ -38,6 +38,14 @@ def with_terms(robot, rng):
     return perturb_terms(robot, rng, COMPLIANCE, HARMONIC)
 
 
+def with_both_harmonics(robot, rng):
+    """Joint terms with a second harmonic as well (the file's ``harmonic2``)."""
+    robot = with_terms(robot, rng)
+    return replace(robot, joints=tuple(
+        replace(j, harmonic2=tuple(HARMONIC * rng.normal(size=2))) if j.is_revolute else j
+        for j in robot.joints))
+
+
 def manual_torques(robot, q):
     """Torques gravity exerts, summed link by link from the MDH frames (N m)."""
     g = np.asarray(robot.gravity)
@@ -73,7 +81,7 @@ def test_gravity_torques_match_an_independent_sum(name, rng):
 
 
 def test_jacobian_with_terms_matches_finite_differences(rng):
-    robot = with_terms(load_robot(robot_path("ur5")), rng)
+    robot = with_both_harmonics(load_robot(robot_path("ur5")), rng)
     layout = robot.layout(terms=True)
     p = robot.parameters(terms=True)
     q = random_configurations(robot, 6, rng)
@@ -92,7 +100,7 @@ def test_jacobian_with_terms_matches_finite_differences(rng):
 
 
 def test_commanded_joints_invert_effective_joints(rng):
-    robot = with_terms(load_robot(robot_path("ur5")), rng)
+    robot = with_both_harmonics(load_robot(robot_path("ur5")), rng)
     q_eff = random_configurations(robot, 50, rng)
     q = commanded_joints(robot, q_eff)
     assert np.abs(q - q_eff).max() > 1e-4  # the terms move the joints
@@ -103,7 +111,8 @@ def test_commanded_joints_invert_effective_joints(rng):
 
 
 def test_robot_file_round_trips_terms_masses_and_gravity(rng):
-    robot = replace(with_terms(load_robot(robot_path("ur5")), rng), gravity=(0.0, 9.81, 0.0))
+    robot = replace(with_both_harmonics(load_robot(robot_path("ur5")), rng),
+                    gravity=(0.0, 9.81, 0.0))
     back = robot_from_dict(yaml.safe_load(robot_to_yaml(robot)))
     # within an ulp (degrees in the file)
     np.testing.assert_allclose(back.parameters(terms=True), robot.parameters(terms=True),
@@ -248,3 +257,23 @@ def test_cli_terms_from_simulation_to_urdf(tmp_path, cli):
     bad = cli("identify", robot_path("paper-p5r"), SEED_TABLE, "--out", "x.yaml", "--terms",
               "compliance", cwd=tmp_path)
     assert bad.returncode != 0 and "link masses" in bad.stderr
+
+
+def test_a_second_harmonic_is_fitted_and_kept_in_the_file(tmp_path):
+    nominal = load_robot(robot_path("ur5"))
+    plate = _four_placement_plate()
+    rng = np.random.default_rng(11)
+    truth = perturb_robot(nominal, rng)
+    truth = replace(truth, joints=tuple(
+        replace(j, harmonic2=(math.radians(0.02), -math.radians(0.015))) for j in truth.joints))
+    meas = _sim(truth, nominal, plate, 12)
+    geometry = add_truth(identify(nominal, meas, plate, terms=()), truth, plate)
+    wide = {f"{k}{j}": math.radians(0.02) for k in ("h2sin", "h2cos")
+            for j in nominal.term_joints}  # the truth's size, not the physical prior's
+    second = add_truth(identify(nominal, meas, plate, terms=("harmonic2",), prior=wide),
+                       truth, plate)
+    err = {k: r.truth["regions"]["workspace"]["model"]["rms_mm"]
+           for k, r in (("geometry", geometry), ("second", second))}
+    assert err["second"] < 0.7 * err["geometry"], err
+    assert any(j.harmonic2 != (0.0, 0.0) for j in second.robot.joints)
+    assert "harmonic2" in robot_to_yaml(second.robot)

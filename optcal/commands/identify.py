@@ -52,8 +52,9 @@ def add_arguments(parser) -> None:
                         help="joint terms beyond the geometry: auto (default: joint "
                         "compliance under gravity, with link masses, and first-harmonic joint "
                         "errors, with priors of the size real drives have, each kept only "
-                        "where it predicts held-out poses better); none; or compliance, "
-                        "harmonic, compliance,harmonic (fitted as asked, same priors)")
+                        "where it predicts held-out poses better); none; or a comma-separated "
+                        "list of compliance, harmonic, harmonic2 (the second harmonic; fitted "
+                        "as asked, same priors)")
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the identifiability perturbation and samples")
 
@@ -104,7 +105,7 @@ def terms_option(text: str, robot, file: str) -> dict:
         families = tuple(TermFamily(t.strip()) for t in text.split(",") if t.strip())
     except ValueError:
         raise DataError(None, f"--terms '{text}': expected none, auto or a comma-separated "
-                        "list of compliance, harmonic") from None
+                        "list of compliance, harmonic, harmonic2") from None
     if TermFamily.COMPLIANCE in families and not robot.has_inertials:
         raise DataError(file, "--terms compliance needs link masses (mass and com on "
                         "the joints of the robot file; optcal import-urdf carries a URDF's "

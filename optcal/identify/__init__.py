@@ -134,9 +134,10 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
 
 
 def default_terms(robot: Robot, options: dict) -> dict:
-    """The options with the default joint terms where none are asked for: every family that
-    applies to the robot, each kept where it pays on held-out poses (``--terms auto``); none
-    for the seed paper's method."""
+    """The options with the default joint terms where none are asked for: compliance (with
+    link masses) and the first harmonic, each kept where it pays on held-out poses
+    (``--terms auto``; the second harmonic only when asked for); none for the seed paper's
+    method."""
     if "terms" in options or "choose_terms" in options or \
             str(getattr(options.get("method"), "value", options.get("method"))) == "paper":
         return options

@@ -19,14 +19,16 @@ Choices:
   candidate uses, so a touch stays excluded only where that pays on held-out data. The
   excluded touches are named.
 - ``terms``: joint-term families (``optcal.model.joint_terms``: compliance under gravity,
-  for a robot with link masses; first-harmonic joint errors), every subset, each with the
+  for a robot with link masses; first- and second-harmonic joint errors), every subset,
+  each with the
   physical prior of ``physical_term_priors``: a family is on and shrunk to the size real
   drives have, not all or nothing, and kept only where it pays on held-out poses.
 
 Physical priors of the joint terms (1 sigma, overridden by ``--prior``):
 
-- harmonic: ``HARMONIC_SIGMA_DEG`` (2 mdeg) on every sine and cosine coefficient: the
-  few-millidegree eccentricity of a gear or encoder stage;
+- harmonic, first and second: ``HARMONIC_SIGMA_DEG`` (2 mdeg) on every sine and cosine
+  coefficient: the few-millidegree eccentricity (once a turn) or ellipticity (twice) of a
+  gear or encoder stage;
 - compliance, every joint: ``DEFLECTION_DEG / tau_max`` with ``tau_max`` the largest
   gravity torque (N m) the link masses put on any joint over random configurations within
   the limits: a deflection of ``DEFLECTION_DEG`` (0.07 deg) of the most loaded joint at its
@@ -60,6 +62,7 @@ from optcal.identify.outcome import FitOutcome
 from optcal.identify.problem import IdentificationProblem, thin_rows
 from optcal.identify.result import IdentificationResult
 from optcal.model.joint_terms import TermFamily, term_basis, term_names
+from optcal.model.params import TERM_PARAMS
 from optcal.model.priors import prior_sigmas
 from optcal.model.robot import Robot
 
@@ -94,7 +97,7 @@ def _physical_term_priors(robot: Robot) -> dict[str, float]:
     if not joints:
         return out
     harmonic = math.radians(HARMONIC_SIGMA_DEG)
-    for name in term_names(robot, (TermFamily.HARMONIC,)):
+    for name in term_names(robot, (TermFamily.HARMONIC, TermFamily.HARMONIC2)):
         out[name] = harmonic
     if robot.has_inertials:
         q = random_configurations(robot, TORQUE_SAMPLES, np.random.default_rng(0))
@@ -339,7 +342,7 @@ def choose_families(robot: Robot, meas: Measurements, plate: Plate | None,
     chosen, why = pick(scores, default=0, smaller=smaller)
     doc.update(_doc(candidates, scores, chosen, why, cv.folds))
     doc["priors"] = {k: math.degrees(v) for k, v in opts.prior.items()
-                     if k.startswith(("compliance", "hsin", "hcos"))}
+                     if k.startswith(TERM_PARAMS)}
     doc["prior_unit"] = "deg (harmonic), deg per N m (compliance)"
     if chosen == 0:
         return result, doc

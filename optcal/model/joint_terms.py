@@ -2,13 +2,14 @@
 
 A joint j that reads ``q_j`` stands at the effective value
 
-    q_eff_j = q_j + c_j tau_j(q) + s_j sin q_j + h_j cos q_j
+    q_eff_j = q_j + c_j tau_j(q) + s_j sin q_j + h_j cos q_j + s2_j sin 2q_j + h2_j cos 2q_j
 
 - ``c_j`` (rad per N m) the joint's compliance and ``tau_j(q)`` the torque gravity exerts on it
   (``optcal.model.pinocchio_model.gravity_torques``: link masses and centres of mass, the tool's
   mass, the robot's gravity vector), taken at the read values;
 - ``s_j, h_j`` (rad) a first-harmonic error of the joint's reading (an eccentric encoder or
-  gear), the constant part being ``theta_j``.
+  gear), the constant part being ``theta_j``; ``s2_j, h2_j`` (rad) the second harmonic (an
+  elliptical encoder disc or flexspline: twice per turn).
 
 The kinematic functions take ``q_eff``. The terms are linear in their parameters: the
 Jacobian of the sphere centre w.r.t. ``c_j`` is its Jacobian w.r.t. ``theta_j`` (the same
@@ -35,32 +36,37 @@ class TermFamily(enum.Enum):
 
     COMPLIANCE = "compliance"  # c_j, needs the robot's masses
     HARMONIC = "harmonic"  # s_j and h_j
+    HARMONIC2 = "harmonic2"  # the second harmonic's sin 2q and cos 2q coefficients
 
     @property
     def keys(self) -> tuple[str, ...]:
         """The parameter name prefixes of the family (``optcal.model.params.TERM_PARAMS``)."""
-        return ("compliance",) if self is TermFamily.COMPLIANCE else ("hsin", "hcos")
+        return {TermFamily.COMPLIANCE: ("compliance",), TermFamily.HARMONIC: ("hsin", "hcos"),
+                TermFamily.HARMONIC2: ("h2sin", "h2cos")}[self]
 
 
 def term_basis(robot: Robot, q: np.ndarray) -> np.ndarray:
-    """(N, k, 3): for each term joint (``robot.term_joints``, k of them) the multipliers of
-    its (compliance, hsin, hcos): the gravity torque (N m; 0 without masses), sin q, cos q."""
+    """(N, k, 5): for each term joint (``robot.term_joints``, k of them) the multipliers of
+    its (compliance, hsin, hcos, h2sin, h2cos): the gravity torque (N m; 0 without masses),
+    sin q, cos q, sin 2q, cos 2q."""
     q = np.atleast_2d(np.asarray(q, dtype=float))
     cols = np.asarray(robot.term_joints, dtype=int) - 1
     tau = gravity_torques(robot, q)[:, cols] if robot.has_inertials and len(q) \
         else np.zeros((len(q), cols.size))
-    return np.stack([tau, np.sin(q[:, cols]), np.cos(q[:, cols])], axis=2)
+    qc = q[:, cols]
+    return np.stack([tau, np.sin(qc), np.cos(qc), np.sin(2.0 * qc), np.cos(2.0 * qc)], axis=2)
 
 
 def term_values(robot: Robot) -> np.ndarray:
-    """(k, 3) the robot's (compliance, hsin, hcos) of each term joint."""
-    return np.array([[robot.joints[i - 1].compliance, *robot.joints[i - 1].harmonic]
-                     for i in robot.term_joints]).reshape(-1, 3)
+    """(k, 5) the robot's (compliance, hsin, hcos, h2sin, h2cos) of each term joint."""
+    return np.array([[robot.joints[i - 1].compliance, *robot.joints[i - 1].harmonic,
+                      *robot.joints[i - 1].harmonic2]
+                     for i in robot.term_joints]).reshape(-1, len(TERM_PARAMS))
 
 
 def offsets_of(robot: Robot, q: np.ndarray, values: np.ndarray,
                basis: np.ndarray | None = None) -> np.ndarray:
-    """Joint offsets (N, n) of the term values (k, 3) at the read values q (N, n)."""
+    """Joint offsets (N, n) of the term values (k, 5) at the read values q (N, n)."""
     q = np.atleast_2d(np.asarray(q, dtype=float))
     basis = term_basis(robot, q) if basis is None else basis
     out = np.zeros_like(q)
@@ -91,7 +97,7 @@ def commanded_joints(robot: Robot, q_eff: np.ndarray) -> np.ndarray:
 
 
 def split_parameters(layout: ParameterLayout, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(geometric part (P_g,), term values (k, 3)) of a parameter vector of ``layout``."""
+    """(geometric part (P_g,), term values (k, 5)) of a parameter vector of ``layout``."""
     p = np.asarray(p, dtype=float).ravel()
     if p.size != len(layout):
         raise ModelError(f"the parameter vector has {p.size} entries, the layout {len(layout)}")
@@ -101,8 +107,8 @@ def split_parameters(layout: ParameterLayout, p: np.ndarray) -> tuple[np.ndarray
 
 def term_columns(layout: ParameterLayout, J_geometric: np.ndarray, basis: np.ndarray
                  ) -> np.ndarray:
-    """d pos / d terms (N, 3, 3k) in the layout's term order, from the geometric Jacobian
-    (N, 3, P_g) at the effective joints and the term basis (N, k, 3)."""
+    """d pos / d terms (N, 3, 5k) in the layout's term order, from the geometric Jacobian
+    (N, 3, P_g) at the effective joints and the term basis (N, k, 5)."""
     theta = np.array([layout.row(j).start + 2 for j in layout.term_joints], dtype=int)
     Jq = J_geometric[:, :, theta]  # d pos / d q_j of the term joints
     return np.concatenate([Jq * basis[:, None, :, t] for t in range(len(TERM_PARAMS))], axis=2)

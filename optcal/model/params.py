@@ -3,7 +3,8 @@
 Order (P = 5n + 9 geometric entries): for each row i = 1..n ``alpha_i, a_i, theta_i, d_i,
 beta_i``; then ``tool_x, tool_y, tool_z``; then ``base_x, base_y, base_z, base_roll,
 base_pitch, base_yaw``. A layout with joint terms (``optcal.model.joint_terms``) appends, for its
-term joints j (revolute), ``compliance_j`` (rad/Nm), then ``hsin_j``, then ``hcos_j`` (rad).
+term joints j (revolute), ``compliance_j`` (rad/Nm), then ``hsin_j``, ``hcos_j``, ``h2sin_j``,
+``h2cos_j`` (rad: first and second harmonics).
 Internal units: angles in rad, lengths in mm. Code indexes the vector through
 ``ParameterLayout`` (``layout.row(i)``, ``layout.tool``, ``layout.base_xyz``,
 ``layout.terms``, ...), never by hand-written offsets.
@@ -23,7 +24,7 @@ ROW_PARAMS = ("alpha", "a", "theta", "d", "beta")
 TOOL_PARAMS = ("tool_x", "tool_y", "tool_z")
 BASE_PARAMS = ("base_x", "base_y", "base_z", "base_roll", "base_pitch", "base_yaw")
 ANGLE_ROW_PARAMS = ("alpha", "theta", "beta")
-TERM_PARAMS = ("compliance", "hsin", "hcos")
+TERM_PARAMS = ("compliance", "hsin", "hcos", "h2sin", "h2cos")
 # the gravity torque at which a compliance column is compared with an angle's (N m)
 COMPLIANCE_TORQUE_NM = 10.0
 
@@ -103,10 +104,10 @@ class ParameterLayout:
     def terms(self) -> slice:
         """The joint-term entries (empty without term joints)."""
         start = self.geometric.stop
-        return slice(start, start + 3 * len(self.term_joints))
+        return slice(start, start + len(TERM_PARAMS) * len(self.term_joints))
 
     def term(self, key: str) -> slice:
-        """The entries of one term kind ('compliance', 'hsin', 'hcos'), over term_joints."""
+        """The entries of one term kind (``TERM_PARAMS``), over term_joints."""
         k, m = TERM_PARAMS.index(key), len(self.term_joints)
         start = self.geometric.stop + k * m
         return slice(start, start + m)

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from optcal.exceptions import DataError, ModelError
-from optcal.model.params import layout_for
+from optcal.model.params import TERM_PARAMS, layout_for
 
 
 class ToleranceClass(enum.Enum):
@@ -110,7 +110,7 @@ class PriorSpec:
 def _is_angle(name: str) -> bool:
     """Angles and compliances (angle per N m) are in the file's angle unit."""
     return name.startswith(("alpha", "theta", "beta", "base_roll", "base_pitch", "base_yaw",
-                            "compliance", "hsin", "hcos"))
+                            "compliance", "hsin", "hcos", "h2sin", "h2cos"))
 
 
 def prior_from_file(doc, file: str, angle_to_rad: float) -> PriorSpec | None:
@@ -160,10 +160,11 @@ def prior_sigmas(robot, spec: PriorSpec | None = None,
         out[layout.tool] = tool
         compliance, harmonic = (math.radians(v) for v in tol.term_sigmas)
         out[layout.term("compliance")] = compliance
-        out[layout.term("hsin")] = out[layout.term("hcos")] = harmonic
+        for key in ("hsin", "hcos", "h2sin", "h2cos"):
+            out[layout.term(key)] = harmonic
     names = set(layout.names)
     for source in (spec.sigma, overrides or {}):
         for name, value in source.items():
-            if name in names or not name.startswith(("compliance", "hsin", "hcos")):
+            if name in names or not name.startswith(TERM_PARAMS):
                 out[layout.index(name)] = float(value)
     return out

@@ -33,7 +33,7 @@ from optcal.files.io_utils import (
     number_value,
     vector_value,
 )
-from optcal.model.params import layout_for
+from optcal.model.params import TERM_PARAMS, layout_for
 from optcal.model.priors import PriorSpec, prior_from_file
 
 ROW_KEYS = ("alpha", "a", "theta", "d", "beta")
@@ -60,8 +60,10 @@ class Joint:
     limits: tuple[float, float] | None = None
     # joint terms beyond the geometry (revolute joints; optcal.model.joint_terms): the joint reads
     # q but stands at q + compliance * gravity torque + hsin sin q + hcos cos q
+    # + h2sin sin 2q + h2cos cos 2q
     compliance: float = 0.0  # rad/Nm
     harmonic: tuple[float, float] = (0.0, 0.0)  # (hsin, hcos), rad
+    harmonic2: tuple[float, float] = (0.0, 0.0)  # (h2sin, h2cos), rad: the second harmonic
     # the link it moves (frame i): mass (kg) and centre of mass (frame i, mm), for gravity
     mass: float = 0.0
     com: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -136,7 +138,8 @@ class Robot:
     @property
     def has_terms(self) -> bool:
         """Some joint has a compliance or a harmonic term (``optcal.model.joint_terms``)."""
-        return any(j.compliance != 0.0 or j.harmonic != (0.0, 0.0) for j in self.joints)
+        return any(j.compliance != 0.0 or j.harmonic != (0.0, 0.0)
+                   or j.harmonic2 != (0.0, 0.0) for j in self.joints)
 
     @property
     def has_inertials(self) -> bool:
@@ -145,7 +148,8 @@ class Robot:
 
     def without_terms(self) -> Robot:
         """The same robot with its joint terms set to zero (its geometry alone)."""
-        return replace(self, joints=tuple(replace(j, compliance=0.0, harmonic=(0.0, 0.0))
+        return replace(self, joints=tuple(replace(j, compliance=0.0, harmonic=(0.0, 0.0),
+                                                  harmonic2=(0.0, 0.0))
                                           for j in self.joints))
 
     # ----------------------------------------------------------------- parameters
@@ -167,7 +171,8 @@ class Robot:
                 raise ModelError("a parameter vector with joint terms includes the base")
             rows = [self.joints[i - 1] for i in self.term_joints]
             values += [j.compliance for j in rows] + [j.harmonic[0] for j in rows] \
-                + [j.harmonic[1] for j in rows]
+                + [j.harmonic[1] for j in rows] + [j.harmonic2[0] for j in rows] \
+                + [j.harmonic2[1] for j in rows]
         return np.array(values, dtype=float)
 
     def with_parameters(self, values: np.ndarray) -> Robot:
@@ -186,9 +191,10 @@ class Robot:
             joints.append(replace(j, alpha=al, a=a, theta=th, d=d, beta=be))
         if values.size == len(layout):
             for k, i in enumerate(self.term_joints):
-                c, hs, hc = (float(values[layout.term(key)][k])
-                             for key in ("compliance", "hsin", "hcos"))
-                joints[i - 1] = replace(joints[i - 1], compliance=c, harmonic=(hs, hc))
+                c, hs, hc, h2s, h2c = (float(values[layout.term(key)][k])
+                                       for key in TERM_PARAMS)
+                joints[i - 1] = replace(joints[i - 1], compliance=c, harmonic=(hs, hc),
+                                        harmonic2=(h2s, h2c))
         out = replace(self, joints=tuple(joints),
                       tool_xyz=tuple(float(v) for v in values[layout.tool]))
         if values.size >= layout.geometric.stop:
@@ -246,18 +252,20 @@ def joint_from_dict(file: str, i: int, row: Any, to_rad: float) -> Joint:
 def _joint_extras(file: str, where: str, row: dict, to_rad: float, jtype: JointType
                   ) -> dict:
     """The optional joint terms and inertial data of a joint row: compliance (the file's
-    angle unit per N m) and harmonic [sin, cos] (angle unit), revolute joints only; mass (kg)
+    angle unit per N m), harmonic and harmonic2 [sin, cos] (angle unit; first and second
+    harmonics), revolute joints only; mass (kg)
     and com [x, y, z] (mm, frame i) of the link the joint moves."""
     out: dict[str, Any] = {}
-    for key in ("compliance", "harmonic"):
+    for key in ("compliance", "harmonic", "harmonic2"):
         if row.get(key) is not None and jtype is not JointType.REVOLUTE:
             raise _fail(file, f"{where}.{key}", "joint terms are for revolute joints only")
     if row.get("compliance") is not None:
         out["compliance"] = number_value(file, f"{where}.compliance", row["compliance"]) \
             * to_rad
-    if row.get("harmonic") is not None:
-        out["harmonic"] = tuple(v * to_rad for v in vector_value(
-            file, f"{where}.harmonic", row["harmonic"], size=2))
+    for key in ("harmonic", "harmonic2"):
+        if row.get(key) is not None:
+            out[key] = tuple(v * to_rad for v in vector_value(
+                file, f"{where}.{key}", row[key], size=2))
     if row.get("mass") is not None:
         mass = number_value(file, f"{where}.mass", row["mass"])
         if mass < 0:
@@ -350,6 +358,8 @@ def robot_to_dict(robot: Robot, calibration: dict | None = None) -> dict:
             row["compliance"] = ang(j.compliance)
         if j.harmonic != (0.0, 0.0):
             row["harmonic"] = [ang(v) for v in j.harmonic]
+        if j.harmonic2 != (0.0, 0.0):
+            row["harmonic2"] = [ang(v) for v in j.harmonic2]
         if j.mass != 0.0:
             row["mass"] = float(j.mass)
             row["com"] = [float(v) for v in j.com]
