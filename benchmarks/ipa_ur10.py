@@ -19,9 +19,9 @@ the issue (compliance and harmonics with 0.0005 deg/Nm and 0.002 deg priors), th
 terms with the prior class's wide term priors, the default's choice with the second
 harmonic among the families, and optcal's default (``identify`` with no options).
 Targets (default flags): fitted on B, on C <= 0.51 mm; fitted on C, on B <= 0.55 mm; the
-default never worse than geometry-only on the other series by more than 2 %; its "predicted on new poses" figure within 20 % of the
-error on the other series where that lies inside the data's coverage, flagged as
-extrapolation where it does not.
+default never worse than geometry-only on the other series by more than 2 %; its
+"predicted on new poses" figure within 20 % of the error on the other series where that
+lies inside the data's coverage, flagged as extrapolation where it does not.
 
 Tuning and judging: the defaults were tuned on series B's own internal folds (and on
 MUKCa's panda_3); every cross-series figure here is held out, with two exceptions said in
