@@ -108,7 +108,8 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
             if mismatch is None:
                 result, first, choices["loss"] = choose_loss(robot, meas, plate, first,
                                                              result, fit_informed)
-                opts = replace(opts, loss=first.loss, keep_outliers=first.keep_outliers)
+                opts = replace(opts, loss=first.loss, keep_outliers=first.keep_outliers,
+                               outlier_sigma=first.outlier_sigma)
             if mismatch is None and opts.choose_terms and opts.terms:
                 result, choices["terms"] = choose_families(robot, meas, plate, opts, result,
                                                            fit_informed)
