@@ -111,8 +111,11 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
                 opts = replace(opts, loss=first.loss, keep_outliers=first.keep_outliers,
                                outlier_sigma=first.outlier_sigma)
             if mismatch is None and opts.choose_terms and opts.terms:
-                result, choices["terms"] = choose_families(robot, meas, plate, opts, result,
-                                                           fit_informed)
+                result, choices["terms"], final = choose_families(robot, meas, plate, opts,
+                                                                  result, fit_informed)
+                if choices["loss"] is None:  # the model with terms excluded touches
+                    result, _, choices["loss"] = choose_loss(robot, meas, plate, final,
+                                                             result, fit_informed)
         choices = {k: v for k, v in choices.items() if v is not None}
         if choices:
             result = result.with_sections(fit={**result.fit, "choices": choices})

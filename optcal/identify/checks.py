@@ -155,8 +155,13 @@ def assess(result: IdentificationResult) -> dict:
         notes.append(f"placement(s) {', '.join(lopo['worse_than_nominal'])}: predicted worse "
                      "by the fit without them than by the nominal: touch at more placements "
                      "(optcal plan --placements)")
+    new = (result.validation or {}).get("new_poses") or {}
     if not lopo and result.free_names:
-        notes.append("calibrated from one placement only: how it does away from the plate is "
+        notes.append("calibrated from one placement only: held out by regions of the joint "
+                     "space within it (predicted on new poses), away from it not shown (no "
+                     "placement to hold out); touch at more placements (optcal plan "
+                     "--placements)" if new.get("predicted_rms_mm") is not None else
+                     "calibrated from one placement only: how it does away from the plate is "
                      "predicted, not shown (no placement to hold out); touch at more "
                      "placements (optcal plan --placements)")
     return {"predicted_better": predicted_better, "shown_better": shown_better,

@@ -293,10 +293,11 @@ def signal(dd: Downdates, k: int, sigma: float) -> float | None:
 
 def choose_families(robot: Robot, meas: Measurements, plate: Plate | None,
                     opts: IdentifyOptions, result: IdentificationResult, fit: Fit
-                    ) -> tuple[IdentificationResult, dict]:
-    """(result, choice) of the joint-term families (module docstring), from the geometric
-    fit ``result``: every subset scored from one linearisation of the fit with every family
-    (``with_terms``), the chosen one fitted."""
+                    ) -> tuple[IdentificationResult, dict, IdentifyOptions]:
+    """(result, choice, the chosen model's options) of the joint-term families (module
+    docstring), from the geometric fit ``result``: every subset scored from one
+    linearisation of the fit with every family (``with_terms``), the chosen one fitted."""
+    geometric = replace(opts, terms=(), choose_terms=False)
     families = [TermFamily(f) for f in opts.terms]
     skipped = []
     if TermFamily.COMPLIANCE in families and not robot.has_inertials:
@@ -313,7 +314,7 @@ def choose_families(robot: Robot, meas: Measurements, plate: Plate | None,
                               families, opts)
     if extended is None:
         return result, {**doc, "chosen": "geometry only", "candidates": [],
-                        "reason": "no joint-term family applies to this robot"}
+                        "reason": "no joint-term family applies to this robot"}, geometric
     gain = signal(Downdates(*extended[:2]), len(extended[2]) - geo_problem.n_free,
                   geo_outcome.sigma)
     doc["signal"] = gain
@@ -321,7 +322,7 @@ def choose_families(robot: Robot, meas: Measurements, plate: Plate | None,
         return result, {**doc, "chosen": "geometry only", "candidates": [],
                         "reason": f"no joint-term signal: with every family the fit would "
                                   f"explain {gain:.2g} times what noise explains with as many "
-                                  "parameters"}
+                                  "parameters"}, geometric
     if len(few) < geo_problem.n_touches:
         extended = with_terms(geo_problem, geo_outcome, families, opts)
     problem, outcome, names = extended
@@ -345,5 +346,6 @@ def choose_families(robot: Robot, meas: Measurements, plate: Plate | None,
                      if k.startswith(TERM_PARAMS)}
     doc["prior_unit"] = "deg (harmonic), deg per N m (compliance)"
     if chosen == 0:
-        return result, doc
-    return fit(robot, meas, plate, candidates[chosen].options), doc
+        return result, doc, geometric
+    return fit(robot, meas, plate, candidates[chosen].options), doc, \
+        candidates[chosen].options
