@@ -249,7 +249,9 @@ def main(argv: list[str] | None = None) -> int:
                  else ""))
     print("tuning: candidate lists, thresholds and prior sizes were set looking at MUKCa "
           "panda_3 and series B's internal folds only; every cross-series figure above is "
-          "held out")
+          "held out, except that two decisions were made after seeing one (the compliance "
+          "prior's arm-wide scaling, the second harmonic left out of the default: "
+          "docs/validation.md)")
     print("targets (default flags): fitted on B, on C <= 0.51 mm; fitted on C, on B <= "
           "0.55 mm; never worse than geometry-only by more than 2 %; predicted within 20 % "
           "inside the coverage: " + ("all met" if not missed else "missed: "
