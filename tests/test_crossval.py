@@ -149,3 +149,14 @@ def test_a_fit_that_does_not_converge_says_what_to_change(industrial, plate):
         result = identify(industrial, meas, plate, terms=(), method="nlp", max_iter=1)
     note = next(w for w in result.warnings if "did not converge" in w)
     assert "--fix" in note and "--prior-class" in note
+
+
+def test_a_prior_scale_candidate_is_scored_from_the_same_linearisation(industrial, plate):
+    _, _, meas = simulated(industrial, plate, 6)
+    result = identify(industrial, meas, plate, terms=())
+    problem, outcome = result.fit_state
+    cv = CrossValidation(problem, outcome)
+    same = problem.scales / np.sqrt(problem.prior_precision)  # the fit's own prior
+    np.testing.assert_allclose(cv.prior_change(same), 0.0, atol=1e-12)
+    tight = cv.score(cv.prior_change(np.full(problem.n_free, 1e-4)))  # 0.1 um, 0.1 urad
+    assert tight.rms > 2.0 * cv.score().rms  # pinned near the nominal: far worse held out

@@ -10,6 +10,10 @@ it: where the validation cannot tell them apart, the default stays. The chosen s
 then fitted for real (``fit``); the choice and every candidate's figures go into
 ``result.fit["choices"]``.
 
+Another choice plugs in as a list of ``Candidate`` (label, the options its fit takes, and
+its linearised form: ``extra`` from ``CrossValidation.pinning`` or ``prior_change`` for a
+prior scale, ``weights``, ``loss``), ranked by ``rank`` and picked by ``pick``.
+
 Choices:
 
 - ``loss``, only where the fit excluded touches: the exclusion as fitted (robust loss, rows

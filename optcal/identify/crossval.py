@@ -201,6 +201,15 @@ class CrossValidation:
                     fold_rms[c, f] = float(np.sqrt(np.mean(values ** 2)))
         return [Scores(o, r) for o, r in zip(out, fold_rms, strict=True)]
 
+    def prior_change(self, sigma: np.ndarray) -> np.ndarray:
+        """The extra precision (m,) that makes the prior of the free corrections 1-sigma
+        ``sigma`` (m,) internal units (mm, rad, rad/Nm; inf: no prior) instead of the
+        fit's: a candidate prior scale (per group of lengths, angles, tool, joint terms)
+        scored by ``score`` like any other."""
+        problem = self.problem
+        new = (problem.scales / np.asarray(sigma, dtype=float)) ** 2
+        return float(self.outcome.prior_sigma) ** 2 * (new - problem.prior_precision)
+
     def pinning(self, names: tuple[str, ...], free: tuple[str, ...] | None = None
                 ) -> np.ndarray:
         """The extra precision (m,) that pins the free corrections ``names`` at zero
