@@ -10,12 +10,14 @@ touched at several plate placements per robot. The authors' figures, per placeme
 - distance error: ``| |mean_0 - mean_1| - 50 mm |``.
 
 Models: the nominal URDF, the authors' calibrated URDF (both through optcal's URDF import)
-and optcal (``optcal.identify.identify`` with the plate of ``optcal import-sockets``: the
-pattern, one unknown pose per placement): geometry only, and ``--terms auto`` (joint
-compliance under gravity and first-harmonic joint errors, kept where leave-one-placement-out
-over at least three training placements shows they pay; the link masses from
-example-robot-data's Panda, as ``optcal import-urdf --inertials``, when it is installed,
-else harmonics only). The targets are judged on ``--terms auto``. Protocols, each scored
+and optcal (``optcal.identify.identify``
+with the plate of ``optcal import-sockets``: the pattern, one unknown pose per placement):
+geometry only (``terms=()``) and the default flags (the robust loss and the touches'
+exclusion, joint compliance under gravity and first-harmonic joint errors with their
+physical priors, each chosen by the blocked held-out validation, ``optcal.identify.choices``;
+the link masses from example-robot-data's Panda, as ``optcal import-urdf --inertials``,
+when it is installed, else harmonics only). The targets are judged on the default flags.
+Protocols, each scored
 only on placements the fit did not see:
 
 - (a) the authors': panda_6 fitted on ``front`` (their config.yaml), scored on ``left`` and
@@ -28,8 +30,10 @@ The authors' reference in (b) and (c) is their URDF scored on every placement (i
 one included), as in the shared README; the summary also gives (b) against the authors on
 their held-out placements only (panda_6: not ``front``; panda_3: not the placement where
 their URDF scores best, ``frontcenter``, 0.151 mm and 0.001 mm distance error, presumably
-theirs). The targets are the issue's (real robots): (a)
-<= 1.0x, (b) <= 0.8x, (c) mean <= 1.1x the authors'. Exit code 1 when one is missed.
+theirs). The targets: (a) <= 0.90x, (b) <= 0.85x, (c) mean <= 1.05x the authors', and no
+written model worse than the nominal on a held-out placement. The defaults were tuned
+looking at panda_3 only; panda_6 is held out (judged, never tuned on). Exit code 1 when a
+target is missed.
 
 The module is also a small library for the research scripts (``benchmarks/research``): any
 model is a function ``positions(q) -> (N, 3)`` mm, and any fit a function
@@ -60,7 +64,7 @@ MUKCA = REPO / "datasets" / "mukca"
 ROBOTS = ("panda_3", "panda_6")
 SPACING_MM = 50.0
 AUTHORS_TRAINING = {"panda_6": ("front",), "panda_3": None}  # None: not recorded
-TARGETS = {"a": 1.0, "b": 0.8, "c": 1.1}
+TARGETS = {"a": 0.90, "b": 0.85, "c": 1.05}
 
 Positions = Callable[[np.ndarray], np.ndarray]  # q (N, n) rad -> sphere centres (N, 3) mm
 Fit = Callable[[tuple[str, ...]], Positions]
@@ -242,6 +246,7 @@ def authors_reference(data: RobotData) -> dict[str, Figures]:
 
 
 WRITTEN: dict[tuple[str, str, tuple[str, ...]], bool] = {}  # (robot, options, fit) -> writable
+FITS: dict[tuple[str, str, tuple[str, ...]], dict] = {}  # the same -> solver, choices
 
 
 def optcal_fit(data: RobotData, **options) -> Fit:
@@ -253,6 +258,14 @@ def optcal_fit(data: RobotData, **options) -> Fit:
     def fit(placements: tuple[str, ...]) -> Positions:
         result = identify(data.nominal, data.subset(placements), data.plate, **options)
         WRITTEN[(data.name, repr(sorted(options.items())), placements)] = result.writable
+        choices = (result.fit or {}).get("choices") or {}
+        new = (result.validation or {}).get("new_poses") or {}
+        FITS[(data.name, repr(sorted(options.items())), placements)] = {
+            "predicted": new.get("predicted_rms_mm"), "robot": result.robot,
+            "converged": bool(result.solver.get("success")),
+            "status": result.solver.get("status"),
+            "terms": (choices.get("terms") or {}).get("chosen", "-"),
+            "loss": choices.get("loss")}
         return robot_positions(result.robot)
 
     return fit
@@ -271,6 +284,54 @@ def written_worse(data: RobotData, result: ProtocolResult, options: dict) -> tup
         else:
             refused += 1
     return worse, written, refused
+
+
+def held_out_rms(data: RobotData, model: Robot, placement: str) -> float:
+    """The RMS distance (mm) of a placement's touches from their targets, the plate pattern's
+    pose fitted to the model's sphere centres: the figure "predicted on new poses" predicts."""
+    from optcal.identify import build_problem, make_options
+
+    problem = build_problem(data.nominal, data.subset([placement]), data.plate,
+                            make_options(terms=()))
+    pos = sphere_positions(model, problem.q)
+    targets = problem.observations.observations[0].fitted_targets(pos)
+    return float(np.sqrt(np.mean(np.sum((pos - targets) ** 2, axis=1))))
+
+
+def prediction_check(data: RobotData) -> list[str]:
+    """The default's "predicted on new poses" of each all-but-one fit against the RMS on the
+    placement it left out; printed; the misses where that placement lies inside the
+    training data's coverage (or extrapolation not flagged)."""
+    from optcal.identify.crossval import coverage, outside
+
+    missed = []
+    names = data.placements
+    pairs = [(tuple(sorted(p for p in names if p != held)), (held,)) for held in names] + \
+        [((one,), tuple(p for p in names if p != one)) for one in names]
+    for train, held in pairs:
+        fit = FITS.get((data.name, repr([]), train))
+        if fit is None or fit["predicted"] is None:
+            continue
+        measured = float(np.sqrt(np.mean([held_out_rms(data, fit["robot"], h) ** 2
+                                          for h in held])))
+        beyond, reasons = outside(data.nominal, coverage(data.nominal,
+                                                         data.subset(train).q),
+                                  data.subset(held).q)
+        share = 1.0 - float(beyond.mean())
+        ratio = fit["predicted"] / measured
+        inside = share >= 0.9
+        what = f"fitted on {train[0]}" if len(train) == 1 else "without " + held[0]
+        where = held[0] if len(held) == 1 else "the others"
+        print(f"  {data.name} {what}: predicted on new poses {fit['predicted']:.4f} "
+              f"mm, measured on {where} {measured:.4f} mm ({100 * (ratio - 1):+.0f} %), "
+              f"{100 * share:.0f} % of those poses inside the training coverage"
+              + ("" if inside else f" (extrapolation: {reasons[0]})"))
+        if inside and abs(ratio - 1.0) > 0.2:
+            missed.append(f"{data.name} {what}: predicted {fit['predicted']:.4f} mm against "
+                          f"{measured:.4f} mm on {where} ({100 * (ratio - 1):+.0f} %)")
+        if not inside and not reasons:
+            missed.append(f"{data.name} {what}: extrapolation not flagged")
+    return missed
 
 
 def nominal_fit(data: RobotData) -> Fit:
@@ -389,32 +450,55 @@ def main(argv: list[str] | None = None) -> int:
     import warnings
     warnings.simplefilter("ignore")
     print(f"load average {os.getloadavg()[0]:.2f}")
-    summaries, bad_written = {}, {}
+    summaries, bad_written, convergence, predictions = {}, {}, {}, {}
     source = inertials_urdf()
     print("link inertials: " + (f"{source}" if source else "none (pip install "
-                                "example-robot-data): --terms auto tries harmonics only"))
+                                "example-robot-data): the default tries harmonics only"))
     for name in args.robots.split(","):
         data = load_robot_data(name)
-        auto = {"terms": ("harmonic", "compliance") if data.nominal.has_inertials
-                else ("harmonic",), "choose_terms": True}
+        auto: dict = {}  # the default flags
+        optcal_fit(data, **auto)(data.placements)  # all together (convergence)
         methods = {"nominal": run_protocols(data, nominal_fit(data)),
-                   "geometry": run_protocols(data, optcal_fit(data)),
-                   "terms-auto": run_protocols(data, optcal_fit(data, **auto))}
-        worse, written, refused = written_worse(data, methods["terms-auto"], auto)
+                   "geometry": run_protocols(data, optcal_fit(data, terms=())),
+                   "default": run_protocols(data, optcal_fit(data, **auto))}
+        worse, written, refused = written_worse(data, methods["default"], auto)
         print(f"{name}: fitted on one placement (c), {written} calibrations written, "
               f"{refused} refused; written and worse than the nominal on a held-out "
               f"placement: {worse}")
         bad_written[name] = worse
-        print_robot_table(data, {k: methods[k] for k in ("geometry", "terms-auto")})
+        mine = {k[2]: v for k, v in FITS.items() if k[0] == name and k[1] == repr([])}
+        stuck = [f"{'+'.join(k)}: {v['status']}" for k, v in mine.items() if not v["converged"]]
+        print(f"{name}: {len(mine)} default fits (each placement, all but one, all), "
+              f"{len(mine) - len(stuck)} converged" + (f"; not: {'; '.join(stuck)}"
+                                                       if stuck else ""))
+        for k, v in mine.items():
+            loss = v["loss"]
+            line = f"  fitted on {'+'.join(k)}: terms {v['terms']}"
+            if loss:
+                line += (f"; loss: {loss['chosen']} ({loss['reason']}); touches "
+                         + ", ".join(loss.get("excluded_touches") or loss.get("kept_touches")))
+            print(line)
+        convergence[name] = stuck
+        predictions[name] = prediction_check(data)
+        print_robot_table(data, {k: methods[k] for k in ("geometry", "default")})
         for method, res in methods.items():
             s = summarise(res, data)
             print_summary(data, method, s, res.seconds)
-        summaries[name] = summarise(methods["terms-auto"], data)
+        summaries[name] = summarise(methods["default"], data)
     missed = check_targets(summaries)
     missed += [f"{robot}: {n} written calibration(s) worse than the nominal held out"
                for robot, n in bad_written.items() if n]
-    print("targets (optcal --terms auto / authors): (a) <= 1.0x, (b) <= 0.8x, (c) mean "
-          "<= 1.1x: " + ("all met" if not missed else "missed: " + "; ".join(missed)))
+    missed += [f"{robot}: {len(s)} fit(s) did not converge" for robot, s in
+               convergence.items() if s]
+    missed += [m for ms in predictions.values() for m in ms]
+    print(f"targets (optcal default flags / authors): (a) <= {TARGETS['a']}x, (b) <= "
+          f"{TARGETS['b']}x, (c) mean <= {TARGETS['c']}x: "
+          + ("all met" if not missed else "missed: " + "; ".join(missed)))
+    held = "not run" if "panda_6" not in summaries else (
+        "all its targets met" if not any(m.startswith("panda_6") for m in missed)
+        else "missed: " + "; ".join(m for m in missed if m.startswith("panda_6")))
+    print("tuning: the defaults were tuned looking at panda_3 only (and IPA series B); "
+          f"panda_6 is held out: {held}")
     parts = []
     for robot, s in summaries.items():
         a = "" if s.a is None else f"their protocol {s.a:.3f} mm ({s.ratio_a:.2f}x), "
@@ -422,9 +506,14 @@ def main(argv: list[str] | None = None) -> int:
                      f"each placement alone {s.c_mean:.3f} mm ({s.ratio_c:.2f}x, worst fit "
                      f"{s.c_worst:.3f}), {bad_written[robot]} written calibration(s) worse "
                      "than the nominal on a held-out placement")
-    return judge(summaries, bad_written).finish(
-        "Real data (the shared MUKCa Pandas), consistency on held-out placements, optcal "
-        "--terms auto against the authors' calibrated URDF: " + "; ".join(parts)
+    targets = judge(summaries, bad_written)
+    targets.extend([(f"{robot}: every fit converged ({len(s)} did not)", not s)
+                    for robot, s in convergence.items()])
+    targets.extend([(m, False) for ms in predictions.values() for m in ms])
+    return targets.finish(
+        "Real data (the shared MUKCa Pandas), consistency on held-out placements, optcal with "
+        "default flags against the authors' calibrated URDF (tuned on panda_3; panda_6 held "
+        "out): " + "; ".join(parts)
         + f". Link inertials: {'example-robot-data' if source else 'none'}.")
 
 if __name__ == "__main__":

@@ -225,3 +225,25 @@ def test_programs_main_path(recorded, monkeypatch):
     assert module.main(["--quick"]) == 1
     name, _, checks = recorded[-1]
     assert name == "bench_programs" and [ok for _, ok in checks].count(False) == 3
+
+
+def test_ipa_ur10(recorded, monkeypatch):
+    module = bench("ipa_ur10")
+
+    def entry(on_other, other, predicted=None, converged=True):
+        return {"on_other": on_other, "other": other, "share": 1.0, "reasons": [],
+                "predicted": predicted, "inside": on_other, "converged": converged,
+                "status": "converged", "spread": None}
+
+    good = {("B", "default"): entry(0.50, "C", 0.52), ("B", "geometry only"): entry(0.59, "C"),
+            ("C", "default"): entry(0.52, "B", 0.50), ("C", "geometry only"): entry(0.90, "B")}
+    assert all(ok for _, ok in module.check(good))
+    for key, change in ((("B", "default"), {"on_other": 0.52, "inside": 0.52}),
+                        (("C", "default"), {"predicted": 0.8}),
+                        (("C", "geometry only"), {"converged": False}),
+                        (("B", "default"), {"share": 0.5})):
+        bad = {**good, key: {**good[key], **change}}
+        assert not all(ok for _, ok in module.check(bad)), (key, change)
+    monkeypatch.setattr(module, "run", lambda quick: (bad, module.check(bad)))
+    assert module.main(["--quick"]) == 1
+    assert recorded[-1][0] == "ipa_ur10"

@@ -38,6 +38,14 @@ def with_terms(robot, rng):
     return perturb_terms(robot, rng, COMPLIANCE, HARMONIC)
 
 
+def with_both_harmonics(robot, rng):
+    """Joint terms with a second harmonic as well (the file's ``harmonic2``)."""
+    robot = with_terms(robot, rng)
+    return replace(robot, joints=tuple(
+        replace(j, harmonic2=tuple(HARMONIC * rng.normal(size=2))) if j.is_revolute else j
+        for j in robot.joints))
+
+
 def manual_torques(robot, q):
     """Torques gravity exerts, summed link by link from the MDH frames (N m)."""
     g = np.asarray(robot.gravity)
@@ -73,7 +81,7 @@ def test_gravity_torques_match_an_independent_sum(name, rng):
 
 
 def test_jacobian_with_terms_matches_finite_differences(rng):
-    robot = with_terms(load_robot(robot_path("ur5")), rng)
+    robot = with_both_harmonics(load_robot(robot_path("ur5")), rng)
     layout = robot.layout(terms=True)
     p = robot.parameters(terms=True)
     q = random_configurations(robot, 6, rng)
@@ -92,7 +100,7 @@ def test_jacobian_with_terms_matches_finite_differences(rng):
 
 
 def test_commanded_joints_invert_effective_joints(rng):
-    robot = with_terms(load_robot(robot_path("ur5")), rng)
+    robot = with_both_harmonics(load_robot(robot_path("ur5")), rng)
     q_eff = random_configurations(robot, 50, rng)
     q = commanded_joints(robot, q_eff)
     assert np.abs(q - q_eff).max() > 1e-4  # the terms move the joints
@@ -103,7 +111,8 @@ def test_commanded_joints_invert_effective_joints(rng):
 
 
 def test_robot_file_round_trips_terms_masses_and_gravity(rng):
-    robot = replace(with_terms(load_robot(robot_path("ur5")), rng), gravity=(0.0, 9.81, 0.0))
+    robot = replace(with_both_harmonics(load_robot(robot_path("ur5")), rng),
+                    gravity=(0.0, 9.81, 0.0))
     back = robot_from_dict(yaml.safe_load(robot_to_yaml(robot)))
     # within an ulp (degrees in the file)
     np.testing.assert_allclose(back.parameters(terms=True), robot.parameters(terms=True),
@@ -156,15 +165,14 @@ def test_identify_recovers_joint_terms_that_geometry_misses():
     rng = np.random.default_rng(3)
     truth = with_terms(perturb_robot(nominal, rng), rng)
     meas = _sim(truth, nominal, plate, 4)
-    geometry = add_truth(identify(nominal, meas, plate), truth, plate)
-    auto = identify(nominal, meas, plate, terms=("compliance", "harmonic"), choose_terms=True)
-    auto = add_truth(auto, truth, plate)
+    geometry = add_truth(identify(nominal, meas, plate, terms=()), truth, plate)
+    auto = add_truth(identify(nominal, meas, plate), truth, plate)  # the default: auto
     err = {k: r.truth["regions"]["workspace"]["model"]["rms_mm"]
            for k, r in (("geometry", geometry), ("auto", auto))}
-    assert auto.fit["terms"]["chosen"], auto.fit["terms"]
+    choice = auto.fit["choices"]["terms"]
+    assert choice["chosen"] != "geometry only", choice
     assert err["auto"] < 0.5 * err["geometry"], err
-    assert auto.robot.has_terms and "joint terms:" in auto.table()
-    # the compliances the fit keeps have the sign and size of the truth's
+    assert auto.robot.has_terms and "choice of terms:" in auto.table()
     kept = [p for p in auto.parameters if p.name.startswith("compliance")
             and p.status == "identified"]
     assert kept and all(p.unit == "deg/Nm" for p in kept)
@@ -176,11 +184,19 @@ def test_terms_auto_keeps_a_plain_robot_geometric_and_says_why():
     truth = perturb_robot(nominal, np.random.default_rng(5))
     meas = _sim(truth, nominal, plate, 6)
     auto = identify(nominal, meas, plate, terms=("compliance", "harmonic"), choose_terms=True)
-    assert auto.fit["terms"]["chosen"] == [] and not auto.robot.has_terms
-    assert len(auto.fit["terms"]["candidates"]) == 4
-    two = meas.subset(np.flatnonzero(np.isin(meas.placement, ["A", "B"])))
-    few = identify(nominal, two, plate, terms=("harmonic",), choose_terms=True)
-    assert few.fit["terms"]["chosen"] == [] and "at least 3" in few.fit["terms"]["reason"]
+    choice = auto.fit["choices"]["terms"]
+    assert choice["chosen"] == "geometry only" and not auto.robot.has_terms
+    assert choice["signal"] < 1.0
+    assert "no joint-term signal" in choice["reason"] and not choice["candidates"]
+    # with a signal, two placements: chosen by the held-out placements, side by side
+    rng = np.random.default_rng(8)
+    truth = with_terms(perturb_robot(nominal, rng), rng)
+    two = _sim(truth, nominal, plate, 9)
+    two = two.subset(np.flatnonzero(np.isin(two.placement, ["A", "B"])))
+    few = identify(nominal, two, plate)
+    assert [c["label"] for c in few.fit["choices"]["terms"]["candidates"]] == \
+        ["geometry only", "harmonic", "compliance", "harmonic+compliance"]
+    assert all(c["predicted_rms_mm"] > 0 for c in few.fit["choices"]["terms"]["candidates"])
 
 
 def test_compensation_with_terms_is_exact(rng):
@@ -231,7 +247,7 @@ def test_cli_terms_from_simulation_to_urdf(tmp_path, cli):
     done = cli("identify", robot, "d.csv", "--plate", "plate.yaml", "--out", "c.yaml",
                "--truth", "t.yaml", "--terms", "auto", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
-    assert "joint terms: " in done.stdout
+    assert "choice of terms: " in done.stdout
     assert load_robot(tmp_path / "c.yaml").has_terms
     done = cli("export-urdf", "c.yaml", "--out", "c.urdf", cwd=tmp_path)
     assert done.returncode == 0 and "no place for joint terms" in done.stdout
@@ -241,3 +257,23 @@ def test_cli_terms_from_simulation_to_urdf(tmp_path, cli):
     bad = cli("identify", robot_path("paper-p5r"), SEED_TABLE, "--out", "x.yaml", "--terms",
               "compliance", cwd=tmp_path)
     assert bad.returncode != 0 and "link masses" in bad.stderr
+
+
+def test_a_second_harmonic_is_fitted_and_kept_in_the_file(tmp_path):
+    nominal = load_robot(robot_path("ur5"))
+    plate = _four_placement_plate()
+    rng = np.random.default_rng(11)
+    truth = perturb_robot(nominal, rng)
+    truth = replace(truth, joints=tuple(
+        replace(j, harmonic2=(math.radians(0.02), -math.radians(0.015))) for j in truth.joints))
+    meas = _sim(truth, nominal, plate, 12)
+    geometry = add_truth(identify(nominal, meas, plate, terms=()), truth, plate)
+    wide = {f"{k}{j}": math.radians(0.02) for k in ("h2sin", "h2cos")
+            for j in nominal.term_joints}  # the truth's size, not the physical prior's
+    second = add_truth(identify(nominal, meas, plate, terms=("harmonic2",), prior=wide),
+                       truth, plate)
+    err = {k: r.truth["regions"]["workspace"]["model"]["rms_mm"]
+           for k, r in (("geometry", geometry), ("second", second))}
+    assert err["second"] < 0.7 * err["geometry"], err
+    assert any(j.harmonic2 != (0.0, 0.0) for j in second.robot.joints)
+    assert "harmonic2" in robot_to_yaml(second.robot)

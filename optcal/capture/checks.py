@@ -275,12 +275,14 @@ def _fit_rows(plate: Plate | None, readings: list[Reading], flags: dict) -> list
 
 
 def _quick_fit(nominal: Robot, plate: Plate | None, meas) -> Robot:
-    """The calibrated robot of a quick identification (``lm``, no validation)."""
+    """The calibrated robot of a quick identification (``lm``, geometry only, no validation;
+    the touches beyond the outlier threshold excluded, not chosen)."""
     from optcal.identify import identify
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return identify(nominal, meas, plate, validation=False, method="lm").robot
+        return identify(nominal, meas, plate, validation=False, method="lm", terms=(),
+                        choose_loss=False).robot
 
 
 def measurements_of(robot: Robot, readings: list[Reading]):

@@ -52,11 +52,13 @@ def add_arguments(parser) -> None:
                         help="write the calibrated robot even when the data do not fit the "
                         "robot file, or the model is predicted or shown worse than the "
                         "nominal away from the data")
-    parser.add_argument("--terms", metavar="TERMS", default="none",
-                        help="joint terms beyond the geometry: none (default); auto (joint "
+    parser.add_argument("--terms", metavar="TERMS", default="auto",
+                        help="joint terms beyond the geometry: auto (default: joint "
                         "compliance under gravity, with link masses, and first-harmonic joint "
-                        "errors, each kept only where leave-one-placement-out shows it pays); "
-                        "or compliance, harmonic, compliance,harmonic (fitted as asked)")
+                        "errors, with priors of the size real drives have, each kept only "
+                        "where it predicts held-out poses better); none; or a comma-separated "
+                        "list of compliance, harmonic, harmonic2 (the second harmonic; fitted "
+                        "as asked, same priors)")
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the identifiability perturbation and samples")
     parser.add_argument("--max-iter", type=int, metavar="N",
@@ -110,7 +112,7 @@ def terms_option(text: str, robot, file: str) -> dict:
         families = tuple(TermFamily(t.strip()) for t in text.split(",") if t.strip())
     except ValueError:
         raise DataError(None, f"--terms '{text}': expected none, auto or a comma-separated "
-                        "list of compliance, harmonic") from None
+                        "list of compliance, harmonic, harmonic2") from None
     if TermFamily.COMPLIANCE in families and not robot.has_inertials:
         raise DataError(file, "--terms compliance needs link masses (mass and com on "
                         "the joints of the robot file; optcal import-urdf carries a URDF's "

@@ -160,7 +160,9 @@ def assess(result: IdentificationResult) -> dict:
         notes.append(f"placement(s) {', '.join(lopo['worse_than_nominal'])}: predicted worse "
                      "by the fit without them than by the nominal: "
                      + more_data_advice(result.data))
+    new = (result.validation or {}).get("new_poses") or {}
     if not lopo and result.free_names and result.validation is not None:
-        notes.append(holdout_note(result.data, result.method))  # (not validated: no note)
+        notes.append(holdout_note(result.data, result.method,
+                                  new.get("predicted_rms_mm") is not None))
     return {"predicted_better": predicted_better, "shown_better": shown_better,
             "writable": not reasons, "reasons": reasons, "notes": notes}

@@ -52,8 +52,10 @@ class IdentifyOptions:
     prior_class : the tolerance class of the prior (default: the robot file's, else
         ``standard``; ``none``: no prior, maximum likelihood).
     terms : joint-term families fitted with the geometry (``optcal.model.joint_terms``); with
-        ``choose_terms`` each family is kept only where leave-one-placement-out shows it
-        pays (``optcal.identify.terms``).
+        ``choose_terms`` each family is kept only where it
+        pays on held-out poses (``optcal.identify.choices``).
+    choose_loss : whether excluding the touches beyond ``outlier_sigma`` must pay on held-out
+        poses (``optcal.identify.choices``; False: they are excluded, as a quick fit does).
     """
 
     method: Method = Method.LM
@@ -77,6 +79,7 @@ class IdentifyOptions:
     first_stage: FirstStage = FirstStage.LM
     terms: tuple[TermFamily, ...] = ()
     choose_terms: bool = False
+    choose_loss: bool = True
     compliance_bound: float = math.radians(DEFAULT_COMPLIANCE_BOUND_DEG_PER_NM)
 
     def __post_init__(self):

@@ -299,6 +299,7 @@ class IdentificationResult:
                          f"{held_out_verdict(held)}")
         for pose in self.poses:
             lines.append(pose_text(pose))
+        lines += validation_lines(self.fit, v)
         if self.truth:
             t = self.truth
             lines.append(f"against the truth ({t.get('region')}, after rigid alignment): "
@@ -397,18 +398,22 @@ def holdout_name(data: dict) -> str:
     return "leave one set-up out" if points else "leave one placement out"
 
 
-def holdout_note(data: dict, method: str) -> str:
-    """Why there is no leave-one-placement-out figure, and what to do about it."""
+def holdout_note(data: dict, method: str, new_poses: bool = False) -> str:
+    """Why there is no leave-one-placement-out figure, and what to do about it; with
+    ``new_poses`` the figure held out by regions within the one placement or set-up exists."""
     touches, points, plates, setups = data_kinds(data)
     if len(plates) + len(setups) >= 2:
         return (f"no leave-one-placement-out figure (method {method} has no fit to hold a "
                 "placement out of): how the calibration does away from the data is not shown")
+    within = ("held out by regions of the joint space within it (predicted on new poses), "
+              if new_poses else "")
     if points and not touches:
-        return ("calibrated from one instrument set-up only: its held-out points share that "
-                "set-up's pose and session, so how the calibration does on other set-ups "
-                f"and poses is predicted, not shown; {more_data_advice(data)}")
-    return ("calibrated from one plate placement only: how it does away from the plate is "
-            "predicted, not shown (no placement to hold out); " + more_data_advice(data))
+        return ("calibrated from one instrument set-up only: " + within + "its held-out "
+                "points share that set-up's pose and session, so how the calibration does on "
+                f"other set-ups is predicted, not shown; {more_data_advice(data)}")
+    return ("calibrated from one plate placement only: " + within + "how it does away from "
+            "the plate is predicted, not shown (no placement to hold out); "
+            + more_data_advice(data))
 
 
 def near_data_label(data: dict) -> str:
@@ -432,7 +437,8 @@ def non_convergence_message(solver: dict) -> str | None:
     return (f"the fit did not converge: {solver.get('name')} {limit} after "
             f"{solver.get('iterations')} iterations, so the calibration is its last iterate, "
             "not an optimum: raise --max-iter, try --method nlp, or check that the data fit "
-            "the robot file")
+            "the robot file (a flat objective along parameters the data barely inform: fix "
+            "them, --fix, or tighten the prior, --prior-class industrial)")
 
 
 def held_out_verdict(held: dict) -> str:
@@ -497,3 +503,33 @@ def _num(value, digits: int = 4) -> str:
 
 def _now() -> str:
     return _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def validation_lines(fit: dict | None, validation: dict | None) -> list[str]:
+    """The block of the held-out validation and the choices it made, for the terminal."""
+    new = (validation or {}).get("new_poses") or {}
+    choices = (fit or {}).get("choices") or {}
+    if not new and not choices:
+        return []
+    out = ["-- validation on poses the fit did not see --"]
+    if new.get("predicted_rms_mm") is not None:
+        out.append(f"predicted on new poses: RMS {new['predicted_rms_mm']:.4f} mm, spread "
+                   f"{new['spread_mm']:.4f} mm over {len(new['folds'])} folds "
+                   f"({new['fold_kind']})")
+    cover = new.get("coverage") or {}
+    for reason in cover.get("not_reached") or []:
+        out.append(f"the data do not reach: {reason}")
+    unc = cover.get("uncertainty") or {}
+    if (unc.get("outside") or {}).get("mean_mm") is not None:
+        out.append(f"extrapolation: {100 * cover['outside_share']:.0f} % of random poses "
+                   f"within the limits lie outside the data; predicted 1-sigma there mean "
+                   f"{unc['outside']['mean_mm']:.4f} mm (at the data's poses "
+                   f"{_num((unc.get('inside') or {}).get('mean_mm'))} mm)")
+    for key, doc in choices.items():
+        cands = ", ".join(f"{c['label']} {_num(c['predicted_rms_mm'])}"
+                          for c in doc.get("candidates", []))
+        out.append(f"choice of {key}: {doc['chosen']} ({doc['reason']})"
+                   + (f"; candidates, predicted RMS mm: {cands}" if cands else ""))
+        if doc.get("excluded_touches"):
+            out.append(f"  rows excluded as outliers: {', '.join(doc['excluded_touches'])}")
+    return out
