@@ -11,17 +11,18 @@ import shutil
 from pathlib import Path
 
 import pytest
+from playwright import sync_api  # the test extra
 
 from tests.capture_tools import CaptureServer
 from tests.conftest import REPO
 
-sync_api = pytest.importorskip("playwright.sync_api", reason="needs playwright (test extra)")
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
         "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic"]
 DESKTOP, TABLET = {"width": 1280, "height": 800}, {"width": 820, "height": 1180}
-pytestmark = pytest.mark.skipif(shutil.which(CHROMIUM) is None,
-                                reason="needs Debian's chromium (apt-get install -y chromium)")
+if shutil.which(CHROMIUM) is None:  # a failure, not a skip: the README's test line installs it
+    raise RuntimeError("the capture page's tests need Debian's chromium at /usr/bin/chromium "
+                       "(sh tests/system-packages.sh installs it)")
 
 
 @pytest.fixture(scope="module")

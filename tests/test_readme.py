@@ -14,8 +14,8 @@ from optcal.cli import COMMANDS, build_parser
 README = Path(__file__).resolve().parents[1] / "README.md"
 QUICK_START = [
     "python -m venv .venv && . .venv/bin/activate && pip install . && optcal demo",
-    "python -m venv .venv && . .venv/bin/activate && pip install '.[test]' && "
-    "python -m pytest -q -n 2 --dist loadfile",
+    "sh tests/system-packages.sh && python -m venv .venv && . .venv/bin/activate && "
+    "pip install '.[test]' && python -m pytest -q -n 2 --dist loadfile",
 ]
 CONTRACT = ("plan", "simulate", "identify", "evaluate", "compensate", "report", "fk",
             "export-urdf", "import-urdf", "demo", "program")
