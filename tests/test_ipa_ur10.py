@@ -35,7 +35,7 @@ def test_one_set_up_chooses_joint_terms_by_joint_space_folds(fitted_on_b):
 
 def test_a_real_touch_is_excluded_only_where_that_pays(fitted_on_b):
     loss = fitted_on_b.fit["choices"]["loss"]
-    assert loss["chosen"].endswith("every touch kept"), loss
+    assert loss["chosen"].endswith("every point kept"), loss
     assert loss["kept_touches"] and not fitted_on_b.outliers
 
 
