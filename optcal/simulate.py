@@ -237,18 +237,55 @@ class Experiment:
     seated_true: np.ndarray  # (N, 3) the sphere centre the true robot was sent to, mm
 
 
+@dataclass(frozen=True)
+class Seating:
+    """How far the seated sphere centre lands from the socket's point: Gaussian noise of 1-sigma
+    ``noise`` mm per axis, or (``tail`` = the Student-t degrees of freedom, > 2) Student-t
+    noise of that standard deviation; plus a bias of ``bias`` mm per unit of lateral stylus
+    tilt (``sin`` of the tilt, toward the tilt's side of the plate's -z axis): a ball that
+    does not sit centred when the stylus leans."""
+
+    noise: float = 0.01
+    tail: float | None = None
+    bias: float = 0.0
+
+    def draw(self, count: int, rng: np.random.Generator) -> np.ndarray:
+        """Seating noise (count, 3), mm."""
+        if self.tail is None:
+            return self.noise * rng.normal(size=(count, 3))
+        nu = float(self.tail)
+        return self.noise * math.sqrt((nu - 2.0) / nu) * rng.standard_t(nu, size=(count, 3))
+
+    def offset(self, plate: Plate, placement: str, directions: np.ndarray) -> np.ndarray:
+        """The seating bias (N, 3), mm, of stylus directions (N, 3) world."""
+        if self.bias == 0.0:
+            return np.zeros_like(directions)
+        n = -plate.placements[placement].T_world_plate()[:3, 2]
+        u = directions / np.linalg.norm(directions, axis=1, keepdims=True)
+        return self.bias * (u - np.outer(u @ n, n))
+
+
+def _seating(seat_noise: float | Seating) -> Seating:
+    return seat_noise if isinstance(seat_noise, Seating) else Seating(noise=float(seat_noise))
+
+
 def simulate_touches(true_robot: Robot, plate: Plate, rng: np.random.Generator,
                      touches: int = 5, placements: list[str] | None = None,
-                     seat_noise: float = 0.01, joint_noise: float = 0.002,
+                     seat_noise: float | Seating = 0.01, joint_noise: float = 0.002,
                      plan: dict[tuple[str, str], np.ndarray] | None = None,
                      nominal: Robot | None = None, max_attempts: int = 20,
                      progress=None, joint_decimals: int | None = None) -> Experiment:
     """Make ``true_robot`` touch every hole of every placement ``touches`` times.
 
+    Stages: the placements checked (``_placements``); per hole, the seated targets and the
+    stylus orientations with the true robot's inverse kinematics (``_touch_planned``,
+    ``_touch_random``); the rows gathered (``_TouchRows``); the joint reading noise and
+    rounding (``recorded_joints``).
+
     Parameters
     ----------
     true_robot : the robot that moves (its sphere centre is seated exactly, then displaced by
-        ``seat_noise`` mm, 1 sigma per axis).
+        ``seat_noise`` mm, 1 sigma per axis, or as a ``Seating`` says).
     plate : holes and placements; ``placements`` restricts them.
     touches : touches per hole (ignored with a plan: the plan's rows are used).
     joint_noise : 1-sigma reading noise, deg for revolute and mm for prismatic joints.
@@ -259,70 +296,34 @@ def simulate_touches(true_robot: Robot, plate: Plate, rng: np.random.Generator,
     joint_decimals : the recorded readings rounded to this many decimals in the robot
         file's units, as a pendant shows them (``quantise_readings``; None: not rounded).
     """
-    names = list(plate.placements) if placements is None else list(placements)
-    for name in names:
-        if name not in plate.placements:
-            raise PlanningError(None, f"placement '{name}' is not in the plate file "
-                                f"(known: {', '.join(plate.placements)})")
-    if plan is not None and nominal is None:
-        raise ModelError("a plan needs the nominal robot to turn its joints into orientations")
-    rev = true_robot.revolute_mask
-    noise_scale = np.where(rev, math.radians(joint_noise), joint_noise)
-    axis = true_robot.tool_axis_unit()
-    rows: dict[str, list] = {k: [] for k in ("placement", "hole", "touch", "q", "dir", "pt")}
+    names = _placements(plate, placements, plan, nominal)
+    seating = _seating(seat_noise)
+    rows = _TouchRows()
     total = sum(len(plate.hole_ids) for _ in names)
     done = 0
     approximated: list[np.ndarray] = []  # deg, planned touches not reproduced exactly
     for name in names:
         seated = dict(zip(plate.hole_ids, plate.seated_points_world(name), strict=True))
-        planned_here = [h for h in plate.hole_ids if plan is not None and (name, h) in plan]
         q_ref = None if plan is not None else reference_configuration(true_robot, plate, name,
                                                                       rng)
         for hole in plate.hole_ids:
             if plan is not None:
-                if hole not in planned_here:
+                if (name, hole) not in plan:
                     done += 1
                     continue
-                q_plan = np.atleast_2d(plan[(name, hole)])
-                T = model_for(nominal).pose(q_plan, nominal.parameters())
-                R = T[:, :3, :3]
-                count = len(q_plan)
-                target = seated[hole] + seat_noise * rng.normal(size=(count, 3))
-                result = _reach_from(true_robot, target, R, q_plan, rng)
-                q, dirs = result.q, R @ axis
-                if not result.ok.all():
-                    bad = np.flatnonzero(~result.ok)
-                    q[bad], dirs[bad], turned = _nearest_orientation(
-                        true_robot, plate, name, target[bad], q_plan[bad], R[bad], hole)
+                q, dirs, target, turned = _touch_planned(
+                    true_robot, nominal, plate, name, hole, seated[hole],
+                    np.atleast_2d(plan[(name, hole)]), seating, rng)
+                if turned is not None:
                     approximated.append(turned)
             else:
-                q = np.zeros((touches, true_robot.n_joints))
-                dirs = np.zeros((touches, 3))
-                target = seated[hole] + seat_noise * rng.normal(size=(touches, 3))
-                missing = np.arange(touches)
-                for _ in range(max_attempts):
-                    d, spin = sample_directions(plate, name, missing.size, rng)
-                    R = frame_from_axis(axis, d, spin)
-                    result = reach(true_robot, target[missing], R, rng, q_ref=q_ref, starts=4)
-                    q[missing[result.ok]] = result.q[result.ok]
-                    dirs[missing[result.ok]] = d[result.ok]
-                    missing = missing[~result.ok]
-                    if missing.size == 0:
-                        break
-                if missing.size:
-                    raise PlanningError(hole, f"placement {name}: no reachable stylus "
-                                        f"orientation found in {max_attempts} attempts")
-            for k in range(len(q)):
-                rows["placement"].append(name)
-                rows["hole"].append(hole)
-                rows["touch"].append(k + 1)
-            rows["q"].append(q)
-            rows["dir"].append(dirs)
-            rows["pt"].append(target)
+                q, dirs, target = _touch_random(true_robot, plate, name, hole, seated[hole],
+                                                q_ref, touches, seating, rng, max_attempts)
+            rows.add(name, hole, q, dirs, target)
             done += 1
             if progress is not None:
                 progress(done, total)
-    if not rows["q"]:
+    if not rows.q:
         raise PlanningError(None, "nothing to simulate: the plan has no rows for these "
                             "placements")
     if approximated:
@@ -331,15 +332,110 @@ def simulate_touches(true_robot: Robot, plate: Plate, rng: np.random.Generator,
                       "flange orientation by the true robot within its joint limits; they "
                       "were touched at the nearest orientation it reaches (turned by up to "
                       f"{turned.max():.2f} deg)", stacklevel=2)
-    # inverse kinematics found where the joints stand; they read that minus their terms
-    q_true = commanded_joints(true_robot, np.concatenate(rows["q"]))
-    q_rec = quantise_readings(true_robot, q_true + noise_scale * rng.normal(size=q_true.shape),
-                              joint_decimals)
-    return Experiment(placement=np.array(rows["placement"], dtype=object),
-                      hole=np.array(rows["hole"], dtype=object),
-                      touch=np.array(rows["touch"]), q_recorded=q_rec, q_true=q_true,
-                      directions=np.concatenate(rows["dir"]),
-                      seated_true=np.concatenate(rows["pt"]))
+    q_true, q_rec = recorded_joints(true_robot, np.concatenate(rows.q), joint_noise, rng,
+                                    joint_decimals)
+    return rows.experiment(q_true, q_rec)
+
+
+def _placements(plate: Plate, placements: list[str] | None, plan, nominal) -> list[str]:
+    """The placements to touch (default all), checked against the plate and the plan."""
+    names = list(plate.placements) if placements is None else list(placements)
+    for name in names:
+        if name not in plate.placements:
+            raise PlanningError(None, f"placement '{name}' is not in the plate file "
+                                f"(known: {', '.join(plate.placements)})")
+    if plan is not None and nominal is None:
+        raise ModelError("a plan needs the nominal robot to turn its joints into orientations")
+    return names
+
+
+def _touch_planned(robot: Robot, nominal: Robot, plate: Plate, placement: str, hole: str,
+                   seated: np.ndarray, q_plan: np.ndarray, seating: Seating,
+                   rng: np.random.Generator):
+    """(q, directions, targets, turned deg or None) of one hole's planned touches: the
+    nominal robot's flange orientation at the planned joints, reached by the true robot
+    from them (the nearest reachable orientation where that fails)."""
+    R = model_for(nominal).pose(q_plan, nominal.parameters())[:, :3, :3]
+    axis = robot.tool_axis_unit()
+    target = seated + seating.draw(len(q_plan), rng) \
+        + seating.offset(plate, placement, R @ axis)
+    result = _reach_from(robot, target, R, q_plan, rng)
+    q, dirs, turned = result.q, R @ axis, None
+    if not result.ok.all():
+        bad = np.flatnonzero(~result.ok)
+        q[bad], dirs[bad], turned = _nearest_orientation(
+            robot, plate, placement, target[bad], q_plan[bad], R[bad], hole)
+    return q, dirs, target, turned
+
+
+def _touch_random(robot: Robot, plate: Plate, placement: str, hole: str, seated: np.ndarray,
+                  q_ref: np.ndarray, touches: int, seating: Seating,
+                  rng: np.random.Generator, max_attempts: int):
+    """(q, directions, targets) of ``touches`` touches of one hole at stylus directions drawn
+    in the tilt cone, on ``q_ref``'s arm branch where it can (``reach``)."""
+    axis = robot.tool_axis_unit()
+    q = np.zeros((touches, robot.n_joints))
+    dirs = np.zeros((touches, 3))
+    noise = seating.draw(touches, rng)
+    target = seated + noise
+    missing = np.arange(touches)
+    for _ in range(max_attempts):
+        d, spin = sample_directions(plate, placement, missing.size, rng)
+        R = frame_from_axis(axis, d, spin)
+        aim = target[missing] + seating.offset(plate, placement, d)
+        result = reach(robot, aim, R, rng, q_ref=q_ref, starts=4)
+        q[missing[result.ok]] = result.q[result.ok]
+        dirs[missing[result.ok]] = d[result.ok]
+        target[missing[result.ok]] = aim[result.ok]
+        missing = missing[~result.ok]
+        if missing.size == 0:
+            break
+    if missing.size:
+        raise PlanningError(hole, f"placement {placement}: no reachable stylus "
+                            f"orientation found in {max_attempts} attempts")
+    return q, dirs, target
+
+
+class _TouchRows:
+    """The touches gathered hole by hole."""
+
+    def __init__(self):
+        self.placement: list[str] = []
+        self.hole: list[str] = []
+        self.touch: list[int] = []
+        self.q: list[np.ndarray] = []
+        self.dirs: list[np.ndarray] = []
+        self.targets: list[np.ndarray] = []
+
+    def add(self, placement: str, hole: str, q: np.ndarray, dirs: np.ndarray,
+            target: np.ndarray) -> None:
+        self.placement += [placement] * len(q)
+        self.hole += [hole] * len(q)
+        self.touch += list(range(1, len(q) + 1))
+        self.q.append(q)
+        self.dirs.append(dirs)
+        self.targets.append(target)
+
+    def experiment(self, q_true: np.ndarray, q_recorded: np.ndarray) -> Experiment:
+        return Experiment(placement=np.array(self.placement, dtype=object),
+                          hole=np.array(self.hole, dtype=object),
+                          touch=np.array(self.touch), q_recorded=q_recorded, q_true=q_true,
+                          directions=np.concatenate(self.dirs),
+                          seated_true=np.concatenate(self.targets))
+
+
+def recorded_joints(robot: Robot, q_reached: np.ndarray, joint_noise: float,
+                    rng: np.random.Generator, decimals: int | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """(true, recorded) joint readings (N, n) of the joint positions inverse kinematics
+    found (``q_reached``): the joints read those minus their terms (``commanded_joints``);
+    the recorded ones add Gaussian noise of 1-sigma ``joint_noise`` (deg revolute, mm
+    prismatic) and are rounded to ``decimals`` (``quantise_readings``)."""
+    noise_scale = np.where(robot.revolute_mask, math.radians(joint_noise), joint_noise)
+    q_true = commanded_joints(robot, q_reached)
+    q_rec = quantise_readings(robot, q_true + noise_scale * rng.normal(size=q_true.shape),
+                              decimals)
+    return q_true, q_rec
 
 
 def quantise_readings(robot: Robot, q: np.ndarray, decimals: int | None) -> np.ndarray:

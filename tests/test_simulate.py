@@ -348,3 +348,38 @@ def test_cli_plate_may_follow_the_options(cli, tmp_path):
                tmp_path / "t.yaml", "--placements", "A", "--touches", "1", PLATE_PATH)
     assert done.returncode == 0, done.stderr
     assert len(pd.read_csv(tmp_path / "d.csv")) == 6
+
+
+def _digest(exp) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for a in (exp.q_recorded, exp.q_true, exp.directions, exp.seated_true):
+        h.update(np.round(a, 9).tobytes())
+    h.update("|".join(f"{p}/{o}/{t}" for p, o, t in
+                      zip(exp.placement, exp.hole, exp.touch, strict=True)).encode())
+    return h.hexdigest()[:16]
+
+
+@pytest.mark.parametrize("seed, plain, planned", [(0, "51623e1b20f095e2", "cc83039bad2b0016"),
+                                                  (1, "fb02ea7ed10f8971", "29891f1a76e02c0f")])
+def test_simulate_touches_output_is_unchanged_by_its_split_into_stages(seed, plain, planned):
+    # digests of the seeded output of simulate_touches before it was split into its stages
+    import warnings
+
+    from optcal.files.plate import load_plate
+
+    robot = load_robot(robot_path("ur5"))
+    plate = load_plate(PLATE_PATH)
+    rng = np.random.default_rng(seed)
+    truth = perturb_robot(robot, rng, ErrorPreset.PAPER)
+    exp = simulate_touches(truth, plate, rng, touches=3, joint_decimals=3 if seed else None)
+    assert _digest(exp) == plain
+    plan: dict = {}
+    for p, h, q in zip(exp.placement, exp.hole, exp.q_recorded, strict=True):
+        plan.setdefault((p, h), []).append(q)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        again = simulate_touches(truth, plate, np.random.default_rng(seed + 10),
+                                 plan={k: np.array(v) for k, v in plan.items()}, nominal=robot)
+    assert _digest(again) == planned

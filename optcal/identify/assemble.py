@@ -271,7 +271,8 @@ def assemble_result(problem: IdentificationProblem, outcome: FitOutcome,
            "dof": int(dof), "rms_before_mm": _rms(n_before[used]),
            "rms_after_mm": _rms(n_after[used]),
            "max_after_mm": float(n_after[used].max()) if used.any() else None,
-           "n_used": int(used.sum()), "n_outliers": len(outliers)}
+           "n_used": int(used.sum()), "n_outliers": len(outliers),
+           "prior_scales": outcome.prior_scales}
     n_holes = len({(meas.placement[r], meas.hole[r]) for r in problem.rows
                    if meas.hole[r] != ""})
     data = {"file": meas.file, "touches": int(len(meas)), "holes": n_holes,

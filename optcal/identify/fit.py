@@ -10,6 +10,11 @@ merely large) is caught by its deleted residual: the fit and its group's nuisanc
 noise. Each stage is solved by a ``StageSolver``:
 ``stage(problem, x0, weights, loss_scale, sigma, state) -> (FitStage, state)``, ``state``
 being the solver's own warm-start information (IPOPT's multipliers, LM's damping).
+
+With an estimated prior (class ``evidence``, the default) the prior's scales are estimated
+(``optcal.identify.prior_scales``) after the first stage and again after each later one; a
+stage is solved again (up to ``PRIOR_ROUNDS`` times) while they still move by more than 10 %.
+The outcome carries them; ``fitted_problem`` is the problem with that prior.
 """
 
 from __future__ import annotations
@@ -21,10 +26,12 @@ from typing import Any
 
 import numpy as np
 
+from optcal.identify import prior_scales
 from optcal.identify.downdate import Downdates
 from optcal.identify.losses import Loss
 from optcal.identify.outcome import FitOutcome, FitStage
 from optcal.identify.problem import IdentificationProblem, thin_rows
+from optcal.model.priors import resolved_class
 
 COARSE_SCALE_MM = 1.0  # loss scale of the first fit, before the noise is known
 NOISE_FLOOR_MM = 1e-4  # the loss scale never goes below huber_k times this
@@ -34,6 +41,7 @@ NOISE_ROUNDS = 4  # a stage is solved again (up to this often) while the noise e
 OUTLIER_FLOOR_MM = 1e-3  # a row closer than this to its target is never an outlier
 SUSPECT_SIGMA = 3.0  # rows above this times the noise are checked for having been absorbed
 MAX_SUSPECTS = 10  # at most this many rows checked per stage
+PRIOR_ROUNDS = 2  # a stage is solved again at most this often for the prior's scales
 
 
 StageSolver = Callable[[IdentificationProblem, np.ndarray, np.ndarray, float, float, Any],
@@ -88,6 +96,20 @@ def _absorbed(problem: IdentificationProblem, res: np.ndarray, excluded: np.ndar
     return out
 
 
+def estimates_prior(problem: IdentificationProblem) -> bool:
+    """Whether the fit estimates the prior's scales (``optcal.model.priors``)."""
+    return resolved_class(problem.robot, problem.options.prior_class).estimated \
+        and bool(np.any(problem.prior_precision > 0))
+
+
+def fitted_problem(problem: IdentificationProblem, outcome: FitOutcome
+                   ) -> IdentificationProblem:
+    """The problem with the prior the fit ended with (its estimated scales, if any)."""
+    if outcome.prior_precision is None:
+        return problem
+    return replace(problem, prior_precision=outcome.prior_precision)
+
+
 def staged_fit(problem: IdentificationProblem, stage: StageSolver, name: str, *,
                first: StageSolver | None = None, warm: StageSolver | None = None,
                first_state_reset: Callable[[Any], Any] | None = None) -> FitOutcome:
@@ -115,6 +137,11 @@ def staged_fit(problem: IdentificationProblem, stage: StageSolver, name: str, *,
     sigma = max(noise, NOISE_FLOOR_MM)
     refits = 0
     excluded = np.zeros(N, dtype=bool)
+    original, scales = problem, None
+    if estimates_prior(problem):
+        scales = prior_scales.estimate(original, x, weights, max(noise, PRIOR_NOISE_FLOOR_MM))
+        if scales is not None:
+            problem = replace(problem, prior_precision=scales.precision(original))
     while True:
         scale = loss_scale_of(problem, sigma)
         prior_sigma = max(noise, PRIOR_NOISE_FLOOR_MM)  # the prior's weight: the noise itself
@@ -136,13 +163,33 @@ def staged_fit(problem: IdentificationProblem, stage: StageSolver, name: str, *,
                 break
             scale = loss_scale_of(problem, sigma)
             prior_sigma = max(noise, PRIOR_NOISE_FLOOR_MM)
+        rounds = 0
+        while scales is not None and rounds < PRIOR_ROUNDS:  # the scales at the new point
+            again = prior_scales.estimate(original, x, weights,
+                                          max(noise, PRIOR_NOISE_FLOOR_MM), start=scales)
+            if again is None or not prior_scales.changed(scales, again):
+                scales = again or scales
+                break
+            scales, rounds = again, rounds + 1
+            problem = replace(problem, prior_precision=scales.precision(original))
+            scale = loss_scale_of(problem, sigma)
+            prior_sigma = max(noise, PRIOR_NOISE_FLOOR_MM)
+            result, state = stage(problem, x, weights, scale, prior_sigma, state)
+            used_scale, used_prior = scale, prior_sigma
+            stages.append(result)
+            x = result.x
+            res = problem.residuals(x)
+            used = weights > 0
+            noise = robust_sigma(res, used, problem.noise_dof(int(used.sum())))
+            sigma = max(noise, NOISE_FLOOR_MM)
         if opts.keep_outliers or refits >= opts.max_refits:
             break
         now = _outliers(problem, res, excluded, sigma)
         if not (now & ~excluded).any():
             now = _absorbed(problem, res, excluded, sigma, FitOutcome(
                 x=x, weights=weights, sigma=sigma, loss_scale=used_scale, stages=(),
-                refits=refits, solver_name=name, prior_sigma=used_prior))
+                refits=refits, solver_name=name, prior_sigma=used_prior,
+                prior_precision=None if scales is None else problem.prior_precision))
         if not (now & ~excluded).any():
             break
         excluded = now
@@ -152,4 +199,6 @@ def staged_fit(problem: IdentificationProblem, stage: StageSolver, name: str, *,
             break
     return FitOutcome(x=x, weights=weights, sigma=sigma, loss_scale=used_scale,
                       stages=tuple(stages), refits=refits, solver_name=name,
-                      prior_sigma=used_prior)
+                      prior_sigma=used_prior,
+                      prior_precision=None if scales is None else problem.prior_precision,
+                      prior_scales=None if scales is None else scales.to_dict())

@@ -32,3 +32,5 @@ class FitOutcome:
     solver_name: str
     choice: str = ""  # why this solver, when it was chosen automatically
     prior_sigma: float = 1.0  # the noise that weighed the prior in the last stage, mm
+    prior_precision: np.ndarray | None = None  # (m,) the estimated prior's, None: the problem's
+    prior_scales: dict | None = None  # the estimated scales (optcal.identify.prior_scales)

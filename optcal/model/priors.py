@@ -9,16 +9,22 @@ Classes (1 sigma; joint lengths and angles of every row, and the tool point):
 
 - ``precision``: 0.2 mm, 0.05 deg, tool 2 mm (a machined, metrology-grade arm);
 - ``industrial``: 1 mm, 0.25 deg, tool 5 mm;
-- ``standard`` (the default): 2 mm, 1 deg, tool 10 mm (weak: a robot whose file comes from
-  its drawings, a probe mounted by hand);
+- ``standard``: 2 mm, 1 deg, tool 10 mm (weak: a robot whose file comes from its drawings,
+  a probe mounted by hand);
 - ``loose``: 10 mm, 5 deg, tool 50 mm;
-- ``none``: no prior (maximum likelihood).
+- ``none``: no prior (maximum likelihood);
+- ``evidence`` (the default): one 1-sigma per group of parameters (``PRIOR_GROUPS``: joint
+  lengths, joint angles, tool, compliances, harmonics) estimated from the data by maximising
+  the marginal likelihood of the linearised fit (``optcal.identify.prior_scales``), within
+  ``GROUP_RANGES``; the fit starts from ``standard``'s sizes, and a group the data do not
+  inform keeps them.
 
 Joint terms (``optcal.model.joint_terms``) get their own 1-sigma per class (``term_sigmas``:
 compliance in deg per N m, harmonic in deg).
 
-With the default the prior barely moves what the data determine (posterior spread well below
-the prior's) and holds at the nominal what they do not.
+A fixed class pulls a robot whose errors are larger than its sizes back toward the nominal
+(the seed paper's 3 mm, 1.5 deg errors under ``standard``: 1.25x the error of an
+unregularised fit); the estimated scales follow the errors the data show.
 """
 
 from __future__ import annotations
@@ -40,6 +46,12 @@ class ToleranceClass(enum.Enum):
     STANDARD = "standard"
     LOOSE = "loose"
     NONE = "none"
+    EVIDENCE = "evidence"
+
+    @property
+    def estimated(self) -> bool:
+        """Whether the sizes are estimated from the data (the class's sizes only start it)."""
+        return self is ToleranceClass.EVIDENCE
 
     @property
     def sigmas(self) -> tuple[float, float, float] | None:
@@ -49,7 +61,7 @@ class ToleranceClass(enum.Enum):
                 return 0.2, 0.05, 2.0
             case ToleranceClass.INDUSTRIAL:
                 return 1.0, 0.25, 5.0
-            case ToleranceClass.STANDARD:
+            case ToleranceClass.STANDARD | ToleranceClass.EVIDENCE:
                 return 2.0, 1.0, 10.0
             case ToleranceClass.LOOSE:
                 return 10.0, 5.0, 50.0
@@ -65,7 +77,8 @@ class ToleranceClass(enum.Enum):
                 return 0.001, 0.002
             case ToleranceClass.INDUSTRIAL:
                 return 0.003, 0.005
-            case ToleranceClass.STANDARD:  # 1e-4 rad/Nm: tens of um at the tool per 10 Nm
+            # 1e-4 rad/Nm: tens of um at the tool per 10 Nm
+            case ToleranceClass.STANDARD | ToleranceClass.EVIDENCE:
                 return 0.006, 0.01
             case ToleranceClass.LOOSE:
                 return 0.03, 0.05
@@ -74,7 +87,17 @@ class ToleranceClass(enum.Enum):
         raise ModelError(f"unknown tolerance class {self!r}")
 
 
-DEFAULT_CLASS = ToleranceClass.STANDARD
+DEFAULT_CLASS = ToleranceClass.EVIDENCE
+
+# the groups of parameters that share one estimated 1-sigma, and the range (internal units:
+# mm, rad, rad/Nm) each is searched in
+PRIOR_GROUPS = ("lengths", "angles", "tool", "compliance", "harmonic")
+GROUP_RANGES = {"lengths": (0.005, 20.0), "angles": (math.radians(1e-4), math.radians(5.0)),
+                "tool": (0.005, 50.0),
+                "compliance": (math.radians(1e-6), math.radians(0.05)),
+                "harmonic": (math.radians(1e-5), math.radians(0.1))}
+GROUP_UNITS = {"lengths": "mm", "angles": "deg", "tool": "mm", "compliance": "deg/Nm",
+               "harmonic": "deg"}
 
 
 def tolerance_class(name: str | ToleranceClass | None) -> ToleranceClass:
@@ -136,6 +159,33 @@ def prior_from_file(doc, file: str, angle_to_rad: float) -> PriorSpec | None:
                             column=f"prior.sigma.{name}")
         sigma[str(name)] = float(value) * (angle_to_rad if _is_angle(str(name)) else 1.0)
     return PriorSpec(tol, sigma)
+
+
+def resolved_class(robot, tolerance: str | ToleranceClass | None = None) -> ToleranceClass:
+    """The class a fit uses: ``tolerance``, else the robot file's, else the default."""
+    if tolerance is not None:
+        return tolerance_class(tolerance)
+    return (robot.prior or PriorSpec()).tolerance
+
+
+def prior_groups(robot, layout, overrides: Mapping[str, float] | None = None) -> np.ndarray:
+    """The index into ``PRIOR_GROUPS`` of every parameter of ``layout`` (P,), -1 for those
+    whose 1-sigma is not estimated: the base, and those the robot file or ``overrides`` set."""
+    out = np.full(len(layout), -1)
+    rows = np.zeros(len(layout), dtype=bool)
+    rows[layout.rows] = True
+    angle = layout.is_angle()
+    out[rows & ~angle] = PRIOR_GROUPS.index("lengths")
+    out[rows & angle] = PRIOR_GROUPS.index("angles")
+    out[layout.tool] = PRIOR_GROUPS.index("tool")
+    out[layout.term("compliance")] = PRIOR_GROUPS.index("compliance")
+    out[layout.term("hsin")] = out[layout.term("hcos")] = PRIOR_GROUPS.index("harmonic")
+    spec = robot.prior or PriorSpec()
+    names = set(layout.names)
+    for name in list(spec.sigma) + list(overrides or {}):
+        if name in names:
+            out[layout.index(name)] = -1
+    return out
 
 
 def prior_sigmas(robot, spec: PriorSpec | None = None,

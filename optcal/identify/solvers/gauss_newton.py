@@ -34,7 +34,7 @@ import time
 import numpy as np
 
 from optcal.identify.assemble import assemble_result
-from optcal.identify.fit import staged_fit
+from optcal.identify.fit import fitted_problem, staged_fit
 from optcal.identify.losses import Loss, curvature
 from optcal.identify.outcome import FitStage
 from optcal.identify.problem import IdentificationProblem
@@ -376,4 +376,6 @@ class GaussNewtonSolver:
 
     def solve(self, problem: IdentificationProblem) -> IdentificationResult:
         t0 = time.perf_counter()
-        return assemble_result(problem, self.fit(problem), time.perf_counter() - t0)
+        outcome = self.fit(problem)
+        return assemble_result(fitted_problem(problem, outcome), outcome,
+                               time.perf_counter() - t0)

@@ -26,7 +26,7 @@ import casadi as ca
 import numpy as np
 
 from optcal.identify.assemble import assemble_result
-from optcal.identify.fit import staged_fit
+from optcal.identify.fit import fitted_problem, staged_fit
 from optcal.identify.options import FirstStage, Hessian
 from optcal.identify.outcome import FitOutcome, FitStage
 from optcal.identify.problem import IdentificationProblem
@@ -247,4 +247,6 @@ class IpoptSolver:
 
     def solve(self, problem: IdentificationProblem) -> IdentificationResult:
         t0 = time.perf_counter()
-        return assemble_result(problem, self.fit(problem), time.perf_counter() - t0)
+        outcome = self.fit(problem)
+        return assemble_result(fitted_problem(problem, outcome), outcome,
+                               time.perf_counter() - t0)

@@ -1,0 +1,155 @@
+"""The prior's scales estimated from the data: evidence (marginal likelihood) maximisation.
+
+Each group of parameters (``optcal.model.priors.PRIOR_GROUPS``: joint lengths, joint angles,
+tool, compliances, harmonics) shares one prior 1-sigma ``s_g``. On the fit linearised at the
+variables reached, with the nuisance (placement and instrument poses) projected out, the
+corrections ``delta`` (internal units) see ``y = A delta + e``, ``e ~ N(0, sigma^2)`` per
+component, ``delta_i ~ N(0, s_g(i)^2)``; the log evidence of the scales is, up to a constant,
+
+    0.5 g^T H^-1 g / sigma^4 - 0.5 log det H - sum_i log s_g(i),
+    H = A^T A / sigma^2 + diag(1 / s^2),  g = A^T y,  y = A delta_hat - r_hat.
+
+It is maximised over ``log s_g`` one group at a time (bounded golden-section/Brent within
+``GROUP_RANGES``, a few sweeps): an m x m Cholesky per evaluation, cheap beside a fit. A group
+the data do not inform (fewer than ``MIN_EFFECTIVE`` well-determined parameters,
+``gamma_g = sum (1 - Sigma_ii / s^2)``) keeps its starting size.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from optcal.model.priors import GROUP_RANGES, GROUP_UNITS, PRIOR_GROUPS, prior_groups
+
+MIN_EFFECTIVE = 0.5  # a group with fewer well-determined parameters keeps its start
+SWEEPS = 3  # coordinate sweeps over the groups at most
+LOG_TOL = 0.01  # golden-section tolerance on log s (1 %)
+
+
+@dataclass(frozen=True)
+class PriorScales:
+    """Estimated 1-sigma per group (internal units), the start's, the effective number of
+    parameters the data determine in each group, and the free parameters' group (m,)."""
+
+    sigma: dict[str, float]
+    start: dict[str, float]
+    effective: dict[str, float]
+    kept_start: tuple[str, ...]
+    group: np.ndarray
+
+    def precision(self, problem) -> np.ndarray:
+        """The problem's ``prior_precision`` (m,) with these scales on the estimated groups."""
+        out = np.array(problem.prior_precision, dtype=float)
+        for k, name in enumerate(PRIOR_GROUPS):
+            rows = self.group == k
+            if name in self.sigma and rows.any():
+                out[rows] = (problem.scales[rows] / self.sigma[name]) ** 2
+        return out
+
+    def to_dict(self) -> dict:
+        """Per group: the scale chosen and the start (display units: mm, deg, deg/Nm), the
+        effective number of parameters, and why."""
+        out = {}
+        for name, value in self.sigma.items():
+            show = math.degrees if GROUP_UNITS[name] != "mm" else float
+            out[name] = {"sigma": show(value), "start": show(self.start[name]),
+                         "unit": GROUP_UNITS[name], "effective": self.effective[name],
+                         "why": "not informed by these data: kept at its start"
+                         if name in self.kept_start else "evidence maximum"}
+        return out
+
+
+def linear_system(problem, x: np.ndarray, weights: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """``A^T A`` (m, m) and ``A^T y`` (m,) of the used rows' linearisation at x, nuisance
+    projected out, A in internal units (mm per mm / rad / rad per N m)."""
+    used = np.asarray(weights) > 0
+    pos, Jx = problem.positions(x)
+    r = pos - problem.targets(x)
+    stacked = np.concatenate([Jx / problem.scales, r[:, :, None]], axis=2)
+    E = problem.observations.eliminate(stacked, problem.targets(x), used)
+    E = E.reshape(-1, E.shape[-1])
+    A, r_hat = E[:, :-1], E[:, -1]
+    delta = problem.scales * np.asarray(x)[:problem.n_free]
+    G = A.T @ A
+    return G, G @ delta - A.T @ r_hat
+
+
+def log_evidence(G: np.ndarray, g: np.ndarray, sigma: float, s: np.ndarray
+                 ) -> tuple[float, np.ndarray]:
+    """The log evidence (up to a constant) of prior 1-sigmas ``s`` (m,; inf: no prior) and
+    the posterior variances (m,)."""
+    prior = np.where(np.isfinite(s), 1.0 / np.square(s), 0.0)
+    H = G / sigma ** 2 + np.diag(prior)
+    d = np.sqrt(np.maximum(np.diag(H), 1e-300))
+    Hs = H / np.outer(d, d)  # scaled for a well-conditioned Cholesky
+    try:
+        L = np.linalg.cholesky(Hs + 1e-12 * np.eye(len(s)))
+    except np.linalg.LinAlgError:
+        return -math.inf, np.full(len(s), np.inf)
+    z = np.linalg.solve(L, g / d)
+    logdet = 2.0 * float(np.log(np.diag(L)).sum()) + 2.0 * float(np.log(d).sum())
+    finite = np.isfinite(s)
+    value = 0.5 * float(z @ z) / sigma ** 4 - 0.5 * logdet - float(np.log(s[finite]).sum())
+    Linv = np.linalg.solve(L, np.eye(len(s)))
+    variance = np.einsum("ij,ij->j", Linv, Linv) / d ** 2
+    return value, variance
+
+
+def estimate(problem, x: np.ndarray, weights: np.ndarray, sigma: float,
+             start: PriorScales | None = None) -> PriorScales | None:
+    """The evidence-maximising scales of the problem's estimated groups at variables x, noise
+    ``sigma`` (mm per axis); None when no free parameter belongs to an estimated group."""
+    group_all = prior_groups(problem.robot, problem.layout, problem.options.prior)
+    group = group_all[problem.free]
+    names = [n for k, n in enumerate(PRIOR_GROUPS) if np.any(group == k)]
+    if not names or not sigma > 0:
+        return None
+    with np.errstate(divide="ignore"):
+        s = np.where(problem.prior_precision > 0,
+                     problem.scales / np.sqrt(problem.prior_precision), np.inf)
+    begin = {n: float(np.median(s[group == PRIOR_GROUPS.index(n)])) for n in names}
+    current = dict(begin if start is None else {n: start.sigma.get(n, begin[n])
+                                                for n in names})
+    G, g = linear_system(problem, x, weights)
+
+    def vector(values: dict[str, float]) -> np.ndarray:
+        out = s.copy()
+        for n, v in values.items():
+            out[group == PRIOR_GROUPS.index(n)] = v
+        return out
+
+    for _ in range(SWEEPS):
+        moved = 0.0
+        for n in names:
+            lo, hi = (math.log(v) for v in GROUP_RANGES[n])
+
+            def cost(u, n=n):
+                return -log_evidence(G, g, sigma, vector({**current, n: math.exp(u)}))[0]
+
+            best = minimize_scalar(cost, bounds=(lo, hi), method="bounded",
+                                   options={"xatol": LOG_TOL})
+            moved = max(moved, abs(best.x - math.log(current[n])))
+            current[n] = math.exp(float(best.x))
+        if moved < 2 * LOG_TOL:
+            break
+    _, variance = log_evidence(G, g, sigma, vector(current))
+    effective, kept = {}, []
+    for n in names:
+        rows = group == PRIOR_GROUPS.index(n)
+        effective[n] = float(np.sum(1.0 - np.clip(variance[rows] / current[n] ** 2, 0, 1)))
+        if effective[n] < MIN_EFFECTIVE:
+            current[n], _ = begin[n], kept.append(n)
+    return PriorScales(sigma=current, start=begin, effective=effective, kept_start=tuple(kept),
+                       group=group)
+
+
+def changed(a: PriorScales | None, b: PriorScales | None, tol: float = 0.1) -> bool:
+    """Whether two estimates differ by more than ``tol`` in the log of any group's scale."""
+    if a is None or b is None:
+        return a is not b
+    return any(abs(math.log(b.sigma[n] / a.sigma[n])) > tol for n in b.sigma)
