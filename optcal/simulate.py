@@ -1,6 +1,9 @@
 """Simulated experiments: a "true" robot and the readings it would record.
 
-The true robot is the nominal one plus Gaussian parameter errors (``ErrorPreset``). For every
+The true robot is the nominal one plus Gaussian parameter errors (``ErrorPreset``), or, with
+the ``real`` preset (``REAL``, a ``RealPreset``: every size measured on the shared real data,
+see its docstring), also joint compliance under gravity, harmonic joint errors and
+Student-t seating errors with a tilt-dependent bias (``Seating``). For every
 placement and hole, the probe is seated at stylus directions drawn within the plate's tilt
 cone (or given by a plan), and inverse kinematics on the TRUE robot puts its sphere centre at
 the seated point. The recorded readings get joint noise; the seated point gets seating noise.
@@ -45,9 +48,11 @@ class ErrorPreset(enum.Enum):
 
 
 def perturb_robot(robot: Robot, rng: np.random.Generator,
-                  preset: ErrorPreset = ErrorPreset.INDUSTRIAL, scale: float = 1.0) -> Robot:
+                  preset: ErrorPreset | RealPreset = ErrorPreset.INDUSTRIAL,
+                  scale: float = 1.0) -> Robot:
     """A "true" robot: Gaussian errors on alpha, a, theta, d of every row, beta of the rows
-    that declare it, and tool xyz, of the preset's size times ``scale``. Base unchanged."""
+    that declare it, and tool xyz, of the preset's size (``sigmas``) times ``scale``. Base
+    unchanged."""
     if not (math.isfinite(scale) and scale >= 0):
         raise ModelError(f"error scale must be a finite number >= 0, got {scale}")
     length, angle_deg, tool = (s * scale for s in preset.sigmas)
@@ -82,6 +87,63 @@ def perturb_terms(robot: Robot, rng: np.random.Generator, compliance: float = 0.
             j = replace(j, harmonic=tuple(v + harmonic * rng.normal() for v in j.harmonic))
         joints[i - 1] = j
     return replace(robot, joints=tuple(joints))
+
+
+@dataclass(frozen=True)
+class RealPreset:
+    """A true robot that behaves like the real ones of the shared data (``REAL``): geometric
+    errors, joint compliance under gravity, harmonic joint errors, and heavy-tailed seating
+    errors with a seating bias that depends on the stylus's tilt.
+
+    Every size was measured with optcal's own fit (``benchmarks/research/real_sizes.py``) on
+    the tuning data only, MUKCa ``panda_3`` (six placements, 387 touches) and IPA UR10 series
+    B (1,495 tracker points); MUKCa ``panda_6`` and IPA series C are kept out. Each size is
+    the RMS of the two robots' figures where both give one:
+
+    - ``sigmas`` (length mm, angle deg, tool mm): the prior scales the default fit (class
+      ``evidence``) estimates, panda_3 0.205 mm, 0.156 deg, 1.01 mm; series B 0.552 mm,
+      0.038 deg, 9.04 mm (its probe offset is 16 mm off in the robot file);
+    - ``compliance`` (deg per kN m, 1-sigma, on every joint): the evidence scale of the
+      compliances (``--terms compliance,harmonic``), panda_3 1.03, series B 0.47;
+    - ``harmonic`` (deg, 1-sigma of each sin and cos part): likewise, panda_3 0.0121, series B
+      0.0278;
+    - ``seat_noise`` (mm per axis): panda_3's residual after the fit with those terms,
+      1.4826 MAD 0.090 mm (0.116 geometry only);
+    - ``seat_tail`` (Student-t degrees of freedom): from the excess kurtosis of series B's
+      residual components after the fit with the terms, 0.80 (outliers excluded), by
+      ``nu = 4 + 6 / excess``: 11.5; panda_3's residuals show none (-0.04);
+    - ``seat_bias`` (mm per unit ``sin`` of the stylus tilt): panda_3's residuals regressed on
+      the stylus's lateral direction (relative to its hole's mean) by a 3x3 map: spectral
+      norm 0.114 mm, 1.9 % of the residual variance; the simulated map is drawn per
+      experiment, Gaussian entries scaled to that norm's size.
+    """
+
+    value = "real"
+    sigmas: tuple[float, float, float] = (0.42, 0.11, 6.4)
+    compliance: float = 0.80
+    harmonic: float = 0.021
+    seat_noise: float = 0.09
+    seat_tail: float = 11.5
+    seat_bias: float = 0.11
+
+    def true_robot(self, nominal: Robot, rng: np.random.Generator, scale: float = 1.0
+                   ) -> Robot:
+        """Geometric errors (``perturb_robot``), then compliances (where the robot file has
+        link masses) and harmonic errors (``perturb_terms``), all times ``scale``."""
+        truth = perturb_robot(nominal, rng, self, scale)
+        compliance = math.radians(self.compliance) / 1e3 * scale if nominal.has_inertials \
+            else 0.0
+        return perturb_terms(truth, rng, compliance, math.radians(self.harmonic) * scale)
+
+    def seating(self, rng: np.random.Generator, noise: float | None = None) -> Seating:
+        """Student-t seating noise (1-sigma ``noise`` mm, default the preset's) and a tilt
+        bias map drawn with ``rng``."""
+        bias = self.seat_bias / (2.0 * math.sqrt(3.0)) * rng.normal(size=(3, 3))
+        return Seating(noise=self.seat_noise if noise is None else float(noise),
+                       tail=self.seat_tail, bias=bias)
+
+
+REAL = RealPreset()
 
 
 def sample_directions(plate: Plate, placement: str, count: int, rng: np.random.Generator
@@ -242,12 +304,13 @@ class Seating:
     """How far the seated sphere centre lands from the socket's point: Gaussian noise of 1-sigma
     ``noise`` mm per axis, or (``tail`` = the Student-t degrees of freedom, > 2) Student-t
     noise of that standard deviation; plus a bias of ``bias`` mm per unit of lateral stylus
-    tilt (``sin`` of the tilt, toward the tilt's side of the plate's -z axis): a ball that
-    does not sit centred when the stylus leans."""
+    tilt (``sin`` of the tilt, toward the tilt's side of the plate's -z axis; or a 3x3 map
+    of the lateral tilt vector, world): a ball that does not sit centred when the stylus
+    leans."""
 
     noise: float = 0.01
     tail: float | None = None
-    bias: float = 0.0
+    bias: float | np.ndarray = 0.0  # mm per unit sin tilt, or a 3x3 map (world) of the tilt
 
     def draw(self, count: int, rng: np.random.Generator) -> np.ndarray:
         """Seating noise (count, 3), mm."""
@@ -258,11 +321,13 @@ class Seating:
 
     def offset(self, plate: Plate, placement: str, directions: np.ndarray) -> np.ndarray:
         """The seating bias (N, 3), mm, of stylus directions (N, 3) world."""
-        if self.bias == 0.0:
+        bias = np.asarray(self.bias, dtype=float)
+        if not bias.any():
             return np.zeros_like(directions)
         n = -plate.placements[placement].T_world_plate()[:3, 2]
         u = directions / np.linalg.norm(directions, axis=1, keepdims=True)
-        return self.bias * (u - np.outer(u @ n, n))
+        lateral = u - np.outer(u @ n, n)
+        return lateral * bias if bias.ndim == 0 else lateral @ bias.T
 
 
 def _seating(seat_noise: float | Seating) -> Seating:

@@ -383,3 +383,49 @@ def test_simulate_touches_output_is_unchanged_by_its_split_into_stages(seed, pla
         again = simulate_touches(truth, plate, np.random.default_rng(seed + 10),
                                  plan={k: np.array(v) for k, v in plan.items()}, nominal=robot)
     assert _digest(again) == planned
+
+
+def test_real_preset_true_robot_has_compliance_harmonics_and_geometric_errors():
+    from optcal.simulate import REAL
+
+    robot = load_robot(robot_path("ur5"))
+    truth = REAL.true_robot(robot, np.random.default_rng(0))
+    compliances = [j.compliance for j in truth.joints]
+    harmonics = np.array([j.harmonic for j in truth.joints])
+    assert all(c > 0 for c in compliances)  # ur5.yaml has link masses
+    assert np.abs(harmonics).max() > 0
+    delta = truth.parameters() - robot.parameters()
+    assert 0 < np.abs(delta).max() < 50
+
+
+def test_real_preset_seating_is_student_t_of_the_preset_size_with_a_tilt_bias(plate):
+    from optcal.simulate import REAL, Seating
+
+    seating = REAL.seating(np.random.default_rng(1))
+    noise = seating.draw(20000, np.random.default_rng(2))
+    assert noise.std() == pytest.approx(REAL.seat_noise, rel=0.05)
+    z = noise.ravel() / noise.std()
+    assert np.mean(z ** 4) - 3.0 > 0.3  # heavier tails than Gaussian (t with 11.5 dof: 0.8)
+    name = next(iter(plate.placements))
+    down = -plate.placements[name].T_world_plate()[:3, 2]
+    assert np.allclose(seating.offset(plate, name, down[None]), 0.0)  # no tilt, no bias
+    tilted = down + 0.3 * np.cross(down, [1.0, 0.0, 0.0])
+    assert np.abs(seating.offset(plate, name, tilted[None])).max() > 1e-4
+    iso = Seating(noise=0.0, bias=0.1).offset(plate, name, tilted[None])[0]
+    u = tilted / np.linalg.norm(tilted)
+    assert np.allclose(iso, 0.1 * (u - (u @ down) * down))
+
+
+def test_simulate_cli_real_preset_writes_its_seating_to_the_truth(tmp_path):
+    import yaml
+
+    from optcal.cli import main
+
+    out, truth = tmp_path / "d.csv", tmp_path / "t.yaml"
+    assert main(["simulate", str(robot_path("ur5")), str(PLATE_PATH), "--out", str(out),
+                 "--truth", str(truth), "--preset", "real", "--touches", "2"]) == 0
+    doc = yaml.safe_load(truth.read_text())
+    assert doc["simulation"]["preset"] == "real"
+    assert doc["simulation"]["seat_noise_mm"] == pytest.approx(0.09)
+    assert doc["simulation"]["seating"]["student_t_dof"] == pytest.approx(11.5)
+    assert any(j.get("harmonic") for j in doc["joints"])

@@ -41,9 +41,13 @@ def add_arguments(parser) -> None:
                         help="1-sigma of a parameter's prior, mm, deg or deg/Nm (repeatable; "
                         "overrides the prior class and the robot file's prior: section)")
     parser.add_argument("--prior-class", metavar="CLASS",
-                        choices=("precision", "industrial", "standard", "loose", "none"),
+                        choices=("evidence", "precision", "industrial", "standard", "loose",
+                                 "none"),
                         help="tolerance class of the prior (default: the robot file's, else "
-                        "standard: 2 mm, 1 deg, tool 10 mm; none: no prior)")
+                        "evidence: one 1-sigma per group of lengths, angles, tool and joint "
+                        "terms estimated from the data by their marginal likelihood; fixed "
+                        "classes: precision, industrial, standard (2 mm, 1 deg, tool 10 mm), "
+                        "loose; none: no prior)")
     parser.add_argument("--force", action="store_true",
                         help="write the calibrated robot even when the data do not fit the "
                         "robot file, or the model is predicted or shown worse than the "

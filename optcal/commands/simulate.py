@@ -18,13 +18,19 @@ def add_arguments(parser) -> None:
                         help="where to write the true robot")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--touches", type=int, default=5, help="touches per hole (default 5)")
-    parser.add_argument("--preset", choices=["industrial", "paper"], default="industrial",
+    parser.add_argument("--preset", choices=["industrial", "paper", "real"],
+                        default="industrial",
                         help="size of the parameter errors (default industrial: 0.5 mm, "
-                        "0.1 deg; paper: 3 mm, 1.5 deg)")
+                        "0.1 deg; paper: 3 mm, 1.5 deg; real: the sizes the shared real data "
+                        "show, 0.42 mm, 0.11 deg, tool 6.4 mm, with joint compliance under "
+                        "gravity 0.8 deg/kNm where the file has link masses, harmonic joint "
+                        "errors 0.021 deg, Student-t seating noise 0.09 mm (11.5 degrees of "
+                        "freedom) and a tilt-dependent seating bias)")
     parser.add_argument("--error-scale", type=float, default=1.0, metavar="F",
                         help="multiply the preset's errors by F (default 1)")
-    parser.add_argument("--seat-noise", type=float, default=0.01, metavar="MM",
-                        help="1-sigma seating noise, mm per axis (default 0.01)")
+    parser.add_argument("--seat-noise", type=float, default=None, metavar="MM",
+                        help="1-sigma seating noise, mm per axis (default 0.01; the real "
+                        "preset's: 0.09)")
     parser.add_argument("--joint-noise", type=float, default=0.002, metavar="J",
                         help="1-sigma joint reading noise, deg (revolute) or mm (prismatic) "
                         "(default 0.002)")
@@ -159,6 +165,7 @@ def run(args) -> int:
     from optcal.model.robot import load_robot, robot_to_yaml
     from optcal.progress import Progress
     from optcal.simulate import (
+        REAL,
         ErrorPreset,
         perturb_robot,
         perturb_terms,
@@ -177,7 +184,12 @@ def run(args) -> int:
             raise DataError(args.plate, f"placement '{clash[0]}' has the name of an "
                             "instrument set-up (T1, T2, ...): rename it", column="placements")
     rng = np.random.default_rng(args.seed)
-    truth = perturb_robot(robot, rng, ErrorPreset(args.preset), args.error_scale)
+    seating = args.seat_noise if args.seat_noise is not None else 0.01
+    if args.preset == REAL.value:
+        truth = REAL.true_robot(robot, rng, args.error_scale)
+        seating = REAL.seating(rng, args.seat_noise)
+    else:
+        truth = perturb_robot(robot, rng, ErrorPreset(args.preset), args.error_scale)
     if args.compliance or args.harmonic:
         try:
             truth = perturb_terms(truth, rng, math.radians(args.compliance) / 1e3,
@@ -189,7 +201,7 @@ def run(args) -> int:
     if plate is not None:
         with Progress(total=1, desc="simulate", unit="hole") as bar:
             exp = simulate_touches(truth, plate, rng, touches=args.touches,
-                                   placements=placements, seat_noise=args.seat_noise,
+                                   placements=placements, seat_noise=seating,
                                    joint_noise=args.joint_noise, plan=plan, nominal=robot,
                                    progress=bar, joint_decimals=args.joint_decimals)
         frames.append(measurements_frame(robot, exp.placement, exp.hole, exp.touch,
@@ -198,9 +210,13 @@ def run(args) -> int:
         counts.append(f"{len(exp.q_recorded)} touches ({holes} holes)")
     info = {"nominal": str(args.robot), "plate": args.plate, "seed": args.seed,
             "preset": args.preset, "error_scale": args.error_scale,
-            "seat_noise_mm": args.seat_noise, "joint_noise": args.joint_noise,
+            "seat_noise_mm": getattr(seating, "noise", seating),
+            "joint_noise": args.joint_noise,
             "compliance_deg_per_knm": args.compliance, "harmonic_deg": args.harmonic,
             "joint_decimals": args.joint_decimals, "plan": args.plan}
+    if args.preset == REAL.value:
+        info["seating"] = {"student_t_dof": seating.tail,
+                           "bias_mm_per_sin_tilt": np.asarray(seating.bias).tolist()}
     point_plan = _point_plan(args, robot) if args.plan and plate is None else None
     if point_plan is not None and args.points is None:
         args.points = max(len(q) for q in point_plan.values())

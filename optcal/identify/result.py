@@ -228,6 +228,14 @@ class IdentificationResult:
                          f"{_num(f.get('rms_after_mm'))} mm (max {_num(f.get('max_after_mm'))}),"
                          f" noise {_num(f.get('noise_sigma_mm'))} mm per axis, "
                          f"{f.get('n_used')} touches used, loss {f.get('loss')}")
+        scales = (f or {}).get("prior_scales")
+        if scales:
+            lines.append("prior 1-sigma estimated from the data (marginal likelihood per group; "
+                         "--prior-class CLASS for a fixed class): " + ", ".join(
+                             f"{k} {v['sigma']:.3g} {v['unit']}"
+                             + (" (not informed: kept at its start)"
+                                if v["why"] != "evidence maximum" else "")
+                             for k, v in scales.items()))
         terms = (f or {}).get("terms")
         if terms:
             scores = ", ".join(f"{'+'.join(c['terms']) or 'geometry'} "
