@@ -121,8 +121,9 @@ def run_case(name: str, preset: str, seeds: int, plate) -> dict:
             "scales": scales[0]}
 
 
-def panda_case(seeds: int) -> list[tuple[int, bool, float, bool, float]]:
-    """Per seed: (seed, default converged, its workspace error, no prior converged, its)."""
+def panda_case(seeds: int) -> list[tuple]:
+    """Per seed: (seed, then converged and plate-free error (workspace, mm) of the default,
+    of no prior and of the former default ``standard``)."""
     from optcal.files.urdf import load_urdf_chain, robot_from_chain
 
     chain = load_urdf_chain(ROOT / "datasets" / "mukca" / "urdf" / "panda.urdf",
@@ -139,7 +140,7 @@ def panda_case(seeds: int) -> list[tuple[int, bool, float, bool, float]]:
         meas = parse_measurements(frame.to_csv(index=False), robot, "<panda>",
                                   hole_required=False)
         row = [seed]
-        for options in ({}, {"prior_class": "none"}):
+        for options in ({}, {"prior_class": "none"}, {"prior_class": "standard"}):
             r = identify(robot, meas, None, truth=truth, validation=False, **options)
             row += [bool(r.solver.get("success")), float(r.truth["model"]["rms_mm"])]
         out.append(tuple(row))
@@ -208,10 +209,11 @@ def main(argv: list[str] | None = None) -> int:
                                f"({vs_none:.3f}x)", vs_none <= TARGET))
     if not args.no_panda:
         print("\n7-axis Panda (MUKCa URDF), tracker points, 2 set-ups x 60 poses:")
-        for seed, ok, err, ok_none, err_none in panda_case(args.seeds):
+        for seed, ok, err, ok_none, err_none, ok_std, err_std in panda_case(args.seeds):
             print(f"  seed {seed}: default {'converged' if ok else 'NOT converged'} "
                   f"{err:.4f} mm; no prior {'converged' if ok_none else 'NOT converged'} "
-                  f"{err_none:.4f} mm")
+                  f"{err_none:.4f} mm; standard {'converged' if ok_std else 'NOT converged'} "
+                  f"{err_std:.4f} mm")
             checks.append((f"panda seed {seed}: the default converges", ok))
     if args.real:
         real_section()

@@ -1,7 +1,10 @@
 """The prior's scales estimated from the data: evidence (marginal likelihood) maximisation.
 
 Each group of parameters (``optcal.model.priors.PRIOR_GROUPS``: joint lengths, joint angles,
-tool, compliances, harmonics) shares one prior 1-sigma ``s_g``. On the fit linearised at the
+tool, compliances, harmonics) shares one prior 1-sigma ``s_g``; a free parameter whose column
+also carries redundant ones (``d4`` for ``d2 + d3 + d4``, a tool offset for a wrist angle
+times its lever) has the prior variance of that sum: its own ``s_g^2`` plus each redundant
+parameter's coefficient squared times its group's. On the fit linearised at the
 variables reached, with the nuisance (placement and instrument poses) projected out, the
 corrections ``delta`` (internal units) see ``y = A delta + e``, ``e ~ N(0, sigma^2)`` per
 component, ``delta_i ~ N(0, s_g(i)^2)``; the log evidence of the scales is, up to a constant,
@@ -23,6 +26,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from optcal.identify.identifiability import Reason
+from optcal.identify.problem import thin_rows
+from optcal.model.kinematics import sphere_jacobian
 from optcal.model.priors import GROUP_RANGES, GROUP_UNITS, PRIOR_GROUPS, prior_groups
 
 MIN_EFFECTIVE = 0.5  # a group with fewer well-determined parameters keeps its start
@@ -40,14 +46,13 @@ class PriorScales:
     effective: dict[str, float]
     kept_start: tuple[str, ...]
     group: np.ndarray
+    per_parameter: np.ndarray  # (m,) 1-sigma of each free parameter, internal units
 
     def precision(self, problem) -> np.ndarray:
         """The problem's ``prior_precision`` (m,) with these scales on the estimated groups."""
         out = np.array(problem.prior_precision, dtype=float)
-        for k, name in enumerate(PRIOR_GROUPS):
-            rows = self.group == k
-            if name in self.sigma and rows.any():
-                out[rows] = (problem.scales[rows] / self.sigma[name]) ** 2
+        rows = self.group >= 0
+        out[rows] = (problem.scales[rows] / self.per_parameter[rows]) ** 2
         return out
 
     def to_dict(self) -> dict:
@@ -64,19 +69,36 @@ class PriorScales:
 
 
 def linear_system(problem, x: np.ndarray, weights: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray]:
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``A^T A`` (m, m) and ``A^T y`` (m,) of the used rows' linearisation at x, nuisance
-    projected out, A in internal units (mm per mm / rad / rad per N m)."""
+    projected out, A in internal units (mm per mm / rad / rad per N m); and how each
+    redundant parameter (fixed, its effect carried by free ones) maps onto the free ones
+    (m, P: least-squares coefficients, zero columns for the others)."""
     used = np.asarray(weights) > 0
-    pos, Jx = problem.positions(x)
-    r = pos - problem.targets(x)
-    stacked = np.concatenate([Jx / problem.scales, r[:, :, None]], axis=2)
-    E = problem.observations.eliminate(stacked, problem.targets(x), used)
+    thin = np.zeros(len(used), dtype=bool)
+    thin[thin_rows(problem.observations.row_groups())] = True
+    part = used & thin  # a large problem's evidence from an even subset, its sums scaled up
+    scale = used.sum() / max(part.sum(), 1)
+    basis = problem._basis(None)
+    pos, Jp = sphere_jacobian(problem.robot, problem.q[part], problem.parameters_of(x),
+                              layout=problem.layout,
+                              basis=None if basis is None else basis[part])
+    targets = problem.targets(x)
+    redundant = np.array([r is Reason.REDUNDANT for r in problem.identifiability.reasons])
+    extra = np.flatnonzero(redundant)
+    stacked = np.zeros((len(used), 3, problem.n_free + extra.size + 1))
+    stacked[part] = np.concatenate([Jp[:, :, problem.free], Jp[:, :, extra],
+                                    (pos - targets[part])[:, :, None]], axis=2)
+    E = problem.observations.eliminate(stacked, targets, part)
     E = E.reshape(-1, E.shape[-1])
-    A, r_hat = E[:, :-1], E[:, -1]
-    delta = problem.scales * np.asarray(x)[:problem.n_free]
+    m = problem.n_free
+    A, R, r_hat = E[:, :m], E[:, m:-1], E[:, -1]
+    delta = problem.scales * np.asarray(x)[:m]
     G = A.T @ A
-    return G, G @ delta - A.T @ r_hat
+    fold = np.zeros((m, len(problem.layout)))
+    if extra.size:
+        fold[:, extra] = np.linalg.lstsq(A, R, rcond=None)[0]
+    return scale * G, scale * (G @ delta - A.T @ r_hat), fold
 
 
 def log_evidence(G: np.ndarray, g: np.ndarray, sigma: float, s: np.ndarray
@@ -115,12 +137,21 @@ def estimate(problem, x: np.ndarray, weights: np.ndarray, sigma: float,
     begin = {n: float(np.median(s[group == PRIOR_GROUPS.index(n)])) for n in names}
     current = dict(begin if start is None else {n: start.sigma.get(n, begin[n])
                                                 for n in names})
-    G, g = linear_system(problem, x, weights)
+    G, g, fold = linear_system(problem, x, weights)
+    # the prior variance of a free parameter: its own group's, plus that of each redundant
+    # parameter its column carries (coefficient squared times that parameter's group's)
+    weight = np.zeros((len(group), len(PRIOR_GROUPS)))
+    estimated = group >= 0
+    weight[np.flatnonzero(estimated), group[estimated]] = 1.0
+    for j in np.flatnonzero(np.any(fold != 0.0, axis=0) & (group_all >= 0)):
+        weight[estimated, group_all[j]] += fold[estimated, j] ** 2
 
     def vector(values: dict[str, float]) -> np.ndarray:
-        out = s.copy()
+        variance = np.zeros(len(PRIOR_GROUPS))
         for n, v in values.items():
-            out[group == PRIOR_GROUPS.index(n)] = v
+            variance[PRIOR_GROUPS.index(n)] = v * v
+        out = s.copy()
+        out[estimated] = np.sqrt(weight[estimated] @ variance)
         return out
 
     for _ in range(SWEEPS):
@@ -137,15 +168,17 @@ def estimate(problem, x: np.ndarray, weights: np.ndarray, sigma: float,
             current[n] = math.exp(float(best.x))
         if moved < 2 * LOG_TOL:
             break
-    _, variance = log_evidence(G, g, sigma, vector(current))
+    per_parameter = vector(current)
+    _, variance = log_evidence(G, g, sigma, per_parameter)
     effective, kept = {}, []
     for n in names:
         rows = group == PRIOR_GROUPS.index(n)
-        effective[n] = float(np.sum(1.0 - np.clip(variance[rows] / current[n] ** 2, 0, 1)))
+        effective[n] = float(np.sum(1.0 - np.clip(variance[rows] / per_parameter[rows] ** 2,
+                                                  0, 1)))
         if effective[n] < MIN_EFFECTIVE:
             current[n], _ = begin[n], kept.append(n)
     return PriorScales(sigma=current, start=begin, effective=effective, kept_start=tuple(kept),
-                       group=group)
+                       group=group, per_parameter=vector(current))
 
 
 def changed(a: PriorScales | None, b: PriorScales | None, tol: float = 0.1) -> bool:
