@@ -112,3 +112,23 @@ def test_a_fixed_class_is_used_as_it_is_and_the_estimate_is_reported():
     assert "prior 1-sigma estimated from the data" in summary
     a3 = next(p for p in default.parameters if p.name == "a3")
     assert a3.prior_std == pytest.approx(scales["lengths"]["sigma"], rel=0.1)
+
+
+def test_identify_cli_says_which_scales_it_chose(tmp_path, capsys):
+    from optcal.cli import main
+
+    robot = str(robot_path("ur5"))
+    data, truth = tmp_path / "d.csv", tmp_path / "t.yaml"
+    assert main(["simulate", robot, str(PLATE_PATH), "--out", str(data), "--truth",
+                 str(truth), "--preset", "paper", "--touches", "4"]) == 0
+    capsys.readouterr()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        main(["identify", robot, str(data), "--plate", str(PLATE_PATH), "--out",
+              str(tmp_path / "c.yaml"), "--no-leave-one-out"])
+        default = capsys.readouterr().out
+        main(["identify", robot, str(data), "--plate", str(PLATE_PATH), "--out",
+              str(tmp_path / "s.yaml"), "--no-leave-one-out", "--prior-class", "standard"])
+        fixed = capsys.readouterr().out
+    assert "prior 1-sigma estimated from the data" in default and "lengths" in default
+    assert "prior 1-sigma estimated" not in fixed

@@ -168,8 +168,7 @@ def staged_fit(problem: IdentificationProblem, stage: StageSolver, name: str, *,
             again = prior_scales.estimate(original, x, weights,
                                           max(noise, PRIOR_NOISE_FLOOR_MM), start=scales)
             if again is None or not prior_scales.changed(scales, again):
-                scales = again or scales
-                break
+                break  # the scales applied stand
             scales, rounds = again, rounds + 1
             problem = replace(problem, prior_precision=scales.precision(original))
             scale = loss_scale_of(problem, sigma)
