@@ -26,11 +26,13 @@ unregularised fit where that is well posed (it converged on every seed). Also: a
 (the Panda of ``datasets/mukca/urdf`` through ``optcal import-urdf``, tracker points: 2
 set-ups x 60 poses, 0.02 mm) converges with the default prior on every seed.
 
-``--real`` adds, for information, the figures of the default and of the former default
-(``standard``) on the shared real data: MUKCa (each placement fitted alone, scored on the
-others; ratio to the authors' URDF) and IPA's UR10 (fitted on one series, scored on the
-other). Tuned on: panda_3 and series B only (the ``real`` preset's sizes); panda_6 and
-series C are held out and reported separately.
+``--real`` adds, for information, the figures on the shared real data of the default, of the
+former default (``standard``), and of the fixed priors of the grid a tuning would choose on
+the simulations with and without the ``real`` preset (the least geometric mean of error over
+best, over the cases of the judged presets, or of the real preset): MUKCa (each placement
+fitted alone, scored on the others; ratio to the authors' URDF) and IPA's UR10 (fitted on one
+series, scored on the other, geometry only). The real preset's sizes were measured on panda_3
+and series B only; panda_6 and series C are held out (marked so).
 """
 
 # ruff: noqa: E402  (imports after putting the repository root on sys.path)
@@ -132,7 +134,14 @@ def run_case(name: str, preset: str, seeds: int, plate) -> dict:
     return {"robot": name, "preset": preset, "default": float(np.mean(default)),
             "none": float(np.mean(none)), "well_posed": converged, "best": best,
             "best_prior": "none" if best < means[best_f] else f"{best_f:g}x standard",
-            "scales": scales[0]}
+            "grid": means, "scales": scales[0]}
+
+
+def tuned_factor(cases: list[dict]) -> float:
+    """The grid's fixed prior a tuning on ``cases`` would choose: the least geometric mean,
+    over the cases, of its error over the case's best."""
+    return min(GRID, key=lambda f: float(np.mean([math.log(c["grid"][f] / c["best"])
+                                                  for c in cases])))
 
 
 def panda_case(seeds: int) -> list[tuple]:
@@ -161,20 +170,31 @@ def panda_case(seeds: int) -> list[tuple]:
     return out
 
 
-def real_section() -> None:
-    """The default and the former default (``standard``) on the shared real data."""
+def real_section(candidates: dict[str, float | None]) -> None:
+    """Priors on the shared real data: the default, the former default (``standard``) and
+    the fixed priors ``candidates`` (label: factor of the standard sizes) tuned in the
+    simulations."""
     import mukca
     from research.real_sizes import ipa_series
 
     from optcal.alignment import aligned_errors, rms
     from optcal.model.kinematics import sphere_positions
 
-    print("\n== Shared real data (for information; tuned on panda_3 and series B only) ==")
+    print("\n== Shared real data (for information; the real preset's sizes were measured on "
+          "panda_3 and series B only) ==")
+
+    def options_of(robot) -> list[tuple[str, dict]]:
+        out = [("default", {}), ("standard", {"prior_class": "standard"})]
+        out += [(f"{label} ({f:g}x standard)", {"prior_class": "standard",
+                                               "prior": grid_prior(robot, f)})
+                for label, f in candidates.items()]
+        return out
+
     for name in mukca.ROBOTS:
         data = mukca.load_robot_data(name)
         authors = mukca.mean_figures([mukca.score(mukca.robot_positions(data.authors), data, p)
                                       for p in data.placements]).consistency
-        for label, options in (("default", {}), ("standard", {"prior_class": "standard"})):
+        for label, options in options_of(data.nominal):
             res = mukca.run_protocols(data, mukca.optcal_fit(data, **options), "c")
             held = " (held out)" if name == "panda_6" else ""
             print(f"MUKCa {name}{held}, each placement alone, {label}: "
@@ -184,7 +204,7 @@ def real_section() -> None:
     for fit_on, other in (("B", "C"), ("C", "B")):
         robot, meas = series[fit_on]
         _, test = series[other]
-        for label, options in (("default", {}), ("standard", {"prior_class": "standard"})):
+        for label, options in options_of(robot):
             r = identify(robot, meas, None, validation=False, terms=(), **options)
             pred = sphere_positions(r.robot, test.q)
             err = rms(aligned_errors(pred, test.point))
@@ -207,9 +227,11 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     print(f"{'robot':<14}{'preset':<12}{'default':>9}{'no prior':>10}{'best':>9}"
           f"{'best prior':>16}{'/best':>7}{'/none':>7}  default's scales")
+    cases = []
     for name in args.robots.split(","):
         for preset in args.presets.split(","):
             c = run_case(name, preset, args.seeds, plate)
+            cases.append(c)
             ratio, vs_none = c["default"] / c["best"], c["default"] / c["none"]
             scales = ", ".join(f"{k} {v['sigma']:.3g} {v['unit']}"
                                for k, v in (c["scales"] or {}).items())
@@ -231,8 +253,16 @@ def main(argv: list[str] | None = None) -> int:
                   f"{err_none:.4f} mm; standard {'converged' if ok_std else 'NOT converged'} "
                   f"{err_std:.4f} mm")
             checks.append((f"panda seed {seed}: the default converges", ok))
+    tuned = {}
+    for label, chosen in (("tuned without the real preset",
+                           [c for c in cases if c["preset"] in JUDGED]),
+                          ("tuned on the real preset", [c for c in cases
+                                                        if c["preset"] == "real"])):
+        if chosen:
+            tuned[label] = tuned_factor(chosen)
+            print(f"fixed prior {label}: {tuned[label]:g}x standard")
     if args.real:
-        real_section()
+        real_section(tuned)
     print(f"\n== Targets ({time.perf_counter() - t0:.0f} s) ==")
     for text, ok in checks:
         print(f"{'PASS' if ok else 'FAIL'}  {text}")
