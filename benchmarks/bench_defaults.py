@@ -53,6 +53,7 @@ import warnings
 
 import numpy as np
 
+from benchmarks.results import record
 from optcal.files.measurements import measurements_frame, parse_measurements
 from optcal.files.plate import load_plate
 from optcal.identify import identify
@@ -263,6 +264,15 @@ def main(argv: list[str] | None = None) -> int:
             print(f"fixed prior {label}: {tuned[label]:g}x standard")
     if args.real:
         real_section(tuned)
+    judged = [c for c in cases if c["preset"] in JUDGED]
+    if judged:
+        worst = max(judged, key=lambda c: c["default"] / c["best"])
+        record("bench_defaults", f"default prior (scales estimated from the data) over "
+               f"{len(judged)} robot/preset cases x {args.seeds} seeds: at most "
+               f"{worst['default'] / worst['best']:.3f}x the best fixed prior in hindsight "
+               f"({worst['robot']}/{worst['preset']}), at most "
+               f"{max(c['default'] / c['none'] for c in judged if c['well_posed']):.3f}x "
+               "the unregularised fit.", checks)
     print(f"\n== Targets ({time.perf_counter() - t0:.0f} s) ==")
     for text, ok in checks:
         print(f"{'PASS' if ok else 'FAIL'}  {text}")
