@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import cholesky, solve_triangular
 from scipy.optimize import minimize_scalar
 
 from optcal.identify.identifiability import Reason
@@ -33,7 +34,8 @@ from optcal.model.priors import GROUP_RANGES, GROUP_UNITS, PRIOR_GROUPS, prior_g
 
 MIN_EFFECTIVE = 0.5  # a group with fewer well-determined parameters keeps its start
 SWEEPS = 3  # coordinate sweeps over the groups at most
-LOG_TOL = 0.01  # golden-section tolerance on log s (1 %)
+LOG_TOL = 0.02  # golden-section tolerance on log s (2 %)
+NEAR = 1.5  # the search first within e^+-NEAR of the start
 
 
 @dataclass(frozen=True)
@@ -101,25 +103,27 @@ def linear_system(problem, x: np.ndarray, weights: np.ndarray
     return scale * G, scale * (G @ delta - A.T @ r_hat), fold
 
 
-def log_evidence(G: np.ndarray, g: np.ndarray, sigma: float, s: np.ndarray
-                 ) -> tuple[float, np.ndarray]:
-    """The log evidence (up to a constant) of prior 1-sigmas ``s`` (m,; inf: no prior) and
-    the posterior variances (m,)."""
+def log_evidence(G: np.ndarray, g: np.ndarray, sigma: float, s: np.ndarray,
+                 variances: bool = False) -> tuple[float, np.ndarray | None]:
+    """The log evidence (up to a constant) of prior 1-sigmas ``s`` (m,; inf: no prior) and,
+    with ``variances``, the posterior variances (m,)."""
     prior = np.where(np.isfinite(s), 1.0 / np.square(s), 0.0)
     H = G / sigma ** 2 + np.diag(prior)
     d = np.sqrt(np.maximum(np.diag(H), 1e-300))
     Hs = H / np.outer(d, d)  # scaled for a well-conditioned Cholesky
+    Hs.flat[::len(s) + 1] += 1e-12
     try:
-        L = np.linalg.cholesky(Hs + 1e-12 * np.eye(len(s)))
+        L = cholesky(Hs, lower=True, check_finite=False)
     except np.linalg.LinAlgError:
-        return -math.inf, np.full(len(s), np.inf)
-    z = np.linalg.solve(L, g / d)
+        return -math.inf, None if not variances else np.full(len(s), np.inf)
+    z = solve_triangular(L, g / d, lower=True, check_finite=False)
     logdet = 2.0 * float(np.log(np.diag(L)).sum()) + 2.0 * float(np.log(d).sum())
     finite = np.isfinite(s)
     value = 0.5 * float(z @ z) / sigma ** 4 - 0.5 * logdet - float(np.log(s[finite]).sum())
-    Linv = np.linalg.solve(L, np.eye(len(s)))
-    variance = np.einsum("ij,ij->j", Linv, Linv) / d ** 2
-    return value, variance
+    if not variances:
+        return value, None
+    Linv = solve_triangular(L, np.eye(len(s)), lower=True, check_finite=False)
+    return value, np.einsum("ij,ij->j", Linv, Linv) / d ** 2
 
 
 def estimate(problem, x: np.ndarray, weights: np.ndarray, sigma: float,
@@ -158,18 +162,25 @@ def estimate(problem, x: np.ndarray, weights: np.ndarray, sigma: float,
         moved = 0.0
         for n in names:
             lo, hi = (math.log(v) for v in GROUP_RANGES[n])
+            here = math.log(current[n])
 
             def cost(u, n=n):
                 return -log_evidence(G, g, sigma, vector({**current, n: math.exp(u)}))[0]
 
-            best = minimize_scalar(cost, bounds=(lo, hi), method="bounded",
+            # near the start first (a later estimate moves little), the whole range if the
+            # maximum lies at that bracket's edge
+            a, b = max(lo, here - NEAR), min(hi, here + NEAR)
+            best = minimize_scalar(cost, bounds=(a, b), method="bounded",
                                    options={"xatol": LOG_TOL})
-            moved = max(moved, abs(best.x - math.log(current[n])))
+            if (best.x - a < 2 * LOG_TOL and a > lo) or (b - best.x < 2 * LOG_TOL and b < hi):
+                best = minimize_scalar(cost, bounds=(lo, hi), method="bounded",
+                                       options={"xatol": LOG_TOL})
+            moved = max(moved, abs(best.x - here))
             current[n] = math.exp(float(best.x))
         if moved < 2 * LOG_TOL:
             break
     per_parameter = vector(current)
-    _, variance = log_evidence(G, g, sigma, per_parameter)
+    _, variance = log_evidence(G, g, sigma, per_parameter, variances=True)
     effective, kept = {}, []
     for n in names:
         rows = group == PRIOR_GROUPS.index(n)
