@@ -12,8 +12,10 @@ component, ``delta_i ~ N(0, s_g(i)^2)``; the log evidence of the scales is, up t
     0.5 g^T H^-1 g / sigma^4 - 0.5 log det H - sum_i log s_g(i),
     H = A^T A / sigma^2 + diag(1 / s^2),  g = A^T y,  y = A delta_hat - r_hat.
 
-It is maximised over ``log s_g`` one group at a time (bounded golden-section/Brent within
-``GROUP_RANGES``, a few sweeps): an m x m Cholesky per evaluation, cheap beside a fit. A group
+It is maximised by MacKay's fixed point (``s_g^2 <- s_g^2 sum_i w_ig mu_i^2 / v_i^2 /
+sum_i w_ig gamma_i / v_i``, ``v_i`` the prior variance of parameter i, ``w_ig`` its share of
+group g, ``mu`` the posterior mean, ``gamma_i = 1 - Sigma_ii / v_i``), within
+``GROUP_RANGES``: an m x m Cholesky per iteration, cheap beside a fit. A group
 the data do not inform (fewer than ``MIN_EFFECTIVE`` well-determined parameters,
 ``gamma_g = sum (1 - Sigma_ii / s^2)``) keeps its starting size.
 """
@@ -25,7 +27,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import cholesky, solve_triangular
-from scipy.optimize import minimize_scalar
 
 from optcal.identify.identifiability import Reason
 from optcal.identify.problem import thin_rows
@@ -33,9 +34,8 @@ from optcal.model.kinematics import sphere_jacobian
 from optcal.model.priors import GROUP_RANGES, GROUP_UNITS, PRIOR_GROUPS, prior_groups
 
 MIN_EFFECTIVE = 0.5  # a group with fewer well-determined parameters keeps its start
-SWEEPS = 3  # coordinate sweeps over the groups at most
-LOG_TOL = 0.02  # golden-section tolerance on log s (2 %)
-NEAR = 1.5  # the search first within e^+-NEAR of the start
+MAX_ITER = 50  # fixed-point iterations at most
+LOG_TOL = 0.005  # the fixed point ends when no group's log s^2 moves more than this
 
 
 @dataclass(frozen=True)
@@ -126,6 +126,21 @@ def log_evidence(G: np.ndarray, g: np.ndarray, sigma: float, s: np.ndarray,
     return value, np.einsum("ij,ij->j", Linv, Linv) / d ** 2
 
 
+def posterior(G: np.ndarray, g: np.ndarray, sigma: float, s: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """The posterior mean (m,) and variances (m,) of the corrections under prior 1-sigmas
+    ``s`` (m,; inf: no prior)."""
+    prior = np.where(np.isfinite(s), 1.0 / np.square(s), 0.0)
+    H = G / sigma ** 2 + np.diag(prior)
+    d = np.sqrt(np.maximum(np.diag(H), 1e-300))
+    Hs = H / np.outer(d, d)
+    Hs.flat[::len(s) + 1] += 1e-12
+    L = cholesky(Hs, lower=True, check_finite=False)
+    Linv = solve_triangular(L, np.eye(len(s)), lower=True, check_finite=False)
+    mean = (Linv.T @ (Linv @ (g / d))) / d / sigma ** 2
+    return mean, np.einsum("ij,ij->j", Linv, Linv) / d ** 2
+
+
 def estimate(problem, x: np.ndarray, weights: np.ndarray, sigma: float,
              start: PriorScales | None = None) -> PriorScales | None:
     """The evidence-maximising scales of the problem's estimated groups at variables x, noise
@@ -158,29 +173,26 @@ def estimate(problem, x: np.ndarray, weights: np.ndarray, sigma: float,
         out[estimated] = np.sqrt(weight[estimated] @ variance)
         return out
 
-    for _ in range(SWEEPS):
-        moved = 0.0
-        for n in names:
-            lo, hi = (math.log(v) for v in GROUP_RANGES[n])
-            here = math.log(current[n])
-
-            def cost(u, n=n):
-                return -log_evidence(G, g, sigma, vector({**current, n: math.exp(u)}))[0]
-
-            # near the start first (a later estimate moves little), the whole range if the
-            # maximum lies at that bracket's edge
-            a, b = max(lo, here - NEAR), min(hi, here + NEAR)
-            best = minimize_scalar(cost, bounds=(a, b), method="bounded",
-                                   options={"xatol": LOG_TOL})
-            if (best.x - a < 2 * LOG_TOL and a > lo) or (b - best.x < 2 * LOG_TOL and b < hi):
-                best = minimize_scalar(cost, bounds=(lo, hi), method="bounded",
-                                       options={"xatol": LOG_TOL})
-            moved = max(moved, abs(best.x - here))
-            current[n] = math.exp(float(best.x))
-        if moved < 2 * LOG_TOL:
+    own = [PRIOR_GROUPS.index(n) for n in names]
+    t = np.array([current[n] ** 2 for n in names])
+    lo, hi = (np.array([GROUP_RANGES[n][k] ** 2 for n in names]) for k in (0, 1))
+    W = weight[estimated][:, own]
+    for _ in range(MAX_ITER):  # MacKay's fixed point, t_g = s_g^2
+        sv = vector(dict(zip(names, np.sqrt(t), strict=True)))
+        mu, variance = posterior(G, g, sigma, sv)
+        v = sv[estimated] ** 2
+        gamma = np.clip(1.0 - variance[estimated] / v, 0.0, 1.0)
+        num = W.T @ (mu[estimated] ** 2 / v ** 2)
+        den = W.T @ (gamma / v)
+        new = np.where(den > 1e-12 * (W.T @ (1.0 / v)), t * num / np.maximum(den, 1e-300), t)
+        new = np.clip(new, lo, hi)
+        step = float(np.abs(np.log(new / t)).max())
+        t = new
+        if step < LOG_TOL:
             break
+    current = {n: float(math.sqrt(v)) for n, v in zip(names, t, strict=True)}
     per_parameter = vector(current)
-    _, variance = log_evidence(G, g, sigma, per_parameter, variances=True)
+    _, variance = posterior(G, g, sigma, per_parameter)
     effective, kept = {}, []
     for n in names:
         rows = group == PRIOR_GROUPS.index(n)
