@@ -143,10 +143,10 @@ def test_fitted_placement_poses_in_json_pdf_and_terminal(two_placements):
 def test_prior_spread_is_named_for_what_it_is(two_placements):
     text = two_placements.text
     assert "prior_workspace_mm" not in text and "plate_mm" not in text
-    assert "the prior's spread ('standard'), over the workspace" in text
-    assert "the spread the prior assumes before any data, not this robot's measured error" \
+    assert "the prior's spread ('evidence'), over the workspace" in text
+    assert "the spread the prior assumes before the fit, not this robot's measured error" \
         in text
-    assert "the prior ('standard') expects a robot of its tolerance class" in \
+    assert "the prior, its scales estimated from these data, expects a robot" in \
         two_placements.proc.stdout
 
 

@@ -40,6 +40,7 @@ import numpy as np
 from optcal.capture.plan import TouchKey
 from optcal.exceptions import OptcalError
 from optcal.files.plate import Plate
+from optcal.model.priors import PriorSpec, ToleranceClass
 from optcal.model.robot import Robot
 from optcal.observations import touch_kind
 
@@ -275,14 +276,21 @@ def _fit_rows(plate: Plate | None, readings: list[Reading], flags: dict) -> list
 
 
 def _quick_fit(nominal: Robot, plate: Plate | None, meas) -> Robot:
-    """The calibrated robot of a quick identification (``lm``, geometry only, no validation;
-    the touches beyond the outlier threshold excluded, not chosen)."""
+    """The calibrated robot of a quick identification (``lm``, geometry only, a fixed prior,
+    no validation; the touches beyond the outlier threshold excluded, not chosen)."""
     from optcal.identify import identify
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return identify(nominal, meas, plate, validation=False, method="lm", terms=(),
-                        choose_loss=False).robot
+                        choose_loss=False, prior_class=_quick_prior_class(nominal)).robot
+
+
+def _quick_prior_class(nominal: Robot) -> str:
+    """The quick fit's prior: the robot file's class, but a fixed one where that is the
+    estimated prior (a few touches estimate no scales; the check needs a steady fit)."""
+    cls = (nominal.prior or PriorSpec()).tolerance
+    return "standard" if cls is ToleranceClass.EVIDENCE else cls.value
 
 
 def measurements_of(robot: Robot, readings: list[Reading]):

@@ -299,7 +299,8 @@ def assemble_result(problem: IdentificationProblem, outcome: FitOutcome,
            "dof": int(dof), "rms_before_mm": _rms(n_before[used]),
            "rms_after_mm": _rms(n_after[used]),
            "max_after_mm": float(n_after[used].max()) if used.any() else None,
-           "n_used": int(used.sum()), "n_outliers": len(outliers)}
+           "n_used": int(used.sum()), "n_outliers": len(outliers),
+           "prior_scales": outcome.prior_scales}
     data = data_section(meas, problem.rows, problem.dropped_holes)
     plate = None if problem.plate is None else {
         "file": getattr(problem.plate, "file", None) or problem.plate.name,

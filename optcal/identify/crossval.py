@@ -148,6 +148,15 @@ class Scores:
         return float(np.std(f)) if f.size > 1 else 0.0
 
 
+def _solve(S: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``S^-1 rhs``; the least-norm solution where the fold leaves ``S`` singular (without a
+    prior, a fold may hold out all that informs some parameter)."""
+    try:
+        return np.linalg.solve(S, rhs)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(S, rhs, rcond=None)[0]
+
+
 class CrossValidation:
     """The folds of one fit, each predicted by the fit without it (linearised)."""
 
@@ -182,9 +191,9 @@ class CrossValidation:
             blocks = np.unique(dd.block_of_row[rows])
             for c, extra in enumerate(extras):
                 if extra is None:
-                    step = -np.linalg.solve(S, b)
+                    step = -_solve(S, b)
                 else:
-                    step = -np.linalg.solve(S + np.diag(extra), b + extra * x)
+                    step = -_solve(S + np.diag(extra), b + extra * x)
                 for block in blocks:
                     o_index, _, members = dd.groups[block]
                     o = problem.observations.observations[o_index]

@@ -239,6 +239,14 @@ class IdentificationResult:
                          f"{_num(f.get('rms_after_mm'))} mm (max {_num(f.get('max_after_mm'))}),"
                          f" noise {_num(f.get('noise_sigma_mm'))} mm per axis, "
                          f"{f.get('n_used')} rows used, loss {f.get('loss')}")
+        scales = (f or {}).get("prior_scales")
+        if scales:
+            lines.append("prior 1-sigma estimated from the data (marginal likelihood per group; "
+                         "--prior-class CLASS for a fixed class): " + ", ".join(
+                             f"{k} {v['sigma']:.3g} {v['unit']}"
+                             + (" (not informed: kept at its start)"
+                                if v["why"] != "evidence maximum" else "")
+                             for k, v in scales.items()))
         terms = (f or {}).get("terms")
         if terms:
             scores = ", ".join(f"{'+'.join(c['terms']) or 'geometry'} "
@@ -476,6 +484,10 @@ def prior_spread_text(uncertainty: dict) -> str | None:
     if not prior or prior.get("mean") is None:
         return None
     cls = uncertainty.get("prior_class")
+    if cls == "evidence":
+        return (f"the prior, its scales estimated from these data, expects a robot to be "
+                f"{prior['mean']:.4f} mm (1 sigma, workspace mean) from its nominal: the "
+                "spread the prior assumes before the fit, not this robot's measured error")
     cls = f" ('{cls}')" if cls else ""
     return (f"the prior{cls} expects a robot of its tolerance class to be "
             f"{prior['mean']:.4f} mm (1 sigma, workspace mean) from its nominal: the spread "
