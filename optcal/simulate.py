@@ -20,6 +20,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from optcal.defaults import JOINT_NOISE, POINT_NOISE_MM, SEAT_NOISE_MM
 from optcal.exceptions import ModelError, PlanningError
 from optcal.files.plate import Plate
 from optcal.model.ik import solve_ik, wrap_into_limits
@@ -308,7 +309,7 @@ class Seating:
     of the lateral tilt vector, world): a ball that does not sit centred when the stylus
     leans."""
 
-    noise: float = 0.01
+    noise: float = SEAT_NOISE_MM
     tail: float | None = None
     bias: float | np.ndarray = 0.0  # mm per unit sin tilt, or a 3x3 map (world) of the tilt
 
@@ -336,7 +337,7 @@ def _seating(seat_noise: float | Seating) -> Seating:
 
 def simulate_touches(true_robot: Robot, plate: Plate, rng: np.random.Generator,
                      touches: int = 5, placements: list[str] | None = None,
-                     seat_noise: float | Seating = 0.01, joint_noise: float = 0.002,
+                     seat_noise: float | Seating = SEAT_NOISE_MM, joint_noise: float = JOINT_NOISE,
                      plan: dict[tuple[str, str], np.ndarray] | None = None,
                      nominal: Robot | None = None, max_attempts: int = 20,
                      progress=None, joint_decimals: int | None = None) -> Experiment:
@@ -638,8 +639,8 @@ def _instrument_matrices(instruments, rng: np.random.Generator, robot: Robot
 
 
 def simulate_points(true_robot: Robot, rng: np.random.Generator, poses: int = 40,
-                    instruments=1, noise_mm: float = 0.02, configurations=None,
-                    joint_noise: float = 0.002, joint_decimals: int | None = None
+                    instruments=1, noise_mm: float = POINT_NOISE_MM, configurations=None,
+                    joint_noise: float = JOINT_NOISE, joint_decimals: int | None = None
                     ) -> PointExperiment:
     """Probe points of ``true_robot`` measured by an external instrument (laser tracker).
 

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from optcal.defaults import WORKSPACE_SAMPLES, WORKSPACE_SEED
 from optcal.files.plate import Plate
 from optcal.model.kinematics import model_for
 from optcal.model.robot import Robot
@@ -34,9 +35,6 @@ from optcal.simulate import perturb_robot, random_configurations
 from optcal.study.trial import OneBranch, PlannedTouches, StudySettings, simulated_trial
 from planning.candidates import solve_poses
 from planning.shopfloor import ShopFloor
-
-WORKSPACE_SAMPLES = 400  # the predictor's workspace sample (planning.information.Predictor)
-WORKSPACE_SEED = 2026
 
 
 def workspace_configurations(robot: Robot) -> np.ndarray:

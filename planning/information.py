@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from optcal.defaults import WORKSPACE_SAMPLES, WORKSPACE_SEED
 from optcal.files.plate import Plate
 from optcal.identify.identifiability import analyse, observability_indices, perturbed_parameters
 from optcal.model.kinematics import model_for
@@ -211,7 +212,8 @@ class Predictor:
 
     @classmethod
     def build(cls, robot: Robot, free: np.ndarray, scales: np.ndarray,
-              q_plate: np.ndarray, samples: int = 400, seed: int = 2026,
+              q_plate: np.ndarray, samples: int = WORKSPACE_SAMPLES,
+              seed: int = WORKSPACE_SEED,
               at: np.ndarray | None = None, q_region: np.ndarray | None = None
               ) -> Predictor:
         """Sample ``samples`` configurations (fixed seed: the same for every plan); the
@@ -223,7 +225,8 @@ class Predictor:
 
     @classmethod
     def build_many(cls, robot: Robot, frees: list[np.ndarray], scales: np.ndarray,
-                   q_plate: np.ndarray, samples: int = 400, seed: int = 2026,
+                   q_plate: np.ndarray, samples: int = WORKSPACE_SAMPLES,
+                   seed: int = WORKSPACE_SEED,
                    at: np.ndarray | None = None, q_region: np.ndarray | None = None
                    ) -> list[Predictor]:
         """One predictor per parameter set in ``frees``, the Jacobians computed once."""

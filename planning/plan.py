@@ -23,6 +23,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from optcal.defaults import JOINT_NOISE, SEAT_NOISE_MM
 from optcal.exceptions import PlanningError
 from optcal.files.plate import Plate
 from optcal.model.params import layout_for
@@ -70,7 +71,7 @@ class CandidateInformation:
 
 
 def candidate_information(robot: Robot, plate: Plate, cand: CandidateSet,
-                          calibration: Calibration, noise_mm: float = 0.01,
+                          calibration: Calibration, noise_mm: float = SEAT_NOISE_MM,
                           joint_noise_deg: float = 0.0, at: np.ndarray | None = None,
                           shop: ShopFloor | None = None, region: Region | None = None
                           ) -> CandidateInformation:
@@ -188,12 +189,12 @@ def check_enough_candidates(cand: CandidateSet, touches: int) -> None:
 
 def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Criterion = "I",
               candidates: int = 200, rng: np.random.Generator | None = None,
-              seed: int | None = None, noise_mm: float = 0.01, random_plans: int = 20,
+              seed: int | None = None, noise_mm: float = SEAT_NOISE_MM, random_plans: int = 20,
               min_angle_deg: float = 0.0, options: CandidateOptions | None = None,
               robot_file: str | None = None, plate_file: str | None = None,
               at: np.ndarray | None = None, progress=None,
               calibration: Calibration | str = Calibration.PLATE_PATTERN,
-              joint_noise_deg: float = 0.002, screen_keep: int | None = 15,
+              joint_noise_deg: float = JOINT_NOISE, screen_keep: int | None = 15,
               rim_candidates: int | None = None, region: Region | None = None,
               joint_decimals: int | None = None,
               orientation_error_deg: float = DEFAULT_ORIENTATION_ERROR_DEG,

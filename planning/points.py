@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 
 from optcal import __version__
+from optcal.defaults import POINT_NOISE_MM
 from optcal.exceptions import PlanningError
 from optcal.files.measurements import write_table
 from optcal.identify.identifiability import perturbed_parameters
@@ -128,7 +129,8 @@ def candidate_pool(robot: Robot, count: int, rng: np.random.Generator) -> np.nda
 def plan_points(robot: Robot, setups: int = 2, poses: int = 40,
                 criterion: str | Criterion = "D", candidates: int = 400,
                 rng: np.random.Generator | None = None, seed: int | None = None,
-                noise_mm: float = 0.02, random_plans: int = 20, robot_file: str | None = None
+                noise_mm: float = POINT_NOISE_MM, random_plans: int = 20,
+                robot_file: str | None = None
                 ) -> PointPlan:
     """Choose ``poses`` configurations for each of ``setups`` instrument set-ups (named T1,
     T2, ...) from ``candidates`` uniform configurations per set-up, by ``criterion``.

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from optcal.defaults import JOINT_NOISE, SEAT_NOISE_MM
 from optcal.exceptions import PlanningError
 from optcal.model.kinematics import model_for
 from optcal.model.robot import Robot
@@ -56,8 +57,8 @@ class ShopFloor:
         0: not required).
     """
 
-    seat_noise_mm: float = 0.01
-    joint_noise: float = 0.002
+    seat_noise_mm: float = SEAT_NOISE_MM
+    joint_noise: float = JOINT_NOISE
     joint_decimals: int | None = None
     orientation_error_deg: float = DEFAULT_ORIENTATION_ERROR_DEG
     approach_mm: float | None = 20.0

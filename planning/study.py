@@ -17,12 +17,13 @@ import math
 
 import numpy as np
 
+from optcal.defaults import WORKSPACE_SEED
 from optcal.files.plate import Plate
 from optcal.model.robot import Robot
 
 PREDICTION_SAMPLES = 4000  # Monte Carlo draws of the linear model (as Predictor's median)
 PLATE_REGION_COUNT = 300  # configurations of the predicted plate region
-PLATE_REGION_SEED = 2026
+PLATE_REGION_SEED = WORKSPACE_SEED
 RANDOM_POOL_KEY = 0x72616E64  # the pool's SeedSequence is [seed, this]: no trial's
 
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from optcal.capture.plan import PlannedTouch, TouchKey
+from optcal.defaults import JOINT_NOISE, SEAT_NOISE_MM
 from optcal.exceptions import DataError, ModelError, OptcalError
 from optcal.files.plate import Plate, hole_id
 from optcal.model.robot import Robot, check_same_joints
@@ -119,7 +120,7 @@ class SimulatedSource:
     kind = SourceKind.SIM
 
     def __init__(self, truth: Robot, nominal: Robot, plate: Plate, seed: int = 0,
-                 seat_noise: float = 0.01, joint_noise: float = 0.002,
+                 seat_noise: float = SEAT_NOISE_MM, joint_noise: float = JOINT_NOISE,
                  misseats: tuple[MisSeat, ...] = (), file: str = "TRUE.yaml"):
         check_same_joints(truth, nominal, file)
         for flag, value in (("--seat-noise", seat_noise), ("--joint-noise", joint_noise)):
@@ -230,7 +231,7 @@ class _quiet_stderr:
 
 
 def make_source(spec: SourceSpec, robot: Robot, plate: Plate | None, *, seed: int = 0,
-                seat_noise: float = 0.01, joint_noise: float = 0.002,
+                seat_noise: float = SEAT_NOISE_MM, joint_noise: float = JOINT_NOISE,
                 misseats: tuple[MisSeat, ...] = ()):
     """The source of ``spec``; the simulator needs the plate."""
     if misseats and spec.kind is not SourceKind.SIM:

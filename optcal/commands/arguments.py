@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from optcal.defaults import JOINT_NOISE, SEAT_NOISE_MM
+
 
 def optional_positional(parser, name: str) -> None:
     """Let an optional positional argument (``nargs='?'``) also come after the options.
@@ -30,3 +32,21 @@ def angle_unit_option(parser, data: str = "the data file", more: str = "") -> No
                         help=f"unit of the revolute joint values in {data} (default: the "
                         "robot file's units.angle, degrees unless it says rad); the robot "
                         f"file's own angles keep its unit{more}")
+
+
+def noise_options(parser, who: str = "", seat_default: float | None = SEAT_NOISE_MM,
+                  seat_note: str = "") -> None:
+    """``--seat-noise MM`` and ``--joint-noise J``, the simulated readings' 1-sigma noise
+    (defaults ``optcal.defaults``); ``who`` starts the help texts ("simulator: "),
+    ``seat_default`` None leaves the seating noise to the command (``seat_note`` says how)."""
+    parser.add_argument("--seat-noise", type=float, metavar="MM", default=seat_default,
+                        help=f"{who}1-sigma seating noise, mm per axis (default "
+                        f"{SEAT_NOISE_MM:g}{seat_note})")
+    joint_noise_option(parser, f"{who}1-sigma joint reading noise")
+
+
+def joint_noise_option(parser, text: str = "1-sigma joint reading noise") -> None:
+    """``--joint-noise J``: deg (revolute) or mm (prismatic), default ``optcal.defaults``."""
+    parser.add_argument("--joint-noise", type=float, default=JOINT_NOISE, metavar="J",
+                        help=f"{text}, deg (revolute) or mm (prismatic) (default "
+                        f"{JOINT_NOISE:g})")

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from optcal.commands.arguments import noise_options
+
 HELP = ("a local web page that guides the operator through the plan touch by touch and "
         "records the readings")
 
@@ -29,11 +31,7 @@ def add_arguments(parser) -> None:
                         "yaml beside DATA.csv, with DATA_result.json and DATA_report.pdf)")
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the simulator's noise (default 0)")
-    parser.add_argument("--seat-noise", type=float, default=0.01, metavar="MM",
-                        help="simulator: 1-sigma seating noise, mm per axis (default 0.01)")
-    parser.add_argument("--joint-noise", type=float, default=0.002, metavar="J",
-                        help="simulator: 1-sigma joint reading noise, deg (revolute) or mm "
-                        "(prismatic) (default 0.002)")
+    noise_options(parser, "simulator: ")
     parser.add_argument("--sim-misseat", action="append", default=[],
                         metavar="PLACEMENT:HOLE:TOUCH=MM",
                         help="simulator: seat that touch's first reading MM mm off the hole "

@@ -14,6 +14,8 @@ Every step prints its headline; ``demo.json`` holds the same numbers.
 
 from __future__ import annotations
 
+from optcal.defaults import JOINT_NOISE, SEAT_NOISE_MM
+
 HELP = "the whole workflow on bundled data: plan, simulate, identify, compensate, both reports"
 
 BUNDLED_ROBOTS = ("industrial6r", "ur5", "paper-p5r")
@@ -170,7 +172,7 @@ def _simulate(demo: _Demo, plan):
     rng = np.random.default_rng(args.seed)
     truth = replace(perturb_robot(robot, rng, ErrorPreset(args.preset)),
                     name=f"{robot.name}-true")
-    seat_noise, joint_noise = 0.01, 0.002
+    seat_noise, joint_noise = SEAT_NOISE_MM, JOINT_NOISE
     with Progress(total=1, desc="2/4 simulate", unit="hole") as bar:
         exp = simulate_touches(truth, demo.plate, rng, seat_noise=seat_noise,
                                joint_noise=joint_noise, plan=plan.plan_dict(), nominal=robot,

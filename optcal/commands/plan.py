@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from optcal.commands.arguments import optional_positional
+from optcal.commands.arguments import joint_noise_option, optional_positional
+from optcal.defaults import POINT_NOISE_MM, SEAT_NOISE_MM
 
 HELP = "choose the probe orientations (and joint values) that make the calibration best " \
        "conditioned"
@@ -49,10 +50,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--plate-out", metavar="PLATE.yaml",
                         help="with --placements: the plate file with the chosen placements "
                         "(P1, P2, ...: the plan's placement names)")
-    parser.add_argument("--joint-noise", type=float, default=0.002, metavar="DEG",
-                        help="1-sigma joint reading noise, deg (mm for prismatic joints), in "
-                        "the predicted accuracy with --noise (default 0.002, as optcal "
-                        "simulate)")
+    joint_noise_option(parser, "1-sigma joint reading noise in the predicted accuracy (as "
+                       "optcal simulate)")
     parser.add_argument("--joint-decimals", type=int, default=None, metavar="K",
                         help="the readings are recorded with K decimals (a teach pendant's, "
                         "in the robot file's units): their rounding error is in the predicted "
@@ -90,7 +89,7 @@ def _run_points(args, robot) -> int:
                         "plan's figures are printed and in --json")
     if args.setups < 1 or args.points < 3:
         raise DataError(None, "--points needs at least 3 poses and --setups at least 1")
-    noise = 0.02 if args.noise_given is None else args.noise_given
+    noise = POINT_NOISE_MM if args.noise_given is None else args.noise_given
     if not (math.isfinite(noise) and noise > 0):
         raise DataError(None, f"--noise must be a positive number, got {noise}")
     with Progress(total=1, desc="plan", unit="design") as bar:
@@ -121,7 +120,7 @@ def _check_touch_options(args) -> None:
     if args.candidates < args.touches:
         raise DataError(None, f"--candidates ({args.candidates}) must be at least --touches "
                         f"({args.touches})")
-    args.noise = 0.01 if args.noise_given is None else args.noise_given
+    args.noise = SEAT_NOISE_MM if args.noise_given is None else args.noise_given
     if not (math.isfinite(args.noise) and args.noise > 0):
         raise DataError(None, f"--noise must be a positive number, got {args.noise}")
     for flag, value in (("--joint-noise", args.joint_noise),

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from optcal.commands.arguments import optional_positional
+from optcal.commands.arguments import noise_options, optional_positional
+from optcal.defaults import POINT_NOISE_MM, SEAT_NOISE_MM
 
 HELP = ("draw a true robot (nominal + random errors) and write the joint readings it records "
         "touching every hole of every placement, and/or the probe points an instrument "
@@ -28,12 +29,7 @@ def add_arguments(parser) -> None:
                         "freedom) and a tilt-dependent seating bias)")
     parser.add_argument("--error-scale", type=float, default=1.0, metavar="F",
                         help="multiply the preset's errors by F (default 1)")
-    parser.add_argument("--seat-noise", type=float, default=None, metavar="MM",
-                        help="1-sigma seating noise, mm per axis (default 0.01; the real "
-                        "preset's: 0.09)")
-    parser.add_argument("--joint-noise", type=float, default=0.002, metavar="J",
-                        help="1-sigma joint reading noise, deg (revolute) or mm (prismatic) "
-                        "(default 0.002)")
+    noise_options(parser, seat_default=None, seat_note="; the real preset's: 0.09")
     parser.add_argument("--joint-decimals", type=int, default=None, metavar="K",
                         help="round the recorded readings to K decimals in the robot file's "
                         "units, as a teach pendant shows them (default: not rounded)")
@@ -184,7 +180,7 @@ def run(args) -> int:
             raise DataError(args.plate, f"placement '{clash[0]}' has the name of an "
                             "instrument set-up (T1, T2, ...): rename it", column="placements")
     rng = np.random.default_rng(args.seed)
-    seating = args.seat_noise if args.seat_noise is not None else 0.01
+    seating = SEAT_NOISE_MM if args.seat_noise is None else args.seat_noise
     if args.preset == REAL.value:
         truth = REAL.true_robot(robot, rng, args.error_scale)
         seating = REAL.seating(rng, args.seat_noise)
@@ -221,7 +217,7 @@ def run(args) -> int:
     if point_plan is not None and args.points is None:
         args.points = max(len(q) for q in point_plan.values())
     if args.points is not None:
-        noise = 0.02 if args.point_noise is None else args.point_noise
+        noise = POINT_NOISE_MM if args.point_noise is None else args.point_noise
         if point_plan is not None:  # the plan's set-ups and configurations
             instruments = len(point_plan)
         points = simulate_points(truth, rng, args.points, instruments, noise_mm=noise,

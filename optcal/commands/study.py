@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from optcal.commands.arguments import noise_options
+
 HELP = ("simulated calibrations of a plan (true robot drawn, touches at the plan, identify "
         "with the plate pattern, error after alignment), on local cores or a Dask cluster")
 
@@ -21,11 +23,7 @@ def add_arguments(parser) -> None:
                         "0.5 mm, 0.1 deg; paper: 3 mm, 1.5 deg)")
     parser.add_argument("--error-scale", type=float, default=1.0, metavar="F",
                         help="multiply the preset's errors by F (default 1)")
-    parser.add_argument("--seat-noise", type=float, default=0.01, metavar="MM",
-                        help="1-sigma seating noise, mm per axis (default 0.01)")
-    parser.add_argument("--joint-noise", type=float, default=0.002, metavar="DEG",
-                        help="1-sigma joint reading noise, deg (revolute) or mm (prismatic) "
-                        "(default 0.002)")
+    noise_options(parser)
     parser.add_argument("--joint-decimals", type=int, default=None, metavar="K",
                         help="round the recorded readings to K decimals in the robot file's "
                         "units (default: not rounded)")

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from optcal.defaults import JOINT_NOISE, SEAT_NOISE_MM
 from optcal.exceptions import OptcalError
 from optcal.files.plate import Plate
 from optcal.model.robot import Robot
@@ -94,8 +95,8 @@ class StudySettings:
 
     preset: ErrorPreset = ErrorPreset.INDUSTRIAL
     error_scale: float = 1.0
-    seat_noise_mm: float = 0.01
-    joint_noise: float = 0.002
+    seat_noise_mm: float = SEAT_NOISE_MM
+    joint_noise: float = JOINT_NOISE
     joint_decimals: int | None = None
     eval_count: int = DEFAULT_EVAL_COUNT
 
