@@ -138,6 +138,14 @@ def staged_fit(problem: IdentificationProblem, stage: StageSolver, name: str, *,
     refits = 0
     excluded = np.zeros(N, dtype=bool)
     original, scales = problem, None
+
+    def solve_stage(problem, x, scale, prior_sigma, state):
+        """One stage from ``x`` with the current weights: its result, the solver's state, the
+        residuals and the noise they show."""
+        result, state = stage(problem, x, weights, scale, prior_sigma, state)
+        res, used = problem.residuals(result.x), weights > 0
+        return result, state, res, robust_sigma(res, used, problem.noise_dof(int(used.sum())))
+
     if estimates_prior(problem):
         scales = prior_scales.estimate(original, x, weights, max(noise, PRIOR_NOISE_FLOOR_MM))
         if scales is not None:
@@ -151,13 +159,10 @@ def staged_fit(problem: IdentificationProblem, stage: StageSolver, name: str, *,
             stages.append(replace(pre, status="lm (warm start): " + pre.status))
             x = pre.x
         for _ in range(NOISE_ROUNDS):  # again while the noise estimate falls a lot
-            result, state = stage(problem, x, weights, scale, prior_sigma, state)
+            result, state, res, noise = solve_stage(problem, x, scale, prior_sigma, state)
             used_scale, used_prior = scale, prior_sigma
             stages.append(result)
             x = result.x
-            res = problem.residuals(x)
-            used = weights > 0
-            noise = robust_sigma(res, used, problem.noise_dof(int(used.sum())))
             sigma = max(noise, NOISE_FLOOR_MM)
             if noise >= 0.5 * prior_sigma or prior_sigma <= PRIOR_NOISE_FLOOR_MM:
                 break
@@ -173,13 +178,10 @@ def staged_fit(problem: IdentificationProblem, stage: StageSolver, name: str, *,
             problem = replace(problem, prior_precision=scales.precision(original))
             scale = loss_scale_of(problem, sigma)
             prior_sigma = max(noise, PRIOR_NOISE_FLOOR_MM)
-            result, state = stage(problem, x, weights, scale, prior_sigma, state)
+            result, state, res, noise = solve_stage(problem, x, scale, prior_sigma, state)
             used_scale, used_prior = scale, prior_sigma
             stages.append(result)
             x = result.x
-            res = problem.residuals(x)
-            used = weights > 0
-            noise = robust_sigma(res, used, problem.noise_dof(int(used.sum())))
             sigma = max(noise, NOISE_FLOOR_MM)
         if opts.keep_outliers or refits >= opts.max_refits:
             break
