@@ -244,3 +244,16 @@ def pdf_bytes(story: list, title: str, footer: str) -> bytes:
 def now_utc() -> str:
     """The current time, ISO 8601 UTC to the second."""
     return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def require_keys(doc, keys, file: str | None, what: str, at: str = "") -> None:
+    """DataError unless ``doc`` is a mapping with every key of ``keys``; ``what`` names it
+    ("an identification result"), ``at`` is its place in the document ("touches[3].")."""
+    from optcal.exceptions import DataError
+
+    if not isinstance(doc, dict):
+        raise DataError(file, f"{what} must be a JSON object (a mapping)",
+                        key=at.rstrip(".") or None)
+    for key in keys:
+        if key not in doc:
+            raise DataError(file, "missing required key", key=f"{at}{key}")

@@ -52,6 +52,7 @@ from optcal.reports.common import (
     new_figure,
     now_utc,
     pdf_bytes,
+    require_keys,
     styles,
     table,
 )
@@ -85,30 +86,22 @@ def load_result(path: str | Path) -> dict:
 
 def check_result(result: Any, file: str | None = None) -> None:
     """Raise DataError naming the missing or malformed key of an identification result."""
-    if not isinstance(result, dict):
-        raise DataError(file, "an identification result must be a JSON object")
-    for key in REQUIRED:
-        if key not in result:
-            raise DataError(file, "missing required key", column=key)
+    require_keys(result, REQUIRED, file, "an identification result")
     for key in ("robot", "data", "identifiability", "fit", "validation", "solver"):
         if not isinstance(result[key], dict):
-            raise DataError(file, "must be an object", column=key)
+            raise DataError(file, "must be an object", key=key)
     for key, items, needed in (("parameters", result["parameters"], PARAMETER_KEYS),
                                ("touches", result["touches"], TOUCH_KEYS),
                                ("validation.pairs", result["validation"].get("pairs", []),
                                 PAIR_KEYS)):
         if not isinstance(items, list):
-            raise DataError(file, "must be a list", column=key)
+            raise DataError(file, "must be a list", key=key)
         for k, item in enumerate(items):
-            if not isinstance(item, dict):
-                raise DataError(file, "must be an object", column=f"{key}[{k}]")
-            for sub in needed:
-                if sub not in item:
-                    raise DataError(file, "missing required key", column=f"{key}[{k}].{sub}")
+            require_keys(item, needed, file, "an entry", at=f"{key}[{k}].")
     if not result["parameters"]:
-        raise DataError(file, "no parameters", column="parameters")
+        raise DataError(file, "no parameters", key="parameters")
     if "name" not in result["robot"]:
-        raise DataError(file, "missing required key", column="robot.name")
+        raise DataError(file, "missing required key", key="robot.name")
 
 
 # --------------------------------------------------------------------- formatting

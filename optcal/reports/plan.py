@@ -30,6 +30,7 @@ from optcal.reports.common import (
     new_figure,
     now_utc,
     pdf_bytes,
+    require_keys,
     styles,
     table,
 )
@@ -125,25 +126,17 @@ def _is_number(value: Any) -> bool:
 
 def check_plan(plan: Any, file: str | None = None) -> None:
     """Raise DataError naming the missing or malformed key of a plan dict."""
-    if not isinstance(plan, dict):
-        raise DataError(file, "a plan must be a mapping")
-    for key in REQUIRED:
-        if key not in plan:
-            raise DataError(file, "missing required key", column=key)
+    require_keys(plan, REQUIRED, file, "a plan")
     if not isinstance(plan["touches"], list) or not plan["touches"]:
-        raise DataError(file, "must be a non-empty list", column="touches")
+        raise DataError(file, "must be a non-empty list", key="touches")
     n = len(plan["joint_names"])
     for k, t in enumerate(plan["touches"]):
-        if not isinstance(t, dict):
-            raise DataError(file, "must be a mapping", column=f"touches[{k}]")
-        for sub in TOUCH_KEYS:
-            if sub not in t:
-                raise DataError(file, "missing required key", column=f"touches[{k}].{sub}")
+        require_keys(t, TOUCH_KEYS, file, "a touch", at=f"touches[{k}].")
         if len(t["q"]) != n:
             raise DataError(file, f"has {len(t['q'])} joint values, expected {n}",
-                            column=f"touches[{k}].q")
+                            key=f"touches[{k}].q")
     if not isinstance(plan["indices"], dict) or "plan" not in plan["indices"]:
-        raise DataError(file, "missing required key", column="indices.plan")
+        raise DataError(file, "missing required key", key="indices.plan")
 
 
 def joint_decimals(unit: str) -> int:

@@ -43,11 +43,11 @@ def check_study(study) -> None:
         raise DataError(None, "a study must be a mapping")
     for key in ("trials", "seed", "settings", "plan", "predicted"):
         if key not in study:
-            raise DataError(None, "missing required key", column=key)
+            raise DataError(None, "missing required key", key=key)
     for name, block in _arms(study):
         for key in ("label", "values", "failed", *(f for f, _ in FIGURES)):
             if key not in block:
-                raise DataError(None, "missing required key", column=f"{name}.{key}")
+                raise DataError(None, "missing required key", key=f"{name}.{key}")
 
 
 def _figures(study: dict) -> tuple[tuple[str, str], ...]:
