@@ -32,7 +32,7 @@ from optcal.model.transforms import frame_from_axis, pose_matrix
 
 
 class ErrorPreset(enum.Enum):
-    """1-sigma parameter errors of the true robot (shared/INTERFACE.md)."""
+    """1-sigma parameter errors of the true robot."""
 
     INDUSTRIAL = "industrial"
     PAPER = "paper"

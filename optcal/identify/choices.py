@@ -4,7 +4,8 @@ A choice is a list of candidate settings, each scored by the blocked folds of
 ``optcal.identify.crossval`` from one linearisation of the fit (an extra prior precision on
 the corrections, the row weights and the loss), so a candidate costs a few small solves,
 not a fit. The candidate with the lowest "predicted on new poses" RMS is chosen, except
-that a candidate must beat the default of its choice (the simpler model; every touch kept)
+that a candidate must beat the default of its choice (the simpler model; the touches within
+a wide threshold kept)
 by ``MIN_GAIN`` of its RMS and by the folds' standard error of the difference to displace
 it: where the validation cannot tell them apart, the default stays. The chosen setting is
 then fitted for real (``fit``); the choice and every candidate's figures go into
@@ -20,8 +21,10 @@ Choices:
   beyond ``outlier_sigma`` times the residual scale the data show), every touch kept with
   the robust loss, every touch kept with the squared loss, and where it differs the
   exclusion beyond ``WIDE_OUTLIER_SIGMA`` times that scale; scored on the rows every
-  candidate uses, so a touch stays excluded only where that pays on held-out data. The
-  excluded touches are named.
+  candidate uses. The default keeps a touch within ``WIDE_OUTLIER_SIGMA`` times the scale
+  (it stays excluded only where that pays on held-out data) and excludes one beyond it (a
+  touch that far off belongs to no distribution the data show: kept only where keeping
+  pays). The excluded and the kept touches are named.
 - ``terms``: joint-term families (``optcal.model.joint_terms``: compliance under gravity,
   for a robot with link masses; first- and second-harmonic joint errors), every subset,
   each with the
@@ -230,20 +233,26 @@ def choose_loss(robot: Robot, meas: Measurements, plate: Plate | None, opts: Ide
                   weights=ones, loss=Loss.SQUARED)]
     norm = np.linalg.norm(problem.residuals(outcome.x), axis=1)
     far = excluded & (norm > WIDE_OUTLIER_SIGMA * sigma * math.sqrt(3.0))
-    if far.any() and far.sum() < excluded.sum():  # a wider threshold excludes fewer
+    if far.any() and far.sum() < excluded.sum():  # a wider threshold excludes fewer: index 3
         candidates.append(Candidate(
             f"{opts.loss.value}, {int(far.sum())} {rows} beyond {WIDE_OUTLIER_SIGMA:g} x "
             "the residual scale excluded", replace(opts, outlier_sigma=WIDE_OUTLIER_SIGMA),
             weights=np.where(far, 0.0, 1.0)))
     scores, folds = rank(problem, outcome, candidates, scored=~excluded)
-    # the default is to keep every touch: exclusion must pay on held-out data
-    chosen, why = pick(scores, default=1)
-    named = [f"{problem.meas.placement[problem.rows[k]]}/{problem.meas.hole[problem.rows[k]]}"
-             f" line {int(problem.meas.lines[problem.rows[k]])}"
-             if problem.meas.lines is not None else str(int(problem.rows[k]))
-             for k in np.flatnonzero(excluded)]
+    # the default keeps what lies within the wide threshold and excludes what lies beyond
+    default = 0 if far.all() else 3 if far.any() and far.sum() < excluded.sum() else 1
+    chosen, why = pick(scores, default=default)
+    dropped = {0: excluded, 3: far}.get(chosen, np.zeros_like(excluded))
+
+    def named(rows: np.ndarray) -> list[str]:
+        meas = problem.meas
+        return [f"{meas.placement[problem.rows[k]]}/{meas.hole[problem.rows[k]]}"
+                f" line {int(meas.lines[problem.rows[k]])}" if meas.lines is not None
+                else str(int(problem.rows[k])) for k in np.flatnonzero(rows)]
+
     doc = _doc(candidates, scores, chosen, why, folds,
-               **{"excluded_touches" if chosen == 0 else "kept_touches": named})
+               excluded_touches=named(excluded & dropped),
+               kept_touches=named(excluded & ~dropped))
     if chosen == 0:
         return result, opts, doc
     new_opts = candidates[chosen].options

@@ -544,4 +544,7 @@ def validation_lines(fit: dict | None, validation: dict | None) -> list[str]:
                    + (f"; candidates, predicted RMS mm: {cands}" if cands else ""))
         if doc.get("excluded_touches"):
             out.append(f"  rows excluded as outliers: {', '.join(doc['excluded_touches'])}")
+        if doc.get("kept_touches"):
+            out.append(f"  rows beyond the outlier threshold kept (excluding them does not "
+                       f"pay on held-out poses): {', '.join(doc['kept_touches'])}")
     return out

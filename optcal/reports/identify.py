@@ -634,7 +634,11 @@ def _new_poses_section(result: dict, st: dict) -> list:
         story.append(Paragraph(escape(f"Choice of {key}: {doc['chosen']} ({doc['reason']})."
                                       + (f" Rows excluded as outliers: "
                                          f"{', '.join(doc['excluded_touches'])}."
-                                         if doc.get("excluded_touches") else "")),
+                                         if doc.get("excluded_touches") else "")
+                                      + (" Rows beyond the outlier threshold kept (excluding "
+                                         f"them does not pay): "
+                                         f"{', '.join(doc['kept_touches'])}."
+                                         if doc.get("kept_touches") else "")),
                                st["body"]))
         if rows:
             story.append(table(rows, ["candidate", "predicted (mm)", "spread (mm)", ""],
