@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -23,6 +24,7 @@ from optcal import __version__
 from optcal.defaults import POINT_NOISE_MM
 from optcal.exceptions import PlanningError
 from optcal.files.measurements import write_table
+from optcal.identify.crossval import outside
 from optcal.identify.identifiability import perturbed_parameters
 from optcal.model.kinematics import model_for
 from optcal.model.params import layout_for
@@ -61,6 +63,7 @@ class PointPlan:
     seed: int | None
     timing_s: dict
     robot_file: str | None = None
+    cover: dict | None = None
     created: str = field(default_factory=lambda: datetime.now(UTC).strftime(
         "%Y-%m-%dT%H:%M:%SZ"))
 
@@ -99,7 +102,7 @@ class PointPlan:
                                                    strict=True)],
                 "indices": {"plan": self.indices, "random": self.random_indices},
                 "relaxation": d.to_dict(), "noise_mm": self.noise_mm,
-                "timing_s": self.timing_s}
+                "cover": self.cover, "timing_s": self.timing_s}
 
     def table(self) -> str:
         """The plan's predicted errors against random selections."""
@@ -126,16 +129,36 @@ def candidate_pool(robot: Robot, count: int, rng: np.random.Generator) -> np.nda
     return q
 
 
+def outside_cover(robot: Robot, cover: dict, q: np.ndarray, setup: np.ndarray,
+                  poses: int) -> tuple[np.ndarray, dict]:
+    """(rows of the candidates q (N, n) to design on, what was done): the candidates beyond
+    the coverage ``cover`` (``optcal.identify.crossval.coverage`` of the data's readings);
+    every candidate, with a warning, when a set-up has fewer than ``poses`` of them."""
+    out, reasons = outside(robot, cover, q)
+    per_setup = {str(n): int(out[setup == n].sum()) for n in dict.fromkeys(setup.tolist())}
+    enough = min(per_setup.values()) >= poses
+    if not enough:
+        warnings.warn(f"only {min(per_setup.values())} of the candidates of a set-up lie "
+                      f"outside the data's coverage, fewer than the {poses} poses asked: "
+                      "planned from every candidate", stacklevel=2)
+    note = {"data_rows": cover["rows"], "candidates": int(len(q)),
+            "outside": int(out.sum()), "outside_per_setup": per_setup,
+            "restricted": bool(enough), "not_reached": reasons}
+    return (np.flatnonzero(out) if enough else np.arange(len(q))), note
+
+
 def plan_points(robot: Robot, setups: int = 2, poses: int = 40,
                 criterion: str | Criterion = "D", candidates: int = 400,
                 rng: np.random.Generator | None = None, seed: int | None = None,
                 noise_mm: float = POINT_NOISE_MM, random_plans: int = 20,
-                robot_file: str | None = None
+                robot_file: str | None = None, cover: dict | None = None
                 ) -> PointPlan:
     """Choose ``poses`` configurations for each of ``setups`` instrument set-ups (named T1,
     T2, ...) from ``candidates`` uniform configurations per set-up, by ``criterion``.
 
     noise_mm : 1-sigma noise of a measured point per axis, for the predicted accuracy.
+    cover : the coverage of data already measured (``optcal.identify.crossval.coverage``):
+        the candidates are those beyond it (``outside_cover``).
     """
     crit = criterion if isinstance(criterion, Criterion) else Criterion(str(criterion).upper())
     if setups < 1 or poses < 3:
@@ -147,6 +170,10 @@ def plan_points(robot: Robot, setups: int = 2, poses: int = 40,
     names = [f"T{k + 1}" for k in range(setups)]
     q = np.concatenate([candidate_pool(robot, candidates, rng) for _ in names])
     setup = np.repeat(np.array(names, dtype=object), candidates)
+    cover_note = None
+    if cover is not None:
+        rows, cover_note = outside_cover(robot, cover, q, setup, poses)
+        q, setup = q[rows], setup[rows]
     at = perturbed_parameters(robot, np.random.default_rng(0))
     positions = model_for(robot).position(q, at)
     obs = InstrumentPoints.of(setup, positions, positions)
@@ -177,4 +204,4 @@ def plan_points(robot: Robot, setups: int = 2, poses: int = 40,
                      noise_mm=noise_mm, candidates=candidates, seed=seed,
                      timing_s={"information": t1 - t0, "design": t2 - t1,
                                "total": time.perf_counter() - t0},
-                     robot_file=robot_file)
+                     robot_file=robot_file, cover=cover_note)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from optcal.commands.arguments import joint_noise_option, optional_positional
+from optcal.commands.arguments import angle_unit_option, joint_noise_option, optional_positional
 from optcal.defaults import POINT_NOISE_MM, SEAT_NOISE_MM
 
 HELP = "choose the probe orientations (and joint values) that make the calibration best " \
@@ -69,15 +69,47 @@ def add_arguments(parser) -> None:
                         "set-up uniform within the joint limits; --noise defaults to 0.02 mm")
     parser.add_argument("--setups", type=int, default=2, metavar="K",
                         help="instrument set-ups for --points (default 2), named T1, T2, ...")
+    parser.add_argument("--cover", metavar="DATA.csv",
+                        help="with --points: plan only configurations beyond where the joint "
+                        "readings of DATA.csv (measurement format) reach (joint ranges, "
+                        "branches, workspace box); every candidate, with a warning, when too "
+                        "few lie beyond")
+    angle_unit_option(parser, "--cover's DATA.csv")
     parser.add_argument("--json", metavar="PLAN.json", help="also write the plan as JSON")
     parser.add_argument("--report", metavar="PLAN.pdf", help="also write the plan report")
     optional_positional(parser, "plate")
+
+
+def _coverage_of(args, robot) -> dict | None:
+    """The coverage of ``--cover``'s joint readings (None without it)."""
+    from optcal.exceptions import DataError
+    from optcal.files.measurements import load_measurements
+    from optcal.identify.crossval import coverage
+
+    if args.cover is None:
+        return None
+    meas = load_measurements(args.cover, robot, None, hole_required=False,
+                             angle_unit=args.angle_unit)
+    if not len(meas):
+        raise DataError(str(args.cover), "--cover's file has no rows of joint readings")
+    return coverage(robot, meas.q)
+
+
+def _print_cover(note: dict) -> None:
+    """Where ``--cover``'s data do not reach and how many candidates lie there."""
+    print(f"{note['outside']} of {note['candidates']} candidates lie outside the coverage of "
+          f"--cover's {note['data_rows']} rows"
+          + ("" if note["restricted"] else " (too few: planned from every candidate)"))
+    if note["not_reached"]:
+        print("the data do not reach: " + "; ".join(note["not_reached"]))
 
 
 def _run_points(args, robot) -> int:
     """``--points``: a plan of instrument configurations."""
     import json
     import math
+    import sys
+    import warnings
 
     from optcal.exceptions import DataError
     from optcal.files.io_utils import atomic_write_texts, to_plain
@@ -92,10 +124,14 @@ def _run_points(args, robot) -> int:
     noise = POINT_NOISE_MM if args.noise_given is None else args.noise_given
     if not (math.isfinite(noise) and noise > 0):
         raise DataError(None, f"--noise must be a positive number, got {noise}")
-    with Progress(total=1, desc="plan", unit="design") as bar:
+    cover = _coverage_of(args, robot)
+    with Progress(total=1, desc="plan", unit="design") as bar, \
+            warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", UserWarning)
         result = plan_points(robot, args.setups, args.points, criterion=args.criterion,
                              candidates=args.candidates, seed=args.seed, noise_mm=noise,
-                             random_plans=args.random_plans, robot_file=str(args.robot))
+                             random_plans=args.random_plans, robot_file=str(args.robot),
+                             cover=cover)
         bar(1)
     files = {args.out: result.csv_text()}  # both files or neither
     if args.json:
@@ -104,7 +140,11 @@ def _run_points(args, robot) -> int:
     print(f"planned {len(result.q)} configurations ({args.setups} set-ups x {args.points}) for "
           f"{robot.name}, criterion {args.criterion}, from {args.candidates} candidates per "
           f"set-up; {len(result.free_names)} identified parameters")
+    if result.cover is not None:
+        _print_cover(result.cover)
     print(result.table())
+    for note in _warned(caught):
+        sys.stderr.write(f"optcal plan: warning: {note}\n")
     print(f"wrote {args.out}" + (f", {args.json}" if args.json else ""))
     return 0
 
@@ -197,6 +237,9 @@ def run(args) -> int:
         return _run_points(args, robot)
     if args.plate is None:
         raise DataError(None, "give PLATE.yaml (a plan of touches) or --points N")
+    if args.cover is not None:
+        raise DataError(None, "--cover is for --points N (a plan of instrument "
+                        "configurations); a plan of touches does not take it")
     plate = load_plate(args.plate)
     _check_touch_options(args)
     plan_report_pdf = None
