@@ -681,7 +681,7 @@ def outlier_section(seeds: list[int], plate: Plate) -> tuple[list[tuple[str, boo
     nominal = load_robot(robot_path("industrial6r"))
     print(f"{'seed':>5}{'clean':>10}{'outlier':>10}{'ratio':>8}{'plain LS':>10}"
           f"{'LS ratio':>9}  flagged")
-    ratios, flagged_all, ls_ratios, flagged_count = [], True, [], 0
+    ratios, flagged_all, ls_ratios, flagged_count, excluded_count = [], True, [], 0, 0
     for seed in seeds:
         rng = np.random.default_rng(500 + seed)
         ds = simulate(nominal, plate, rng, ErrorPreset.INDUSTRIAL)
@@ -695,19 +695,24 @@ def outlier_section(seeds: list[int], plate: Plate) -> tuple[list[tuple[str, boo
         e = [region_errors("plate", "", q_region, nominal, ds.truth, r.robot).model_rms_mm
              for r in (clean, robust, plain)]
         lines = [o["line"] for o in robust.to_dict()["outliers"]]
-        flagged = int(bad.meas.lines[k]) in lines
+        loss = (robust.fit.get("choices") or {}).get("loss") or {}
+        kept = loss.get("kept_touches") or []  # flagged, kept: excluding it did not pay
+        flagged = int(bad.meas.lines[k]) in lines or any(
+            n.endswith(f"line {int(bad.meas.lines[k])}") for n in kept)
         flagged_all &= flagged
         flagged_count += flagged
+        excluded_count += int(bad.meas.lines[k]) in lines
         ratios.append(e[1] / e[0])
         ls_ratios.append(e[2] / e[0])
         print(f"{seed:>5}{e[0]:>10.5f}{e[1]:>10.5f}{ratios[-1]:>8.2f}{e[2]:>10.5f}"
-              f"{ls_ratios[-1]:>9.2f}  {flagged} (lines {lines}, displaced line "
-              f"{int(bad.meas.lines[k])})")
+              f"{ls_ratios[-1]:>9.2f}  {flagged} (excluded lines {lines}, flagged and kept "
+              f"{kept}, displaced line {int(bad.meas.lines[k])})")
     worst = max(ratios)
     print(f"worst ratio {worst:.2f}, plain least squares mean ratio {np.mean(ls_ratios):.2f}")
     return [(f"1 mm outlier flagged in every seed ({flagged_all})", flagged_all),
             (f"accuracy with the outlier <= 1.5 x clean (worst {worst:.2f})", worst <= 1.5)], \
-        {"seeds": len(seeds), "flagged": flagged_count, "worst": worst,
+        {"seeds": len(seeds), "flagged": flagged_count, "excluded": excluded_count,
+         "worst": worst,
          "ls_mean": float(np.mean(ls_ratios))}
 
 
@@ -769,8 +774,9 @@ def random_sentence(figures: dict[tuple[str, str], dict]) -> str:
 def robustness_sentence(zero_max: float, outlier: dict) -> str:
     return (f"Zero noise: the truth recovered to {zero_max:.1e} mm or better; a touch seated "
             f"1 mm off among 60 (industrial6r) was flagged in {outlier['flagged']} of "
-            f"{outlier['seeds']} seeds, the accuracy with it {outlier['worst']:.2f}x the clean "
-            f"fit's at worst (plain least squares: {outlier['ls_mean']:.1f}x on average).")
+            f"{outlier['seeds']} seeds (excluded where the held-out validation says that "
+            f"pays, in {outlier['excluded']}), the accuracy with it {outlier['worst']:.2f}x the "
+            f"clean fit's at worst (plain least squares: {outlier['ls_mean']:.1f}x on average).")
 
 
 def speed_sentence(speed: dict) -> str:

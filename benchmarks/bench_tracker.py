@@ -96,6 +96,7 @@ def crb_section(seeds: int, joint_noise: float) -> dict[str, dict]:
     for name in ROBOTS:
         nominal = load_robot(robot_path(name))
         achieved, predicted, nominal_err, worst, times = [], [], [], 0.0, []
+        terms_kept = []  # seeds where the default kept joint terms on this geometric truth
         for seed in range(seeds):
             rng = np.random.default_rng(700 + seed)
             truth = perturb_robot(nominal, rng, ErrorPreset.INDUSTRIAL)
@@ -106,6 +107,10 @@ def crb_section(seeds: int, joint_noise: float) -> dict[str, dict]:
             meas = measurements_of(nominal, exp)
             t0 = time.perf_counter()
             result = identify(nominal, meas, validation=False)
+            chosen = (result.fit.get("choices") or {}).get("terms", {}).get("chosen")
+            if chosen not in (None, "geometry only"):
+                terms_kept.append(f"{name} seed {seed}: {chosen}")
+                result = identify(nominal, meas, validation=False, terms=())  # the CRB's model
             times.append(time.perf_counter() - t0)
             q_region = random_configurations(truth, REGION, np.random.default_rng(seed))
             truth_pos = sphere_positions(truth, q_region)
@@ -120,8 +125,12 @@ def crb_section(seeds: int, joint_noise: float) -> dict[str, dict]:
         ours, crb, nom = rms(achieved), rms(predicted), rms(nominal_err)
         print(f"{name:<14}{nom:>10.4f}{ours:>10.5f}{crb:>10.5f}{ours / crb:>10.3f}"
               f"{nom / ours:>10.1f}{1 / worst:>10.1f}{1e3 * np.median(times):>9.1f}")
+        if terms_kept:
+            print(f"  the default kept joint terms on a geometric truth: {'; '.join(terms_kept)}"
+                  " (the CRB compares the geometric refit)")
         figures[name] = {"nominal": nom, "ours": ours, "crb": crb, "worst": 1 / worst,
-                         "fit_ms": 1e3 * float(np.median(times))}
+                         "fit_ms": 1e3 * float(np.median(times)), "terms_kept": terms_kept,
+                         "seeds": seeds}
     return figures
 
 
@@ -134,6 +143,9 @@ def judge(figures: dict[str, dict]) -> list[tuple[str, bool]]:
                        f"({ours / crb:.3f}x)", ours <= CRB_RATIO * crb))
         checks.append((f"{name}: tracker workspace error >= {BETTER:g} x below the nominal "
                        f"({nom / ours:.0f}x)", nom / ours >= BETTER))
+        kept = len(f.get("terms_kept", []))
+        checks.append((f"{name}: the default keeps no joint term on a geometric truth "
+                       f"(kept in {kept} of {f.get('seeds', '?')} seeds)", kept == 0))
     return checks
 
 

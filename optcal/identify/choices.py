@@ -240,7 +240,7 @@ def choose_loss(robot: Robot, meas: Measurements, plate: Plate | None, opts: Ide
             weights=np.where(far, 0.0, 1.0)))
     scores, folds = rank(problem, outcome, candidates, scored=~excluded)
     # the default keeps what lies within the wide threshold and excludes what lies beyond
-    default = 0 if far.all() else 3 if far.any() and far.sum() < excluded.sum() else 1
+    default = 0 if far.sum() == excluded.sum() else 3 if far.any() else 1
     chosen, why = pick(scores, default=default)
     dropped = {0: excluded, 3: far}.get(chosen, np.zeros_like(excluded))
 
