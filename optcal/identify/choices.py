@@ -75,6 +75,8 @@ from optcal.model.robot import Robot
 
 WIDE_OUTLIER_SIGMA = 8.0  # the wider exclusion threshold a candidate tries
 MIN_GAIN = 0.01  # relative drop of the predicted RMS a candidate needs to displace the default
+TERMS_SE = 2.0  # standard errors by which joint terms must beat the simpler model (the loss: 1)
+SIGNAL_MIN = 2.0  # joint terms are scored only where they explain this many times the noise
 HARMONIC_SIGMA_DEG = 0.002
 DEFLECTION_DEG = 0.07
 TAU_FLOOR_NM = 1.0  # torques below this do not scale a compliance prior up further
@@ -160,7 +162,8 @@ def rank(problem, outcome: FitOutcome, candidates: list[Candidate],
 
 
 def pick(scores: list[Scores | None], default: int = 0,
-         smaller: Callable[[int, int], bool] | None = None) -> tuple[int, str]:
+         smaller: Callable[[int, int], bool] | None = None, z: float = 1.0
+         ) -> tuple[int, str]:
     """(index, why) of the chosen candidate: the lowest predicted RMS among those that beat
     the default (and, with ``smaller(i, j)``: j is a simpler model than i, every simpler
     one) by ``MIN_GAIN`` and by the standard error of the folds' paired difference."""
@@ -171,7 +174,7 @@ def pick(scores: list[Scores | None], default: int = 0,
         diff = a.fold_rms - b.fold_rms
         diff = diff[np.isfinite(diff)]
         se = float(np.std(diff, ddof=1) / math.sqrt(diff.size)) if diff.size > 1 else 0.0
-        return a.rms <= (1.0 - MIN_GAIN) * b.rms and b.rms - a.rms > se
+        return a.rms <= (1.0 - MIN_GAIN) * b.rms and b.rms - a.rms > z * se
 
     best = default
     for i, s in enumerate(scores):
@@ -184,8 +187,8 @@ def pick(scores: list[Scores | None], default: int = 0,
     if scores[default] is None:
         return default, "no held-out folds: the default stays"
     if best == default:
-        return default, (f"no candidate predicts new poses {MIN_GAIN:.0%} and a standard "
-                         "error better than the default")
+        return default, (f"no candidate predicts new poses {MIN_GAIN:.0%} and {z:g} standard "
+                         "error(s) better than the default")
     return best, (f"predicts new poses {scores[best].rms:.3g} mm against the default's "
                   f"{scores[default].rms:.3g} mm")
 
@@ -340,7 +343,7 @@ def choose_families(robot: Robot, meas: Measurements, plate: Plate | None,
     gain = signal(Downdates(*extended[:2]), len(extended[2]) - geo_problem.n_free,
                   geo_outcome.sigma)
     doc["signal"] = gain
-    if gain is not None and gain < 1.0:
+    if gain is not None and gain < SIGNAL_MIN:
         return result, {**doc, "chosen": "geometry only", "candidates": [],
                         "reason": f"no joint-term signal: with every family the fit would "
                                   f"explain {gain:.2g} times what noise explains with as many "
@@ -362,7 +365,7 @@ def choose_families(robot: Robot, meas: Measurements, plate: Plate | None,
     def smaller(i: int, j: int) -> bool:
         return set(subsets[j]) < set(subsets[i])
 
-    chosen, why = pick(scores, default=0, smaller=smaller)
+    chosen, why = pick(scores, default=0, smaller=smaller, z=TERMS_SE)
     doc.update(_doc(candidates, scores, chosen, why, cv.folds))
     doc["priors"] = {k: math.degrees(v) for k, v in opts.prior.items()
                      if k.startswith(TERM_PARAMS)}
