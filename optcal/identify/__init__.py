@@ -88,8 +88,9 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
     physical priors; the loss and the touches' exclusion are chosen the same way, ...),
     plus ``validation`` (the hole-spacing figures, ``optcal.hole_spacing``, and the
     blocked held-out validation, ``optcal.identify.crossval``), ``leave_one_out`` (with the
-    plate: refit without each hole in turn) and ``truth`` (a true robot, for simulations:
-    errors after rigid alignment, ``optcal.alignment``).
+    plate: refit without each hole in turn), ``truth`` (a true robot, for simulations:
+    errors after rigid alignment, ``optcal.alignment``) and ``progress`` (called as
+    ``progress(done, total)`` while validating).
     Returns an ``IdentificationResult`` (``.robot`` the calibrated robot).
     """
     opts = make_options(**default_terms(robot, options))
