@@ -257,3 +257,18 @@ def require_keys(doc, keys, file: str | None, what: str, at: str = "") -> None:
     for key in keys:
         if key not in doc:
             raise DataError(file, "missing required key", key=f"{at}{key}")
+
+
+def headline_box(rows: list) -> object:
+    """The framed, tinted box of a report's headline lines (``rows``: one flowable each)."""
+    from reportlab.lib import colors
+    from reportlab.lib.units import mm as MM
+    from reportlab.platypus import Table, TableStyle
+
+    box = Table(rows, colWidths=[frame_width_mm() * MM])
+    box.setStyle(TableStyle([
+        ("BOX", (0, 0), (-1, -1), 0.8, colors.HexColor("#2b6cb0")),
+        ("BACKGROUND", (0, 0), (-1, -1), colors.HexColor("#eef4fb")),
+        ("TOPPADDING", (0, 0), (-1, -1), 4), ("BOTTOMPADDING", (0, 0), (-1, -1), 4),
+        ("LEFTPADDING", (0, 0), (-1, -1), 6), ("RIGHTPADDING", (0, 0), (-1, -1), 6)]))
+    return box

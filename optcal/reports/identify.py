@@ -45,7 +45,7 @@ from optcal.reports.common import (
     figure_flowable,
     fmt,
     fmt_sig,
-    frame_width_mm,
+    headline_box,
     key_value_table,
     log_axis,
     margins_mm,
@@ -358,9 +358,8 @@ def _parameter_corrections_figure(params: list[dict]):
 
 # --------------------------------------------------------------------- sections
 def _cover(result: dict, st: dict) -> list:
-    from reportlab.lib import colors
     from reportlab.lib.units import mm as MM
-    from reportlab.platypus import Paragraph, Spacer, Table, TableStyle
+    from reportlab.platypus import Paragraph, Spacer
 
     robot = result["robot"]
     data = result["data"]
@@ -391,13 +390,7 @@ def _cover(result: dict, st: dict) -> list:
     rows = [[Paragraph(escape(line), st["headline"])] for line in headline_lines(result)]
     if not rows:
         rows = [[Paragraph("No validation figures in this result.", st["headline"])]]
-    box = Table(rows, colWidths=[frame_width_mm() * MM])
-    box.setStyle(TableStyle([
-        ("BOX", (0, 0), (-1, -1), 0.8, colors.HexColor("#2b6cb0")),
-        ("BACKGROUND", (0, 0), (-1, -1), colors.HexColor("#eef4fb")),
-        ("TOPPADDING", (0, 0), (-1, -1), 4), ("BOTTOMPADDING", (0, 0), (-1, -1), 4),
-        ("LEFTPADDING", (0, 0), (-1, -1), 6), ("RIGHTPADDING", (0, 0), (-1, -1), 6)]))
-    story.append(box)
+    story.append(headline_box(rows))
     story.append(Spacer(1, 3 * MM))
     scale = (result.get("identifiability") or {}).get("scale_observable")
     if scale is False and result.get("method") == "paper":

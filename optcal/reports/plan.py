@@ -26,6 +26,7 @@ from optcal.reports.common import (
     fmt,
     fmt_sig,
     frame_width_mm,
+    headline_box,
     key_value_table,
     new_figure,
     now_utc,
@@ -325,9 +326,8 @@ def headline_lines(plan: dict) -> list[str]:
 
 
 def _cover(plan: dict, plate, st: dict) -> list:
-    from reportlab.lib import colors
     from reportlab.lib.units import mm as MM
-    from reportlab.platypus import Paragraph, Spacer, Table, TableStyle
+    from reportlab.platypus import Paragraph, Spacer
 
     robot = plan["robot"] if isinstance(plan["robot"], dict) else {"name": str(plan["robot"])}
     pl = plan.get("plate") if isinstance(plan.get("plate"), dict) else {}
@@ -359,13 +359,7 @@ def _cover(plan: dict, plate, st: dict) -> list:
              key_value_table(pairs), Spacer(1, 5 * MM), Paragraph("Headline", st["h2"])]
     rows = [[Paragraph(escape(line), st["headline"])] for line in headline_lines(plan)]
     if rows:
-        box = Table(rows, colWidths=[frame_width_mm() * MM])
-        box.setStyle(TableStyle([
-            ("BOX", (0, 0), (-1, -1), 0.8, colors.HexColor("#2b6cb0")),
-            ("BACKGROUND", (0, 0), (-1, -1), colors.HexColor("#eef4fb")),
-            ("TOPPADDING", (0, 0), (-1, -1), 4), ("BOTTOMPADDING", (0, 0), (-1, -1), 4),
-            ("LEFTPADDING", (0, 0), (-1, -1), 6), ("RIGHTPADDING", (0, 0), (-1, -1), 6)]))
-        story.append(box)
+        story.append(headline_box(rows))
     story.append(Paragraph(
         "Units: lengths in mm, angles in deg, joint values in the robot file's units. Tilt = "
         "angle between the stylus and the hole's axis (the plate's -z).", st["small"]))
