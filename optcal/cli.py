@@ -27,6 +27,8 @@ COMMANDS = {
     "report": "optcal.commands.report",
     "export-urdf": "optcal.commands.export_urdf",
     "import-urdf": "optcal.commands.import_urdf",
+    "export-ur-calibration": "optcal.commands.export_ur_calibration",
+    "import-ur-calibration": "optcal.commands.import_ur_calibration",
     "import-sockets": "optcal.commands.import_sockets",
     "study": "optcal.commands.study",
     "demo": "optcal.commands.demo",
