@@ -85,6 +85,7 @@ def test_calibrated_ur10_file_fk_matches_model(ur10_calibrated, tmp_path):
     q = _q(500)
     error = np.linalg.norm(file_fk(out, q) - sphere_positions(robot, q), axis=1)
     assert error.max() < 1e-6
+    assert yaml.safe_load(out.read_text())["kinematics"]["hash"].startswith("optcal_")
 
 
 def _perturbed_with_beta(tmp_path):

@@ -3,7 +3,10 @@
 ur_description builds the arm as a chain of six joint origins, each
 ``Trans(x, y, z) Rz(yaw) Ry(pitch) Rx(roll)`` (m, rad) followed by the joint's rotation q about
 its z axis; tool0 is the frame after wrist_3's rotation. ``tcp: {x, y, z}`` (m) is the tool
-point in tool0. The parent frame of the first origin is the robot file's world (its base
+point in tool0. ``kinematics.hash`` (read by ur_description, compared by the driver with the
+controller's own calibration checksum) is ``optcal_`` and a digest of the entries: the driver
+reports that it differs from the controller's, as it should for a calibration made elsewhere.
+The parent frame of the first origin is the robot file's world (its base
 transform is folded into ``shoulder``).
 
 An MDH row ``Rx(alpha) Tx(a) Rz(theta + q) Tz(d) Ry(beta)`` equals
@@ -14,6 +17,7 @@ before Rz(q) is the joint's origin, the one after it is carried into the next jo
 
 from __future__ import annotations
 
+import hashlib
 import math
 from pathlib import Path
 
@@ -62,6 +66,8 @@ def calibration_document(robot: Robot) -> dict:
         xyz = T[:3, 3] / MM_PER_M
         rpy = rotation_to_rpy(T[:3, :3])
         kinematics[name] = dict(zip(KEYS, (float(v) + 0.0 for v in (*xyz, *rpy)), strict=True))
+    digest = hashlib.sha256(repr(kinematics).encode()).hexdigest()[:16]
+    kinematics["hash"] = f"optcal_{digest}"
     return {"kinematics": kinematics,
             "tcp": dict(zip("xyz", (float(v) / MM_PER_M + 0.0 for v in tcp), strict=True))}
 
