@@ -175,3 +175,37 @@ def test_warns_that_joint_terms_are_not_representable(tmp_path):
     done = run_cli("export-ur-calibration", path, "--out", tmp_path / "c.yaml")
     assert done.returncode == 0, done.stderr
     assert "warning" in done.stderr and "joint terms" in done.stderr
+
+
+# ur_description's config/ur10/default_kinematics.yaml (the UR10's catalogue values)
+UR10_DEFAULT = {"kinematics": {
+    "shoulder": {"x": 0, "y": 0, "z": 0.1273, "roll": 0, "pitch": 0, "yaw": 0},
+    "upper_arm": {"x": 0, "y": 0, "z": 0, "roll": 1.570796327, "pitch": 0, "yaw": 0},
+    "forearm": {"x": -0.612, "y": 0, "z": 0, "roll": 0, "pitch": 0, "yaw": 0},
+    "wrist_1": {"x": -0.5723, "y": 0, "z": 0.163941, "roll": 0, "pitch": 0, "yaw": 0},
+    "wrist_2": {"x": 0, "y": -0.1157, "z": -2.373046667922381e-11, "roll": 1.570796327,
+                "pitch": 0, "yaw": 0},
+    "wrist_3": {"x": 0, "y": 0.0922, "z": -1.891053610911353e-11, "roll": 1.570796326589793,
+                "pitch": 3.141592653589793, "yaw": 3.141592653589793},
+    "hash": "calib_17227329492635474227"}}
+
+
+def test_ur_description_default_ur10_is_the_nominal_ur10(tmp_path):
+    """ur_description's own UR10 file and the bundled nominal UR10 are the same arm, both
+    ways: its import has the nominal's FK, the nominal's export has its FK."""
+    default = tmp_path / "default_kinematics.yaml"
+    default.write_text(yaml.safe_dump(UR10_DEFAULT))
+    nominal = load_robot(IPA / "ur10.yaml")
+    tool = "{},{},{}".format(*nominal.tool_xyz)
+    back, calib = tmp_path / "r.yaml", tmp_path / "c.yaml"
+    done = run_cli("import-ur-calibration", default, "--out", back, "--tcp", tool)
+    assert done.returncode == 0, done.stderr
+    q = _q(300)
+    assert np.abs(sphere_positions(load_robot(back), q) - sphere_positions(nominal, q)).max() \
+        < 1e-5
+    _export(IPA / "ur10.yaml", calib)
+    doc = yaml.safe_load(calib.read_text())
+    doc["tcp"] = {"x": 0.0, "y": 0.0, "z": 0.0}
+    calib.write_text(yaml.safe_dump(doc))
+    default.write_text(yaml.safe_dump({**UR10_DEFAULT, "tcp": doc["tcp"]}))
+    assert np.abs(file_fk(calib, q) - file_fk(default, q)).max() < 1e-5
