@@ -31,6 +31,7 @@ COMMANDS = {
     "study": "optcal.commands.study",
     "demo": "optcal.commands.demo",
     "capture": "optcal.commands.capture",
+    "validate": "optcal.commands.validate",
 }
 
 

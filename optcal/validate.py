@@ -1,0 +1,181 @@
+"""Scores of robot models on measurements they were not fitted on (``optcal validate``).
+
+Per placement, by the kind of its rows (all lengths mm):
+- touches: ``touches``, ``consistency_mm`` (mean over the touches of the distance of a
+  touch's sphere centre to the mean of its hole's touches), ``holes`` (that mean per hole)
+  and, with a plate, ``spacing_error_mm`` (mean over hole pairs of
+  | |m_i - m_j| - |h_i - h_j| |, m the holes' means, h the plate's hole centres);
+- points: ``points``, ``rms_mm`` and ``max_mm`` of the residuals after the best rigid fit of
+  that placement's measured points onto the model's, and where a pose is repeated (the same
+  joint values to 1e-6) ISO 9283's pose accuracy ``ap_mm`` (distance of the mean attained
+  point, fitted, to the model's point) and repeatability ``rp_mm`` (l_bar + 3 S_l), the
+  largest over the repeated poses.
+``overall`` holds the same figures over every row (points: each set-up keeps its own fit).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+from optcal.files.measurements import Measurements
+from optcal.files.plate import Plate
+from optcal.model.kinematics import sphere_positions
+from optcal.model.robot import Robot
+from optcal.model.transforms import kabsch
+
+POSE_TOLERANCE = 1e-6  # joint values this close (internal units) are the same pose
+
+
+def score_model(robot: Robot, meas: Measurements, plate: Plate | None = None) -> dict:
+    """``{"placements": {NAME: figures}, "overall": figures}`` of ``robot`` on ``meas``."""
+    pos = sphere_positions(robot, meas.q)
+    placements = {}
+    touch_parts, point_parts = [], []
+    for name in meas.placements():
+        rows = np.flatnonzero(meas.placement == name)
+        if meas.is_point[rows].all():
+            part = _point_parts(meas, pos, rows)
+            point_parts.append(part)
+            placements[name] = _point_figures([part])
+        else:
+            part = _touch_parts(meas, pos, rows, plate, name)
+            touch_parts.append(part)
+            placements[name] = _touch_figures([part])
+    overall = {}
+    if touch_parts:
+        overall |= _touch_figures(touch_parts)
+    if point_parts:
+        overall |= _point_figures(point_parts)
+    return {"placements": placements, "overall": overall}
+
+
+# --------------------------------------------------------------------- touches
+def _touch_parts(meas: Measurements, pos: np.ndarray, rows: np.ndarray,
+                 plate: Plate | None, name: str) -> dict:
+    """A placement's distances to their hole's mean, per-hole means and spacing errors."""
+    holes = list(dict.fromkeys(meas.hole[rows].tolist()))
+    distances, per_hole, means = [], {}, {}
+    for hole in holes:
+        idx = rows[meas.hole[rows] == hole]
+        mean = pos[idx].mean(axis=0)
+        d = np.linalg.norm(pos[idx] - mean, axis=1)
+        distances.append(d)
+        per_hole[hole] = float(d.mean())
+        means[hole] = mean
+    spacing = None
+    if plate is not None:
+        known = [h for h in holes if h in plate.holes]
+        spacing = [abs(float(np.linalg.norm(means[a] - means[b]))
+                       - float(np.linalg.norm(np.subtract(plate.holes[a], plate.holes[b]))))
+                   for i, a in enumerate(known) for b in known[i + 1:]]
+    return {"distances": np.concatenate(distances), "holes": per_hole, "spacing": spacing,
+            "name": name}
+
+
+def _touch_figures(parts: list[dict]) -> dict:
+    d = np.concatenate([p["distances"] for p in parts])
+    out = {"touches": int(d.size), "consistency_mm": float(d.mean())}
+    spacing = [e for p in parts if p["spacing"] is not None for e in p["spacing"]]
+    if any(p["spacing"] is not None for p in parts):
+        out["spacing_error_mm"] = float(np.mean(spacing)) if spacing else None
+    if len(parts) == 1:
+        out["holes"] = parts[0]["holes"]
+    return out
+
+
+# --------------------------------------------------------------------- points
+def _point_parts(meas: Measurements, pos: np.ndarray, rows: np.ndarray) -> dict:
+    """A set-up's residuals after its rigid fit and its repeated poses' AP and RP."""
+    measured, model = meas.point[rows], pos[rows]
+    R, t = kabsch(measured, model)
+    fitted = measured @ R.T + t
+    residual = np.linalg.norm(fitted - model, axis=1)
+    ap, rp = [], []
+    for group in repeated_poses(meas.q[rows]):
+        cluster = fitted[group]
+        centre = cluster.mean(axis=0)
+        ap.append(float(np.linalg.norm(centre - model[group].mean(axis=0))))
+        rp.append(iso_repeatability(cluster))
+    return {"residual": residual, "ap": ap, "rp": rp}
+
+
+def _point_figures(parts: list[dict]) -> dict:
+    r = np.concatenate([p["residual"] for p in parts])
+    out = {"points": int(r.size), "rms_mm": float(np.sqrt(np.mean(r ** 2))),
+           "max_mm": float(r.max())}
+    ap = [a for p in parts for a in p["ap"]]
+    if ap:
+        out |= {"repeated_poses": len(ap), "ap_mm": max(ap),
+                "rp_mm": max(x for p in parts for x in p["rp"])}
+    return out
+
+
+def repeated_poses(q: np.ndarray) -> list[np.ndarray]:
+    """Row indices of each pose visited more than once (joint values equal to
+    ``POSE_TOLERANCE``), in order of first visit."""
+    keys = np.round(np.asarray(q, dtype=float) / POSE_TOLERANCE).astype(np.int64)
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    groups = [np.flatnonzero(inverse == k) for k in np.argsort(first)]
+    return [g for g in groups if g.size > 1]
+
+
+def iso_repeatability(cluster: np.ndarray) -> float:
+    """ISO 9283 pose repeatability of attained points (n, 3) mm: l_bar + 3 S_l, l the
+    distances to their mean and S_l their sample standard deviation."""
+    dist = np.linalg.norm(cluster - cluster.mean(axis=0), axis=1)
+    spread = float(np.std(dist, ddof=1)) if dist.size > 1 else 0.0
+    return float(dist.mean()) + 3.0 * spread
+
+
+# --------------------------------------------------------------------- tables
+# (key, label) of the figures the tables show, in order
+ROWS = (("touches", "touches"), ("consistency_mm", "consistency mm"),
+        ("spacing_error_mm", "spacing error mm"), ("points", "points"),
+        ("rms_mm", "RMS mm"), ("max_mm", "max mm"), ("ap_mm", "AP mm"), ("rp_mm", "RP mm"))
+
+
+def table_rows(doc: dict) -> list[tuple[str, str, list]]:
+    """(placement, figure label, one value per model) for every figure some model has."""
+    models = doc["models"]
+    names = list(models[0]["placements"]) + ["overall"]
+    out = []
+    for name in names:
+        figs = [m["overall"] if name == "overall" else m["placements"][name] for m in models]
+        for key, label in ROWS:
+            if any(key in f for f in figs):
+                out.append((name, label, [f.get(key) for f in figs]))
+    return out
+
+
+
+# --------------------------------------------------------------------- checks
+def headline(figures: dict) -> float | None:
+    """The acceptance figure of a placement: consistency (touches) or RMS (points), mm."""
+    value = figures.get("consistency_mm", figures.get("rms_mm"))
+    return None if value is None else float(value)
+
+
+def failing_placements(scores: dict, max_error: float) -> list[str]:
+    """The placements whose acceptance figure exceeds ``max_error`` mm."""
+    return [name for name, fig in scores["placements"].items()
+            if (headline(fig) or 0.0) > max_error]
+
+
+def file_sha256(path: str | Path) -> str:
+    """The SHA-256 of a file's bytes, hex."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def fitted_on(robot: Robot, data_file: str | Path) -> bool:
+    """Whether ``robot``'s calibration section says it was fitted on ``data_file`` (the same
+    SHA-256 where it holds one, else the same file name)."""
+    cal = robot.calibration or {}
+    digest = cal.get("dataset_sha256")
+    if digest:
+        return digest == file_sha256(data_file)
+    dataset = cal.get("dataset")
+    return bool(dataset) and Path(str(dataset)).name == Path(data_file).name
