@@ -198,7 +198,8 @@ class IdentificationResult:
     def calibration_section(self) -> dict:
         """The ``calibration:`` mapping of the calibrated robot file."""
         return {
-            "dataset": self.data.get("file"), "date": self.created, "method": self.method,
+            "dataset": self.data.get("file"), "dataset_sha256": _sha256(self.data.get("file")),
+            "date": self.created, "method": self.method,
             "optcal_version": __version__,
             "plate": None if self.plate is None else self.plate.get("file"),
             "fit": {k: self.fit.get(k) for k in ("loss", "noise_sigma_mm", "rms_before_mm",
@@ -327,6 +328,17 @@ class IdentificationResult:
 
 
 # --------------------------------------------------------------------- the data at hand
+def _sha256(path) -> str | None:
+    """The SHA-256 (hex) of the file at ``path``, None when there is none to read."""
+    import hashlib
+    from pathlib import Path
+
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest() if path else None
+    except OSError:
+        return None
+
+
 def data_section(meas, used=None, dropped=()) -> dict:
     """The result's ``data`` section of ``meas``: counts of its rows, touches (rows without a
     measured point) and instrument points; of the rows ``used`` by the fit (indices, default

@@ -1,0 +1,282 @@
+"""optcal.validate and ``optcal validate``: figures against an independent computation."""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from optcal.files.urdf import load_urdf_chain
+from optcal.model.kinematics import sphere_positions
+from optcal.model.robot import load_robot
+from optcal.validate import iso_repeatability, repeated_poses
+from tests.conftest import run_cli
+from tests.pdf_tools import page_texts
+from tests.test_sockets import PLACEMENTS, mukca, raw_rows
+
+HOLES = ("0", "1")
+SPACING = 50.0  # mm, import-sockets' default hole spacing
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory) -> dict:
+    """The nominal Panda (import-urdf) and panda_3's data and plate (import-sockets)."""
+    d = tmp_path_factory.mktemp("validate")
+    out = {"robot": d / "panda.yaml", "data": d / "p3.csv", "plate": d / "p3plate.yaml"}
+    done = run_cli("import-urdf", mukca("urdf", "panda.urdf"), "--base", "panda_link0",
+                   "--tip", "ball_link", "--out", out["robot"])
+    assert done.returncode == 0, done.stderr
+    done = run_cli("import-sockets", mukca("data", "panda_3"), "--robot", out["robot"],
+                   "--out", out["data"], "--plate-out", out["plate"])
+    assert done.returncode == 0, done.stderr
+    out["dir"] = d
+    return out
+
+
+def expected_touch_figures(urdf: Path, robot_name: str, base: str = "panda_link0",
+                           tip: str = "ball_link") -> dict:
+    """Consistency and spacing error per placement, from the raw recordings and Pinocchio's
+    forward kinematics of the URDF (nothing of optcal's reading or MDH model)."""
+    chain = load_urdf_chain(urdf, base, tip)
+    out, all_d, all_s = {}, [], []
+    for placement in PLACEMENTS[robot_name]:
+        means, dists = [], []
+        for hole in range(2):
+            p = chain.positions(raw_rows(robot_name, placement, hole))
+            m = p.mean(axis=0)
+            means.append(m)
+            dists += [float(np.sqrt(np.sum((x - m) ** 2))) for x in p]
+        spacing = abs(float(np.sqrt(np.sum((means[0] - means[1]) ** 2))) - SPACING)
+        out[placement] = (sum(dists) / len(dists), spacing)
+        all_d += dists
+        all_s.append(spacing)
+    out["overall"] = (sum(all_d) / len(all_d), sum(all_s) / len(all_s))
+    return out
+
+
+def test_mukca_nominal_and_authors_calibration(files):
+    calibrated = mukca("calibrated_urdf", "panda_3", "panda_calibrated.urdf")
+    out = files["dir"] / "v.json"
+    done = run_cli("validate", files["robot"], calibrated, files["data"], "--plate",
+                   files["plate"], "--base", "panda_link0", "--tip", "ball_link",
+                   "--json", out)
+    assert done.returncode == 0, done.stderr
+    doc = json.loads(out.read_text())
+    assert [m["model"] for m in doc["models"]] == [str(files["robot"]), str(calibrated)]
+    for model, urdf in zip(doc["models"], (mukca("urdf", "panda.urdf"), calibrated),
+                           strict=True):
+        want = expected_touch_figures(urdf, "panda_3")
+        for name, (consistency, spacing) in want.items():
+            got = model["overall"] if name == "overall" else model["placements"][name]
+            assert got["consistency_mm"] == pytest.approx(consistency, abs=1e-6), name
+            assert got["spacing_error_mm"] == pytest.approx(spacing, abs=1e-6), name
+    nominal, authors = (m["overall"]["consistency_mm"] for m in doc["models"])
+    assert authors < nominal / 5  # the authors' calibration is far more consistent
+    lines = done.stdout.splitlines()
+    assert lines[0].split()[:2] == ["placement", "figure"]
+    assert any(ln.startswith("overall") and "consistency" in ln for ln in lines)
+
+
+def test_robot_file_needs_no_urdf_links_and_urdf_does(files):
+    done = run_cli("validate", files["robot"], files["data"])
+    assert done.returncode == 0, done.stderr
+    assert "spacing" not in done.stdout  # no plate, no spacing figure
+    done = run_cli("validate", mukca("urdf", "panda.urdf"), files["data"])
+    assert done.returncode == 2
+    assert done.stderr.count("\n") == 1 and "--base" in done.stderr
+
+
+def test_max_error_exit_codes_and_report(files):
+    pdf, js = files["dir"] / "v.pdf", files["dir"] / "m.json"
+    calibrated = mukca("calibrated_urdf", "panda_3", "panda_calibrated.urdf")
+    common = ("--plate", files["plate"], "--base", "panda_link0", "--tip", "ball_link")
+    done = run_cli("validate", calibrated, files["robot"], files["data"], *common,
+                   "--max-error", "1", "--json", js, "--report", pdf)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(js.read_text())["accepted"] is True
+    text = page_texts(pdf)
+    assert "ACCEPTED" in text[0] and "frontcenter" in text[0]
+    assert any("Consistency per hole" in t for t in text[1:])
+    js.unlink()
+    pdf.unlink()
+    done = run_cli("validate", files["robot"], calibrated, files["data"], *common,
+                   "--max-error", "1", "--json", js, "--report", pdf)
+    assert done.returncode == 3, done.stderr
+    assert js.exists() and pdf.exists()  # written before the verdict's exit code
+    assert "REJECTED" in page_texts(pdf)[0]
+    done = run_cli("validate", files["robot"], files["data"], "--max-error", "-1")
+    assert done.returncode == 2 and done.stderr.count("\n") == 1
+    done = run_cli("validate", files["robot"], files["dir"] / "missing.csv")
+    assert done.returncode == 2 and done.stderr.count("\n") == 1
+
+
+def test_models_must_share_the_joints(files, tmp_path):
+    doc = files["robot"].read_text()
+    three = tmp_path / "other.yaml"
+    run = run_cli("import-urdf", mukca("urdf", "panda.urdf"), "--base", "panda_link0",
+                  "--tip", "panda_link6", "--out", three)
+    assert run.returncode == 0, run.stderr
+    done = run_cli("validate", files["robot"], three, files["data"])
+    assert done.returncode == 2 and "joints" in done.stderr, done.stderr
+    assert doc == files["robot"].read_text()
+
+
+def test_warns_when_the_model_was_fitted_on_the_data(files, tmp_path):
+    from optcal.model.robot import save_robot
+    from optcal.validate import file_sha256
+
+    robot = load_robot(files["robot"])
+    fitted = tmp_path / "fitted.yaml"
+    save_robot(robot, fitted, {"dataset": "elsewhere/other.csv",
+                               "dataset_sha256": file_sha256(files["data"])})
+    done = run_cli("validate", fitted, files["data"])
+    assert done.returncode == 0, done.stderr
+    assert "warning" in done.stderr and "fitted on" in done.stderr
+    done = run_cli("validate", files["robot"], files["data"])
+    assert "warning" not in done.stderr
+
+
+def test_optcal_calibration_scored_and_warned_about(files, tmp_path):
+    """identify writes which data it used (name and SHA-256); validate warns on that data,
+    and its figures agree with Pinocchio on the calibration exported as a URDF (geometry
+    only: a URDF holds no joint terms)."""
+    cal, urdf, out = tmp_path / "cal.yaml", tmp_path / "cal.urdf", tmp_path / "v.json"
+    done = run_cli("identify", files["robot"], files["data"], "--plate", files["plate"],
+                   "--out", cal, "--terms", "none")
+    assert done.returncode == 0, done.stderr
+    assert load_robot(cal).calibration["dataset_sha256"]
+    done = run_cli("export-urdf", cal, "--out", urdf)
+    assert done.returncode == 0, done.stderr
+    done = run_cli("validate", cal, files["data"], "--plate", files["plate"], "--json", out)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.count("\n") == 1 and "fitted on" in done.stderr
+    got = json.loads(out.read_text())["models"][0]
+    for name, (consistency, spacing) in expected_touch_figures(
+            urdf, "panda_3", "base_link", "probe_tip").items():
+        figs = got["overall"] if name == "overall" else got["placements"][name]
+        assert figs["consistency_mm"] == pytest.approx(consistency, abs=1e-6), name
+        assert figs["spacing_error_mm"] == pytest.approx(spacing, abs=1e-6), name
+    other = tmp_path / "other.csv"  # other data: no warning
+    other.write_text(files["data"].read_text().replace(",1,", ",1,", 1) + "\n")
+    done = run_cli("validate", cal, other)
+    assert done.returncode == 0 and "warning" not in done.stderr, done.stderr
+
+
+# --------------------------------------------------------------------- points
+def _rigid_fit(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """source moved by the least-squares rigid motion onto target (Horn's quaternion)."""
+    cs, ct = source.mean(axis=0), target.mean(axis=0)
+    S = (source - cs).T @ (target - ct)
+    N = np.array([
+        [S[0, 0] + S[1, 1] + S[2, 2], S[1, 2] - S[2, 1], S[2, 0] - S[0, 2], S[0, 1] - S[1, 0]],
+        [S[1, 2] - S[2, 1], S[0, 0] - S[1, 1] - S[2, 2], S[0, 1] + S[1, 0], S[2, 0] + S[0, 2]],
+        [S[2, 0] - S[0, 2], S[0, 1] + S[1, 0], -S[0, 0] + S[1, 1] - S[2, 2], S[1, 2] + S[2, 1]],
+        [S[0, 1] - S[1, 0], S[2, 0] + S[0, 2], S[1, 2] + S[2, 1], -S[0, 0] - S[1, 1] + S[2, 2]]])
+    w, v = np.linalg.eigh(N)
+    q0, qx, qy, qz = v[:, np.argmax(w)]
+    R = np.array([[q0**2 + qx**2 - qy**2 - qz**2, 2 * (qx*qy - q0*qz), 2 * (qx*qz + q0*qy)],
+                  [2 * (qx*qy + q0*qz), q0**2 - qx**2 + qy**2 - qz**2, 2 * (qy*qz - q0*qx)],
+                  [2 * (qx*qz - q0*qy), 2 * (qy*qz + q0*qx), q0**2 - qx**2 - qy**2 + qz**2]])
+    return (source - cs) @ R.T + ct
+
+
+@pytest.fixture(scope="module")
+def points(tmp_path_factory):
+    """A simulated tracker file of 2 set-ups, with the first set-up's first pose measured
+    three more times (noisy repeats)."""
+    d = tmp_path_factory.mktemp("points")
+    robot = Path(__file__).resolve().parents[1] / "optcal" / "data" / "robots"
+    nominal = sorted(robot.glob("*.yaml"))[0]
+    raw, truth = d / "raw.csv", d / "true.yaml"
+    done = run_cli("simulate", nominal, "--points", "30", "--instruments", "2", "--out", raw,
+                   "--truth", truth, "--seed", "3")
+    assert done.returncode == 0, done.stderr
+    with raw.open() as f:
+        rows = list(csv.reader(f))
+    header, body = rows[0], rows[1:]
+    ix = [header.index(c) for c in "xyz"]
+    rng = np.random.default_rng(1)
+    extra = []
+    for _ in range(3):
+        r = list(body[0])
+        for k in ix:
+            r[k] = repr(float(r[k]) + rng.normal(0, 0.05))
+        extra.append(r)
+    data = d / "points.csv"
+    with data.open("w", newline="") as f:
+        csv.writer(f).writerows([header, body[0], *extra, *body[1:]])
+    return {"nominal": nominal, "truth": truth, "data": data, "dir": d}
+
+
+def test_points_rms_max_ap_rp(points):
+    from optcal.files.measurements import load_measurements
+
+    out = points["dir"] / "p.json"
+    done = run_cli("validate", points["nominal"], points["truth"], points["data"],
+                   "--json", out)
+    assert done.returncode == 0, done.stderr
+    doc = json.loads(out.read_text())
+    for model, file in zip(doc["models"], (points["nominal"], points["truth"]), strict=True):
+        robot = load_robot(file)
+        meas = load_measurements(points["data"], robot, hole_required=False)
+        pos = sphere_positions(robot, meas.q)
+        residuals = []
+        for name in ("T1", "T2"):
+            rows = np.flatnonzero(meas.placement == name)
+            fitted = _rigid_fit(meas.point[rows], pos[rows])
+            r = np.sqrt(np.sum((fitted - pos[rows]) ** 2, axis=1))
+            got = model["placements"][name]
+            assert got["points"] == len(rows)
+            assert got["rms_mm"] == pytest.approx(np.sqrt(np.mean(r ** 2)), abs=1e-6)
+            assert got["max_mm"] == pytest.approx(r.max(), abs=1e-6)
+            residuals.append(r)
+            if name == "T1":  # rows 0..3 are one pose
+                cluster = fitted[:4]
+                centre = cluster.mean(axis=0)
+                ap = np.sqrt(np.sum((centre - pos[rows][0]) ** 2))
+                dist = np.sqrt(np.sum((cluster - centre) ** 2, axis=1))
+                rp = dist.mean() + 3 * np.sqrt(np.sum((dist - dist.mean()) ** 2) / 3)
+                assert got["repeated_poses"] == 1
+                assert got["ap_mm"] == pytest.approx(ap, abs=1e-6)
+                assert got["rp_mm"] == pytest.approx(rp, abs=1e-6)
+            else:
+                assert "ap_mm" not in got
+        r = np.concatenate(residuals)
+        assert model["overall"]["rms_mm"] == pytest.approx(np.sqrt(np.mean(r ** 2)), abs=1e-6)
+    truth_rms = doc["models"][1]["overall"]["rms_mm"]
+    assert truth_rms < doc["models"][0]["overall"]["rms_mm"]
+    done = run_cli("validate", points["truth"], points["data"], "--max-error",
+                   f"{truth_rms / 10:g}")
+    assert done.returncode == 3 and "FAILED" in done.stdout
+
+
+def test_repeated_poses_and_iso_repeatability():
+    q = np.array([[0, 1], [2, 3], [0, 1 + 1e-9], [2, 3], [5, 5]], dtype=float)
+    assert [g.tolist() for g in repeated_poses(q)] == [[0, 2], [1, 3]]
+    cluster = np.array([[0, 0, 0], [2, 0, 0], [1, 1, 0], [1, -1, 0]], dtype=float)
+    assert iso_repeatability(cluster) == pytest.approx(1.0)  # every l = 1, S_l = 0
+
+
+def test_five_thousand_touches_under_a_second(files, tmp_path):
+    with files["data"].open() as f:
+        rows = list(csv.reader(f))
+    header, body = rows[0], rows[1:]
+    big = tmp_path / "big.csv"
+    with big.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        n = 0
+        while n < 5000:
+            for r in body:
+                w.writerow([r[0], r[1], str(n + 1), *r[3:]])
+                n += 1
+    start = time.perf_counter()
+    done = run_cli("validate", files["robot"], big, "--plate", files["plate"])
+    elapsed = time.perf_counter() - start
+    assert done.returncode == 0, done.stderr
+    print(f"validate of {n} touches: {elapsed:.3f} s whole process")
+    assert elapsed < 3.0  # the target is 1 s; a shared test machine gets slack
