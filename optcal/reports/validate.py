@@ -1,8 +1,9 @@
 """The validation report: an A4 PDF of ``optcal validate``'s figures.
 
 Page one is for handing on: the data, the models, the table of figures per placement with
-the models side by side, and the acceptance verdict when a limit was given. Then the
-detail: per placement of touches, the consistency of every hole as bars, one per model.
+the models side by side, and the acceptance verdict when a limit was given (the failing
+figures marked). Then the detail: per placement of touches, the consistency of every hole as
+bars, one per model.
 """
 
 from __future__ import annotations
@@ -59,7 +60,11 @@ def _story(doc: dict) -> list:
     verdict = _verdict(doc)
     if verdict:
         story.append(headline_box([[Paragraph(escape(verdict), st["headline"])]]))
-    rows = [[p, label] + [_cell(v) for v in values] for p, label, values in table_rows(doc)]
+    figures = table_rows(doc)
+    rows = [[p, label] + [_cell(v) for v in values] for p, label, values in figures]
+    failing = set(doc.get("failing_placements", []))
+    marked = [k for k, (p, label, _) in enumerate(figures)
+              if p in failing and label in ("consistency mm", "RMS mm")]
     width = frame_width_mm()
     first = (34.0, 34.0)
     rest = (width - sum(first)) / len(models)
@@ -67,7 +72,7 @@ def _story(doc: dict) -> list:
               table(rows, ["placement", "figure"] + [f"model {k + 1}" for k in
                                                       range(len(models))],
                     [*first] + [rest] * len(models),
-                    align_right=range(2, 2 + len(models))),
+                    align_right=range(2, 2 + len(models)), highlight=marked),
               Paragraph("consistency: mean distance of a touch's sphere centre to the mean of "
                         "its hole's touches; spacing error: mean over hole pairs of the "
                         "difference between the holes' measured and the plate's distance; "
