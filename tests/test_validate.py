@@ -58,18 +58,26 @@ def expected_touch_figures(urdf: Path, robot_name: str, base: str = "panda_link0
     return out
 
 
-def test_mukca_nominal_and_authors_calibration(files):
-    calibrated = mukca("calibrated_urdf", "panda_3", "panda_calibrated.urdf")
-    out = files["dir"] / "v.json"
-    done = run_cli("validate", files["robot"], calibrated, files["data"], "--plate",
-                   files["plate"], "--base", "panda_link0", "--tip", "ball_link",
-                   "--json", out)
+@pytest.mark.parametrize("robot_name", sorted(PLACEMENTS))
+def test_mukca_nominal_and_authors_calibration(files, robot_name, tmp_path):
+    if robot_name == "panda_3":
+        data, plate = files["data"], files["plate"]
+    else:
+        data, plate = tmp_path / "d.csv", tmp_path / "plate.yaml"
+        done = run_cli("import-sockets", mukca("data", robot_name), "--robot", files["robot"],
+                       "--out", data, "--plate-out", plate)
+        assert done.returncode == 0, done.stderr
+    calibrated = mukca("calibrated_urdf", robot_name, "panda_calibrated.urdf")
+    out = tmp_path / "v.json"
+    done = run_cli("validate", files["robot"], calibrated, data, "--plate", plate,
+                   "--base", "panda_link0", "--tip", "ball_link", "--json", out)
     assert done.returncode == 0, done.stderr
     doc = json.loads(out.read_text())
     assert [m["model"] for m in doc["models"]] == [str(files["robot"]), str(calibrated)]
     for model, urdf in zip(doc["models"], (mukca("urdf", "panda.urdf"), calibrated),
                            strict=True):
-        want = expected_touch_figures(urdf, "panda_3")
+        want = expected_touch_figures(urdf, robot_name)
+        assert list(model["placements"]) == list(PLACEMENTS[robot_name])
         for name, (consistency, spacing) in want.items():
             got = model["overall"] if name == "overall" else model["placements"][name]
             assert got["consistency_mm"] == pytest.approx(consistency, abs=1e-6), name
