@@ -120,6 +120,8 @@ def test_max_error_exit_codes_and_report(files):
     assert done.returncode == 2 and done.stderr.count("\n") == 1
     done = run_cli("validate", files["robot"], files["dir"] / "missing.csv")
     assert done.returncode == 2 and done.stderr.count("\n") == 1
+    done = run_cli("validate", files["data"])  # no model
+    assert done.returncode == 2 and "MODEL" in done.stderr
 
 
 def test_models_must_share_the_joints(files, tmp_path):
