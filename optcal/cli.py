@@ -33,6 +33,7 @@ COMMANDS = {
     "study": "optcal.commands.study",
     "demo": "optcal.commands.demo",
     "capture": "optcal.commands.capture",
+    "validate": "optcal.commands.validate",
 }
 
 
