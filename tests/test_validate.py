@@ -290,3 +290,26 @@ def test_five_thousand_touches_under_a_second(files, tmp_path):
     assert done.returncode == 0, done.stderr
     print(f"validate of {n} touches: {elapsed:.3f} s whole process")
     assert elapsed < 3.0  # the target is 1 s; a shared test machine gets slack
+
+
+def test_identify_holds_a_placement_out_and_validate_knows_it(tmp_path):
+    """``identify --hold-out B`` fits placement A only and says so in the result and the
+    robot file; validate on the same file warns about A alone, naming B as held out."""
+    from tests.conftest import PLATE_PATH, robot_path
+
+    robot, data = robot_path("industrial6r"), tmp_path / "data.csv"
+    assert run_cli("simulate", robot, PLATE_PATH, "--out", data, "--truth",
+                   tmp_path / "true.yaml", "--seed", "3").returncode == 0
+    cal, result = tmp_path / "cal.yaml", tmp_path / "r.json"
+    run = run_cli("identify", robot, data, "--plate", PLATE_PATH, "--out", cal, "--json",
+                  result, "--hold-out", "B")
+    assert run.returncode == 0, run.stderr
+    doc = json.loads(result.read_text())
+    assert doc["data"]["held_out"] == ["B"] and doc["data"]["plate_placements"] == ["A"]
+    assert load_robot(cal).calibration["held_out"] == ["B"]
+    run = run_cli("validate", cal, data, "--plate", PLATE_PATH)
+    assert run.returncode == 0, run.stderr
+    assert "(placements A)" in run.stderr and "held out: B" in run.stderr
+    bad = run_cli("identify", robot, data, "--out", tmp_path / "x.yaml", "--hold-out", "Z")
+    assert bad.returncode == 2 and "no placement or set-up 'Z'" in bad.stderr
+    assert not (tmp_path / "x.yaml").exists()

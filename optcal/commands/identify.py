@@ -68,11 +68,33 @@ def add_arguments(parser) -> None:
     parser.add_argument("--max-iter", type=int, metavar="N",
                         help="iterations per solver stage (default: the solver's own limit, "
                         "100 for lm, 300 for nlp); a fit that reaches it is a warning")
+    parser.add_argument("--hold-out", metavar="NAMES", default="",
+                        help="comma-separated placements (or instrument set-ups) left out of "
+                        "the fit, for optcal validate; the result and the calibrated robot "
+                        "file name them")
     angle_unit_option(parser)
 
 
 def _names(text: str) -> tuple[str, ...]:
     return tuple(n.strip() for n in text.split(",") if n.strip())
+
+
+def without_placements(meas, names: tuple[str, ...], file: str):
+    """The measurements without the rows of the placements (or set-ups) ``names``;
+    DataError for a name the data do not have, or when nothing would be left."""
+    import numpy as np
+
+    from optcal.exceptions import DataError
+
+    present = list(dict.fromkeys(str(p) for p in meas.placement))
+    unknown = [n for n in names if n not in present]
+    if unknown:
+        raise DataError(file, f"--hold-out: no placement or set-up {unknown[0]!r} in the data "
+                        f"(it has {', '.join(present)})")
+    keep = ~np.isin(meas.placement.astype(str), names)
+    if not keep.any():
+        raise DataError(file, "--hold-out leaves no row to fit")
+    return meas.subset(np.flatnonzero(keep))
 
 
 def _named_values(items: list[str], robot, flag: str) -> dict[str, float]:
@@ -125,10 +147,12 @@ def terms_option(text: str, robot, file: str) -> dict:
 
 
 def identify_with_files(robot, meas, plate, *, robot_file, data_file, plate_file=None,
-                        truth=None, truth_file=None, desc: str = "identify", **options):
+                        truth=None, truth_file=None, desc: str = "identify",
+                        held_out: tuple[str, ...] = (), **options):
     """Identify ``robot`` from ``meas`` (validation included, ``truth`` for simulations) and
-    name the files in the result: the one path of ``optcal identify`` and ``optcal demo``.
-    ``options`` are ``optcal.identify.identify``'s keywords."""
+    name the files (and the placements ``held_out`` of the data file) in the result: the one
+    path of ``optcal identify`` and ``optcal demo``. ``options`` are
+    ``optcal.identify.identify``'s keywords."""
     import warnings
 
     from optcal.identify import identify
@@ -143,7 +167,7 @@ def identify_with_files(robot, meas, plate, *, robot_file, data_file, plate_file
         plate_doc = dict(result.plate or {"used_pattern": False}, file=str(plate_file))
     return result.with_sections(
         robot_info={"name": robot.name, "file": str(robot_file)},
-        data=dict(result.data, file=str(data_file)), plate=plate_doc,
+        data=dict(result.data, file=str(data_file), held_out=list(held_out)), plate=plate_doc,
         truth=None if result.truth is None else dict(result.truth, file=str(truth_file)))
 
 
@@ -200,6 +224,9 @@ def run(args) -> int:
     robot = load_robot(args.robot)
     plate = load_plate(args.plate) if args.plate else None
     meas = load_measurements(args.data, robot, plate, angle_unit=args.angle_unit)
+    held_out = _names(args.hold_out)
+    if held_out:
+        meas = without_placements(meas, held_out, args.data)
     truth = load_robot(args.truth) if args.truth else None
     if truth is not None:
         check_same_joints(truth, robot, args.truth, args.robot)
@@ -209,7 +236,8 @@ def run(args) -> int:
     terms = terms_option(args.terms, robot, args.robot)
     result = identify_with_files(
         robot, meas, plate, robot_file=args.robot, data_file=args.data,
-        plate_file=args.plate, truth=truth, truth_file=args.truth, method=args.method,
+        plate_file=args.plate, truth=truth, truth_file=args.truth, held_out=held_out,
+        method=args.method,
         keep_outliers=args.keep_outliers, fixed=_names(args.fix), free=_names(args.free),
         bounds=_named_values(args.bound, robot, "--bound"),
         prior=_named_values(args.prior, robot, "--prior"), prior_class=args.prior_class,

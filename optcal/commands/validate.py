@@ -68,9 +68,13 @@ def run(args) -> int:
     plate = load_plate(args.plate) if args.plate else None
     data = load_measurements(data_file, robots[0], plate, angle_unit=args.angle_unit)
     for f, robot in zip(model_files, robots, strict=True):
-        if fitted_on(robot, data_file):
-            sys.stderr.write(f"optcal validate: warning: {f} was fitted on {data_file}: "
-                             "these figures are not a validation\n")
+        held = set((robot.calibration or {}).get("held_out") or [])
+        seen = sorted(set(data.placement.astype(str)) - held)
+        if fitted_on(robot, data_file) and seen:
+            sys.stderr.write(f"optcal validate: warning: {f} was fitted on {data_file} "
+                             f"(placements {', '.join(seen)}): these figures are not a "
+                             "validation" + (f" (held out: {', '.join(sorted(held))})"
+                                             if held else "") + "\n")
     doc = {"data": data_file, "plate": args.plate, "max_error_mm": args.max_error,
            "models": [{"model": f} | score_model(r, data, plate)
                       for f, r in zip(model_files, robots, strict=True)]}

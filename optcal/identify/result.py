@@ -199,6 +199,7 @@ class IdentificationResult:
         """The ``calibration:`` mapping of the calibrated robot file."""
         return {
             "dataset": self.data.get("file"), "dataset_sha256": _sha256(self.data.get("file")),
+            "held_out": list(self.data.get("held_out") or []),
             "date": self.created, "method": self.method,
             "optcal_version": __version__,
             "plate": None if self.plate is None else self.plate.get("file"),
