@@ -15,11 +15,11 @@ Per placement, by the kind of its rows (all lengths mm):
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 import numpy as np
 
+from optcal.files.io_utils import file_sha256
 from optcal.files.measurements import Measurements
 from optcal.files.plate import Plate
 from optcal.model.kinematics import sphere_positions
@@ -163,11 +163,6 @@ def failing_placements(scores: dict, max_error: float) -> list[str]:
     """The placements whose acceptance figure exceeds ``max_error`` mm."""
     return [name for name, fig in scores["placements"].items()
             if (headline(fig) or 0.0) > max_error]
-
-
-def file_sha256(path: str | Path) -> str:
-    """The SHA-256 of a file's bytes, hex."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def fitted_on(robot: Robot, data_file: str | Path) -> bool:

@@ -3,6 +3,7 @@ partial on failure) and numbers that round-trip."""
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import tempfile
@@ -206,3 +207,11 @@ def exact_angle(value: float, unit: str) -> float:
     # of the doubles that read back exactly, the one with the shortest text (30.0, not
     # 29.999999999999996)
     return min(exact, key=lambda c: len(repr(c))) if exact else guess
+
+
+def file_sha256(path: str | Path | None) -> str | None:
+    """The SHA-256 (hex) of the file's bytes; None when there is no file to read."""
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest() if path else None
+    except OSError:
+        return None

@@ -16,7 +16,7 @@ import numpy as np
 
 from optcal import __version__
 from optcal.exceptions import DataError, ModelError
-from optcal.files.io_utils import to_plain
+from optcal.files.io_utils import file_sha256, to_plain
 from optcal.model.robot import Robot, robot_from_dict, robot_to_dict
 
 # What an IPOPT status that is not plain success means for a calibration.
@@ -198,7 +198,7 @@ class IdentificationResult:
     def calibration_section(self) -> dict:
         """The ``calibration:`` mapping of the calibrated robot file."""
         return {
-            "dataset": self.data.get("file"), "dataset_sha256": _sha256(self.data.get("file")),
+            "dataset": self.data.get("file"), "dataset_sha256": file_sha256(self.data.get("file")),
             "held_out": list(self.data.get("held_out") or []),
             "date": self.created, "method": self.method,
             "optcal_version": __version__,
@@ -329,17 +329,6 @@ class IdentificationResult:
 
 
 # --------------------------------------------------------------------- the data at hand
-def _sha256(path) -> str | None:
-    """The SHA-256 (hex) of the file at ``path``, None when there is none to read."""
-    import hashlib
-    from pathlib import Path
-
-    try:
-        return hashlib.sha256(Path(path).read_bytes()).hexdigest() if path else None
-    except OSError:
-        return None
-
-
 def data_section(meas, used=None, dropped=()) -> dict:
     """The result's ``data`` section of ``meas``: counts of its rows, touches (rows without a
     measured point) and instrument points; of the rows ``used`` by the fit (indices, default

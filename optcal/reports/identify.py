@@ -157,6 +157,13 @@ def headline_lines(result: dict) -> list[str]:
     for note in verdict.get("notes") or []:
         lines.append(f"Note: {note}.")
     validation = result.get("validation") or {}
+    new = validation.get("new_poses") or {}
+    if new.get("predicted_rms_mm") is not None:
+        share = (new.get("coverage") or {}).get("outside_share")
+        lines.append(f"Predicted on new poses ({new['fold_kind']} held out): RMS "
+                     f"{mm(new['predicted_rms_mm'])} mm, spread {mm(new['spread_mm'])} mm"
+                     + (f"; {100 * share:.0f} % of random poses within the limits lie "
+                        "outside the data (extrapolation there)" if share else "") + ".")
     lopo = validation.get("leave_one_placement_out")
     if lopo:
         lines.append(f"{holdout_name(data).capitalize()} (each {_place_word(data)} predicted "
