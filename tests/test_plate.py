@@ -173,3 +173,45 @@ def test_adjacent_pairs_by_sorting_match_the_definition():
             continue
         plate = replace(base, holes=holes)
         assert plate.adjacent_pairs() == _brute_force_pairs(plate)
+
+
+def test_faces_parse_round_trip_and_world_plane(tmp_path):
+    """A plate's faces: unit normals, the resting sphere's plane in the world, written back."""
+    import numpy as np
+
+    from optcal.files.plate import load_plate, plate_to_yaml
+
+    path = tmp_path / "plate.yaml"
+    path.write_text(
+        "holes: {1: [0, 0, 0], 2: [60, 0, 0]}\n"
+        "probe: {sphere_diameter: 6, hole_diameter: 4, max_tilt: 30}\n"
+        "placements: {A: {xyz: [400, 0, 100], rpy: [90, 0, 0]}}\n"
+        "faces:\n  top: {point: [0, 0, 0], normal: [0, 0, 2]}\n"
+        "  side: {point: [0, -20, -10], normal: [0, -1, 0]}\n")
+    plate = load_plate(path)
+    assert plate.faces["top"].normal == (0.0, 0.0, 1.0)
+    n, d = plate.face_plane_world("top", "A")
+    np.testing.assert_allclose(n, [0, -1, 0], atol=1e-12)  # plate z -> world -y after Rx(90)
+    assert abs(d - (3.0 + n @ np.array([400, 0, 100]))) < 1e-12
+    again = tmp_path / "again.yaml"
+    again.write_text(plate_to_yaml(plate))
+    assert load_plate(again).faces == plate.faces
+
+
+def test_face_errors_name_the_key(tmp_path):
+    import pytest
+
+    from optcal.exceptions import DataError
+    from optcal.files.plate import load_plate
+
+    base = ("holes: {1: [0, 0, 0]}\nprobe: {sphere_diameter: 6, hole_diameter: 4, "
+            "max_tilt: 30}\nplacements: {A: {xyz: [400, 0, 100]}}\n")
+    for faces, key in (("faces: {top: {point: [0, 0, 0]}}", "faces.top.normal"),
+                       ("faces: {top: {point: [0, 0, 0], normal: [0, 0, 0]}}",
+                        "faces.top.normal"),
+                       ("faces: {top: {point: [0, 0], normal: [0, 0, 1]}}", "faces.top.point"),
+                       ("faces: {top: {pont: [0, 0, 0], normal: [0, 0, 1]}}", "pont")):
+        path = tmp_path / "p.yaml"
+        path.write_text(base + faces + "\n")
+        with pytest.raises(DataError, match=key.replace(".", r"\.")):
+            load_plate(path)

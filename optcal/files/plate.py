@@ -8,7 +8,7 @@ plate frame (R sphere radius, r hole radius). Inside optcal angles are in rad.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -60,8 +60,24 @@ class Placement:
 
 
 @dataclass(frozen=True)
+class Face:
+    """A flat face of the plate (or of what it is fixed to), in the plate frame: a point on
+    it (mm) and its unit outward normal, on the side the probe comes from."""
+
+    name: str
+    point: tuple[float, float, float]
+    normal: tuple[float, float, float]
+
+    def sphere_plane_plate(self, sphere_radius: float) -> tuple[np.ndarray, float]:
+        """The plane of a resting sphere's centre in the plate frame: unit normal n and
+        offset d (mm) with n . c = d for every centre c."""
+        n = np.asarray(self.normal, dtype=float)
+        return n, float(n @ np.asarray(self.point, dtype=float)) + sphere_radius
+
+
+@dataclass(frozen=True)
 class Plate:
-    """Hole centres (plate frame, mm), probe geometry and placements."""
+    """Hole centres (plate frame, mm), probe geometry, placements and optional faces."""
 
     name: str
     holes: dict[str, tuple[float, float, float]]
@@ -69,6 +85,20 @@ class Plate:
     hole_diameter: float  # mm
     max_tilt: float  # rad
     placements: dict[str, Placement]
+    faces: dict[str, Face] = field(default_factory=dict)
+
+    @property
+    def sphere_radius(self) -> float:
+        """mm."""
+        return self.sphere_diameter / 2.0
+
+    def face_plane_world(self, face: str, placement: str) -> tuple[np.ndarray, float]:
+        """The plane of a resting sphere's centre on ``face`` at ``placement`` in the world:
+        unit normal n and offset d (mm), n . c = d."""
+        n, d = self.faces[face].sphere_plane_plate(self.sphere_radius)
+        T = self.placements[placement].T_world_plate()
+        n_w = T[:3, :3] @ n
+        return n_w, float(d + n_w @ T[:3, 3])
 
     @property
     def hole_ids(self) -> tuple[str, ...]:
@@ -121,6 +151,7 @@ class Plate:
 FILE_KEYS = ("name", "holes", "probe", "placements", "faces")
 PROBE_KEYS = ("sphere_diameter", "hole_diameter", "max_tilt")
 PLACEMENT_KEYS = ("xyz", "rpy")
+FACE_KEYS = ("point", "normal")
 
 
 def plate_from_dict(doc: dict, file: str = "<plate>") -> Plate:
@@ -129,8 +160,9 @@ def plate_from_dict(doc: dict, file: str = "<plate>") -> Plate:
     holes = _holes(file, doc.get("holes"))
     probe = _probe(file, doc.get("probe"))
     placements = _placements(file, doc.get("placements"))
+    faces = _faces(file, doc["faces"]) if doc.get("faces") is not None else {}
     return Plate(name=str(doc.get("name", Path(file).stem)), holes=holes, **probe,
-                 placements=placements)
+                 placements=placements, faces=faces)
 
 
 def _holes(file: str, doc) -> dict[str, tuple[float, float, float]]:
@@ -186,6 +218,28 @@ def _placements(file: str, doc) -> dict[str, Placement]:
     return placements
 
 
+def _faces(file: str, doc) -> dict[str, Face]:
+    """``faces:``: id -> {point: [x, y, z] mm, normal: [x, y, z]}, normals made unit."""
+    doc = mapping_value(file, "faces", doc, what="a mapping of face id to {point, normal}")
+    faces: dict[str, Face] = {}
+    for key, value in doc.items():
+        fid = hole_id(key)
+        where = f"faces.{fid}"
+        if fid in faces:
+            raise DataError(file, f"duplicated face id '{fid}'", key=where)
+        value = mapping_value(file, where, value, FACE_KEYS, what="a mapping with point and normal")
+        for k in FACE_KEYS:
+            if k not in value:
+                raise DataError(file, "missing required key", key=f"{where}.{k}")
+        point = vector_value(file, f"{where}.point", value["point"])
+        normal = np.array(vector_value(file, f"{where}.normal", value["normal"]))
+        length = float(np.linalg.norm(normal))
+        if not length > 1e-9:
+            raise DataError(file, "must not be the zero vector", key=f"{where}.normal")
+        faces[fid] = Face(fid, point, tuple(float(v) for v in normal / length))
+    return faces
+
+
 def load_plate(path: str | Path) -> Plate:
     """Read a plate YAML file. Raises DataError naming the file and the key on bad input."""
     return plate_from_dict(load_yaml_mapping(path, "plate"), file=str(path))
@@ -205,6 +259,9 @@ def plate_to_dict(plate: Plate) -> dict:
         "placements": {name: {"xyz": [float(v) for v in pl.xyz],
                               "rpy": [deg(v) for v in pl.rpy]}
                        for name, pl in plate.placements.items()},
+        **({"faces": {f: {"point": [float(v) for v in face.point],
+                          "normal": [float(v) for v in face.normal]}
+                      for f, face in plate.faces.items()}} if plate.faces else {}),
     }
 
 
