@@ -28,20 +28,24 @@ QP, so the position error falls quadratically; the last steps are exact Newton p
 the position onto the free joints. A calibrated model with joint terms
 (``optcal.model.joint_terms``) is solved for where its joints must stand, and the commands are the
 readings at which they stand there (``commanded_joints``).
+
+Rows are a path in their order: where neighbouring targets get commands on two different
+solutions (near a singularity two solutions can lie far apart), the later rows are solved
+again from the earlier row's command, so consecutive commands change continuously.
 """
 
 from __future__ import annotations
 
 import math
 import numbers
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
 
 from optcal.exceptions import ModelError
-from optcal.model.ik import rotation_error
+from optcal.model.ik import reach_position, rotation_error
 from optcal.model.joint_terms import commanded_joints, effective_joints
 from optcal.model.kinematics import model_for
 from optcal.model.params import layout_for
@@ -53,6 +57,10 @@ PENALTY = 1e4
 
 
 MIN_ORIENTATION_WEIGHT = 1e-6  # a weight of 0 is solved with this one (the steps stay regular)
+
+# Consecutive rows whose commands change by more than JUMP_RATIO times their targets' change
+# plus JUMP_RAD (largest scaled joint, rad) are solved again from the previous command.
+JUMP_RATIO, JUMP_RAD = 3.0, math.radians(2.0)
 
 
 @dataclass(frozen=True)
@@ -163,12 +171,73 @@ def compensate(calibrated: Robot, nominal: Robot, q_target: np.ndarray,
         raise ModelError(f"q_target has {q_target.shape[1]} columns, the robot has "
                          f"{nominal.n_joints} joints")
     problem = _Problem.of(calibrated, nominal, q_target, s)
-    q, iterations = _sqp(problem, s, progress)
-    q = _project_position(problem.model, problem.p_cal, q, problem.target_pos, problem.lo,
-                          problem.hi, problem.D, tol=s.tol_mm)
+    q, iterations = _solve(problem, s, np.clip(q_target, problem.lo, problem.hi), progress)
+    q = _keep_paths_continuous(problem, s, q)
     # the joints of a model with joint terms stand at q when they read the commands
     return _outcome(calibrated, nominal, problem, commanded_joints(calibrated, q), s,
                     iterations)
+
+
+def _solve(problem: _Problem, s: CompensationSettings, start: np.ndarray,
+           progress=None) -> tuple[np.ndarray, int]:
+    """The joints (N, n) of every row from the starts ``start`` (N, n), and the SQP
+    iterations used: first the closest reachable pose, then from there the closest
+    reachable point, each with the smallest joint change (``reach_position``: robust at and
+    near singular configurations), then the SQP that makes the position exact where it can
+    and trades the flange orientation against the joint motion."""
+    q = start
+    for target_rot in (problem.target_rot, None):  # pose first, then the position alone
+        q = reach_position(problem.model, problem.p_cal, problem.target_pos, q, problem.lo,
+                           problem.hi, problem.D, target_rot=target_rot,
+                           rot_weights=problem.weights, max_step=s.max_step,
+                           tol_pos=0.1 * s.tol_mm).q
+    q, iterations = _sqp(problem, s, q, progress)
+    q = _project_position(problem.model, problem.p_cal, q, problem.target_pos, problem.lo,
+                          problem.hi, problem.D, tol=s.tol_mm, max_step=s.max_step)
+    # never farther from the point than the start: there, the closest point from the start
+    error = [np.linalg.norm(problem.target_pos - problem.model.position(v, problem.p_cal),
+                            axis=1) for v in (q, start)]
+    worse = np.flatnonzero(error[0] > np.maximum(error[1], s.tol_mm))
+    if worse.size:
+        q[worse] = reach_position(problem.model, problem.p_cal, problem.target_pos[worse],
+                                  start[worse], problem.lo, problem.hi, problem.D,
+                                  max_step=s.max_step, tol_pos=0.1 * s.tol_mm).q
+    return q, iterations
+
+
+def _keep_paths_continuous(problem: _Problem, s: CompensationSettings,
+                           q: np.ndarray) -> np.ndarray:
+    """Rows in order as a path: where consecutive targets are neighbours (no joint moves
+    more than ``max_step``) but their commands jump (near a singular configuration two
+    solutions can lie far apart), solve that row and the following neighbours of the row
+    before again, from that row's command plus the targets' change, and keep those that
+    reach their points as closely."""
+    D, qt = problem.D, problem.q_target
+    k = 1
+    while k < len(q):
+        jumps = _jumps(q[k - 1:], qt[k - 1:], D, s.max_step)
+        if not jumps.size:
+            break
+        k += int(jumps[0]) - 1
+        near = np.abs((qt[k:] - qt[k - 1]) * D).max(axis=1) <= s.max_step
+        seg = k + np.arange(int(np.argmin(near)) if not near.all() else near.size)
+        start = np.clip(q[k - 1] + qt[seg] - qt[k - 1], problem.lo, problem.hi)
+        alt, _ = _solve(problem.rows(seg), s, start)
+        err_alt, err = (np.linalg.norm(problem.target_pos[seg] - problem.model.position(
+            v, problem.p_cal), axis=1) for v in (alt, q[seg]))
+        keep = err_alt <= err + s.tol_mm
+        q[seg[keep]] = alt[keep]
+        k += 1
+    return q
+
+
+def _jumps(q: np.ndarray, qt: np.ndarray, D: np.ndarray, max_step: float) -> np.ndarray:
+    """Indices k >= 1 where the commands q (M, n) jump from row k - 1 to row k although the
+    targets qt there are neighbours."""
+    d_target = np.abs(np.diff(qt, axis=0) * D).max(axis=1)
+    d_command = np.abs(np.diff(q, axis=0) * D).max(axis=1)
+    return 1 + np.flatnonzero((d_target <= max_step)
+                              & (d_command > JUMP_RATIO * d_target + JUMP_RAD))
 
 
 @dataclass(frozen=True)
@@ -206,6 +275,11 @@ class _Problem:
                    weights=scale * np.array([1.0, 1.0, s.spin_weight]),
                    stay=scale * s.stay_weight, mu0=1e-6 * scale ** 2)
 
+    def rows(self, idx: np.ndarray) -> _Problem:
+        """The same problem for the rows ``idx`` only."""
+        return replace(self, q_target=self.q_target[idx], target_pos=self.target_pos[idx],
+                       target_rot=self.target_rot[idx])
+
     def state(self, q: np.ndarray, idx: np.ndarray) -> dict[str, np.ndarray]:
         """At joints q (M, n) of the rows ``idx``: the weighted orientation and stay
         residuals ``e`` and their Jacobian ``A``, the position residual ``r`` (mm) and its
@@ -226,11 +300,12 @@ class _Problem:
         return {"e": e, "A": A, "r": r, "Jq": ev["Jq"], "merit": merit}
 
 
-def _sqp(problem: _Problem, s: CompensationSettings, progress) -> tuple[np.ndarray, int]:
-    """The SQP iterations from the targets clipped to the limits, every row until it
+def _sqp(problem: _Problem, s: CompensationSettings, q0: np.ndarray,
+         progress) -> tuple[np.ndarray, int]:
+    """The SQP iterations from the joints q0 (N, n) within the limits, every row until it
     converges or stalls: the joints (N, n) and the iterations used."""
     N = len(problem.q_target)
-    q = np.clip(problem.q_target, problem.lo, problem.hi)
+    q = q0.copy()
     mu = np.full(N, problem.mu0)
     active = np.ones(N, dtype=bool)
     cur = problem.state(q, np.arange(N))
@@ -366,25 +441,31 @@ def _osqp_block(H, g, J, r, lower, upper) -> tuple[np.ndarray, bool]:
     return np.asarray(res.x).reshape(M, n), True
 
 
-def _project_position(model, p, q, target, lo, hi, D, tol, iterations: int = 5) -> np.ndarray:
-    """Exact Newton projections of the position onto the joints not at a limit (minimum
-    scaled step), to finish what the QP's accuracy leaves."""
+def _project_position(model, p, q, target, lo, hi, D, tol, max_step,
+                      iterations: int = 5) -> np.ndarray:
+    """Newton projections of the position onto the joints not at a limit (minimum scaled
+    step, well-conditioned directions only), to finish what the QP's accuracy leaves; a
+    step is kept only where it is within ``max_step`` and lowers the position error."""
     q = q.copy()
     for _ in range(iterations):
         ev = model.evaluate_joint(q, p)
         r = target - ev["pos"]
-        bad = np.linalg.norm(r, axis=1) > 0.1 * tol
-        if not bad.any():
+        err = np.linalg.norm(r, axis=1)
+        bad = np.flatnonzero(err > 0.1 * tol)
+        if not bad.size:
             break
-        for k in np.flatnonzero(bad):
+        trial = q[bad].copy()
+        for i, k in enumerate(bad):
             free = (q[k] > lo + 1e-12) & (q[k] < hi - 1e-12)
             if free.sum() < 3:
                 continue
             Js = ev["Jq"][k][:, free] / D[free]
-            dq = np.zeros_like(q[k])
-            dq[free] = (np.linalg.pinv(Js) @ r[k]) / D[free]
-            q_new = np.clip(q[k] + dq, lo, hi)
-            q[k] = q_new
+            dx = np.linalg.pinv(Js, rcond=1e-6) @ r[k]
+            if np.abs(dx).max() <= max_step:
+                trial[i, free] += dx / D[free]
+        trial = np.clip(trial, lo, hi)
+        better = np.linalg.norm(target[bad] - model.position(trial, p), axis=1) < err[bad]
+        q[bad[better]] = trial[better]
     return q
 
 

@@ -31,8 +31,9 @@ def add_arguments(parser) -> None:
                         "which touching holes does not identify (default 0.1)")
     parser.add_argument("--keep-failed", action="store_true",
                         help="write rows that cannot be compensated within the joint limits "
-                        "too (best joints found), flagged in an added column 'compensated' "
-                        "(1 or 0) with 'compensation_error_mm'; for a program: keep the "
+                        "too (the closest reachable point with the smallest joint change), "
+                        "flagged in an added column 'compensated' (1 or 0) with "
+                        "'compensation_error_mm'; for a program: keep the "
                         "targets that cannot be compensated unchanged and list them; "
                         "default: error naming the line")
     parser.add_argument("--tcp", metavar="X,Y,Z,R,P,Y",
@@ -49,6 +50,8 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     import sys
+
+    import numpy as np
 
     from optcal.compensate import CompensationSettings, compensate, load_targets
     from optcal.exceptions import DataError, ModelError
@@ -104,6 +107,14 @@ def run(args) -> int:
           f"stylus within {result.stylus_error_deg[result.ok].max(initial=0.0):.3g} deg)")
     if failed.size:
         print(f"{failed.size} rows could not be compensated: flagged compensated=0")
+        left = failed[result.within_limits[failed]]
+        if left.size:
+            worst = int(left[np.argmax(result.position_error_mm[left])])
+            sys.stderr.write(
+                f"optcal compensate: warning: {left.size} targets cannot be reached exactly: "
+                f"written at the closest reachable point with the smallest joint change, up "
+                f"to {result.position_error_mm[worst]:.3g} mm left (line "
+                f"{int(targets.lines[worst])}; column compensation_error_mm)\n")
     print(f"wrote {args.out}")
     return 0
 
