@@ -13,11 +13,9 @@ import pytest
 from optcal.compensate import base_frame_parameters, compensate
 from optcal.model.kinematics import model_for
 from optcal.model.robot import load_robot, save_robot
-from tests.conftest import REPO, robot_path, run_cli
+from tests.conftest import robot_path, run_cli
+from tests.ipa_tools import JOINTS, NOMINAL, calibrate_ur10
 
-IPA = REPO / "datasets" / "ipa_ur10"
-JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
-          "wrist_2_joint", "wrist_3_joint")
 HOME_DEG = (-180.0, -90.0, 0.0, -90.0, 0.0, 0.0)  # arm upright, wrist axes 4 and 6 aligned
 
 
@@ -29,19 +27,7 @@ def base_positions(robot, q):
 @pytest.fixture(scope="module")
 def ur10(tmp_path_factory):
     """(calibrated UR10 file, nominal file): calibrated from 300 rows of IPA's series B."""
-    folder = tmp_path_factory.mktemp("ur10")
-    raw = pd.read_csv(IPA / "Series_B" / "measurements_joint_configurations.csv", sep=";",
-                      decimal=",").iloc[:300]
-    frame = pd.DataFrame({"placement": "T1", "x": raw["measurement_x"],
-                          "y": raw["measurement_y"], "z": raw["measurement_z"]})
-    for joint in JOINTS:
-        frame[joint] = raw[joint]
-    frame.to_csv(folder / "b.csv", index=False)
-    cal = folder / "cal.yaml"
-    done = run_cli("identify", IPA / "ur10.yaml", folder / "b.csv", "--out", cal,
-                   "--angle-unit", "rad", "--terms", "none")
-    assert done.returncode == 0, done.stderr
-    return cal, IPA / "ur10.yaml"
+    return calibrate_ur10(tmp_path_factory.mktemp("ur10")), NOMINAL
 
 
 def _home_file(path, rows=(HOME_DEG,)):
