@@ -158,12 +158,15 @@ class Targets:
             print("FAIL  no target was judged")
         print(f"{sum(ok for _, ok in self.checks)} of {len(self.checks)} targets met")
 
-    def finish(self, summary: str | None, command: str | None = None) -> int:
-        """Write the results file (``summary`` None: none), print the targets, and return
-        the exit status."""
+    def finish(self, summary: str | None, command: str | None = None,
+               table: dict | None = None) -> int:
+        """Write the results file (``summary`` None: none; ``table`` a table for the README,
+        ``{"columns": [...], "rows": [[...], ...]}``), print the targets, and return the
+        exit status."""
         if summary is not None:
             from benchmarks.results import record
 
-            record(self.name, summary, self.checks, command=command)
+            extra = {"table": table} if table is not None else {}
+            record(self.name, summary, self.checks, command=command, **extra)
         self.report()
         return self.exit_code

@@ -23,8 +23,9 @@ START, END = "<!-- figures: start (python benchmarks/results.py --write) -->", \
 
 
 def record(name: str, summary: str, checks: list[tuple[str, bool]] | None = None,
-           command: str | None = None) -> Path:
-    """Write the results file of a benchmark run; returns its path."""
+           command: str | None = None, table: dict | None = None) -> Path:
+    """Write the results file of a benchmark run; returns its path. ``table``: a table the
+    README shows under the summary, ``{"columns": [...], "rows": [[...], ...]}`` (text)."""
     RESULTS.mkdir(parents=True, exist_ok=True)
     doc = {"command": command or "python " + " ".join(
                [str(Path(sys.argv[0]).resolve().relative_to(ROOT))] + sys.argv[1:]),
@@ -32,6 +33,9 @@ def record(name: str, summary: str, checks: list[tuple[str, bool]] | None = None
            "load": round(os.getloadavg()[0], 2),
            "summary": " ".join(summary.split()),
            "checks": [{"text": text, "ok": bool(ok)} for text, ok in (checks or [])]}
+    if table is not None:
+        doc["table"] = {"columns": [str(c) for c in table["columns"]],
+                        "rows": [[str(v) for v in row] for row in table["rows"]]}
     path = RESULTS / f"{name}.json"
     path.write_text(json.dumps(doc, indent=1) + "\n")
     return path
@@ -48,8 +52,17 @@ def render() -> str:
         missed = [c["text"] for c in checks if not c["ok"]]
         tail = f" Missed: {'; '.join(missed)}." if missed else ""
         items.append(f"- `{doc['command']}` ({doc['date']}, load {doc['load']}{verdict}): "
-                     f"{doc['summary']}{tail}")
+                     f"{doc['summary']}{tail}" + markdown_table(doc.get("table")))
     return "\n".join(items)
+
+
+def markdown_table(table: dict | None) -> str:
+    """A results file's table as Markdown inside its list item (indented, after a blank
+    line), or nothing."""
+    if not table:
+        return ""
+    lines = [table["columns"], ["---"] * len(table["columns"]), *table["rows"]]
+    return "\n\n" + "\n".join("  | " + " | ".join(row) + " |" for row in lines) + "\n"
 
 
 def readme_block(text: str) -> str:

@@ -20,7 +20,7 @@ def recorded(monkeypatch):
     """The results files a run would write: (name, summary, checks), none on disk."""
     calls = []
     monkeypatch.setattr("benchmarks.results.record",
-                        lambda name, summary, checks=None, command=None:
+                        lambda name, summary, checks=None, command=None, table=None:
                         calls.append((name, summary, list(checks or []))))
     return calls
 
@@ -247,3 +247,46 @@ def test_ipa_ur10(recorded, monkeypatch):
     monkeypatch.setattr(module, "run", lambda quick: (bad, module.check(bad)))
     assert module.main(["--quick"]) == 1
     assert recorded[-1][0] == "ipa_ur10"
+
+
+def _mukca_figures(optcal_right: float = 0.27) -> dict:
+    rows = {"front": {"nominal": (8.8, 6.9), "optcal": (0.18, 0.06), "authors": (0.18, 0.003)},
+            "left": {"nominal": (10.6, 3.5), "optcal": (0.22, 0.13), "authors": (0.22, 0.2)},
+            "right": {"nominal": (10.6, 8.2), "optcal": (optcal_right, 0.01),
+                      "authors": (0.29, 0.07)}}
+    rows["overall"] = rows["left"]
+    return {"panda_6": {"training": "front", "placements": rows}}
+
+
+def test_validate_mukca(recorded, monkeypatch):
+    module = bench("validate_mukca")
+    assert module.judge(_mukca_figures()).exit_code == 0
+    assert module.judge(_mukca_figures(optcal_right=0.4)).exit_code == 1  # worse than theirs
+    assert module.judge(_mukca_figures(optcal_right=2.0)).exit_code == 1  # near the nominal
+    table = module.table(_mukca_figures())
+    assert table["columns"][2:] == ["nominal", "optcal", "authors' URDF"]
+    assert table["rows"][0][:2] == ["panda_6", "front (optcal's fit)"]
+    monkeypatch.setattr(module, "measure", lambda: _mukca_figures(optcal_right=0.4))
+    assert module.main() == 1 and recorded[-1][0] == "validate_mukca"
+
+
+def test_validate_speed(recorded, monkeypatch):
+    module = bench("bench_validate")
+    assert module.judge({"points_s": 0.8, "touches_s": 0.5}).exit_code == 0
+    for key in ("points_s", "touches_s"):
+        figures = {"points_s": 0.8, "touches_s": 0.5, key: 1.2}
+        assert module.judge(figures).exit_code == 1, key
+    monkeypatch.setattr(module, "measure", lambda: {"points_s": float("inf"),
+                                                    "touches_s": 0.5})
+    assert module.main() == 1 and recorded[-1][0] == "bench_validate"
+
+
+def test_results_render_a_table_under_its_item(tmp_path, monkeypatch):
+    import benchmarks.results as results
+
+    monkeypatch.setattr(results, "RESULTS", tmp_path)
+    results.record("x", "the summary", [("a", True)], command="python x.py",
+                   table={"columns": ["robot", "mm"], "rows": [["p", 0.25]]})
+    text = results.render()
+    assert text.splitlines()[0].startswith("- `python x.py` (")
+    assert text.endswith("\n\n  | robot | mm |\n  | --- | --- |\n  | p | 0.25 |\n")
