@@ -211,7 +211,7 @@ def _keep_paths_continuous(problem: _Problem, s: CompensationSettings,
     more than ``max_step``) but their commands jump (near a singular configuration two
     solutions can lie far apart), solve that row and the following neighbours of the row
     before again, from that row's command plus the targets' change, and keep those that
-    reach their points as closely."""
+    reach their points as closely, where that makes the jump smaller."""
     D, qt = problem.D, problem.q_target
     k = 1
     while k < len(q):
@@ -225,7 +225,8 @@ def _keep_paths_continuous(problem: _Problem, s: CompensationSettings,
         alt, _ = _solve(problem.rows(seg), s, start)
         err_alt, err = (np.linalg.norm(problem.target_pos[seg] - problem.model.position(
             v, problem.p_cal), axis=1) for v in (alt, q[seg]))
-        keep = err_alt <= err + s.tol_mm
+        smaller = np.abs((alt[0] - q[k - 1]) * D).max() < np.abs((q[k] - q[k - 1]) * D).max()
+        keep = (err_alt <= err + s.tol_mm) & smaller
         q[seg[keep]] = alt[keep]
         k += 1
     return q
