@@ -25,7 +25,7 @@ no swap helps). A swap changes the full information of the parameters and nuisan
 ``V Sigma V^T`` (rank 2r, r = 3 rows per touch, 3 per orientation when the information
 averages the operator's orientation error), so every candidate of a hole is scored at once,
 for any nuisance, by the determinant lemma / Woodbury identity on 2r x 2r matrices
-(``_scores_woodbury``).
+(``scores_woodbury``).
 
 Values are those of the information built from the scaled Jacobians (``planning.information``).
 """
@@ -277,7 +277,7 @@ class SwapState:
 FIRST_SWEEPS = 3  # sweeps of the exchange before the relaxation (it only picks the screen)
 
 
-def _scores_woodbury(blocks: GroupBlocks, state: SwapState, old: int, cands: np.ndarray,
+def scores_woodbury(blocks: GroupBlocks, state: SwapState, old: int, cands: np.ndarray,
                      criterion: Criterion, gram: np.ndarray | None, T: np.ndarray
                      ) -> np.ndarray:
     """Criterion (natural units) after swapping touch ``old`` for each of ``cands`` (all in
@@ -364,7 +364,7 @@ def exchange(blocks: GroupBlocks, hole: np.ndarray, selection: np.ndarray, K: in
 
     ``lowrank`` (default: when the blocks keep J and D and every hole lies in one
     elimination group) scores all of a hole's candidates at once by the Woodbury /
-    determinant-lemma update of ``_scores_woodbury``; otherwise (or where a group's nuisance
+    determinant-lemma update of ``scores_woodbury``; otherwise (or where a group's nuisance
     block is singular) the group's Schur complement is recomputed for every candidate. Each
     sweep visits every touch of every hole once and makes the best improving swap for it.
     """
@@ -401,7 +401,7 @@ def exchange(blocks: GroupBlocks, hole: np.ndarray, selection: np.ndarray, K: in
                 if cands.size == 0:
                     continue
                 if state is not None:
-                    vals = _scores_woodbury(blocks, state, old, cands, criterion, gram, T)
+                    vals = scores_woodbury(blocks, state, old, cands, criterion, gram, T)
                 else:
                     g = blocks.group[old]
                     members = np.array([i for i in sel if blocks.group[i] == g])

@@ -37,6 +37,7 @@ from planning.baselines import (  # noqa: F401 (random_selections re-exported)
 from planning.candidates import CandidateOptions, CandidateSet, generate_candidates
 from planning.criteria import Criterion
 from planning.design import DesignResult, design, exchange, gap_of, whiten
+from planning.faces import design_faces, face_blocks, face_candidates, faces_asked, faces_summary
 from planning.information import (  # noqa: F401 (re-exported)
     Calibration,
     GroupBlocks,
@@ -199,7 +200,8 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
               joint_decimals: int | None = None,
               orientation_error_deg: float = DEFAULT_ORIENTATION_ERROR_DEG,
               approach_mm: float | None = 20.0, operator_plans: int = 20,
-              placements: int | None = None) -> PlanResult:
+              placements: int | None = None, faces: str | list[str] | None = None
+              ) -> PlanResult:
     """Plan ``touches`` probe orientations per hole of every placement.
 
     Parameters
@@ -229,6 +231,11 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
     placements : choose this many plate placements in ``region`` (required then) instead of
         the plate file's (``planning.placements``); the result's plate holds them.
     screen_keep : candidates per hole the relaxation is solved on (None: all of them).
+    faces : the plate's declared faces to plan touches on (``planning.faces``): None or
+        "all" every declared face, "none" none, else ids ("top,side" or a list). The
+        hole plan is then exchanged with face touches at the same number of touches;
+        ``indices`` and the baselines stay those of the hole plan, ``faces`` says what the
+        face touches buy.
     """
     crit = criterion if isinstance(criterion, Criterion) else Criterion(str(criterion).upper())
     calibration = Calibration(calibration)
@@ -250,9 +257,12 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
     compared = compare_plan(info, calibration, cand, result, touches, crit, random_plans,
                             operator_plans, rng)
     error_map = plan_error_map(chosen, cand, result.selection, shop, region)
+    face_plan = plan_faces(robot, plate, cand, chosen, result.selection, faces, calibration,
+                           touches, crit, candidates, rng, options, noise_mm)
     clock.done(STAGES)
     names = layout_for(robot.n_joints).names
-    return PlanResult(robot=robot, plate=plate, candidates=cand, selection=result.selection,
+    face_plan = {"selection": result.selection, **face_plan}
+    return PlanResult(robot=robot, plate=plate, candidates=cand,
                       criterion=crit, touches_per_hole=touches, seed=seed,
                       free_names=tuple(names[k] for k in chosen.free),
                       indices=compared["plan"], random_indices=index_stats(compared["random"]),
@@ -263,7 +273,34 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
                       joint_noise_deg=float(joint_noise_deg),
                       operator_indices=index_stats(compared["operator"]), shop=shop,
                       region=region, error_map=error_map, placement_design=placement_design,
-                      approach_replaced=replaced)
+                      approach_replaced=replaced, **face_plan)
+
+
+def plan_faces(robot: Robot, plate: Plate, cand: CandidateSet, chosen: CandidateInformation,
+               selection: np.ndarray, faces, calibration: Calibration, touches: int,
+               crit: Criterion, candidates: int, rng: np.random.Generator,
+               options: CandidateOptions, noise_mm: float) -> dict:
+    """The PlanResult fields of the face touches (none without faces): the hole plan
+    ``selection`` exchanged with face candidates at the same number of touches."""
+    names = faces_asked(plate, faces)
+    if not names:
+        return {}
+    if calibration is not Calibration.PLATE_PATTERN:
+        if faces is not None:
+            raise PlanningError(None, "face touches are planned for the calibration with the "
+                                "plate pattern (the declared face moves with the plate's "
+                                "pose): leave out --hole-points or --faces")
+        return {}
+    fc = face_candidates(robot, plate, names, candidates, rng, options)
+    if not len(fc):
+        return {}
+    fd = design_faces(chosen.blocks, cand, face_blocks(chosen.model, cand, fc), fc,
+                      selection, touches, crit, chosen.predictor.gram_criterion)
+    rank = {p: k for k, p in enumerate(plate.placements)}
+    chosen_faces = np.array(sorted(fd.faces.tolist(), key=lambda i: (rank[fc.placement[i]], i)),
+                            dtype=int)
+    return {"selection": fd.holes, "face_candidates": fc, "face_selection": chosen_faces,
+            "faces": faces_summary(fd, fc, crit, noise_mm, names)}
 
 
 STAGES = 5  # the progress steps of make_plan

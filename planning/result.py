@@ -17,6 +17,7 @@ from optcal.reports.plan import INDEX_LABELS
 from planning.candidates import CandidateSet
 from planning.criteria import Criterion
 from planning.design import DesignResult
+from planning.faces import FaceCandidates
 from planning.information import Calibration
 from planning.region import Region
 from planning.shopfloor import ShopFloor
@@ -51,7 +52,9 @@ class PlanResult:
     (``index_stats``) those of random plans on every arm branch and of an operator's hand
     (``planning.baselines``); ``error_map`` the predicted error at the region's points;
     ``placement_design`` the choice of the plate placements (``planning.placements``) when
-    the planner made it, else None.
+    the planner made it, else None. With faces, ``face_selection`` indexes the chosen
+    ``face_candidates`` and ``selection`` holds the hole touches left (``faces`` the
+    comparison); ``indices`` and the baselines are those of the hole plan of K per hole.
     """
 
     robot: Robot
@@ -79,6 +82,9 @@ class PlanResult:
     placement_design: dict | None = None
     approach_replaced: int = 0
     warnings: tuple[str, ...] = ()  # what the planning warned about, one line each
+    face_candidates: FaceCandidates | None = None  # with faces (``planning.faces``)
+    face_selection: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    faces: dict | None = None  # what the face touches buy (``planning.faces.faces_summary``)
     created: str = field(default_factory=lambda: datetime.now(UTC).strftime(
         "%Y-%m-%dT%H:%M:%SZ"))
 
@@ -92,22 +98,49 @@ class PlanResult:
         return touches_by_hole(self.candidates, self.selection)
 
     def frame(self) -> pd.DataFrame:
-        """The plan table: placement, hole, touch, joints (robot units), tilt_deg, axis_*."""
+        """The plan table: placement, hole, touch, joints (robot units), tilt_deg, axis_*,
+        branch; with faces also ``plane`` (face rows: hole empty, the face id) and the face's
+        world normal ``normal_x, normal_y, normal_z`` (empty on hole rows), each placement's
+        face rows after its hole rows."""
         c, sel = self.candidates, self.selection
-        touch = np.zeros(len(sel), dtype=int)
-        count: dict[int, int] = {}
-        for k, i in enumerate(sel):
-            count[c.group[i]] = count.get(c.group[i], 0) + 1
-            touch[k] = count[c.group[i]]
-        q_file = self.robot.to_file_units(c.q[sel])
-        data: dict[str, object] = {"placement": list(c.placement[sel]),
-                                   "hole": list(c.hole[sel]), "touch": touch}
+        rows = {"placement": list(c.placement[sel]), "hole": list(c.hole[sel]),
+                "plane": [""] * len(sel), "q": c.q[sel], "tilt": c.tilt[sel],
+                "axis": c.direction[sel], "branch": list(c.branch[sel])}
+        f, fs = self.face_candidates, self.face_selection
+        if f is not None:
+            rows = {"placement": rows["placement"] + list(f.placement[fs]),
+                    "hole": rows["hole"] + [""] * len(fs),
+                    "plane": rows["plane"] + list(f.face[fs]),
+                    "q": np.concatenate([rows["q"], f.q[fs]]),
+                    "tilt": np.concatenate([rows["tilt"], f.tilt[fs]]),
+                    "axis": np.concatenate([rows["axis"], f.direction[fs]]),
+                    "branch": rows["branch"] + list(f.branch[fs]),
+                    "normal": np.concatenate([np.full((len(sel), 3), np.nan), f.normal[fs]])}
+            rank = {p: k for k, p in enumerate(dict.fromkeys(rows["placement"]))}
+            order = sorted(range(len(rows["hole"])), key=lambda k: (
+                rank[rows["placement"][k]], rows["plane"][k] != ""))
+            rows = {k: (v[order] if isinstance(v, np.ndarray) else [v[i] for i in order])
+                    for k, v in rows.items()}
+        touch = np.zeros(len(rows["hole"]), dtype=int)
+        count: dict[tuple, int] = {}
+        for k, key in enumerate(zip(rows["placement"], rows["hole"], rows["plane"],
+                                    strict=True)):
+            count[key] = count.get(key, 0) + 1
+            touch[k] = count[key]
+        q_file = self.robot.to_file_units(rows["q"])
+        data: dict[str, object] = {"placement": rows["placement"], "hole": rows["hole"]}
+        if f is not None:
+            data["plane"] = rows["plane"]
+        data["touch"] = touch
         for j, name in enumerate(self.robot.joint_names):
             data[name] = q_file[:, j]
-        data["tilt_deg"] = np.degrees(c.tilt[sel])
+        data["tilt_deg"] = np.degrees(rows["tilt"])
         for k, axis in enumerate("xyz"):
-            data[f"axis_{axis}"] = c.direction[sel, k]
-        data["branch"] = list(c.branch[sel])
+            data[f"axis_{axis}"] = rows["axis"][:, k]
+        data["branch"] = rows["branch"]
+        if f is not None:  # face rows: the face's world normal (the program's approach)
+            for k, axis in enumerate("xyz"):
+                data[f"normal_{axis}"] = rows["normal"][:, k]
         return pd.DataFrame(data)
 
     def csv_text(self) -> str:
@@ -125,14 +158,17 @@ class PlanResult:
         units = ["deg" if (j.is_revolute and self.robot.angle_unit == "deg") else
                  ("rad" if j.is_revolute else "mm") for j in self.robot.joints]
         touches = []
+        holes = frame if "plane" not in frame else \
+            frame[frame["plane"] == ""].reset_index(drop=True)
         for k, i in enumerate(sel):
-            touches.append({"placement": str(frame["placement"][k]),
-                            "hole": str(frame["hole"][k]), "touch": int(frame["touch"][k]),
+            touches.append({"placement": str(holes["placement"][k]),
+                            "hole": str(holes["hole"][k]), "touch": int(holes["touch"][k]),
                             "q": [float(v) for v in self.robot.to_file_units(c.q[i])],
                             "tilt_deg": float(np.degrees(c.tilt[i])),
                             "axis": [float(v) for v in c.direction[i]],
                             "sphere": [float(v) for v in c.sphere[i]],
                             "branch": str(c.branch[i])})
+        touches += self.face_touches(frame)
         relaxation = self.design.to_dict()
         relaxation["candidates"] = len(c)
         return {"optcal_version": __version__, "created": self.created,
@@ -160,7 +196,43 @@ class PlanResult:
                 "error_map": self.error_map,
                 "placements": self.placement_design,
                 "warnings": list(self.warnings),
+                "faces": self.faces,
                 "noise_mm": self.noise_mm, "timing_s": self.timing_s}
+
+    def face_touches(self, frame: pd.DataFrame) -> list[dict]:
+        """The plan document's face touches (``plane`` their face, ``hole`` empty,
+        ``sphere`` the contact on the face's sphere plane, ``normal`` the face's)."""
+        f, fs = self.face_candidates, self.face_selection
+        if f is None:
+            return []
+        faces = frame[frame["plane"] != ""].reset_index(drop=True)  # in face_selection order
+        out = []
+        for k, i in enumerate(fs):
+            out.append({"placement": str(f.placement[i]), "hole": "", "plane": str(f.face[i]),
+                        "touch": int(faces["touch"][k]),
+                        "q": [float(v) for v in self.robot.to_file_units(f.q[i])],
+                        "tilt_deg": float(np.degrees(f.tilt[i])),
+                        "axis": [float(v) for v in f.direction[i]],
+                        "sphere": [float(v) for v in f.contact[i]],
+                        "normal": [float(v) for v in f.normal[i]],
+                        "branch": str(f.branch[i])})
+        return out
+
+    def faces_line(self) -> str:
+        """What the face touches buy, in one line (empty without faces)."""
+        f = self.faces
+        if not f:
+            return ""
+        where = "; ".join(f"{p}: " + ", ".join(f"{k} {n}" for k, n in v.items())
+                          for p, v in f["per_face"].items()) or "none chosen"
+        text = (f"faces ({', '.join(f['faces'])}): {f['face_touches']} of the {f['touches']} "
+                f"touches rest on a face ({where}); ")
+        if "holes_only_mm" in f:
+            return text + (f"predicted error {f['holes_only_mm']:.4g} mm with holes only, "
+                           f"{f['with_faces_mm']:.4g} mm with holes and faces at the same "
+                           "touch count (the figures above: the hole plan)")
+        return text + (f"{f['criterion']} {f['holes_only']:.6g} with holes only, "
+                       f"{f['with_faces']:.6g} with holes and faces")
 
     def table(self) -> str:
         """The plan's indices next to the random plans' and an operator's (medians)."""
@@ -183,6 +255,8 @@ class PlanResult:
                          f"{b['single_branch_pred_std_mm']:.4g} mm vs "
                          f"{self.indices['pred_std_mm']:.4g} mm")
         lines.append(self.design_line())
+        if self.faces:
+            lines.append(self.faces_line())
         pd_ = self.placement_design
         if pd_:
             lines.append(f"placements: {pd_['count']} chosen of {pd_['candidates']} candidate "

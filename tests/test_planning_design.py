@@ -9,13 +9,13 @@ from planning.design import (
     Criterion,
     SwapState,
     _scores_explicit,
-    _scores_woodbury,
     build_relaxation,
     criterion_value,
     design,
     exchange,
     linear_bound,
     round_weights,
+    scores_woodbury,
 )
 from planning.information import GroupBlocks
 from tests.test_planning_information import nuisance
@@ -104,7 +104,7 @@ def test_lowrank_scores_equal_explicit(rng, criterion, kind):
     gram = np.cov(rng.normal(size=(m, 30)))
     T = np.linalg.qr(rng.normal(size=(m, m)))[0] * 1.5
     state = SwapState.of(blocks, sel)
-    fast = _scores_woodbury(blocks, state, old, cands, criterion, gram, T)
+    fast = scores_woodbury(blocks, state, old, cands, criterion, gram, T)
     members = sel[group[sel] == group[old]]
     slow = _scores_explicit(blocks, M, members, old, cands, criterion, gram, T)
     assert np.all(np.isfinite(slow))

@@ -50,6 +50,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--plate-out", metavar="PLATE.yaml",
                         help="with --placements: the plate file with the chosen placements "
                         "(P1, P2, ...: the plan's placement names)")
+    parser.add_argument("--faces", metavar="ID,...|all|none", default=None,
+                        help="plan touches that rest the probe on these faces of the plate "
+                        "file's faces: too, at the same number of touches (default: every "
+                        "declared face; none: holes only)")
     joint_noise_option(parser, "1-sigma joint reading noise in the predicted accuracy (as "
                        "optcal simulate)")
     parser.add_argument("--joint-decimals", type=int, default=None, metavar="K",
@@ -193,9 +197,11 @@ def _print_summary(args, robot, result, plan: dict) -> None:
     """The plan's headline figures on standard output."""
     from optcal.reports.plan import predicted_error_sentence
 
-    n = len(result.selection)
+    n = len(result.selection) + len(result.face_selection)
+    faces = f", {len(result.face_selection)} of them on faces" if result.faces else ""
     print(f"planned {n} touches ({len(result.candidates.groups)} holes x "
-          f"{args.touches}) for {robot.name}, criterion {args.criterion} for the calibration "
+          f"{args.touches}{faces}) for {robot.name}, criterion {args.criterion} for the "
+          "calibration "
           f"with {result.calibration.value}, from {len(result.candidates)} feasible candidates "
           f"({int(result.candidates.is_uniform.sum())} uniform on the tilt cap, the rest near "
           f"its rim), each drivable from {args.approach:g} mm back; "
@@ -234,6 +240,8 @@ def run(args) -> int:
         if args.plate is not None:
             raise DataError(None, "give PLATE.yaml (a plan of touches) or --points N (a plan "
                             "of instrument configurations), not both")
+        if args.faces is not None:
+            raise DataError(None, "--faces is for a plan of touches, not --points N")
         return _run_points(args, robot)
     if args.plate is None:
         raise DataError(None, "give PLATE.yaml (a plan of touches) or --points N")
@@ -270,7 +278,8 @@ def run(args) -> int:
                            calibration="hole points" if args.hole_points else "plate pattern",
                            region=region, joint_decimals=args.joint_decimals,
                            orientation_error_deg=args.orientation_error,
-                           approach_mm=args.approach or None, placements=args.placements)
+                           approach_mm=args.approach or None, placements=args.placements,
+                           faces=args.faces)
         result = replace(result, warnings=_warned(caught))
         t1, cpu1 = time.perf_counter(), time.process_time()
         plan = result.to_dict()

@@ -315,6 +315,9 @@ def headline_lines(plan: dict) -> list[str]:
             text += (f": no plan of these candidates has a design criterion "
                      f"more than {fmt(100 * relax['error_gap'], 2)} % smaller")
         lines.append(text + ").")
+    faces = faces_sentence(plan)
+    if faces:
+        lines.append(faces)
     placements = plan.get("placements")
     if isinstance(placements, dict) and placements:
         lines.append(f"Placements chosen by the planner: {placements.get('count')} of "
@@ -325,6 +328,23 @@ def headline_lines(plan: dict) -> list[str]:
     return lines
 
 
+def faces_sentence(plan: dict) -> str | None:
+    """What the plan's face touches buy (None for a plan without faces)."""
+    f = plan.get("faces")
+    if not isinstance(f, dict) or not f:
+        return None
+    where = "; ".join(f"placement {p}: " + ", ".join(f"{n} on {k}" for k, n in v.items())
+                      for p, v in (f.get("per_face") or {}).items()) or "none chosen"
+    text = (f"Faces {', '.join(str(x) for x in f.get('faces', []))}: "
+            f"{f.get('face_touches')} of the {f.get('touches')} touches rest the probe on a "
+            f"face ({where})")
+    if _is_number(f.get("holes_only_mm")) and _is_number(f.get("with_faces_mm")):
+        text += (f"; predicted error {fmt_sig(f['holes_only_mm'], 4)} mm with holes only, "
+                 f"{fmt_sig(f['with_faces_mm'], 4)} mm with holes and faces at the same "
+                 "number of touches (the other figures: the plan of holes only)")
+    return text + "."
+
+
 def _cover(plan: dict, plate, st: dict) -> list:
     from reportlab.lib.units import mm as MM
     from reportlab.platypus import Paragraph, Spacer
@@ -333,7 +353,7 @@ def _cover(plan: dict, plate, st: dict) -> list:
     pl = plan.get("plate") if isinstance(plan.get("plate"), dict) else {}
     touches = plan["touches"]
     placements = list(dict.fromkeys(str(t["placement"]) for t in touches))
-    holes = len({(str(t["placement"]), str(t["hole"])) for t in touches})
+    holes = len({(str(t["placement"]), str(t["hole"])) for t in touches if str(t["hole"])})
     timing = plan.get("timing_s") or {}
     pairs = [
         ("Robot", f"{robot.get('name')} ({robot.get('file', '-')})"),
@@ -595,7 +615,8 @@ def _touch_tables(plan: dict, st: dict) -> list:
         story.append(Paragraph(f"Placement {escape(placement)}", st["h2"]))
         rows = []
         for t in touches:
-            rows.append([str(t["hole"]), str(t.get("touch", "-"))]
+            hole = str(t["hole"]) or f"face {t.get('plane', '')}"
+            rows.append([hole, str(t.get("touch", "-"))]
                         + [fmt(v, joint_decimals(u)) for v, u in zip(t["q"], units,
                                                                    strict=True)]
                         + [fmt(t["tilt_deg"], 2)])
