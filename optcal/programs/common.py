@@ -331,10 +331,20 @@ class PlannedTouch:
     line: int  # the plan file's line
     approach: np.ndarray
     touch_q: np.ndarray
+    plane: str = ""  # a face touch's face id ("" for a hole touch)
 
     def title(self) -> str:
-        return (f"placement {plain_text(self.placement, 40)}, hole {plain_text(self.hole, 40)}"
-                f", touch {plain_text(self.touch, 20)}")
+        where = f"face {plain_text(self.plane, 40)}" if self.plane else \
+            f"hole {plain_text(self.hole, 40)}"
+        return f"placement {plain_text(self.placement, 40)}, {where}, touch " \
+            f"{plain_text(self.touch, 20)}"
+
+    def step(self, limit: int = 40) -> str:
+        """What the operator does at the stop: seat the probe in the hole, or rest it on
+        the face (its id at most ``limit`` characters)."""
+        if self.plane:
+            return f"Rest the probe on the face {plain_text(self.plane, limit)}"
+        return "Seat the probe"
 
 
 class Dialect(abc.ABC):

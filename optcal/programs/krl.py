@@ -142,7 +142,9 @@ class KRL(Dialect):
             lines.append(f"PTP {_axis_aggregate(t.approach)} ; approach")
             lines.append(f"AXIS_SPEED({TOUCH_PERCENT})")
             lines.append(f"PTP {_axis_aggregate(t.touch_q)} ; touch")
-            lines.append(f"HALT ; seat the probe and record the joints: {t.title()}")
+            step = t.step()
+            lines.append(f"HALT ; {step[0].lower()}{step[1:]} and record the joints: "
+                         f"{t.title()}")
             lines.append(f"PTP {_axis_aggregate(t.approach)} ; back")
         lines += ["END", "", "DEF AXIS_SPEED(PERCENT:IN)",
                   "; axis speed and acceleration of the following PTP motions, percent",

@@ -114,7 +114,10 @@ class RAPID(Dialect):
                          "tool0;  ! approach")
             lines.append(f"    MoveAbsJ {_jointtarget(t.touch_q)}, {TOUCH_SPEED}, fine, "
                          "tool0;  ! touch")
-            lines.append(f'    TPWrite "Seat the probe and record: {t.title()[:44]}";')
+            if t.plane:  # TPWrite takes at most 80 characters
+                lines.append(f'    TPWrite "{t.step(12)}: {t.title()[:36]}";')
+            else:
+                lines.append(f'    TPWrite "Seat the probe and record: {t.title()[:44]}";')
             lines.append("    Stop;")
             lines.append(f"    MoveAbsJ {_jointtarget(t.approach)}, {TOUCH_SPEED}, fine, "
                          "tool0;  ! back")

@@ -103,7 +103,7 @@ class URScript(Dialect):
             lines.append(f"  # {t.title()[0].upper()}{t.title()[1:]} (plan line {t.line})")
             lines.append(f"  movej({_joint_list(t.approach)}, {APPROACH_SPEED})  # approach")
             lines.append(f"  movej({_joint_list(t.touch_q)}, {TOUCH_SPEED})  # touch")
-            lines.append(f'  popup("Seat the probe and record the joints: {t.title()}", '
+            lines.append(f'  popup("{t.step()} and record the joints: {t.title()}", '
                          f'title="optcal", blocking=True)')
             lines.append(f"  movej({_joint_list(t.approach)}, {TOUCH_SPEED})  # back")
         lines.append("end")
