@@ -36,6 +36,7 @@ from optcal.exceptions import PlanningError
 from optcal.files.plate import Face, Placement, Plate
 from optcal.model.kinematics import model_for
 from optcal.model.transforms import rotation_to_rpy, skew
+from optcal.programs.touches import approach_configurations
 from planning.candidates import CandidateOptions, CandidateSet, generate_candidates
 from planning.criteria import Criterion, criterion_value, score
 from planning.design import SwapState, scores_woodbury, whiten
@@ -117,14 +118,22 @@ class FaceCandidates:
     def __len__(self) -> int:
         return len(self.q)
 
+    def subset(self, rows: np.ndarray) -> FaceCandidates:
+        return FaceCandidates(*(getattr(self, k)[rows] for k in (
+            "placement", "face", "q", "direction", "tilt", "contact", "normal", "branch")))
+
 
 def face_candidates(robot, plate: Plate, faces: list[str], count: int,
                     rng: np.random.Generator, options: CandidateOptions | None = None,
                     grid: int = FACE_GRID) -> FaceCandidates:
     """About ``count`` feasible candidates per face and placement (``count / grid^2`` per
     point, at least 2), as the hole candidates are found (reach, limits, singularities, the
-    face guard, the approach). A face with none at a placement is warned about."""
+    face guard), each with a reachable approach ``options.approach_mm`` off the face along
+    its normal, as ``optcal program`` drives a face touch. A face with none at a placement
+    is warned about."""
     options = CandidateOptions() if options is None else options
+    approach_mm = options.approach_mm
+    options = replace(options, approach_mm=None)  # along the normal, checked below
     per_point = max(2, int(math.ceil(count / grid ** 2)))
     parts = []
     for f in faces:
@@ -139,18 +148,24 @@ def face_candidates(robot, plate: Plate, faces: list[str], count: int,
     def stacked(attr):
         return np.concatenate([getattr(c, attr) for _, _, c in parts])
 
+    normal = np.array([plate.face_plane_world(f, p)[0] for p, f in
+                       zip(placement, face, strict=True)]).reshape(-1, 3)
+    contact = np.concatenate([c.seated[c.group] for _, _, c in parts])
+    out = FaceCandidates(placement=placement, face=face, q=stacked("q"),
+                         direction=stacked("direction"), tilt=stacked("tilt"),
+                         contact=contact, normal=normal, branch=stacked("branch"))
+    if approach_mm and len(out):
+        out = out.subset(approach_configurations(robot, out.q, approach_mm,
+                                                 out.normal).reachable)
+    placement, face = out.placement, out.face
+
     for pl in plate.placements:
         for f in faces:
             if not np.any((placement == pl) & (face == f)):
                 warnings.warn(f"placement {pl}: no feasible touch of face {f} (reach, joint "
                               "limits, singularities, the face guard or the approach)",
                               stacklevel=2)
-    normal = np.array([plate.face_plane_world(f, p)[0] for p, f in
-                       zip(placement, face, strict=True)]).reshape(-1, 3)
-    contact = np.concatenate([c.seated[c.group] for _, _, c in parts])
-    return FaceCandidates(placement=placement, face=face, q=stacked("q"),
-                          direction=stacked("direction"), tilt=stacked("tilt"),
-                          contact=contact, normal=normal, branch=stacked("branch"))
+    return out
 
 
 # --------------------------------------------------------------------- information

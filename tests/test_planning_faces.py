@@ -15,6 +15,7 @@ from optcal.files.plate import Face, load_plate, plate_to_yaml
 from optcal.model.kinematics import model_for
 from optcal.model.robot import load_robot
 from optcal.model.transforms import cayley
+from optcal.programs.touches import approach_configurations
 from planning.faces import face_points, face_rows, faces_asked
 from planning.plan import make_plan
 from tests.conftest import PLATE_PATH, robot_path
@@ -123,6 +124,10 @@ def test_plan_csv_and_document_with_faces(plans):
     for k, (pl, fid) in enumerate(zip(faces["placement"], faces["plane"], strict=True)):
         n, d = plate.face_plane_world(fid, pl)
         assert abs(n @ pos[k] - d) < 0.01
+        assert np.allclose(faces[["normal_x", "normal_y", "normal_z"]].to_numpy(float)[k], n)
+    # every face touch is drivable as optcal program drives it: along the face's normal
+    normals = faces[["normal_x", "normal_y", "normal_z"]].to_numpy(float)
+    assert approach_configurations(robot, q, 20.0, normals).reachable.all()
     doc = json.loads(json.dumps(mixed.to_dict()))
     face_touches = [t for t in doc["touches"] if t.get("plane")]
     assert len(face_touches) == len(faces) and all(t["hole"] == "" for t in face_touches)
