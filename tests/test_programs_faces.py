@@ -11,11 +11,12 @@ import pytest
 
 from optcal.exceptions import PlanningError
 from optcal.files.measurements import load_measurements
+from optcal.files.plane_rows import plane_ids
 from optcal.files.plate import Face, load_plate
 from optcal.model.kinematics import model_for
 from optcal.model.robot import load_robot
 from optcal.programs import Language, dialect_for, read_program
-from optcal.programs.touches import plane_ids, touch_program
+from optcal.programs.touches import touch_program
 from planning.plan import make_plan
 from tests.conftest import PLATE_PATH, robot_path
 

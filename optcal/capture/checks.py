@@ -26,6 +26,13 @@ is flagged too, and the flags after a restart are the same as before it):
 
 A flagged touch that lies much nearer another hole's point (within ``WRONG_HOLE_RATIO`` of
 its distance to its own) was probably recorded under the wrong hole, and its reason says so.
+
+Face touches (the probe resting on a face) are judged apart: once a face has
+``FACE_MIN_TOUCHES`` earlier touches at a placement that span a plane (not on one line), a
+touch whose sphere centre is farther from their best plane than ``FACE_TOLERANCE_MM`` on the
+nominal model (``FACE_FIT_TOLERANCE_MM`` on the quick fit's model of the hole touches, once
+there is one), or ``COARSE_SPREAD`` times their RMS distance from it, is flagged: the probe
+did not rest on the face, or a reading is wrong.
 """
 
 from __future__ import annotations
@@ -33,11 +40,11 @@ from __future__ import annotations
 import enum
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from optcal.capture.plan import TouchKey
+from optcal.capture.plan import TouchKey, face_of, key_dict
 from optcal.exceptions import OptcalError
 from optcal.files.plate import Plate
 from optcal.model.priors import PriorSpec, ToleranceClass
@@ -52,6 +59,10 @@ OUTLIER_SIGMA = 5.0  # as optcal.identify flags outliers
 MAX_REFITS = 3
 CHI3_MEDIAN = 1.5382  # median of the length of a 3D standard normal vector
 WRONG_HOLE_RATIO = 0.2
+FACE_MIN_TOUCHES = 3  # earlier touches of a face that define its plane
+FACE_TOLERANCE_MM = 5.0  # a touch this far off that plane (nominal sphere centres) is flagged
+FACE_FIT_TOLERANCE_MM = 0.5  # ... on the quick fit's model, once there is one
+FACE_MIN_SPAN_MM = 2.0  # RMS spread across the earlier touches' line below which no plane
 
 
 class Stage(enum.Enum):
@@ -65,6 +76,7 @@ class FlagKind(enum.Enum):
     BAD_SEAT = "bad_seat"
     WRONG_HOLE = "wrong_hole"
     OFF_PLAN = "off_plan"  # near no planned touch (judged by the capture session)
+    OFF_FACE = "off_face"  # off the plane of its face's earlier touches
 
 
 @dataclass(frozen=True)
@@ -95,8 +107,7 @@ class Flag:
     reason: str
 
     def to_dict(self) -> dict:
-        placement, hole, touch = self.key
-        return {"placement": placement, "hole": hole, "touch": touch, "kind": self.kind.value,
+        return {**key_dict(self.key), "kind": self.kind.value,
                 "stage": self.stage.value, "distance_mm": self.distance_mm,
                 "limit_mm": self.limit_mm, "better_hole": self.better_hole,
                 "reason": self.reason}
@@ -122,8 +133,62 @@ class CheckReport:
 
 def check_readings(nominal: Robot, plate: Plate | None, readings: list[Reading]
                    ) -> CheckReport:
-    """Flag the touches among ``readings`` that are inconsistent with the others."""
+    """Flag the touches among ``readings`` that are inconsistent with the others: the hole
+    touches against each other, each face touch against its face's earlier touches."""
     readings = sorted(readings, key=lambda r: r.order)
+    faces = [r for r in readings if face_of(r.hole)]
+    report = _check_holes(nominal, plate, [r for r in readings if not face_of(r.hole)])
+    if not faces:
+        return report
+    judged = face_flags(nominal, faces) if report.model is None else \
+        face_flags(report.model, faces, FACE_FIT_TOLERANCE_MM, Stage.FIT)
+    flags = {**report.flags, **judged}
+    order = {r.key: r.order for r in readings}
+    return replace(report, flags=dict(sorted(flags.items(), key=lambda f: order[f[0]])))
+
+
+def face_flags(model: Robot, readings: list[Reading], tolerance_mm: float = FACE_TOLERANCE_MM,
+               stage: Stage = Stage.COARSE) -> dict[TouchKey, Flag]:
+    """The flags of face touches (``readings`` in plan order): each touch against the best
+    plane of its face's earlier unflagged touches at its placement (sphere centres on
+    ``model``), once there are ``FACE_MIN_TOUCHES`` of them spanning a plane; flagged
+    beyond ``tolerance_mm`` (or ``COARSE_SPREAD`` times their RMS distance from it)."""
+    centres = _centres(model, readings)
+    flags: dict[TouchKey, Flag] = {}
+    earlier: dict[tuple[str, str], list[int]] = {}
+    for k, reading in enumerate(readings):
+        group = earlier.setdefault((reading.placement, reading.hole), [])
+        plane = _best_plane(centres[group]) if len(group) >= FACE_MIN_TOUCHES else None
+        if plane is not None:
+            normal, point, rms = plane
+            distance = abs(float(normal @ (centres[k] - point)))
+            limit = max(tolerance_mm, COARSE_SPREAD * rms)
+            if distance > limit:
+                face = face_of(reading.hole)
+                reason = (f"its sphere centre is {_mm(distance)} off the plane the earlier "
+                          f"touches of face {face} define (limit {_mm(limit)}): the probe "
+                          "did not rest on the face or a reading is wrong (a mistyped "
+                          "digit?); rest it on the face and touch again")
+                flags[reading.key] = Flag(reading.key, FlagKind.OFF_FACE, stage,
+                                          distance, limit, None, reason)
+                continue
+        group.append(k)
+    return flags
+
+
+def _best_plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """(unit normal, centroid, RMS distance) of the best plane through points (k, 3) mm;
+    None when they lie on one line (spread across it under ``FACE_MIN_SPAN_MM``)."""
+    centroid = points.mean(axis=0)
+    _, s, vt = np.linalg.svd(points - centroid, full_matrices=False)
+    if len(s) < 3 or s[1] / math.sqrt(len(points)) < FACE_MIN_SPAN_MM:
+        return None
+    return vt[2], centroid, float(s[2] / math.sqrt(len(points)))
+
+
+def _check_holes(nominal: Robot, plate: Plate | None, readings: list[Reading]
+                 ) -> CheckReport:
+    """The flags of hole touches (in plan order)."""
     flags = _coarse_flags(nominal, plate, readings)
     fit_rows = _fit_rows(plate, readings, flags)
     if not fit_rows:

@@ -29,10 +29,20 @@ from pathlib import Path
 import numpy as np
 
 from optcal.capture.checks import CheckReport, Flag, FlagKind, Reading, Stage, check_readings
-from optcal.capture.plan import CapturePlan, PlannedTouch, TouchKey, file_values
+from optcal.capture.plan import (
+    CapturePlan,
+    PlannedTouch,
+    TouchKey,
+    face_of,
+    face_slot,
+    file_values,
+    key_dict,
+    slot_label,
+)
 from optcal.capture.readings import ReadingError, check_joint_values, parse_joint_text
 from optcal.capture.sources import ManualSource, SourceError
 from optcal.exceptions import DataError, OptcalError
+from optcal.files.plane_rows import plane_ids
 from optcal.files.plate import Plate, hole_id
 from optcal.model.robot import Robot
 
@@ -141,10 +151,10 @@ class CaptureSession:
         is recorded then), SourceError when the source cannot read."""
         if not isinstance(payload, dict):
             raise RequestError("the body must be a JSON object")
-        unknown = sorted(set(payload) - set(TOUCH_KEYS) - {"joints", "text"})
+        unknown = sorted(set(payload) - set(TOUCH_KEYS) - {"plane", "joints", "text"})
         if unknown:
-            raise RequestError(f"unknown key '{unknown[0]}' (expected placement, hole, "
-                               "touch, and joints or text)")
+            raise RequestError(f"unknown key '{unknown[0]}' (expected placement, hole (or "
+                               "plane), touch, and joints or text)")
         if "joints" in payload and "text" in payload:
             raise RequestError("give either 'joints' or 'text', not both")
         with self._lock:
@@ -178,7 +188,7 @@ class CaptureSession:
             if done == len(self.plan) and not self._report.flags:
                 self._start_calibration(automatic=True)
             return {"accepted": flag is None, "flag": None if flag is None else flag.reason,
-                    "done": done, "touch": dict(zip(TOUCH_KEYS, touch.key, strict=True)),
+                    "done": done, "touch": key_dict(touch.key),
                     "joints": list(q_file), "flags": len(self._report.flags)}
 
     def finish(self) -> dict:
@@ -209,8 +219,19 @@ class CaptureSession:
 
     # ----------------------------------------------------------------- requests
     def _target(self, payload: dict) -> PlannedTouch:
+        """The planned touch a request names (placement, hole, touch; a face touch:
+        placement, plane, touch, hole empty or left out), or the next one."""
+        plane = payload.get("plane", "")
+        if not isinstance(plane, (str, int, float)) or isinstance(plane, bool):
+            raise RequestError("'plane' must be text (a face id) or a number")
+        plane = hole_id(plane) if str(plane).strip() else ""
+        if plane:
+            if str(payload.get("hole", "")).strip():
+                raise RequestError("give 'hole' or 'plane', not both (a face touch has no "
+                                   "hole)")
+            payload = dict(payload, hole="")
         given = [k for k in TOUCH_KEYS if k in payload]
-        if not given:
+        if not given and not plane:
             touch = self.next_touch()
             if touch is None:
                 raise RequestError("every planned touch is recorded: give placement, hole "
@@ -225,11 +246,11 @@ class CaptureSession:
                 or not isinstance(hole, (str, int, float)):
             raise RequestError("'placement' must be text and 'hole' text or a number")
         number = _touch_number(number)
-        key = (placement.strip(), hole_id(hole), number)
+        key = (placement.strip(), face_slot(plane) if plane else hole_id(hole), number)
         touch = self.plan.find(key)
         if touch is None:
-            raise RequestError(f"no planned touch placement {key[0]}, hole {key[1]}, touch "
-                               f"{key[2]} in {Path(self.plan.file).name}")
+            raise RequestError(f"no planned touch placement {key[0]}, {slot_label(key[1])}, "
+                               f"touch {key[2]} in {Path(self.plan.file).name}")
         return touch
 
     def _values(self, payload: dict) -> tuple[float, ...]:
@@ -261,6 +282,9 @@ class CaptureSession:
         frame = measurements_frame(self.robot, [t.placement for t in touches],
                                    [t.hole for t in touches], [t.touch for t in touches],
                                    np.array([r.q for r in recorded]))
+        if any(t.plane for t in self.plan.touches):  # face touches: hole empty, plane the id
+            frame.insert(list(frame.columns).index("hole") + 1, "plane",
+                         [t.plane for t in touches])
         q_file = np.array([r.q_file for r in recorded])
         for j, name in enumerate(self.robot.joint_names):
             frame[name] = q_file[:, j]  # exactly the values read, in robot units
@@ -282,16 +306,19 @@ class CaptureSession:
                             "numbers", line=int(meas.lines[np.isnan(meas.touch)][0]),
                             column="touch")
         values = file_values(meas, self.robot)
+        plane = plane_ids(meas)
         for k in range(len(meas)):
-            key = (str(meas.placement[k]), str(meas.hole[k]), int(meas.touch[k]))
+            key = (str(meas.placement[k]), face_slot(plane[k]) if plane[k] else
+                   str(meas.hole[k]), int(meas.touch[k]))
             touch = self.plan.find(key)
             if touch is None:
                 raise DataError(str(path), f"does not belong to this plan: placement "
-                                f"{key[0]}, hole {key[1]}, touch {key[2]} is not in "
+                                f"{key[0]}, {slot_label(key[1])}, touch {key[2]} is not in "
                                 f"{Path(self.plan.file).name}", line=int(meas.lines[k]))
             if key in self._recorded:
-                raise DataError(str(path), f"touch {key[2]} of hole {key[1]} (placement "
-                                f"{key[0]}) is recorded twice", line=int(meas.lines[k]))
+                raise DataError(str(path), f"touch {key[2]} of {slot_label(key[1])} "
+                                f"(placement {key[0]}) is recorded twice",
+                                line=int(meas.lines[k]))
             self._recorded[key] = _Recorded(tuple(float(v) for v in values[k]), meas.q[k], 1)
         distances = self._off_plan_mm(list(self._recorded))
         off_plan = [d for d in distances.values() if d > OFF_PLAN_MM]
@@ -310,7 +337,7 @@ class CaptureSession:
         distances = self._off_plan_mm([t.key for t in touches])
         off_plan = {key: _off_plan_flag(key, d) for key, d in distances.items()
                     if d > OFF_PLAN_MM}
-        readings = [Reading(t.placement, t.hole, t.touch, t.index, self._recorded[t.key].q)
+        readings = [Reading(t.placement, t.key[1], t.touch, t.index, self._recorded[t.key].q)
                     for t in touches if t.key not in off_plan]
         report = check_readings(self.robot, self.plate, readings)
         flags = {**off_plan, **report.flags}
@@ -331,6 +358,7 @@ class CaptureSession:
 
     def _planned(self, touch: PlannedTouch) -> dict:
         return {"placement": touch.placement, "hole": touch.hole, "touch": touch.touch,
+                "plane": touch.plane, "step": touch.step(),
                 "joints": list(touch.q_file), "index": touch.index,
                 "axis": [float(v) for v in touch.axis],
                 "axis_plate": None if touch.axis_plate is None else
@@ -449,8 +477,9 @@ def _planned_centres(robot: Robot, plan: CapturePlan) -> dict[str, np.ndarray]:
 
 def _off_plan_flag(key: TouchKey, distance: float) -> Flag:
     reason = (f"its sphere centre is {distance:.0f} mm from every planned touch of placement "
-              f"{key[0]} (limit {OFF_PLAN_MM:g} mm): a reading of no planned hole (mistyped, "
-              "or of another plan?); touch again")
+              f"{key[0]} (limit {OFF_PLAN_MM:g} mm): a reading of no planned "
+              f"{'face' if face_of(key[1]) else 'hole'} (mistyped, or of another plan?); "
+              "touch again")
     return Flag(key, FlagKind.OFF_PLAN, Stage.COARSE, distance, OFF_PLAN_MM, None, reason)
 
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from optcal.capture.plan import PlannedTouch, TouchKey
+from optcal.capture.plan import PlannedTouch, TouchKey, face_slot
 from optcal.defaults import JOINT_NOISE, SEAT_NOISE_MM
 from optcal.exceptions import DataError, ModelError, OptcalError
 from optcal.files.plate import Plate, hole_id
@@ -72,7 +72,8 @@ class MisSeat:
 
     @classmethod
     def parse(cls, text: str) -> MisSeat:
-        """``PLACEMENT:HOLE:TOUCH=MM`` or ``PLACEMENT:HOLE:TOUCH=DX,DY,DZ`` (mm, world)."""
+        """``PLACEMENT:HOLE:TOUCH=MM`` or ``PLACEMENT:HOLE:TOUCH=DX,DY,DZ`` (mm, world);
+        ``@FACE`` for HOLE names a face touch (MM: the probe that far off the face)."""
         where, sep, amount = text.partition("=")
         parts = where.split(":")
         usage = (f"--sim-misseat {text!r}: expected PLACEMENT:HOLE:TOUCH=MM or "
@@ -86,7 +87,9 @@ class MisSeat:
             raise DataError(None, usage) from None
         if len(values) not in (1, 3) or not all(math.isfinite(v) for v in values):
             raise DataError(None, usage)
-        key = (parts[0].strip(), hole_id(parts[1]), touch)
+        slot = parts[1].strip()
+        slot = face_slot(hole_id(slot[1:])) if slot.startswith("@") else hole_id(slot)
+        key = (parts[0].strip(), slot, touch)
         if len(values) == 1:
             return cls(key, abs(values[0]))
         return cls(key, float(np.linalg.norm(values)), (values[0], values[1], values[2]))
@@ -137,7 +140,9 @@ class SimulatedSource:
         rng = np.random.default_rng([self.seed, touch.index, attempt])
         plate = self.plate
         misseat = self.misseats.get(touch.key) if attempt == 0 else None
-        if misseat is not None:
+        if touch.plane:
+            plate, touch = self._face_stand_in(touch, misseat)
+        elif misseat is not None:
             plate = _moved_hole(plate, touch, misseat, rng)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -152,6 +157,29 @@ class SimulatedSource:
                 raise SourceError(f"the simulated robot cannot make {touch.label()}: "
                                   f"{exc}") from None
         return exp.q_recorded[0]
+
+    def _face_stand_in(self, touch: PlannedTouch, misseat: MisSeat | None
+                       ) -> tuple[Plate, PlannedTouch]:
+        """A face touch as a hole touch: the plate with one hole whose seated point is the
+        planned contact (the nominal sphere centre at the planned joints moved onto the
+        face's sphere plane, then ``misseat.distance`` off it along the normal, or by its
+        offset) and the touch of that hole."""
+        from optcal.model.kinematics import sphere_positions
+
+        plate = self.plate
+        if touch.plane not in plate.faces:
+            raise SourceError(f"the simulated robot cannot make {touch.label()}: face "
+                              f"{touch.plane} is not declared in the plate file's faces:")
+        n, d = plate.face_plane_world(touch.plane, touch.placement)
+        y = sphere_positions(self.nominal, touch.q[None])[0]
+        contact = y - (n @ y - d) * n
+        if misseat is not None:
+            contact = contact + (np.array(misseat.offset) if misseat.offset is not None
+                                 else misseat.distance * n)
+        T = plate.placements[touch.placement].T_world_plate()
+        hole = T[:3, :3].T @ (contact - T[:3, 3]) - np.array([0.0, 0.0, plate.seat_height])
+        stand_in = replace(plate, holes={"face": tuple(float(v) for v in hole)}, faces={})
+        return stand_in, replace(touch, hole="face", plane="")
 
     def close(self) -> None:
         pass

@@ -35,7 +35,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--sim-misseat", action="append", default=[],
                         metavar="PLACEMENT:HOLE:TOUCH=MM",
                         help="simulator: seat that touch's first reading MM mm off the hole "
-                        "(random direction), or =DX,DY,DZ (world, mm); repeatable (for "
+                        "(random direction), or =DX,DY,DZ (world, mm); HOLE @FACE: a face "
+                        "touch, MM mm off the face along its normal; repeatable (for "
                         "testing the checks)")
     parser.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
                         help="stop serving after this many seconds (default: until Ctrl-C)")
@@ -47,7 +48,7 @@ def run(args) -> int:
     import threading
     from pathlib import Path
 
-    from optcal.capture.plan import load_capture_plan
+    from optcal.capture.plan import load_capture_plan, slot_label
     from optcal.capture.server import make_server
     from optcal.capture.session import CaptureSession, Outputs
     from optcal.capture.sources import MisSeat, SourceSpec, make_source
@@ -65,9 +66,9 @@ def run(args) -> int:
     misseats = tuple(MisSeat.parse(text) for text in args.sim_misseat)
     for misseat in misseats:
         if plan.find(misseat.key) is None:
-            placement, hole, touch = misseat.key
-            raise DataError(None, f"--sim-misseat: placement {placement}, hole {hole}, touch "
-                            f"{touch} is not in the plan")
+            placement, slot, touch = misseat.key
+            raise DataError(None, f"--sim-misseat: placement {placement}, {slot_label(slot)}, "
+                            f"touch {touch} is not in the plan")
     outputs = Outputs.beside(args.out, args.calibrated)
     spec = SourceSpec.parse(args.source)
     source = make_source(spec, robot, plate, seed=args.seed, seat_noise=args.seat_noise,

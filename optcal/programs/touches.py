@@ -25,7 +25,7 @@ import numpy as np
 
 from optcal.exceptions import PlanningError
 from optcal.files.measurements import Measurements
-from optcal.files.plate import hole_id
+from optcal.files.plane_rows import plane_ids
 from optcal.model.ik import solve_ik
 from optcal.model.kinematics import model_for
 from optcal.model.robot import Robot
@@ -97,19 +97,6 @@ def approach_configurations(robot: Robot, q_touch: np.ndarray, approach_mm: floa
     swing = np.degrees(np.abs(q_app - q_touch)[:, rev].max(axis=1, initial=0.0))
     reachable = sol.converged & sol.within_limits & (swing <= MAX_APPROACH_SWING_DEG)
     return Approaches(q_app, reachable, sol.position_error, swing)
-
-
-def plane_ids(plan: Measurements) -> np.ndarray:
-    """Each row's face id (N,) as text, "" on hole rows: the loader's ``plane`` when it
-    reads one, else the plan file's ``plane`` column."""
-    plane = getattr(plan, "plane", None)
-    if plane is None:
-        table = plan.table
-        if "plane" not in table.columns:
-            return np.full(len(plan), "", dtype=object)
-        plane = table["plane"].tolist()
-    return np.array(["" if v is None or (isinstance(v, float) and not np.isfinite(v))
-                     else hole_id(v) if str(v).strip() else "" for v in plane], dtype=object)
 
 
 def face_normals(plan: Measurements, plane: np.ndarray) -> np.ndarray:

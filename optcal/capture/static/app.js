@@ -8,7 +8,7 @@ const $ = (id) => document.getElementById(id);
 const svgNS = "http://www.w3.org/2000/svg";
 
 let state = null;      // the last GET /api/state
-let target = null;     // key {placement, hole, touch} of a flagged touch to re-touch, or null
+let target = null;     // key {placement, hole, plane, touch} of a flagged touch to re-touch, or null
 let busy = false;      // a POST in flight
 let pollTimer = null;
 
@@ -28,10 +28,12 @@ async function api(path, body) {
   return doc;
 }
 
+// a face touch (the probe resting on a face) has a plane id and an empty hole
+const where = (t) => t.plane ? `face ${t.plane}` : `hole ${t.hole}`;
 const sameKey = (a, b) => a && b && a.placement === b.placement && String(a.hole) === String(b.hole)
-  && a.touch === b.touch;
-const keyOf = (t) => ({ placement: t.placement, hole: t.hole, touch: t.touch });
-const label = (t) => `placement ${t.placement}, hole ${t.hole}, touch ${t.touch}`;
+  && String(a.plane || "") === String(b.plane || "") && a.touch === b.touch;
+const keyOf = (t) => ({ placement: t.placement, hole: t.hole, plane: t.plane || "", touch: t.touch });
+const label = (t) => `placement ${t.placement}, ${where(t)}, touch ${t.touch}`;
 const fmt = (v, digits) => (v === null || v === undefined) ? "" : Number(v).toFixed(digits);
 
 function current() {
@@ -62,30 +64,37 @@ function render() {
   $("reading-label").textContent = `Joint readings ${names[0]}..${names[names.length - 1]} (${unitText})`;
 
   // the touch
-  const where = $("where");
-  where.replaceChildren();
+  const box = $("where");
+  box.replaceChildren();
   if (t) {
     $("touch-title").textContent = target ? "Touch again (flagged)" : "Next touch";
-    const perHole = state.touches.filter((x) => x.placement === t.placement && String(x.hole) === String(t.hole)).length;
-    for (const [name, value] of [["Placement", t.placement], ["Hole", t.hole], ["Touch", `${t.touch} of ${perHole}`]]) {
+    const perHole = state.touches.filter((x) => x.placement === t.placement && where(x) === where(t)).length;
+    const slot = t.plane ? ["Face", t.plane] : ["Hole", t.hole];
+    for (const [name, value] of [["Placement", t.placement], slot, ["Touch", `${t.touch} of ${perHole}`]]) {
       const span = document.createElement("span");
       span.append(`${name} `);
       const strong = document.createElement("strong");
       strong.textContent = value;
       span.append(strong);
-      where.append(span);
+      box.append(span);
+    }
+    if (t.plane) {
+      const span = document.createElement("span");
+      span.className = "step";
+      span.textContent = `Rest the probe on face ${t.plane}`;
+      box.append(span);
     }
     if (target) {
       const span = document.createElement("span");
       span.className = "retouch";
       span.textContent = "re-touch";
-      where.append(span);
+      box.append(span);
     }
   } else {
     $("touch-title").textContent = "Every planned touch is recorded";
     const span = document.createElement("span");
     span.textContent = state.flags.length ? "Touch the flagged ones again, or finish." : "Finish to calibrate.";
-    where.append(span);
+    box.append(span);
   }
   renderPlanned(t, names, units);
   drawView(t);
@@ -147,14 +156,14 @@ function renderGrid(t) {
     holes.className = "grid-holes";
     row.append(name, holes);
     const mine = state.touches.filter((x) => x.placement === p);
-    for (const h of [...new Set(mine.map((x) => String(x.hole)))]) {
+    for (const h of [...new Set(mine.map((x) => x.plane ? where(x) : String(x.hole)))]) {
       const box = document.createElement("span");
       box.className = "grid-hole";
       const id = document.createElement("span");
       id.className = "hole-id";
       id.textContent = h;
       box.append(id);
-      for (const x of mine.filter((y) => String(y.hole) === h)) {
+      for (const x of mine.filter((y) => (y.plane ? where(y) : String(y.hole)) === h)) {
         const cell = document.createElement("span");
         cell.className = "cell" + (x.flagged ? " flagged" : x.recorded ? " done" : "") +
           (t && sameKey(x, t) ? " current" : "");
@@ -177,7 +186,7 @@ function renderFlags() {
     const item = document.createElement("li");
     const title = document.createElement("div");
     title.className = "flag-title";
-    title.textContent = `Placement ${f.placement}, hole ${f.hole}, touch ${f.touch}`;
+    title.textContent = `Placement ${f.placement}, ${where(f)}, touch ${f.touch}`;
     const reason = document.createElement("p");
     reason.className = "reason";
     reason.textContent = f.reason;
@@ -262,7 +271,8 @@ function drawView(t) {
   let caption = "";
   const axis = t ? (t.axis_plate || t.axis) : null;
   if (t && axis) {
-    const h = holes.find((x) => x.id === here) || holes[0];
+    const h = holes.find((x) => x.id === here)
+      || (t.plane ? { x: (x0 + x1) / 2, y: (y0 + y1) / 2 } : holes[0]);  // a face: its middle
     const lean = [-axis[0], -axis[1]];           // the shaft goes up, away from the tip
     const sinTilt = Math.hypot(lean[0], lean[1]);
     // the dashed circle is the largest tilt the plate allows; the shaft reaches it there
@@ -328,7 +338,8 @@ function touchBody() {
 function chooseRetouch(key) {
   target = key;
   render();
-  setMessage(`Seat the probe in hole ${key.hole} of placement ${key.placement} again, then record.`, "");
+  setMessage(key.plane ? `Rest the probe on face ${key.plane} of placement ${key.placement} again, then record.`
+    : `Seat the probe in hole ${key.hole} of placement ${key.placement} again, then record.`, "");
   (state.source.reads ? $("record-source") : $("reading")).focus();
 }
 
