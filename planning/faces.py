@@ -317,9 +317,12 @@ def faces_summary(design: FaceDesign, faces: FaceCandidates, criterion: Criterio
     placement and face, and the design criterion (with I: the predicted error, mm) of the
     hole touches alone and with the faces at the same number of touches."""
     per: dict[str, dict[str, int]] = {}
-    for i in design.faces:
-        row = per.setdefault(str(faces.placement[i]), {})
-        row[str(faces.face[i])] = row.get(str(faces.face[i]), 0) + 1
+    for pl in dict.fromkeys(faces.placement.tolist()):  # the plate's placement order
+        for f in names:
+            count = int(np.sum((faces.placement[design.faces] == pl)
+                               & (faces.face[design.faces] == f)))
+            if count:
+                per.setdefault(str(pl), {})[str(f)] = count
     out = {"faces": list(names), "candidates": len(faces), "criterion": criterion.value,
            "touches": int(len(design.holes) + len(design.faces)),
            "face_touches": int(len(design.faces)), "per_face": per, "swaps": design.swaps,

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -290,6 +291,9 @@ def plan_faces(robot: Robot, plate: Plate, cand: CandidateSet, chosen: Candidate
             raise PlanningError(None, "face touches are planned for the calibration with the "
                                 "plate pattern (the declared face moves with the plate's "
                                 "pose): leave out --hole-points or --faces")
+        warnings.warn("the plate file declares faces; face touches are planned for the "
+                      "calibration with the plate pattern only: this plan has holes only",
+                      stacklevel=2)
         return {}
     fc = face_candidates(robot, plate, names, candidates, rng, options)
     if not len(fc):

@@ -135,6 +135,20 @@ def test_plan_csv_and_document_with_faces(plans):
     assert "with holes and faces" in mixed.table()
 
 
+def test_plan_report_with_faces(plans, tmp_path):
+    from optcal.reports.plan import plan_report_pdf
+    from tests.pdf_tools import page_texts
+
+    _, mixed = plans
+    path = tmp_path / "plan.pdf"
+    path.write_bytes(plan_report_pdf(mixed.to_dict(), mixed.plate))
+    text = " ".join(page_texts(path))
+    f = mixed.faces
+    assert f"{f['face_touches']} of the {f['touches']} touches rest the probe on a face" in text
+    assert "mm with holes only" in text and "face top" in text
+    assert "12 holes" in text  # the face rows are no holes
+
+
 def test_plan_command_with_faces(tmp_path, capsys):
     from optcal.cli import main
     from optcal.reports.plan import faces_sentence
