@@ -4,11 +4,14 @@
 ``touch`` (optional), one column per joint (robot joint names, or q1..qn), in the robot file's
 joint units unless ``angle_unit`` says otherwise; optionally ``x,y,z``, a point measured by an
 external instrument (mm, in the instrument's frame; each placement of point rows is one set-up
-of the instrument). A row with x, y, z filled is a point and needs no hole; a row without them
-is a touch; a placement holds one kind only. The file may be written with ``,`` ``;`` or tab
-between the cells and with decimal commas (``optcal.files.tabular``). The joint columns are
-checked against the robot before anything else (``check_columns``). Bad input raises DataError
-naming the file, the 1-based line (header = line 1) and the column.
+of the instrument), which may carry the orientation of the instrument's target frame
+(``rx,ry,rz`` deg, ``Rx Ry Rz``, or a unit quaternion ``qw,qx,qy,qz``) and 1-sigma columns
+``sx,sy,sz`` (mm) and ``srx,sry,srz`` (deg). A row with x, y, z filled is a point and
+needs no hole; a row without them is a touch; a placement holds one kind only. The file
+may be written with ``,`` ``;`` or tab between the cells and with decimal commas
+(``optcal.files.tabular``). The joint columns are checked against the robot before anything
+else (``check_columns``). Bad input raises DataError naming the file, the 1-based line
+(header = line 1) and the column.
 """
 
 from __future__ import annotations
@@ -39,8 +42,14 @@ if TYPE_CHECKING:
 
 DEFAULT_PLACEMENT = "A"
 POINT_COLUMNS = ("x", "y", "z")
+EULER_COLUMNS = ("rx", "ry", "rz")
+QUATERNION_COLUMNS = ("qw", "qx", "qy", "qz")
+SIGMA_COLUMNS = ("sx", "sy", "sz", "srx", "sry", "srz")
+ORIENTATION_COLUMNS = EULER_COLUMNS + QUATERNION_COLUMNS
+QUATERNION_TOLERANCE = 1e-6  # |q| within this of 1 is normalised; beyond, an error
 
-__all__ = ["DEFAULT_PLACEMENT", "POINT_COLUMNS", "Measurements", "angle_unit_hint",
+__all__ = ["DEFAULT_PLACEMENT", "EULER_COLUMNS", "POINT_COLUMNS", "QUATERNION_COLUMNS",
+           "SIGMA_COLUMNS", "Measurements", "angle_unit_hint",
            "check_columns", "joints_in_other_unit", "load_measurements", "make_measurements",
            "measurements_frame", "parse_measurements", "parse_number", "write_table"]
 
@@ -80,6 +89,9 @@ class Measurements:
     ``point`` (N, 3) is the measured point in the instrument's frame, mm, NaN on touch rows.
     ``angle_unit``: the unit the file's revolute joint values were read in (``deg`` or
     ``rad``), None for the robot file's; joint values written back go in the same unit.
+    ``rotation`` (N, 3, 3): the target frame's orientation in the instrument's frame, NaN
+    where a row has none; ``sigma`` (N, 6): the rows' 1-sigma of x, y, z (mm) and of the
+    orientation (deg, about x, y, z), NaN where not given.
     """
 
     file: str
@@ -93,10 +105,16 @@ class Measurements:
     has_placement: bool
     point: np.ndarray = field(default=None)  # type: ignore[assignment]  # NaN when None
     angle_unit: str | None = None
+    rotation: np.ndarray = field(default=None)  # type: ignore[assignment]  # NaN when None
+    sigma: np.ndarray = field(default=None)  # type: ignore[assignment]  # NaN when None
 
     def __post_init__(self):
         if self.point is None:
             object.__setattr__(self, "point", np.full((len(self.q), 3), np.nan))
+        if self.rotation is None:
+            object.__setattr__(self, "rotation", np.full((len(self.q), 3, 3), np.nan))
+        if self.sigma is None:
+            object.__setattr__(self, "sigma", np.full((len(self.q), 6), np.nan))
 
     def __len__(self) -> int:
         return len(self.q)
@@ -116,6 +134,11 @@ class Measurements:
     def is_point(self) -> np.ndarray:
         """(N,) bool: the row is a point measurement (x, y, z given)."""
         return np.all(np.isfinite(self.point), axis=1)
+
+    @property
+    def has_orientation(self) -> np.ndarray:
+        """(N,) bool: the row carries the target frame's orientation (a 6D point)."""
+        return np.all(np.isfinite(self.rotation), axis=(1, 2))
 
     @property
     def has_point_columns(self) -> bool:
@@ -145,7 +168,8 @@ class Measurements:
                        touch=self.touch[rows], q=self.q[rows], lines=self.lines[rows],
                        cells=self.cells.subset(rows) if isinstance(self.cells, TextCells)
                        else self.cells.iloc[rows].reset_index(drop=True),
-                       point=self.point[rows])
+                       point=self.point[rows], rotation=self.rotation[rows],
+                       sigma=self.sigma[rows])
 
 
 def make_measurements(q: np.ndarray, placement: str | Sequence[str] = DEFAULT_PLACEMENT,
@@ -154,7 +178,8 @@ def make_measurements(q: np.ndarray, placement: str | Sequence[str] = DEFAULT_PL
                       table: pd.DataFrame | TextCells | None = None,
                       robot: Robot | None = None,
                       joint_columns: Sequence[str] | None = None, file: str = "<data>",
-                      has_placement: bool | None = None, angle_unit: str | None = None
+                      has_placement: bool | None = None, angle_unit: str | None = None,
+                      rotation: np.ndarray | None = None, sigma: np.ndarray | None = None
                       ) -> Measurements:
     """Measurements from arrays: the one place that builds ``Measurements``.
 
@@ -173,6 +198,8 @@ def make_measurements(q: np.ndarray, placement: str | Sequence[str] = DEFAULT_PL
     joint_columns : default ``robot.joint_names`` (or q1..qn without a robot).
     has_placement : whether the placement was given (default: True unless it is one id).
     angle_unit : the unit of the file's revolute joint values (default the robot file's).
+    rotation : (N, 3, 3) target frame orientations in the instrument frame, NaN where none.
+    sigma : (N, 6) 1-sigma of x, y, z (mm) and orientation (deg), NaN where not given.
     """
     q = np.atleast_2d(np.asarray(q, dtype=float))
     count = len(q)
@@ -206,7 +233,8 @@ def make_measurements(q: np.ndarray, placement: str | Sequence[str] = DEFAULT_PL
     return Measurements(file=file, placement=placement_arr, hole=hole_arr, touch=touch_arr,
                         q=q, lines=lines_arr, cells=table, joint_columns=tuple(joint_columns),
                         has_placement=True if has_placement is None else has_placement,
-                        point=point_arr, angle_unit=angle_unit)
+                        point=point_arr, angle_unit=angle_unit, rotation=rotation,
+                        sigma=sigma)
 
 
 def _table_of(q, placement, hole, touch, point, robot, angle_unit) -> TextCells:
@@ -350,6 +378,83 @@ def _points(table: Table, file: str) -> np.ndarray:
     return point
 
 
+def _filled_group(table: Table, k: int, columns: tuple[str, ...], file: str
+                  ) -> list[float] | None:
+    """The numbers of the columns ``columns`` of row k, None when all are empty or absent;
+    DataError when only some are filled or one is not a finite number."""
+    if not all(c in table.header for c in columns):
+        return None
+    cells = [table.rows[k][table.header.index(c)].strip() for c in columns]
+    filled = [c != "" for c in cells]
+    if not any(filled):
+        return None
+    line = table.lines[k]
+    if not all(filled):
+        raise DataError(file, f"{', '.join(columns)} go together: {columns[filled.index(False)]}"
+                        " is empty", line=line, column=columns[filled.index(False)])
+    return [_number_cell(cell, table.dialect.decimal, file, line, name, "value")
+            for name, cell in zip(columns, cells, strict=True)]
+
+
+def _orientations(table: Table, is_point: np.ndarray, file: str
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(rotation (N, 3, 3), sigma (N, 6)) of the rows (NaN where none): ``rx,ry,rz`` (deg,
+    ``Rx Ry Rz``) or ``qw,qx,qy,qz`` (normalised when within QUATERNION_TOLERANCE of unit
+    length), and the 1-sigma columns (positive; on point rows, the orientation's on rows
+    with an orientation)."""
+    from optcal.model.transforms import euler_xyz_matrix, quaternion_matrix
+
+    n = len(table.rows)
+    rotation = np.full((n, 3, 3), np.nan)
+    sigma = np.full((n, 6), np.nan)
+    present = [c for c in ORIENTATION_COLUMNS + SIGMA_COLUMNS if c in table.header]
+    for c in ORIENTATION_COLUMNS:
+        if c in table.header and not all(g in table.header for g in
+                                         (EULER_COLUMNS if c in EULER_COLUMNS
+                                          else QUATERNION_COLUMNS)):
+            group = EULER_COLUMNS if c in EULER_COLUMNS else QUATERNION_COLUMNS
+            lacking = next(g for g in group if g not in table.header)
+            raise DataError(file, f"column {c!r} needs {', '.join(group)}: {lacking!r} is "
+                            "missing", line=1, column=c)
+    if not present:
+        return rotation, sigma
+    for k in range(n):
+        line = table.lines[k]
+        euler = _filled_group(table, k, EULER_COLUMNS, file)
+        quat = _filled_group(table, k, QUATERNION_COLUMNS, file)
+        if euler is not None and quat is not None:
+            raise DataError(file, "give the orientation once: rx,ry,rz or qw,qx,qy,qz",
+                            line=line, column="qw")
+        if (euler is not None or quat is not None) and not is_point[k]:
+            raise DataError(file, "an orientation needs the point's x, y, z", line=line,
+                            column="rx" if euler is not None else "qw")
+        if euler is not None:
+            rotation[k] = euler_xyz_matrix(np.radians(euler))
+        elif quat is not None:
+            norm = math.sqrt(sum(v * v for v in quat))
+            if abs(norm - 1.0) > QUATERNION_TOLERANCE:
+                raise DataError(file, f"the quaternion's length is {norm:.9g}, not 1 (within "
+                                f"{QUATERNION_TOLERANCE:g})", line=line, column="qw")
+            rotation[k] = quaternion_matrix(np.array(quat) / norm)
+        for a, name in enumerate(SIGMA_COLUMNS):
+            if name not in table.header:
+                continue
+            cell = table.rows[k][table.header.index(name)].strip()
+            if cell == "":
+                continue
+            value = _number_cell(cell, table.dialect.decimal, file, line, name, "value")
+            if value <= 0:
+                raise DataError(file, f"a 1-sigma must be positive, got {cell!r}", line=line,
+                                column=name)
+            needs = is_point[k] if a < 3 else np.isfinite(rotation[k, 0, 0])
+            if not needs:
+                raise DataError(file, f"{name} is given on a row without "
+                                f"{'a point' if a < 3 else 'an orientation'}", line=line,
+                                column=name)
+            sigma[k, a] = value
+    return rotation, sigma
+
+
 def _check_one_kind_per_placement(placement: list[str], is_point: np.ndarray,
                                   lines: list[int], file: str) -> None:
     first: dict[str, tuple[bool, int]] = {}
@@ -448,13 +553,15 @@ def parse_measurements(text: str, robot: Robot, file: str = "<data>",
     if not text.strip():
         raise DataError(file, "the measurement file is empty", line=1)
     alt = tuple(f"q{i}" for i in range(1, robot.n_joints + 1))
-    numeric = set(robot.joint_names) | set(alt) | set(POINT_COLUMNS) | {"touch"}
+    numeric = (set(robot.joint_names) | set(alt) | set(POINT_COLUMNS) | {"touch"}
+               | set(ORIENTATION_COLUMNS) | set(SIGMA_COLUMNS))
     table = read_table(text, file, numeric_columns=numeric)
     joint_cols = check_columns(table.header, robot, file)
     point = _points(table, file)
     is_point = np.all(np.isfinite(point), axis=1)
     if not table.rows:
         raise DataError(file, "no data rows after the header", line=2)
+    rotation, sigma = _orientations(table, is_point, file)
     q_file = _joint_values(table, joint_cols, file)
     has_placement = "placement" in table.header
     placement = _fill_down(table, "placement", DEFAULT_PLACEMENT)
@@ -464,7 +571,8 @@ def parse_measurements(text: str, robot: Robot, file: str = "<data>",
     return make_measurements(robot.to_internal(q_file, angle_unit), placement, hole,
                              point=point, touch=_touch_numbers(table, file), lines=table.lines,
                              table=frame, joint_columns=joint_cols, file=file,
-                             has_placement=has_placement, angle_unit=angle_unit)
+                             has_placement=has_placement, angle_unit=angle_unit,
+                             rotation=rotation, sigma=sigma)
 
 
 def _plain_numbers(cells: TextCells, table: Table) -> TextCells:

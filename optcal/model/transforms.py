@@ -6,6 +6,9 @@ needs it, a CasADi form of the same name with ``_ca`` appended. Conventions:
 - ``rot_x(a)``, ``rot_y(a)``, ``rot_z(a)``: right-handed rotations by ``a`` rad;
 - ``rpy_matrix([r, p, y]) = Rz(y) Ry(p) Rx(r)`` (URDF/ROS; ``base.rpy`` and plate
   placements), ``rotation_to_rpy`` its inverse;
+- ``euler_xyz_matrix([rx, ry, rz]) = Rx(rx) Ry(ry) Rz(rz)`` (intrinsic x-y'-z'', scipy's
+  ``"XYZ"``; the orientation columns of 6D point rows, in degrees there),
+  ``rotation_to_euler_xyz`` its inverse; ``quaternion_matrix([w, x, y, z])``;
 - ``pose_matrix(xyz, rpy)``: the 4x4 homogeneous transform ``Trans(xyz) R(rpy)``;
 - ``skew(v) w = v x w``;
 - ``cayley(v)``: the rotation of the quaternion ``(1, v/2) / |.|`` (smooth, ``R(0) = I``,
@@ -279,3 +282,29 @@ def angular_jacobian(rot: np.ndarray, drot: np.ndarray) -> np.ndarray:
     S = np.einsum("nijk,nlj->nilk", drot, rot)
     return 0.5 * np.stack([S[:, 2, 1] - S[:, 1, 2], S[:, 0, 2] - S[:, 2, 0],
                            S[:, 1, 0] - S[:, 0, 1]], axis=1)
+
+
+def euler_xyz_matrix(angles) -> np.ndarray:
+    """(..., 3, 3) ``Rx(rx) Ry(ry) Rz(rz)`` of angles (..., 3) rad: intrinsic x-y'-z''."""
+    angles = np.asarray(angles, dtype=float)
+    return rot_x(angles[..., 0]) @ rot_y(angles[..., 1]) @ rot_z(angles[..., 2])
+
+
+def rotation_to_euler_xyz(R: np.ndarray) -> np.ndarray:
+    """The angles (..., 3) rad with ``euler_xyz_matrix(angles) = R`` (..., 3, 3); ry in
+    [-pi/2, pi/2]."""
+    R = np.asarray(R, dtype=float)
+    ry = np.arcsin(np.clip(R[..., 0, 2], -1.0, 1.0))
+    rx = np.arctan2(-R[..., 1, 2], R[..., 2, 2])
+    rz = np.arctan2(-R[..., 0, 1], R[..., 0, 0])
+    return np.stack([rx, ry, rz], axis=-1)
+
+
+def quaternion_matrix(wxyz) -> np.ndarray:
+    """(..., 3, 3) rotation of unit quaternions (..., 4) ``(w, x, y, z)``."""
+    w, x, y, z = np.moveaxis(np.asarray(wxyz, dtype=float), -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
