@@ -123,10 +123,12 @@ def test_the_registry_names_each_kind_and_picks_the_touches_kind(plate):
         kind_named("plane touches")
     from types import SimpleNamespace
 
-    rows = SimpleNamespace(is_point=np.array([False, True]))  # a touch, a measured point
+    rows = SimpleNamespace(is_point=np.array([False, True, True, True]),  # a touch, points
+                           has_orientation=np.array([False, False, True, False]),  # a 6D
+                           placement=np.array(["A", "T", "U", "U"], dtype=object))
     for plate_or_none in (plate, None):  # every row is claimed by exactly one kind
         claimed = np.sum([k.claims(rows, plate_or_none) for k in KINDS], axis=0)
-        assert claimed.tolist() == [1, 1]
+        assert claimed.tolist() == [1, 1, 1, 1]
 
 
 def test_holdout_groups_are_the_hole_the_placement_and_the_setup(pattern, rng):

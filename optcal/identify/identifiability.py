@@ -43,7 +43,7 @@ import numpy as np
 
 from optcal.exceptions import ModelError
 from optcal.model.joint_terms import term_basis
-from optcal.model.kinematics import sphere_jacobian
+from optcal.model.kinematics import row_points, sphere_jacobian
 from optcal.model.params import ParameterLayout, layout_for
 from optcal.model.robot import Robot
 from optcal.observations import ObservationSet
@@ -191,7 +191,8 @@ def eliminated_jacobian(robot: Robot, q: np.ndarray, observations: ObservationSe
     """The scaled, nuisance-eliminated Jacobian (3N, P) at parameters ``p`` (internal, of
     ``layout``; ``basis`` its joint-term basis at q) of the rows q (N, n) of
     ``observations`` (their start targets give the groups' geometry)."""
-    _, J = sphere_jacobian(robot, q, p, layout=layout, basis=basis)
+    _, J = row_points(robot, q, p, observations.probe_scale(), observations.flange_offset(),
+                      layout=layout, basis=basis)
     A = observations.eliminate(J, observations.targets(observations.nuisance0()))
     return A.reshape(-1, J.shape[-1]) * column_scales(robot, layout)
 

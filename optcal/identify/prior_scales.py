@@ -30,7 +30,7 @@ from scipy.linalg import cholesky, solve_triangular
 
 from optcal.identify.identifiability import Reason
 from optcal.identify.problem import thin_rows
-from optcal.model.kinematics import sphere_jacobian
+from optcal.model.kinematics import row_points
 from optcal.model.priors import GROUP_RANGES, GROUP_UNITS, PRIOR_GROUPS, prior_groups
 
 MIN_EFFECTIVE = 0.5  # a group with fewer well-determined parameters keeps its start
@@ -82,9 +82,9 @@ def linear_system(problem, x: np.ndarray, weights: np.ndarray
     part = used & thin  # a large problem's evidence from an even subset, its sums scaled up
     scale = used.sum() / max(part.sum(), 1)
     basis = problem._basis(None)
-    pos, Jp = sphere_jacobian(problem.robot, problem.q[part], problem.parameters_of(x),
-                              layout=problem.layout,
-                              basis=None if basis is None else basis[part])
+    pos, Jp = row_points(problem.robot, problem.q[part], problem.parameters_of(x),
+                         *problem.row_sides(part), layout=problem.layout,
+                         basis=None if basis is None else basis[part])
     targets = problem.targets(x)
     redundant = np.array([r is Reason.REDUNDANT for r in problem.identifiability.reasons])
     extra = np.flatnonzero(redundant)

@@ -33,7 +33,7 @@ from optcal.files.plate import Plate
 from optcal.identify.identifiability import Identifiability, Reason, analyse, column_scales
 from optcal.identify.options import IdentifyOptions
 from optcal.model.joint_terms import TermFamily, split_parameters, term_basis, term_names
-from optcal.model.kinematics import model_for, sphere_jacobian, sphere_positions
+from optcal.model.kinematics import model_for, row_points, sphere_jacobian, sphere_positions
 from optcal.model.params import ParameterLayout
 from optcal.model.priors import prior_sigmas
 from optcal.model.robot import Robot
@@ -125,10 +125,22 @@ class IdentificationProblem:
             return term_basis(self.robot, q)
         return self.basis if rows is None else self.basis[rows]
 
+    def row_sides(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(probe scale (M,), flange offset (M, 3)) of the rows (default all): what each
+        row's robot side is (``Observation.probe_scale``, ``flange_offset``)."""
+        scale = self.observations.probe_scale()
+        offset = self.observations.flange_offset()
+        return (scale, offset) if rows is None else (scale[rows], offset[rows])
+
     def probe_points(self, p: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
-        """Probe points (M, 3) mm of the parameter vector p (of the layout) at the rows
-        (default all; ``rows`` indices or a mask)."""
+        """The robot side (M, 3) mm of the rows (default all; ``rows`` indices or a mask)
+        for the parameter vector p (of the layout): the probe points, and for orientation
+        rows the flange's axes at their lever (``row_sides``)."""
         q = self.q if rows is None else self.q[rows]
+        scale, offset = self.row_sides(rows)
+        if np.any(scale != 1.0) or np.any(offset):
+            return row_points(self.robot, q, p, scale, offset, layout=self.layout,
+                              basis=self._basis(None, rows), jacobian=False)[0]
         if not self.layout.term_joints:
             return model_for(self.robot).position(q, p)
         geometric, values = split_parameters(self.layout, p)
@@ -140,10 +152,14 @@ class IdentificationProblem:
     def positions(self, x: np.ndarray, q: np.ndarray | None = None
                   ) -> tuple[np.ndarray, np.ndarray]:
         """Probe points (M, 3) and their Jacobian (M, 3, m) w.r.t. the scaled corrections x,
-        at the rows' joint values (default) or at any q (M, n)."""
-        pos, Jp = sphere_jacobian(self.robot, self.q if q is None else q,
-                                  self.parameters_of(x), layout=self.layout,
-                                  basis=self._basis(q))
+        at the rows' joint values (default: the rows' robot sides, ``row_sides``) or at any
+        q (M, n)."""
+        if q is None:
+            pos, Jp = row_points(self.robot, self.q, self.parameters_of(x), *self.row_sides(),
+                                 layout=self.layout, basis=self._basis(None))
+        else:
+            pos, Jp = sphere_jacobian(self.robot, q, self.parameters_of(x), layout=self.layout,
+                                      basis=self._basis(q))
         return pos, Jp[:, :, self.free] * self.scales
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
@@ -175,8 +191,11 @@ class IdentificationProblem:
         return pos, Jx / self.scales
 
     def noise_dof(self, n_used: int) -> int:
-        """Degrees of freedom of the residuals: 3 N_used - m - nuisance."""
-        return max(3 * n_used - self.n_free - self.n_nuisance, 1)
+        """Degrees of freedom of the residuals: 3 N_used - m - nuisance (an orientation's
+        rows counted by their independent components, ``Observation.row_dof``)."""
+        dof = self.observations.row_dof()
+        per_row = float(dof.mean()) if dof.size else 3.0
+        return max(int(round(per_row * n_used)) - self.n_free - self.n_nuisance, 1)
 
     def subproblem(self, rows: np.ndarray) -> IdentificationProblem:
         """The same problem (identifiable set, bounds, nuisance layout) on a subset of its
@@ -282,7 +301,8 @@ def build_problem(robot: Robot, meas: Measurements, plate: Plate | None = None,
         raise UnidentifiableError([], "no hole is touched twice or more and no point is "
                                   "measured: nothing to identify")
     rows = np.concatenate([r for r, _ in parts])
-    obs = ObservationSet(tuple(o for _, o in parts))
+    lam = options.orientation_lever
+    obs = ObservationSet(tuple(o if lam is None else o.weighted(lam) for _, o in parts))
     q = meas.q[rows]
     layout, left_out = problem_layout(robot, options)
     basis = term_basis(robot, q) if layout.term_joints else None

@@ -377,3 +377,52 @@ class NumpyKinematics:
             R, t = row_transform(*values)
             v = np.einsum("nij,nj->ni", R, v) + t
         return v @ rpy_matrix(p[L.base_rpy]).T + p[L.base_xyz]
+
+
+OFFSET_UNIT_MM = 1000.0  # the flange-frame step that gives R_world_flange's columns exactly
+
+
+def row_points(robot: Robot, q: np.ndarray, p: np.ndarray, scale: np.ndarray,
+               offset: np.ndarray, *, layout: ParameterLayout | None = None,
+               basis: np.ndarray | None = None, jacobian: bool = True
+               ) -> tuple[np.ndarray, np.ndarray | None]:
+    """What each row's robot side is, (N, 3) mm, and its d / d p (N, 3, P) (None without
+    ``jacobian``): ``scale_i p_world_sphere(q_i) + R_world_flange(q_i) offset_i`` with
+    ``scale`` (N,) and ``offset`` (N, 3) mm in the flange frame (a point's row: 1 and 0; an
+    orientation's: 0 and a lever along a flange axis). The sphere centre is linear in the
+    tool point, so the flange's axes are the differences of the centre moved along them."""
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    if jacobian:
+        pos, J = sphere_jacobian(robot, q, p, layout=layout, basis=basis)
+    else:
+        pos, J = _plain_points(robot, q, p, layout, basis), None
+    scale = np.asarray(scale, dtype=float)
+    offset = np.asarray(offset, dtype=float)
+    if np.all(scale == 1.0) and not np.any(offset):
+        return pos, J
+    out = pos * scale[:, None]
+    out_J = None if J is None else J * scale[:, None, None]
+    rows = np.flatnonzero(np.any(offset != 0.0, axis=1))
+    if rows.size:
+        tool = (layout or robot.layout()).tool
+        sub_basis = None if basis is None else basis[rows]
+        for k in range(3):
+            moved = np.array(p, dtype=float)
+            moved[tool.start + k] += OFFSET_UNIT_MM
+            if jacobian:
+                pk, Jk = sphere_jacobian(robot, q[rows], moved, layout=layout, basis=sub_basis)
+                out_J[rows] += offset[rows, k, None, None] * (Jk - J[rows]) / OFFSET_UNIT_MM
+            else:
+                pk = _plain_points(robot, q[rows], moved, layout, sub_basis)
+            out[rows] += offset[rows, k, None] * (pk - pos[rows]) / OFFSET_UNIT_MM
+    return out, out_J
+
+
+def _plain_points(robot: Robot, q: np.ndarray, p: np.ndarray, layout, basis) -> np.ndarray:
+    if layout is None or not layout.term_joints:
+        return model_for(robot).position(q, p)
+    geometric, values = split_parameters(layout, p)
+    basis = term_basis(robot, q) if basis is None else basis
+    q_eff = q.copy()
+    q_eff[:, np.asarray(layout.term_joints) - 1] += np.einsum("nkt,kt->nk", basis, values)
+    return model_for(robot).position(q_eff, geometric)

@@ -10,7 +10,10 @@ grouping and its live check (``optcal.observations.base`` says what each of thes
   touch's hole in the plate frame (6 unknowns per placement, ``rigid``);
 - ``InstrumentPoints`` (``instrument_points``): points measured by an external instrument
   (laser tracker) in its own frame, one unknown instrument pose per set-up, the same form with
-  ``a_i`` the measured point.
+  ``a_i`` the measured point;
+- ``InstrumentPoses`` (``instrument_poses``): 6D rows (position and orientation) of such an
+  instrument, one unknown pose per set-up and the target frame's unknown rotation relative
+  to the flange (9 unknowns per set-up), each row a position row and three orientation rows.
 
 ``registry`` lists the kinds and builds them from data (``observations_of``, ``kind_named``,
 ``touch_kind``); ``ObservationSet`` stacks several. Identification, identifiability, the
@@ -26,12 +29,14 @@ from optcal.observations.hole_points import (
     orientation_spread,
 )
 from optcal.observations.instrument_points import InstrumentPoints
+from optcal.observations.instrument_poses import InstrumentPoses
 from optcal.observations.observation_set import ObservationSet
 from optcal.observations.plate_pattern import PlatePattern, check_plate
 from optcal.observations.registry import KINDS, kind_named, observations_of, touch_kind
 from optcal.observations.rigid import RigidPoses
 
 __all__ = ["KINDS", "MIN_ORIENTATION_SPREAD_DEG", "PRISMATIC_REFERENCE_MM", "HolePoints",
-           "InstrumentPoints", "Observation", "ObservationSet", "PlatePattern", "RigidPoses",
+           "InstrumentPoints", "InstrumentPoses", "Observation", "ObservationSet",
+           "PlatePattern", "RigidPoses",
            "check_plate", "group_means", "group_rows", "indices_of", "kind_named",
            "observations_of", "orientation_spread", "touch_kind"]

@@ -150,6 +150,29 @@ class Observation(ABC):
         predicts for data it did not see. ``fit_rows`` (N,) bool: fit to those rows only
         (default all) and predict every row (NaN where a group has too few of them)."""
 
+    def probe_scale(self) -> np.ndarray:
+        """(N,) how much of the probe point each row's robot side holds (1; a weighted row
+        its weight, a direction row 0): the robot side is ``probe_scale_i p(q_i) +
+        R_world_flange(q_i) flange_offset_i`` (``optcal.model.kinematics.row_points``)."""
+        return np.ones(len(self))
+
+    def flange_offset(self) -> np.ndarray:
+        """(N, 3) mm, flange frame: the flange vector each row's robot side adds (0)."""
+        return np.zeros((len(self), 3))
+
+    def position_rows(self) -> np.ndarray:
+        """(N,) bool: the rows that are probe positions (all; not an orientation's rows)."""
+        return np.ones(len(self), dtype=bool)
+
+    def weighted(self, lam: float) -> Observation:
+        """The observation with its orientation rows weighted by ``lam`` (mm per rad: the
+        ratio of the position and orientation sigmas); itself for kinds without."""
+        return self
+
+    def row_dof(self) -> np.ndarray:
+        """(N,) the independent residual components of each row (3)."""
+        return np.full(len(self), 3.0)
+
     def fixes_scale(self, robot, q: np.ndarray) -> bool:
         """Whether these rows (joint values q (N, n)) fix the robot's overall scale."""
         return self.length_reference

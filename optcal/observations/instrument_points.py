@@ -13,6 +13,13 @@ from optcal.observations.base import indices_of
 from optcal.observations.rigid import RigidPoses
 
 
+def oriented_setups(meas) -> np.ndarray:
+    """(N,) bool: the point rows of the set-ups where some row carries an orientation."""
+    oriented = np.asarray(meas.has_orientation, dtype=bool)
+    setups = list(set(np.asarray(meas.placement)[oriented].tolist()))
+    return np.asarray(meas.is_point, dtype=bool) & np.isin(meas.placement, setups)
+
+
 @dataclass(frozen=True)
 class InstrumentPoints(RigidPoses):
     """Probe points measured by an external instrument in its own frame (``measured`` (N, 3)
@@ -40,8 +47,9 @@ class InstrumentPoints(RigidPoses):
 
     @classmethod
     def claims(cls, meas, plate) -> np.ndarray:
-        """The rows with a measured point."""
-        return np.asarray(meas.is_point, dtype=bool).copy()
+        """The rows with a measured point, in set-ups without orientations (those are
+        ``InstrumentPoses``)."""
+        return np.asarray(meas.is_point, dtype=bool) & ~oriented_setups(meas)
 
     @classmethod
     def from_measurements(cls, robot, meas, rows, plate, positions):

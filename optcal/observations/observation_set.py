@@ -94,6 +94,26 @@ class ObservationSet:
             parts.append(o.subset(mine))
         return ObservationSet(tuple(parts))
 
+    def _stacked(self, method: str, shape: tuple[int, ...], dtype=float) -> np.ndarray:
+        parts = [getattr(o, method)() for o in self.observations]
+        return np.concatenate(parts) if parts else np.zeros((0,) + shape, dtype=dtype)
+
+    def probe_scale(self) -> np.ndarray:
+        """(N,) every row's ``Observation.probe_scale``."""
+        return self._stacked("probe_scale", ())
+
+    def flange_offset(self) -> np.ndarray:
+        """(N, 3) every row's ``Observation.flange_offset``."""
+        return self._stacked("flange_offset", (3,))
+
+    def position_rows(self) -> np.ndarray:
+        """(N,) bool every row's ``Observation.position_rows``."""
+        return self._stacked("position_rows", (), bool)
+
+    def row_dof(self) -> np.ndarray:
+        """(N,) every row's ``Observation.row_dof``."""
+        return self._stacked("row_dof", ())
+
     def row_groups(self) -> np.ndarray:
         """A group label (N,) per row, unique across the observations."""
         out, offset = [], 0

@@ -1,0 +1,284 @@
+"""6D poses measured by an external instrument (a laser tracker's 6D probe, a camera's
+marker): the target frame's position and orientation in the instrument's frame, one unknown
+instrument pose per set-up and the target frame's unknown rotation relative to the flange.
+
+Each 6D row gives one position row, ``w_i (p(q_i) - (R(v) R0 a_i + t))``, and three
+orientation rows, ``L_i (R_world_flange(q_i) e_k - R(v) B_i R(-u) e_k)`` for the flange axes
+e_k (k = x, y, z), with ``B_i = R0 R_measured_i W0^T`` and the target-to-flange rotation
+``W = R(u) W0`` (``R`` the Cayley rotation, ``u`` its 3 unknowns). The three orientation rows
+of a row sum to ``2 L_i^2 |omega_i|^2`` (omega the rotation error, rad), so ``L_i =
+lambda_i / sqrt(2)`` weighs an orientation error of ``1 / lambda_i`` rad like 1 mm of
+position: ``lambda`` (mm per rad) is the ratio of the position and orientation sigmas, from
+the rows' sigma columns or estimated from the residuals (``optcal.identify``). Rows of a
+set-up without an orientation are position rows only. The nine unknowns (v, t, u) belong to
+each set-up."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import ClassVar
+
+import numpy as np
+
+from optcal.model.transforms import cayley, cayley_apply, kabsch, skew
+from optcal.observations.base import group_rows, indices_of
+from optcal.observations.instrument_points import InstrumentPoints, oriented_setups
+from optcal.observations.rigid import RigidPoses
+
+AXES = np.eye(3)
+START_LEVER_MM_PER_RAD = 300.0  # lambda before it is estimated: 0.3 mm against 1 mrad
+
+
+def project_rotation(M: np.ndarray) -> np.ndarray:
+    """The rotation (3, 3) nearest to M (3, 3) (chordal mean of summed rotations)."""
+    U, _, Vt = np.linalg.svd(M)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0])
+    return U @ D @ Vt
+
+
+def rotation_residual_deg(R_model: np.ndarray, R_measured: np.ndarray) -> np.ndarray:
+    """Angles (N,) deg between rotations (N, 3, 3)."""
+    cos = (np.einsum("nij,nij->n", R_model, R_measured) - 1.0) / 2.0
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+@dataclass(frozen=True)
+class InstrumentPoses(RigidPoses):
+    """6D rows of an instrument: per row ``axis`` (-1 a position row, 0..2 the flange axis of
+    an orientation row), ``weight`` (a position row's, 0 on orientation rows), ``lever``
+    (mm, an orientation row's L, 0 on position rows), ``B`` (N, 3, 3) (identity on position
+    rows), ``measured`` (N, 3, 3) the measured rotation, ``sigma`` (N, 6) the rows' sigma
+    columns (mm, deg; NaN where not given), ``source`` (N,) the 6D row each comes from
+    (0..); ``W0`` (G, 3, 3) the start target-to-flange rotation of each set-up and
+    ``lambda_mm_per_rad`` the weighting used where rows give no sigmas."""
+
+    kind: ClassVar[str] = "instrument poses"
+    holdout_unit: ClassVar[str] = "set-up"
+    folds_within_groups: ClassVar[bool] = True
+    n_local: ClassVar[int] = 9  # v (Cayley, about R0), t (mm), u (Cayley, about W0)
+
+    axis: np.ndarray = None  # type: ignore[assignment]
+    weight: np.ndarray = None  # type: ignore[assignment]
+    lever: np.ndarray = None  # type: ignore[assignment]
+    B: np.ndarray = None  # type: ignore[assignment]
+    measured: np.ndarray = None  # type: ignore[assignment]
+    sigma: np.ndarray = None  # type: ignore[assignment]
+    source: np.ndarray = None  # type: ignore[assignment]
+    W0: np.ndarray = None  # type: ignore[assignment]
+    lambda_mm_per_rad: float = START_LEVER_MM_PER_RAD
+    _per_row: ClassVar[tuple[str, ...]] = ("group", "placement", "local", "axis", "weight",
+                                           "lever", "B", "measured", "sigma", "source")
+
+    # ----------------------------------------------------------------- building
+    @classmethod
+    def of(cls, placement, measured_point: np.ndarray, measured_rotation: np.ndarray,
+           positions: np.ndarray, flange_rotation: np.ndarray, sigma: np.ndarray | None = None,
+           lam: float = START_LEVER_MM_PER_RAD) -> InstrumentPoses:
+        """From the 6D rows' set-up names (M,), measured points (M, 3) mm and rotations
+        (M, 3, 3) (NaN: a row without orientation), the nominal probe points (M, 3) and
+        flange rotations (M, 3, 3) (the start), the sigma columns (M, 6)."""
+        placement = np.asarray(placement, dtype=object)
+        M = len(placement)
+        sigma = np.full((M, 6), np.nan) if sigma is None else np.asarray(sigma, dtype=float)
+        has = np.all(np.isfinite(measured_rotation), axis=(1, 2))
+        names = list(dict.fromkeys(placement.tolist()))
+        group6 = indices_of(placement, names)
+        base = InstrumentPoints._fitted(group6, names, placement,
+                                        np.asarray(measured_point, dtype=float),
+                                        np.asarray(positions, dtype=float))
+        R0 = base.R0
+        W0 = np.zeros((len(names), 3, 3))
+        for g, rows in zip(np.unique(group6), group_rows(group6), strict=True):
+            rows = rows[has[rows]]
+            acc = np.einsum("nji,jk,nkl->il", measured_rotation[rows], R0[g].T,
+                            flange_rotation[rows]) if rows.size else np.eye(3)
+            W0[g] = project_rotation(acc).T  # W^T = R_meas^T R0^T R_flange
+        # the rows: one position row per 6D row, then three orientation rows per orientation
+        src = np.concatenate([np.arange(M), np.repeat(np.flatnonzero(has), 3)])
+        axis = np.concatenate([np.full(M, -1), np.tile(np.arange(3), int(has.sum()))])
+        order = np.lexsort((axis, src))
+        src, axis = src[order], axis[order]
+        rot = np.where(has[:, None, None], measured_rotation, np.eye(3))
+        B = np.where((axis >= 0)[:, None, None],
+                     np.einsum("nij,njk,nlk->nil", R0[group6[src]], rot[src],
+                               W0[group6[src]]), np.eye(3))
+        local = np.where((axis < 0)[:, None], base.local[src], 0.0)
+        out = cls(group=group6[src], labels=tuple(names), placement=placement[src],
+                  nuisance0=np.concatenate([base.nuisance0, np.zeros((len(names), 3))],
+                                           axis=1),
+                  local=local, R0=R0, axis=axis, weight=np.ones(len(src)),
+                  lever=np.zeros(len(src)), B=B, measured=rot[src], sigma=sigma[src],
+                  source=src, W0=W0)
+        return out.weighted(lam)
+
+    def weighted(self, lam: float) -> InstrumentPoses:
+        """The same rows weighted with ``lam`` (mm per rad) where they give no sigmas: a
+        position row's weight ``median(sigma_xyz) / sigma_xyz_i`` when all position rows give
+        their sigmas (else 1); an orientation row's lever ``lambda_i / sqrt(2)`` with
+        ``lambda_i = median(sigma_xyz) / sigma_r_i`` when all rows give both, else ``lam
+        median(sigma_r) / sigma_r_i`` (``lam`` alone without orientation sigmas)."""
+        pos_rows, ori_rows = self.axis < 0, self.axis >= 0
+        s_pos = np.sqrt(np.mean(self.sigma[:, :3] ** 2, axis=1))
+        s_rot = np.radians(np.sqrt(np.mean(self.sigma[:, 3:] ** 2, axis=1)))
+        weight = np.where(pos_rows, 1.0, 0.0)
+        pos_given = bool(pos_rows.any()) and bool(np.all(np.isfinite(s_pos[pos_rows])))
+        if pos_given:
+            ref = float(np.median(s_pos[pos_rows]))
+            weight[pos_rows] = ref / s_pos[pos_rows]
+        rot_given = bool(ori_rows.any()) and bool(np.all(np.isfinite(s_rot[ori_rows])))
+        lam_i = np.full(len(self), float(lam))
+        if rot_given:
+            lam_i = (ref if pos_given else float(lam) * float(np.median(s_rot[ori_rows]))) \
+                / np.where(ori_rows, s_rot, 1.0)
+        lever = np.where(ori_rows, lam_i / math.sqrt(2.0), 0.0)
+        return replace(self, weight=weight, lever=lever, lambda_mm_per_rad=float(lam))
+
+    @property
+    def weighting_source(self) -> str:
+        """Where the position/orientation weighting comes from: ``sigmas`` (every row's
+        sigma columns) or ``estimated`` (``lambda_mm_per_rad``)."""
+        ori = self.axis >= 0
+        given = np.all(np.isfinite(self.sigma), axis=1)
+        return "sigmas" if ori.any() and bool(np.all(given)) else "estimated"
+
+    @classmethod
+    def of_rows(cls, *, placement, positions, hole=None, point=None, plate=None
+                ) -> InstrumentPoses:
+        raise NotImplementedError("6D rows are built from measurements (from_measurements)")
+
+    @classmethod
+    def claims(cls, meas, plate) -> np.ndarray:
+        """The point rows of the set-ups where some row carries an orientation."""
+        return oriented_setups(meas)
+
+    @classmethod
+    def from_measurements(cls, robot, meas, rows, plate, positions):
+        from optcal.model.joint_terms import effective_joints
+        from optcal.model.kinematics import model_for
+
+        q = effective_joints(robot, meas.q[rows])
+        flange = model_for(robot).pose(q, robot.parameters())[:, :3, :3]
+        obs = cls.of(meas.placement[rows], meas.point[rows], meas.rotation[rows],
+                     positions[rows], flange, meas.sigma[rows])
+        return np.asarray(rows)[obs.source], obs, []
+
+    # ----------------------------------------------------------------- the rows' robot side
+    def probe_scale(self) -> np.ndarray:
+        return self.weight
+
+    def flange_offset(self) -> np.ndarray:
+        return AXES[np.maximum(self.axis, 0)] * self.lever[:, None]
+
+    def position_rows(self) -> np.ndarray:
+        return self.axis < 0
+
+    def row_dof(self) -> np.ndarray:
+        return np.where(self.axis < 0, 3.0, 1.0)
+
+    # ----------------------------------------------------------------- residual
+    def _parts(self, nuisance: np.ndarray):
+        nu = np.asarray(nuisance, dtype=float).reshape(-1, 9)[self.group]
+        return nu[:, :3], nu[:, 3:6], nu[:, 6:]
+
+    def targets(self, nuisance: np.ndarray) -> np.ndarray:
+        v, t, u = self._parts(nuisance)
+        pos = self.weight[:, None] * (cayley_apply(v, self.local)[0] + t)
+        e = AXES[np.maximum(self.axis, 0)]
+        inner = cayley_apply(-u, e)[0]  # R(-u) e_k
+        y = np.einsum("nij,nj->ni", self.B, inner)
+        ori = self.lever[:, None] * cayley_apply(v, y)[0]
+        return np.where((self.axis < 0)[:, None], pos, ori)
+
+    def target_jacobian(self, nuisance: np.ndarray) -> np.ndarray:
+        v, _, u = self._parts(nuisance)
+        N = len(self)
+        J = np.zeros((N, 3, 9))
+        pos = self.axis < 0
+        w = self.weight[:, None, None]
+        J[:, :, 0:3] = np.where(pos[:, None, None], w * cayley_apply(v, self.local)[1], 0.0)
+        J[:, :, 3:6] = np.where(pos[:, None, None], w * np.eye(3), 0.0)
+        e = AXES[np.maximum(self.axis, 0)]
+        inner, d_inner = cayley_apply(-u, e)
+        y = np.einsum("nij,nj->ni", self.B, inner)
+        Ry = cayley(v)
+        L = self.lever[:, None, None]
+        J_v = L * cayley_apply(v, y)[1]
+        J_u = -L * np.einsum("nij,njk,nkl->nil", Ry, self.B, d_inner)
+        J[:, :, 0:3] += np.where(pos[:, None, None], 0.0, J_v)
+        J[:, :, 6:9] = np.where(pos[:, None, None], 0.0, J_u)
+        return J
+
+    def target_ca(self, nu, a):
+        raise NotImplementedError("6D rows are fitted by method lm (--method lm)")
+
+    def directions(self, targets: np.ndarray) -> np.ndarray:
+        """Translation and rotation of the world about the group's position rows' centroid
+        for every row, and the target rotation's directions of the orientation rows."""
+        out = np.zeros((len(self), 3, 9))
+        pos = self.axis < 0
+        e = AXES[np.maximum(self.axis, 0)]
+        for rows in group_rows(self.group):
+            p = rows[pos[rows]]
+            centre = targets[p].mean(axis=0) if p.size else np.zeros(3)
+            out[p, :, 0:3] = np.eye(3)
+            out[p, :, 3:6] = -skew(targets[p] - centre)
+            o = rows[~pos[rows]]
+            out[o, :, 3:6] = -skew(targets[o])
+            out[o, :, 6:9] = -self.lever[o, None, None] * np.einsum(
+                "nij,njk->nik", self.B[o], -skew(e[o]))
+        return out
+
+    def fitted_targets(self, positions: np.ndarray, fit_rows: np.ndarray | None = None
+                       ) -> np.ndarray:
+        """The set-up's pose fitted to the position rows (Kabsch), then its target rotation
+        to the orientation rows (Procrustes)."""
+        out = np.full((len(self), 3), np.nan)
+        pos = self.axis < 0
+        e = AXES[np.maximum(self.axis, 0)]
+        for rows in group_rows(self.group):
+            fit = rows if fit_rows is None else rows[np.asarray(fit_rows)[rows]]
+            fp = fit[pos[fit]]
+            if len(fp) < self.min_rows:
+                continue
+            w = self.weight[fp, None]
+            R, t = kabsch(self.local[fp], positions[fp] / w)
+            p_rows = rows[pos[rows]]
+            out[p_rows] = self.weight[p_rows, None] * (self.local[p_rows] @ R.T + t)
+            fo = fit[~pos[fit]]
+            o_rows = rows[~pos[rows]]
+            if not fo.size or not o_rows.size:
+                continue
+            # L R B C e = position  ->  C = argmin sum |R B C e - position / L|^2
+            target_dirs = np.einsum("nji,kj,nk->ni", self.B[fo], R,
+                                    positions[fo] / self.lever[fo, None])  # B^T R^T P / L
+            C = project_rotation(np.einsum("ni,nj->ij", target_dirs, e[fo]))
+            out[o_rows] = self.lever[o_rows, None] * np.einsum(
+                "ij,njk,kl,nl->ni", R, self.B[o_rows], C, e[o_rows])
+        return out
+
+    # ----------------------------------------------------------------- the frames
+    def pose(self, nuisance: np.ndarray, g: int) -> tuple[np.ndarray, np.ndarray]:
+        """(R, t) of set-up g: ``T_world_instrument`` for nuisance (G, 9)."""
+        nu = np.asarray(nuisance, dtype=float).reshape(-1, 9)
+        return cayley(nu[g, :3]) @ self.R0[g], nu[g, 3:6].copy()
+
+    def target_rotation(self, nuisance: np.ndarray, g: int) -> np.ndarray:
+        """The target frame's rotation relative to the flange (3, 3) fitted with set-up g:
+        ``R_flange_target = R(u) W0``."""
+        nu = np.asarray(nuisance, dtype=float).reshape(-1, 9)
+        return cayley(nu[g, 6:]) @ self.W0[g]
+
+    # ----------------------------------------------------------------- for people
+    def rotation_errors_deg(self, positions: np.ndarray, nuisance: np.ndarray) -> np.ndarray:
+        """The orientation error (deg) of each 6D row with an orientation, (K,) in the order
+        of ``source``, from the rows' robot side ``positions`` (N, 3) and the nuisance."""
+        ori = self.axis >= 0
+        if not ori.any():
+            return np.zeros(0)
+        R_model = positions[ori].reshape(-1, 3, 3) / self.lever[ori].reshape(-1, 3)[:, :, None]
+        R_target = self.targets(nuisance)[ori].reshape(-1, 3, 3) \
+            / self.lever[ori].reshape(-1, 3)[:, :, None]
+        # rows are the flange axes' images: transpose to columns
+        return rotation_residual_deg(np.transpose(R_model, (0, 2, 1)),
+                                     np.transpose(R_target, (0, 2, 1)))
