@@ -40,6 +40,7 @@ from optcal.identify.choices import choose_families, choose_loss, with_physical_
 from optcal.identify.crossval import new_poses
 from optcal.identify.holdout import Holdout
 from optcal.identify.losses import Loss
+from optcal.identify import orientation
 from optcal.identify.options import FirstStage, Hessian, IdentifyOptions, Method, make_options
 from optcal.identify.problem import IdentificationProblem, build_problem
 from optcal.identify.result import IdentificationResult, ParameterEstimate
@@ -97,6 +98,7 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
     if opts.terms:
         opts = with_physical_priors(robot, opts)
     with one_blas_thread():
+        opts, weighting_doc = orientation.weighting(robot, meas, plate, opts)
         first = replace(opts, terms=()) if opts.choose_terms else opts
         result = fit_informed(robot, meas, plate, first)
         mismatch, excluded = None, []
@@ -120,6 +122,11 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
         choices = {k: v for k, v in choices.items() if v is not None}
         if choices:
             result = result.with_sections(fit={**result.fit, "choices": choices})
+        section = orientation.orientation_section(result, weighting_doc)
+        if section is not None:
+            section["adds"] = orientation.what_orientation_adds(robot, meas, plate, opts,
+                                                                result)
+            result = result.with_sections(fit={**result.fit, "orientation": section})
         if validation:
             result = add_validation(result, meas, plate, leave_one_out, progress=progress)
         verdict = assess(result)

@@ -169,6 +169,17 @@ class Observation(ABC):
         ratio of the position and orientation sigmas); itself for kinds without."""
         return self
 
+    def rotation_errors_deg(self, positions: np.ndarray, nuisance: np.ndarray,
+                            used: np.ndarray | None = None) -> np.ndarray:
+        """The orientation error (deg) of each measured orientation, from the rows' robot
+        side ``positions`` (N, 3) and the nuisance; none for kinds without."""
+        return np.zeros(0)
+
+    def target_rotation(self, nuisance: np.ndarray, g: int) -> np.ndarray:
+        """The target frame's rotation relative to the flange fitted with group g (kinds
+        that measure orientation)."""
+        raise NotImplementedError(f"{self.kind} measures no orientation")
+
     def row_dof(self) -> np.ndarray:
         """(N,) the independent residual components of each row (3)."""
         return np.full(len(self), 3.0)

@@ -270,15 +270,21 @@ class InstrumentPoses(RigidPoses):
         return cayley(nu[g, 6:]) @ self.W0[g]
 
     # ----------------------------------------------------------------- for people
-    def rotation_errors_deg(self, positions: np.ndarray, nuisance: np.ndarray) -> np.ndarray:
-        """The orientation error (deg) of each 6D row with an orientation, (K,) in the order
-        of ``source``, from the rows' robot side ``positions`` (N, 3) and the nuisance."""
+    def rotation_errors_deg(self, positions: np.ndarray, nuisance: np.ndarray,
+                            used: np.ndarray | None = None) -> np.ndarray:
+        """The orientation error (deg) of each 6D row with an orientation whose three rows
+        are used (``used`` (N,) bool, default all), (K,) in the order of ``source``, from
+        the rows' robot side ``positions`` (N, 3) and the nuisance (G, 9)."""
         ori = self.axis >= 0
+        if used is not None:
+            ori &= np.asarray(used, dtype=bool)
+            ori &= np.isin(self.source, self.source[ori][
+                np.bincount(self.source[ori], minlength=self.source.max() + 1)[
+                    self.source[ori]] == 3])
         if not ori.any():
             return np.zeros(0)
-        R_model = positions[ori].reshape(-1, 3, 3) / self.lever[ori].reshape(-1, 3)[:, :, None]
-        R_target = self.targets(nuisance)[ori].reshape(-1, 3, 3) \
-            / self.lever[ori].reshape(-1, 3)[:, :, None]
-        # rows are the flange axes' images: transpose to columns
-        return rotation_residual_deg(np.transpose(R_model, (0, 2, 1)),
-                                     np.transpose(R_target, (0, 2, 1)))
+        lever = self.lever[ori].reshape(-1, 3)[:, :, None]
+        model = positions[ori].reshape(-1, 3, 3) / lever  # rows: the flange axes' images
+        target = self.targets(nuisance)[ori].reshape(-1, 3, 3) / lever
+        return rotation_residual_deg(np.transpose(model, (0, 2, 1)),
+                                     np.transpose(target, (0, 2, 1)))
