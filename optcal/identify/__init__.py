@@ -29,6 +29,7 @@ from optcal.exceptions import UnidentifiableError
 from optcal.files.measurements import Measurements
 from optcal.files.plate import Plate
 from optcal.hole_spacing import ValidationWarning, leave_one_hole_out, validate
+from optcal.identify import orientation
 from optcal.identify.assemble import NOT_INFORMED, unchanged_result
 from optcal.identify.checks import (
     MIN_PLACEMENTS_LEFT,
@@ -40,7 +41,6 @@ from optcal.identify.choices import choose_families, choose_loss, with_physical_
 from optcal.identify.crossval import new_poses
 from optcal.identify.holdout import Holdout
 from optcal.identify.losses import Loss
-from optcal.identify import orientation
 from optcal.identify.options import FirstStage, Hessian, IdentifyOptions, Method, make_options
 from optcal.identify.problem import IdentificationProblem, build_problem
 from optcal.identify.result import IdentificationResult, ParameterEstimate
