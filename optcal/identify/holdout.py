@@ -124,12 +124,13 @@ class Holdout:
             for o, s in parts:
                 f = fold[s]
                 predicted = o.fitted_targets(pos[s], (f >= 0) & (f != k))
-                held = (f == k) & np.all(np.isfinite(predicted), axis=1)
+                held = (f == k) & np.all(np.isfinite(predicted), axis=1) & o.position_rows()
                 held_norm.append(np.linalg.norm(pos[s][held] - predicted[held], axis=1))
             held_in_fold = np.concatenate(held_norm[start:] or [np.zeros(0)])
             if held_in_fold.size:
                 fold_rms.append(_rms(held_in_fold))
         held_norm = np.concatenate(held_norm)
+        rows = rows[problem.observations.position_rows()[rows]]  # not an orientation's rows
         in_sample = np.linalg.norm(problem.residuals(self.outcome.x)[rows], axis=1)
         return {"folds": folds, "points": int(held_norm.size), "rms_mm": _rms(held_norm),
                 "max_mm": float(held_norm.max()), "in_sample_rms_mm": _rms(in_sample),

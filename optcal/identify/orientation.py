@@ -176,3 +176,46 @@ def what_orientation_adds(robot, meas: Measurements, plate, opts: IdentifyOption
     if alone is None:
         out["positions_only_note"] = why
     return out
+
+
+def orientation_lines(fit: dict) -> list[str]:
+    """The orientation figures of a result's ``fit`` section as lines for people (none
+    without 6D rows)."""
+    o = (fit or {}).get("orientation")
+    if not o:
+        return []
+    w = o.get("weighting") or {}
+    if w.get("source") == "sigmas":
+        how = "weighted by the rows' 1-sigma columns"
+    elif w.get("source") == "given":
+        how = f"weighted {w['lambda_mm_per_rad']:.4g} mm per rad (given)"
+    else:
+        how = (f"weighting estimated from the residuals: {w.get('position_sigma_mm', 0):.4g} "
+               f"mm against {w.get('orientation_sigma_deg', 0):.4g} deg per axis "
+               f"(lambda {w.get('lambda_mm_per_rad', 0):.4g} mm per rad)")
+
+    def deg(v):
+        return "-" if v is None else f"{v:.4f}"
+
+    lines = [f"orientation of {o.get('rows')} 6D rows: RMS "
+             f"{deg(o.get('orientation_rms_before_deg'))} deg -> "
+             f"{deg(o.get('orientation_rms_after_deg'))} deg (max "
+             f"{deg(o.get('orientation_max_after_deg'))}); {how}"]
+    for t in o.get("target_rotation") or []:
+        lines.append(f"  target frame relative to the flange ({t['placement']}): rx, ry, rz "
+                     + ", ".join(f"{a:.4f}" for a in t["target_rotation_rxyz_deg"]) + " deg")
+    adds = o.get("adds")
+    if adds:
+        only = adds.get("identifiable_only_with_orientation") or []
+        u = adds.get("uncertainty") or {}
+        alone, both = u.get("positions_only"), u.get("with_orientation")
+        spread = ""
+        if alone and both:
+            spread = (f"; predicted position 1-sigma (workspace mean) "
+                      f"{alone['workspace_mean_mm']:.4f} mm from the positions alone, "
+                      f"{both['workspace_mean_mm']:.4f} mm with the orientations")
+        lines.append("what the orientations add: "
+                     + (f"{', '.join(only)} identifiable only with them" if only
+                        else "no parameter identifiable only with them")
+                     + spread)
+    return lines

@@ -307,6 +307,9 @@ class IdentificationResult:
                          f"folds): RMS {held['rms_mm']:.4f} mm, max {held['max_mm']:.4f} mm "
                          f"(fitted: RMS {held['in_sample_rms_mm']:.4f} mm): "
                          f"{held_out_verdict(held)}")
+        from optcal.identify.orientation import orientation_lines
+
+        lines += orientation_lines(self.fit)
         for pose in self.poses:
             lines.append(pose_text(pose))
         lines += validation_lines(self.fit, v)
