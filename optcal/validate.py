@@ -9,7 +9,9 @@ Per placement, by the kind of its rows (all lengths mm):
   that placement's measured points onto the model's, and where a pose is repeated (the same
   joint values to 1e-6) ISO 9283's pose accuracy ``ap_mm`` (distance of the mean attained
   point, fitted, to the model's point) and repeatability ``rp_mm`` (l_bar + 3 S_l), the
-  largest over the repeated poses.
+  largest over the repeated poses; on 6D rows ``orientation_rms_deg``, the RMS angle between
+  the model's flange orientations and the measured ones turned by the rigid fit's rotation
+  and by the best constant target-to-flange rotation.
 ``overall`` holds the same figures over every row (points: each set-up keeps its own fit).
 """
 
@@ -22,7 +24,8 @@ import numpy as np
 from optcal.files.io_utils import file_sha256
 from optcal.files.measurements import Measurements
 from optcal.files.plate import Plate
-from optcal.model.kinematics import sphere_positions
+from optcal.model.joint_terms import effective_joints
+from optcal.model.kinematics import model_for, sphere_positions
 from optcal.model.robot import Robot
 from optcal.model.transforms import kabsch
 
@@ -32,12 +35,16 @@ POSE_TOLERANCE = 1e-6  # joint values this close (internal units) are the same p
 def score_model(robot: Robot, meas: Measurements, plate: Plate | None = None) -> dict:
     """``{"placements": {NAME: figures}, "overall": figures}`` of ``robot`` on ``meas``."""
     pos = sphere_positions(robot, meas.q)
+    flange = None
+    if np.any(meas.has_orientation):
+        flange = model_for(robot).pose(effective_joints(robot, meas.q),
+                                       robot.parameters())[:, :3, :3]
     placements = {}
     touch_parts, point_parts = [], []
     for name in meas.placements():
         rows = np.flatnonzero(meas.placement == name)
         if meas.is_point[rows].all():
-            part = _point_parts(meas, pos, rows)
+            part = _point_parts(meas, pos, rows, flange)
             point_parts.append(part)
             placements[name] = _point_figures([part])
         else:
@@ -87,10 +94,21 @@ def _touch_figures(parts: list[dict]) -> dict:
 
 
 # --------------------------------------------------------------------- points
-def _point_parts(meas: Measurements, pos: np.ndarray, rows: np.ndarray) -> dict:
-    """A set-up's residuals after its rigid fit and its repeated poses' AP and RP."""
+def _point_parts(meas: Measurements, pos: np.ndarray, rows: np.ndarray,
+                 flange: np.ndarray | None = None) -> dict:
+    """A set-up's residuals after its rigid fit, its orientation errors (deg, rows with
+    one; ``flange`` (N, 3, 3) the model's flange rotations) and its repeated poses' AP and
+    RP."""
     measured, model = meas.point[rows], pos[rows]
     R, t = kabsch(measured, model)
+    angles = np.zeros(0)
+    oriented = rows[meas.has_orientation[rows]]
+    if flange is not None and oriented.size:
+        from optcal.observations.instrument_poses import project_rotation, rotation_residual_deg
+
+        turned = R @ meas.rotation[oriented]  # R_world_target up to the target rotation
+        B = project_rotation(np.einsum("nji,njk->ik", turned, flange[oriented]))
+        angles = rotation_residual_deg(turned @ B, flange[oriented])
     fitted = measured @ R.T + t
     residual = np.linalg.norm(fitted - model, axis=1)
     ap, rp = [], []
@@ -99,13 +117,16 @@ def _point_parts(meas: Measurements, pos: np.ndarray, rows: np.ndarray) -> dict:
         centre = cluster.mean(axis=0)
         ap.append(float(np.linalg.norm(centre - model[group].mean(axis=0))))
         rp.append(iso_repeatability(cluster))
-    return {"residual": residual, "ap": ap, "rp": rp}
+    return {"residual": residual, "ap": ap, "rp": rp, "angles": angles}
 
 
 def _point_figures(parts: list[dict]) -> dict:
     r = np.concatenate([p["residual"] for p in parts])
     out = {"points": int(r.size), "rms_mm": float(np.sqrt(np.mean(r ** 2))),
            "max_mm": float(r.max())}
+    angles = np.concatenate([p.get("angles", np.zeros(0)) for p in parts])
+    if angles.size:
+        out["orientation_rms_deg"] = float(np.sqrt(np.mean(angles ** 2)))
     ap = [a for p in parts for a in p["ap"]]
     if ap:
         out |= {"repeated_poses": len(ap), "ap_mm": max(ap),

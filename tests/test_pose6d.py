@@ -74,3 +74,136 @@ def test_bad_quaternions_and_sigmas(industrial):
         parse(f"{HEADER},srx\nT,1,2,3,,,,{JOINTS},0.1\n", industrial)
     with pytest.raises(DataError, match=r"line 1.*'rx'.*'rz' is missing"):
         parse(f"placement,x,y,z,rx,ry,j1,j2,j3,j4,j5,j6\nT,1,2,3,0,0,{JOINTS}\n", industrial)
+
+
+# --------------------------------------------------------------------- identification
+def _quiet(fn, *args, **kwargs):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return fn(*args, **kwargs)
+
+
+def test_target_and_problem_derivatives_match_finite_differences(industrial):
+    from optcal.identify import build_problem
+    from tests.pose6d_data import sim6d
+
+    _, meas, _ = sim6d(industrial, poses=12)
+    problem = _quiet(build_problem, industrial, meas)
+    obs = problem.observations.observations[0]
+    assert obs.kind == "instrument poses" and obs.n_local == 9
+    rng = np.random.default_rng(0)
+    nu = obs.nuisance0 + 1e-2 * rng.normal(size=obs.nuisance0.shape)
+    h = 1e-6
+    J = obs.target_jacobian(nu)
+    for k in range(9):
+        d = np.zeros_like(nu)
+        d[:, k] = h
+        fd = (obs.targets(nu + d) - obs.targets(nu - d)) / (2 * h)
+        assert np.abs(fd - J[:, :, k]).max() < 1e-5 * max(1.0, np.abs(J).max())
+    x = problem.x0 + 1e-3 * rng.normal(size=problem.x0.size)
+    _, Jx, Jn = problem.linearise(x)
+    for k in list(range(0, problem.n_free, 4)) + [problem.n_free + j for j in range(9)]:
+        d = np.zeros_like(x)
+        d[k] = h
+        fd = (problem.residuals(x + d) - problem.residuals(x - d)) / (2 * h)
+        exact = Jx[:, :, k] if k < problem.n_free else Jn[0][:, :, k - problem.n_free]
+        assert np.abs(fd - exact).max() < 1e-5 * max(1.0, np.abs(exact).max())
+
+
+def test_zero_noise_6d_rows_recover_the_robot_and_the_target_frame(industrial):
+    from optcal.identify import identify
+    from optcal.model.joint_terms import effective_joints
+    from optcal.model.kinematics import model_for
+    from tests.pose6d_data import sim6d
+
+    truth, meas, W = sim6d(industrial, poses=40)
+    result = _quiet(identify, industrial, meas, validation=False)
+    problem, outcome = result.fit_state
+    obs = problem.observations.observations[0]
+    W_fit = obs.target_rotation(problem.nuisance_of(outcome.x), 0)
+    q = meas.q[:10]
+
+    def world_target(robot, Wr):
+        R = model_for(robot).pose(effective_joints(robot, q), robot.parameters())[:, :3, :3]
+        return R @ Wr
+
+    # the target frame's orientation as the model predicts it, up to the set-up's rotation
+    R_set = problem.observations.observations[0].pose(problem.nuisance_of(outcome.x), 0)[0]
+    measured = R_set @ meas.rotation[:10]
+    assert np.abs(world_target(result.robot, W_fit) - measured).max() < 1e-8
+    assert result.fit["rms_after_mm"] < 1e-8
+    o = result.fit["orientation"]
+    assert o["orientation_rms_after_deg"] < 1e-6 < 0.05 < o["orientation_rms_before_deg"]
+    assert o["rows"] == 40 and o["weighting"]["source"] == "estimated"
+    assert "identifiable_only_with_orientation" in o["adds"]
+    assert "orientation of 40 6D rows" in result.table()
+
+
+def test_noisy_6d_rows_estimate_the_weighting_and_orientation_adds(industrial):
+    from optcal.identify import identify
+    from tests.pose6d_data import sim6d
+
+    _, meas, _ = sim6d(industrial, poses=80, noise=0.02, rot_noise_deg=0.005)
+    result = _quiet(identify, industrial, meas, validation=False)
+    w = result.fit["orientation"]["weighting"]
+    assert 0.015 < w["position_sigma_mm"] < 0.025  # 0.02 mm per axis simulated
+    assert 0.004 < w["orientation_sigma_deg"] < 0.006  # 0.005 deg per axis simulated
+    adds = result.fit["orientation"]["adds"]
+    u = adds["uncertainty"]
+    assert u["with_orientation"]["workspace_mean_mm"] < u["positions_only"]["workspace_mean_mm"]
+    # sigmas given on every row: they weight, nothing estimated
+    sig = np.tile([0.02, 0.02, 0.02, 0.005, 0.005, 0.005], (len(meas), 1))
+    from dataclasses import replace
+
+    weighted = _quiet(identify, industrial, replace(meas, sigma=sig), validation=False)
+    assert weighted.fit["orientation"]["weighting"]["source"] == "sigmas"
+    assert weighted.fit["orientation"]["orientation_rms_after_deg"] < 0.012
+
+
+def test_fk_appends_orientation_columns_and_validate_scores_them(industrial, tmp_path, cli):
+    import json
+
+    from optcal.model.transforms import rotation_to_euler_xyz
+    from tests.conftest import robot_path
+    from tests.pose6d_data import sim6d
+
+    truth, meas, _ = sim6d(industrial, poses=8)
+    angles = np.degrees(rotation_to_euler_xyz(meas.rotation))
+    q = industrial.to_file_units(meas.q)
+    lines = ["placement,x,y,z,rx,ry,rz," + ",".join(industrial.joint_names)]
+    for k in range(len(meas)):
+        lines.append(",".join(["T", *map(repr, meas.point[k].tolist()),
+                               *map(repr, angles[k].tolist()), *map(repr, q[k].tolist())]))
+    data = tmp_path / "d.csv"
+    data.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "fk.csv"
+    done = cli("fk", robot_path("industrial6r"), data, "--out", out, "--target", "10,20,30")
+    assert done.returncode == 0, done.stderr
+    header = out.read_text().splitlines()[0].split(",")
+    assert header[-6:] == ["fk_x", "fk_y", "fk_z", "fk_rx", "fk_ry", "fk_rz"]
+    from optcal.files.measurements import parse_measurements
+    from optcal.model.joint_terms import effective_joints
+    from optcal.model.kinematics import model_for
+    from optcal.model.transforms import euler_xyz_matrix
+
+    back = parse_measurements(out.read_text(), industrial)
+    rows = np.array([line.split(",")[1:] for line in out.read_text().splitlines()[1:]], float)
+    R = model_for(industrial).pose(effective_joints(industrial, back.q),
+                                   industrial.parameters())[:, :3, :3]
+    expected = R @ euler_xyz_matrix(np.radians([10, 20, 30]))
+    assert np.abs(euler_xyz_matrix(np.radians(rows[:, -3:])) - expected).max() < 1e-9
+    bad = cli("fk", robot_path("industrial6r"), data, "--out", out, "--target", "1,2")
+    assert bad.returncode == 2 and "--target" in bad.stderr
+    from optcal.validate import score_model
+
+    true_score = score_model(truth, meas)["placements"]["T"]
+    nominal_score = score_model(industrial, meas)["placements"]["T"]
+    assert true_score["orientation_rms_deg"] < 1e-8
+    assert nominal_score["orientation_rms_deg"] > 0.01
+    report = tmp_path / "v.json"
+    done = cli("validate", robot_path("industrial6r"), data, "--json", report)
+    assert done.returncode == 0, done.stderr
+    figures = json.loads(report.read_text())["models"][0]["placements"]["T"]
+    assert figures["orientation_rms_deg"] == pytest.approx(nominal_score["orientation_rms_deg"])

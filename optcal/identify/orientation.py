@@ -16,7 +16,8 @@ from optcal.files.measurements import Measurements
 from optcal.identify.options import IdentifyOptions
 
 WEIGHTING_ROUNDS = 3  # variance-component rounds (lambda moves by < 1 % after two)
-MIN_SIGMA_DEG = 1e-5  # an orientation fitted better than this: the weighting stops there
+POSITION_FLOOR_MM = 1e-3  # residual sigmas below these floors weigh as the floors: data
+ORIENTATION_FLOOR_DEG = 1e-4  # fitted to numerical noise keep a sane ratio (573 mm per rad)
 
 
 def has_orientations(meas: Measurements) -> bool:
@@ -88,7 +89,7 @@ def weighting(robot, meas: Measurements, plate, opts: IdentifyOptions
             sp, sr = residual_sigmas(problem, outcome.x, outcome.weights > 0)
             if not (math.isfinite(sp) and math.isfinite(sr)):
                 break
-            lam = sp / max(sr, math.radians(MIN_SIGMA_DEG))
+            lam = max(sp, POSITION_FLOOR_MM) / max(sr, math.radians(ORIENTATION_FLOOR_DEG))
             history.append({"position_sigma_mm": sp, "orientation_sigma_deg": math.degrees(sr),
                             "lambda_mm_per_rad": lam})
     if lam is None:

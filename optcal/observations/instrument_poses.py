@@ -21,7 +21,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from optcal.model.transforms import cayley, cayley_apply, kabsch, skew
+from optcal.model.transforms import cayley, cayley_apply, kabsch, rotation_vector, skew
 from optcal.observations.base import group_rows, indices_of
 from optcal.observations.instrument_points import InstrumentPoints, oriented_setups
 from optcal.observations.rigid import RigidPoses
@@ -38,9 +38,9 @@ def project_rotation(M: np.ndarray) -> np.ndarray:
 
 
 def rotation_residual_deg(R_model: np.ndarray, R_measured: np.ndarray) -> np.ndarray:
-    """Angles (N,) deg between rotations (N, 3, 3)."""
-    cos = (np.einsum("nij,nij->n", R_model, R_measured) - 1.0) / 2.0
-    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    """Angles (N,) deg between rotations (N, 3, 3) (accurate near 0)."""
+    relative = np.einsum("nji,njk->nik", R_model, R_measured)
+    return np.degrees(np.linalg.norm(rotation_vector(relative), axis=1))
 
 
 @dataclass(frozen=True)
