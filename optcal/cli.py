@@ -30,6 +30,7 @@ COMMANDS = {
     "export-ur-calibration": "optcal.commands.export_ur_calibration",
     "import-ur-calibration": "optcal.commands.import_ur_calibration",
     "import-sockets": "optcal.commands.import_sockets",
+    "import-points": "optcal.commands.import_points",
     "study": "optcal.commands.study",
     "demo": "optcal.commands.demo",
     "capture": "optcal.commands.capture",
