@@ -400,22 +400,31 @@ def row_points(robot: Robot, q: np.ndarray, p: np.ndarray, scale: np.ndarray,
     offset = np.asarray(offset, dtype=float)
     if np.all(scale == 1.0) and not np.any(offset):
         return pos, J
-    out = pos * scale[:, None]
-    out_J = None if J is None else J * scale[:, None, None]
-    rows = np.flatnonzero(np.any(offset != 0.0, axis=1))
-    if rows.size:
-        tool = (layout or robot.layout()).tool
+    tool = (layout or robot.layout()).tool
+    moves = []  # (rows, d pos, d J) of each flange axis, from the unscaled centre
+    for k in range(3):
+        rows = np.flatnonzero(offset[:, k])
+        if not rows.size:
+            continue
+        moved = np.array(p, dtype=float)
+        moved[tool.start + k] += OFFSET_UNIT_MM
         sub_basis = None if basis is None else basis[rows]
-        for k in range(3):
-            moved = np.array(p, dtype=float)
-            moved[tool.start + k] += OFFSET_UNIT_MM
-            if jacobian:
-                pk, Jk = sphere_jacobian(robot, q[rows], moved, layout=layout, basis=sub_basis)
-                out_J[rows] += offset[rows, k, None, None] * (Jk - J[rows]) / OFFSET_UNIT_MM
-            else:
-                pk = _plain_points(robot, q[rows], moved, layout, sub_basis)
-            out[rows] += offset[rows, k, None] * (pk - pos[rows]) / OFFSET_UNIT_MM
-    return out, out_J
+        w = offset[rows, k] / OFFSET_UNIT_MM
+        if jacobian:
+            pk, Jk = sphere_jacobian(robot, q[rows], moved, layout=layout, basis=sub_basis)
+            Jk -= J[rows]
+            Jk *= w[:, None, None]
+        else:
+            pk, Jk = _plain_points(robot, q[rows], moved, layout, sub_basis), None
+        moves.append((rows, (pk - pos[rows]) * w[:, None], Jk))
+    pos = pos * scale[:, None]
+    if J is not None:
+        J *= scale[:, None, None]
+    for rows, dp, dJ in moves:
+        pos[rows] += dp
+        if J is not None:
+            J[rows] += dJ
+    return pos, J
 
 
 def _plain_points(robot: Robot, q: np.ndarray, p: np.ndarray, layout, basis) -> np.ndarray:
