@@ -148,17 +148,19 @@ def test_noisy_6d_rows_estimate_the_weighting_and_orientation_adds(industrial):
     _, meas, _ = sim6d(industrial, poses=80, noise=0.02, rot_noise_deg=0.005)
     result = _quiet(identify, industrial, meas, validation=False)
     w = result.fit["orientation"]["weighting"]
-    assert 0.015 < w["position_sigma_mm"] < 0.025  # 0.02 mm per axis simulated
-    assert 0.004 < w["orientation_sigma_deg"] < 0.006  # 0.005 deg per axis simulated
+    assert 0.015 < w["noise_position_mm"] < 0.025  # 0.02 mm per axis simulated
+    assert 0.004 < w["noise_orientation_deg"] < 0.006  # 0.005 deg per axis simulated
     adds = result.fit["orientation"]["adds"]
     u = adds["uncertainty"]
     assert u["with_orientation"]["workspace_mean_mm"] < u["positions_only"]["workspace_mean_mm"]
-    # sigmas given on every row: they weight, nothing estimated
+    # sigmas given on every row: they explain the residuals, little noise is left beyond
     sig = np.tile([0.02, 0.02, 0.02, 0.005, 0.005, 0.005], (len(meas), 1))
     from dataclasses import replace
 
     weighted = _quiet(identify, industrial, replace(meas, sigma=sig), validation=False)
-    assert weighted.fit["orientation"]["weighting"]["source"] == "sigmas"
+    w = weighted.fit["orientation"]["weighting"]
+    assert w["rows_sigmas"] == {"position": True, "orientation": True}
+    assert w["noise_position_mm"] < 0.01 and w["noise_orientation_deg"] < 0.002
     assert weighted.fit["orientation"]["orientation_rms_after_deg"] < 0.012
 
 

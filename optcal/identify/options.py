@@ -81,8 +81,8 @@ class IdentifyOptions:
     choose_terms: bool = False
     choose_loss: bool = True
     compliance_bound: float = math.radians(DEFAULT_COMPLIANCE_BOUND_DEG_PER_NM)
-    orientation_lever: float | None = None  # mm per rad: 6D rows' position/orientation
-    # sigma ratio where the rows give no sigmas (None: the observation's start value)
+    orientation_noise: tuple[float, float] | None = None  # 6D rows: per-axis position (mm)
+    # and orientation (rad) sigma beyond the rows' own (None: the observation's start)
 
     def __post_init__(self):
         """Modes given as text become their enums; anything the command line would refuse

@@ -31,9 +31,26 @@ def without_orientations(meas: Measurements) -> Measurements:
     return replace(meas, rotation=np.full_like(meas.rotation, np.nan), sigma=sigma)
 
 
-def _quick(opts: IdentifyOptions, lam: float | None) -> IdentifyOptions:
+def _quick(opts: IdentifyOptions, noise: tuple[float, float] | None) -> IdentifyOptions:
     return replace(opts, terms=(), choose_terms=False, choose_loss=False,
-                   orientation_lever=lam)
+                   orientation_noise=noise)
+
+
+def _squares(problem, x: np.ndarray, used: np.ndarray):
+    """Per used row: (position residual^2 / 3 mm^2, its own sigma^2), and per orientation
+    (error^2 / 3 rad^2, its own sigma^2), the rows' weights taken out."""
+    pos = problem.probe_points(problem.parameters_of(x))
+    p_sq, p_own, r_sq, r_own = [], [], [], []
+    for o, v, s in zip(problem.observations, problem.observations.parts(problem.nuisance_of(x)),
+                       problem.observations.spans, strict=True):
+        rows = o.position_rows() & used[s]
+        scale = np.where(o.probe_scale() > 0, o.probe_scale(), 1.0)
+        r = (pos[s] - o.targets(v)) / scale[:, None]
+        p_sq.append(np.sum(r[rows] ** 2, axis=1) / 3.0)
+        p_own.append(o.instrument_sigmas()[0][rows] ** 2)
+        r_sq.append(np.radians(o.rotation_errors_deg(pos[s], v, used[s])) ** 2 / 3.0)
+        r_own.append(o.rotation_sigmas(used[s]) ** 2)
+    return tuple(np.concatenate(a) for a in (p_sq, p_own, r_sq, r_own))
 
 
 def residual_sigmas(problem, x: np.ndarray, used: np.ndarray | None = None
@@ -41,66 +58,63 @@ def residual_sigmas(problem, x: np.ndarray, used: np.ndarray | None = None
     """(position sigma per axis, mm; orientation sigma per axis, rad) of a fit's used rows:
     the RMS position residual and the RMS orientation error over sqrt(3), each row's weight
     taken out."""
-    pos = problem.probe_points(problem.parameters_of(x))
     used = np.ones(problem.n_touches, dtype=bool) if used is None else np.asarray(used)
-    pos_sq, rot_sq = [], []
-    for o, v, s in zip(problem.observations, problem.observations.parts(problem.nuisance_of(x)),
-                       problem.observations.spans, strict=True):
-        rows = o.position_rows() & used[s]
-        scale = np.where(o.probe_scale() > 0, o.probe_scale(), 1.0)
-        r = (pos[s] - o.targets(v)) / scale[:, None]
-        pos_sq.append(np.sum(r[rows] ** 2, axis=1))
-        angles = np.radians(o.rotation_errors_deg(pos[s], v, used[s]))
-        rot_sq.append(angles ** 2)
-    p = np.concatenate(pos_sq)
-    a = np.concatenate(rot_sq)
-    sigma_p = math.sqrt(float(np.mean(p)) / 3.0) if p.size else math.nan
-    sigma_r = math.sqrt(float(np.mean(a)) / 3.0) if a.size else math.nan
-    return sigma_p, sigma_r
+    p_sq, _, r_sq, _ = _squares(problem, x, used)
+    return (math.sqrt(float(np.mean(p_sq))) if p_sq.size else math.nan,
+            math.sqrt(float(np.mean(r_sq))) if r_sq.size else math.nan)
+
+
+def unexplained_noise(problem, x: np.ndarray, used: np.ndarray) -> tuple[float, float]:
+    """(position mm, orientation rad) per-axis noise beyond the rows' own sigmas: the mean
+    of residual^2 / 3 minus own sigma^2 (variance components), at least the floors."""
+    p_sq, p_own, r_sq, r_own = _squares(problem, x, used)
+    tau_p = math.sqrt(max(float(np.mean(p_sq - p_own)), 0.0)) if p_sq.size else math.nan
+    tau_r = math.sqrt(max(float(np.mean(r_sq - r_own)), 0.0)) if r_sq.size else math.nan
+    return max(tau_p, POSITION_FLOOR_MM), max(tau_r, math.radians(ORIENTATION_FLOOR_DEG))
 
 
 def weighting(robot, meas: Measurements, plate, opts: IdentifyOptions
               ) -> tuple[IdentifyOptions, dict | None]:
-    """(options with ``orientation_lever`` set, the weighting section) for data with 6D
-    rows: the rows' sigma columns where every 6D row gives them; else ``lambda`` (mm per
-    rad, the ratio of the position and orientation sigmas) from quick geometry fits, each
-    round's residuals giving the next round's ratio."""
+    """(options with ``orientation_noise`` set, the weighting section) for data with 6D
+    rows: each row weighted by its own sigma columns (where given) combined with the noise
+    they do not explain, per axis for positions (mm) and orientations (rad), estimated by
+    variance components: quick geometry fits, each round's residuals giving the next
+    round's noise."""
     from optcal.identify import build_problem, solve
 
     if not has_orientations(meas):
         return opts, None
     rows = meas.is_point & np.isin(meas.placement, meas.placement[meas.has_orientation])
-    if np.all(np.isfinite(meas.sigma[rows & meas.has_orientation])) and \
-            np.all(np.isfinite(meas.sigma[rows, :3])):
-        return opts, {"source": "sigmas", "definition": "every 6D row weighted by its own "
-                      "1-sigma columns (sx..srz)"}
-    if opts.orientation_lever is not None:
-        return opts, {"source": "given", "lambda_mm_per_rad": float(opts.orientation_lever)}
-    lam, history = None, []
+    own = {"position": bool(np.isfinite(meas.sigma[rows, :3]).any()),
+           "orientation": bool(np.isfinite(meas.sigma[rows, 3:]).any())}
+    if opts.orientation_noise is not None:
+        mm, rad = opts.orientation_noise
+        return opts, {"source": "given", "noise_position_mm": float(mm),
+                      "noise_orientation_deg": math.degrees(rad), "rows_sigmas": own}
+    noise, history = None, []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for _ in range(WEIGHTING_ROUNDS):
             try:
-                problem = build_problem(robot, meas, plate, _quick(opts, lam))
+                problem = build_problem(robot, meas, plate, _quick(opts, noise))
             except UnidentifiableError:
                 return opts, None
             result = solve(problem)
             _, outcome = result.fit_state
-            sp, sr = residual_sigmas(problem, outcome.x, outcome.weights > 0)
-            if not (math.isfinite(sp) and math.isfinite(sr)):
-                break
-            lam = max(sp, POSITION_FLOOR_MM) / max(sr, math.radians(ORIENTATION_FLOOR_DEG))
-            history.append({"position_sigma_mm": sp, "orientation_sigma_deg": math.degrees(sr),
-                            "lambda_mm_per_rad": lam})
-    if lam is None:
-        return opts, None
-    return replace(opts, orientation_lever=lam), {
-        "source": "estimated", "lambda_mm_per_rad": lam,
-        "position_sigma_mm": history[-1]["position_sigma_mm"],
-        "orientation_sigma_deg": history[-1]["orientation_sigma_deg"], "rounds": history,
-        "definition": "variance components: a geometry fit weighted by lambda = position "
-                      "sigma / orientation sigma (mm per rad), lambda from its residuals, "
-                      "iterated"}
+            noise = unexplained_noise(problem, outcome.x, outcome.weights > 0)
+            if not all(math.isfinite(v) for v in noise):
+                return opts, None
+            history.append({"noise_position_mm": noise[0],
+                            "noise_orientation_deg": math.degrees(noise[1])})
+    return replace(opts, orientation_noise=noise), {
+        "source": "estimated", "noise_position_mm": noise[0],
+        "noise_orientation_deg": math.degrees(noise[1]),
+        "lambda_mm_per_rad": noise[0] / noise[1], "rows_sigmas": own, "rounds": history,
+        "definition": "each 6D row weighted by 1 / sqrt(own sigma^2 + noise^2), per axis, "
+                      "for its position and its orientation; the noise beyond the rows' own "
+                      "sigma columns (the model's error) by variance components: geometry "
+                      "fits, each round's residuals (mean residual^2 minus own sigma^2) "
+                      "giving the next round's noise"}
 
 
 def orientation_section(result, weighting_doc: dict | None) -> dict | None:
@@ -157,7 +171,7 @@ def what_orientation_adds(robot, meas: Measurements, plate, opts: IdentifyOption
         except UnidentifiableError as exc:
             alone = None
             why = exc.why
-        both = solve(build_problem(robot, meas, plate, _quick(opts, opts.orientation_lever)))
+        both = solve(build_problem(robot, meas, plate, _quick(opts, opts.orientation_noise)))
     free_both = set(both.free_names)
     free_alone = set() if alone is None else set(alone.free_names)
 
@@ -186,14 +200,12 @@ def orientation_lines(fit: dict) -> list[str]:
     if not o:
         return []
     w = o.get("weighting") or {}
-    if w.get("source") == "sigmas":
-        how = "weighted by the rows' 1-sigma columns"
-    elif w.get("source") == "given":
-        how = f"weighted {w['lambda_mm_per_rad']:.4g} mm per rad (given)"
-    else:
-        how = (f"weighting estimated from the residuals: {w.get('position_sigma_mm', 0):.4g} "
-               f"mm against {w.get('orientation_sigma_deg', 0):.4g} deg per axis "
-               f"(lambda {w.get('lambda_mm_per_rad', 0):.4g} mm per rad)")
+    own = [k for k, v in (w.get("rows_sigmas") or {}).items() if v]
+    how = (f"rows weighted by {'their own ' + ' and '.join(own) + ' sigmas and ' if own else ''}"
+           f"a noise of {w.get('noise_position_mm', 0):.4g} mm and "
+           f"{w.get('noise_orientation_deg', 0):.4g} deg per axis beyond them"
+           + (" (estimated from the residuals)" if w.get("source") == "estimated"
+              else " (given)"))
 
     def deg(v):
         return "-" if v is None else f"{v:.4f}"

@@ -301,8 +301,8 @@ def build_problem(robot: Robot, meas: Measurements, plate: Plate | None = None,
         raise UnidentifiableError([], "no hole is touched twice or more and no point is "
                                   "measured: nothing to identify")
     rows = np.concatenate([r for r, _ in parts])
-    lam = options.orientation_lever
-    obs = ObservationSet(tuple(o if lam is None else o.weighted(lam) for _, o in parts))
+    noise = options.orientation_noise
+    obs = ObservationSet(tuple(o if noise is None else o.weighted(*noise) for _, o in parts))
     q = meas.q[rows]
     layout, left_out = problem_layout(robot, options)
     basis = term_basis(robot, q) if layout.term_joints else None

@@ -164,15 +164,25 @@ class Observation(ABC):
         """(N,) bool: the rows that are probe positions (all; not an orientation's rows)."""
         return np.ones(len(self), dtype=bool)
 
-    def weighted(self, lam: float) -> Observation:
-        """The observation with its orientation rows weighted by ``lam`` (mm per rad: the
-        ratio of the position and orientation sigmas); itself for kinds without."""
+    def weighted(self, noise_mm: float, noise_rad: float) -> Observation:
+        """The observation with its rows weighted for a per-axis position noise (mm) and
+        orientation noise (rad) beyond the rows' own sigmas; itself for kinds that weigh
+        every row alike."""
         return self
+
+    def instrument_sigmas(self) -> tuple[np.ndarray, np.ndarray]:
+        """(position sigma (N,) mm, orientation sigma (N,) rad) of the rows' own sigma
+        columns, 0 where none."""
+        return np.zeros(len(self)), np.zeros(len(self))
 
     def rotation_errors_deg(self, positions: np.ndarray, nuisance: np.ndarray,
                             used: np.ndarray | None = None) -> np.ndarray:
         """The orientation error (deg) of each measured orientation, from the rows' robot
         side ``positions`` (N, 3) and the nuisance; none for kinds without."""
+        return np.zeros(0)
+
+    def rotation_sigmas(self, used: np.ndarray | None = None) -> np.ndarray:
+        """The rows' own orientation sigma (rad) of each ``rotation_errors_deg``; none."""
         return np.zeros(0)
 
     def target_rotation(self, nuisance: np.ndarray, g: int) -> np.ndarray:

@@ -9,7 +9,8 @@ e_k (k = x, y, z), with ``B_i = R0 R_measured_i W0^T`` and the target-to-flange 
 of a row sum to ``2 L_i^2 |omega_i|^2`` (omega the rotation error, rad), so ``L_i =
 lambda_i / sqrt(2)`` weighs an orientation error of ``1 / lambda_i`` rad like 1 mm of
 position: ``lambda`` (mm per rad) is the ratio of the position and orientation sigmas, from
-the rows' sigma columns or estimated from the residuals (``optcal.identify``). Rows of a
+the rows' sigma columns and the noise they do not explain, estimated from the residuals
+(``optcal.identify.orientation``). Rows of a
 set-up without an orientation are position rows only. The nine unknowns (v, t, u) belong to
 each set-up."""
 
@@ -27,7 +28,7 @@ from optcal.observations.instrument_points import InstrumentPoints, oriented_set
 from optcal.observations.rigid import RigidPoses
 
 AXES = np.eye(3)
-START_LEVER_MM_PER_RAD = 300.0  # lambda before it is estimated: 0.3 mm against 1 mrad
+START_NOISE = (0.1, math.radians(0.01))  # mm, rad per axis before they are estimated
 
 
 def project_rotation(M: np.ndarray) -> np.ndarray:
@@ -51,7 +52,7 @@ class InstrumentPoses(RigidPoses):
     rows), ``measured`` (N, 3, 3) the measured rotation, ``sigma`` (N, 6) the rows' sigma
     columns (mm, deg; NaN where not given), ``source`` (N,) the 6D row each comes from
     (0..); ``W0`` (G, 3, 3) the start target-to-flange rotation of each set-up and
-    ``lambda_mm_per_rad`` the weighting used where rows give no sigmas."""
+    ``noise`` (mm, rad) the per-axis sigmas beyond the rows' own that weight them."""
 
     kind: ClassVar[str] = "instrument poses"
     holdout_unit: ClassVar[str] = "set-up"
@@ -66,7 +67,7 @@ class InstrumentPoses(RigidPoses):
     sigma: np.ndarray = None  # type: ignore[assignment]
     source: np.ndarray = None  # type: ignore[assignment]
     W0: np.ndarray = None  # type: ignore[assignment]
-    lambda_mm_per_rad: float = START_LEVER_MM_PER_RAD
+    noise: tuple[float, float] = START_NOISE
     _per_row: ClassVar[tuple[str, ...]] = ("group", "placement", "local", "axis", "weight",
                                            "lever", "B", "measured", "sigma", "source")
 
@@ -74,7 +75,7 @@ class InstrumentPoses(RigidPoses):
     @classmethod
     def of(cls, placement, measured_point: np.ndarray, measured_rotation: np.ndarray,
            positions: np.ndarray, flange_rotation: np.ndarray, sigma: np.ndarray | None = None,
-           lam: float = START_LEVER_MM_PER_RAD) -> InstrumentPoses:
+           noise: tuple[float, float] = START_NOISE) -> InstrumentPoses:
         """From the 6D rows' set-up names (M,), measured points (M, 3) mm and rotations
         (M, 3, 3) (NaN: a row without orientation), the nominal probe points (M, 3) and
         flange rotations (M, 3, 3) (the start), the sigma columns (M, 6)."""
@@ -110,37 +111,33 @@ class InstrumentPoses(RigidPoses):
                   local=local, R0=R0, axis=axis, weight=np.ones(len(src)),
                   lever=np.zeros(len(src)), B=B, measured=rot[src], sigma=sigma[src],
                   source=src, W0=W0)
-        return out.weighted(lam)
+        return out.weighted(*noise)
 
-    def weighted(self, lam: float) -> InstrumentPoses:
-        """The same rows weighted with ``lam`` (mm per rad) where they give no sigmas: a
-        position row's weight ``median(sigma_xyz) / sigma_xyz_i`` when all position rows give
-        their sigmas (else 1); an orientation row's lever ``lambda_i / sqrt(2)`` with
-        ``lambda_i = median(sigma_xyz) / sigma_r_i`` when all rows give both, else ``lam
-        median(sigma_r) / sigma_r_i`` (``lam`` alone without orientation sigmas)."""
+    def weighted(self, noise_mm: float, noise_rad: float) -> InstrumentPoses:
+        """The same rows weighted by their sigmas: a row's position sigma ``sqrt(s_i^2 +
+        noise_mm^2)`` and orientation sigma ``sqrt(s_r_i^2 + noise_rad^2)``, ``s`` the RMS of
+        its sigma columns (0 where not given) and the noise what the instrument's sigmas do
+        not explain (the model's own error; estimated from the residuals by
+        ``optcal.identify.orientation``). A position row's weight is ``ref / sigma_i``, an
+        orientation row's lever ``ref / sigma_r_i / sqrt(2)``, ``ref`` the median position
+        sigma (so that residuals stay about mm)."""
         pos_rows, ori_rows = self.axis < 0, self.axis >= 0
-        s_pos = np.sqrt(np.mean(self.sigma[:, :3] ** 2, axis=1))
-        s_rot = np.radians(np.sqrt(np.mean(self.sigma[:, 3:] ** 2, axis=1)))
-        weight = np.where(pos_rows, 1.0, 0.0)
-        pos_given = bool(pos_rows.any()) and bool(np.all(np.isfinite(s_pos[pos_rows])))
-        if pos_given:
-            ref = float(np.median(s_pos[pos_rows]))
-            weight[pos_rows] = ref / s_pos[pos_rows]
-        rot_given = bool(ori_rows.any()) and bool(np.all(np.isfinite(s_rot[ori_rows])))
-        lam_i = np.full(len(self), float(lam))
-        if rot_given:
-            lam_i = (ref if pos_given else float(lam) * float(np.median(s_rot[ori_rows]))) \
-                / np.where(ori_rows, s_rot, 1.0)
-        lever = np.where(ori_rows, lam_i / math.sqrt(2.0), 0.0)
-        return replace(self, weight=weight, lever=lever, lambda_mm_per_rad=float(lam))
+        s_pos, s_rot = self.instrument_sigmas()
+        sigma_p = np.sqrt(s_pos ** 2 + float(noise_mm) ** 2)
+        sigma_r = np.sqrt(s_rot ** 2 + float(noise_rad) ** 2)
+        ref = float(np.median(sigma_p[pos_rows])) if pos_rows.any() else float(noise_mm)
+        weight = np.where(pos_rows, ref / np.where(pos_rows, sigma_p, 1.0), 0.0)
+        lever = np.where(ori_rows, ref / np.where(ori_rows, sigma_r, 1.0) / math.sqrt(2.0),
+                         0.0)
+        return replace(self, weight=weight, lever=lever,
+                       noise=(float(noise_mm), float(noise_rad)))
 
-    @property
-    def weighting_source(self) -> str:
-        """Where the position/orientation weighting comes from: ``sigmas`` (every row's
-        sigma columns) or ``estimated`` (``lambda_mm_per_rad``)."""
-        ori = self.axis >= 0
-        given = np.all(np.isfinite(self.sigma), axis=1)
-        return "sigmas" if ori.any() and bool(np.all(given)) else "estimated"
+    def instrument_sigmas(self) -> tuple[np.ndarray, np.ndarray]:
+        """(position sigma (N,) mm, orientation sigma (N,) rad) of each row's sigma columns
+        (RMS over the axes, 0 where not given)."""
+        s_pos = np.nan_to_num(np.sqrt(np.mean(self.sigma[:, :3] ** 2, axis=1)))
+        s_rot = np.nan_to_num(np.radians(np.sqrt(np.mean(self.sigma[:, 3:] ** 2, axis=1))))
+        return s_pos, s_rot
 
     @classmethod
     def of_rows(cls, *, placement, positions, hole=None, point=None, plate=None
@@ -257,6 +254,20 @@ class InstrumentPoses(RigidPoses):
                 "ij,njk,kl,nl->ni", R, self.B[o_rows], C, e[o_rows])
         return out
 
+    def _whole_orientations(self, used: np.ndarray | None) -> np.ndarray:
+        """(N,) bool: the orientation rows of the 6D rows whose three are all used."""
+        ori = self.axis >= 0
+        if used is None:
+            return ori
+        ori = ori & np.asarray(used, dtype=bool)
+        count = np.bincount(self.source[ori], minlength=int(self.source.max()) + 1)
+        return ori & (count[self.source] == 3)
+
+    def rotation_sigmas(self, used: np.ndarray | None = None) -> np.ndarray:
+        """The rows' own orientation sigma (rad, 0 where none) of each error
+        ``rotation_errors_deg`` gives, in its order."""
+        return self.instrument_sigmas()[1][self._whole_orientations(used)][::3]
+
     # ----------------------------------------------------------------- the frames
     def pose(self, nuisance: np.ndarray, g: int) -> tuple[np.ndarray, np.ndarray]:
         """(R, t) of set-up g: ``T_world_instrument`` for nuisance (G, 9)."""
@@ -275,12 +286,7 @@ class InstrumentPoses(RigidPoses):
         """The orientation error (deg) of each 6D row with an orientation whose three rows
         are used (``used`` (N,) bool, default all), (K,) in the order of ``source``, from
         the rows' robot side ``positions`` (N, 3) and the nuisance (G, 9)."""
-        ori = self.axis >= 0
-        if used is not None:
-            ori &= np.asarray(used, dtype=bool)
-            ori &= np.isin(self.source, self.source[ori][
-                np.bincount(self.source[ori], minlength=self.source.max() + 1)[
-                    self.source[ori]] == 3])
+        ori = self._whole_orientations(used)
         if not ori.any():
             return np.zeros(0)
         lever = self.lever[ori].reshape(-1, 3)[:, :, None]
