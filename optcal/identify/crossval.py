@@ -201,9 +201,11 @@ class CrossValidation:
                     fit = dd.used[members] & ~held[members]
                     if fit.sum() < o.min_rows:  # the whole group held out: its own nuisance
                         fit = dd.used[members] & held[members]
-                    targets = o.subset(members - dd.start[o_index]).fitted_targets(pts, fit)
-                    mine = held[members] & scored[members]
-                    out[c][members[mine]] = np.linalg.norm(pts[mine] - targets[mine], axis=1)
+                    sub = o.subset(members - dd.start[o_index])
+                    targets = sub.fitted_targets(pts, fit)
+                    mine = held[members] & scored[members] & sub.position_rows()  # mm
+                    out[c][members[mine]] = np.linalg.norm(pts[mine] - targets[mine], axis=1) \
+                        / sub.probe_scale()[mine]
                 values = out[c][rows]
                 values = values[np.isfinite(values)]
                 if values.size:

@@ -58,6 +58,21 @@ def robust_sigma(res: np.ndarray, used: np.ndarray, dof: int) -> float:
     return mad * math.sqrt(comp.size / max(dof, 1))
 
 
+def position_noise(problem: IdentificationProblem, res: np.ndarray, used: np.ndarray
+                   ) -> float:
+    """``robust_sigma`` of the used position rows (an orientation's rows, weighted to the
+    same scale but with components that vanish to first order, left out), their share of
+    the degrees of freedom."""
+    used = np.asarray(used, dtype=bool)
+    dof = problem.noise_dof(int(used.sum()))
+    positions = problem.observations.position_rows()
+    if positions.all() or not (used & positions).any():
+        return robust_sigma(res, used, dof)
+    row_dof = problem.observations.row_dof()
+    share = 3.0 * np.sum(used & positions) / max(float(np.sum(row_dof[used])), 1.0)
+    return robust_sigma(res, used & positions, max(int(round(dof * share)), 1))
+
+
 def loss_scale_of(problem: IdentificationProblem, sigma: float) -> float:
     """The loss scale (mm) at noise sigma: ``huber_k`` sigma (1 for the squared loss)."""
     opts = problem.options
@@ -133,7 +148,7 @@ def staged_fit(problem: IdentificationProblem, stage: StageSolver, name: str, *,
     stages.append(result)
     x = result.x
     res = problem.residuals(x)
-    noise = robust_sigma(res, weights > 0, problem.noise_dof(N))
+    noise = position_noise(problem, res, weights > 0)
     sigma = max(noise, NOISE_FLOOR_MM)
     refits = 0
     excluded = np.zeros(N, dtype=bool)
@@ -144,7 +159,7 @@ def staged_fit(problem: IdentificationProblem, stage: StageSolver, name: str, *,
         residuals and the noise they show."""
         result, state = stage(problem, x, weights, scale, prior_sigma, state)
         res, used = problem.residuals(result.x), weights > 0
-        return result, state, res, robust_sigma(res, used, problem.noise_dof(int(used.sum())))
+        return result, state, res, position_noise(problem, res, used)
 
     if estimates_prior(problem):
         scales = prior_scales.estimate(original, x, weights, max(noise, PRIOR_NOISE_FLOOR_MM))

@@ -106,15 +106,22 @@ def weighting(robot, meas: Measurements, plate, opts: IdentifyOptions
                 return opts, None
             history.append({"noise_position_mm": noise[0],
                             "noise_orientation_deg": math.degrees(noise[1])})
-    return replace(opts, orientation_noise=noise), {
+    factor = float(opts.orientation_sigma_factor)
+    used = (noise[0], noise[1] * factor)
+    return replace(opts, orientation_noise=used), {
         "source": "estimated", "noise_position_mm": noise[0],
         "noise_orientation_deg": math.degrees(noise[1]),
-        "lambda_mm_per_rad": noise[0] / noise[1], "rows_sigmas": own, "rounds": history,
+        "orientation_sigma_factor": factor,
+        "weighted_orientation_deg": math.degrees(used[1]),
+        "lambda_mm_per_rad": used[0] / used[1], "rows_sigmas": own, "rounds": history,
         "definition": "each 6D row weighted by 1 / sqrt(own sigma^2 + noise^2), per axis, "
                       "for its position and its orientation; the noise beyond the rows' own "
                       "sigma columns (the model's error) by variance components: geometry "
                       "fits, each round's residuals (mean residual^2 minus own sigma^2) "
-                      "giving the next round's noise"}
+                      "giving the next round's noise; the orientation's noise then weighted "
+                      "as orientation_sigma_factor times itself (positions first: an "
+                      "orientation residual that is the model's systematic error, not noise, "
+                      "would otherwise pull the positions)"}
 
 
 def orientation_section(result, weighting_doc: dict | None) -> dict | None:
@@ -204,8 +211,12 @@ def orientation_lines(fit: dict) -> list[str]:
     how = (f"rows weighted by {'their own ' + ' and '.join(own) + ' sigmas and ' if own else ''}"
            f"a noise of {w.get('noise_position_mm', 0):.4g} mm and "
            f"{w.get('noise_orientation_deg', 0):.4g} deg per axis beyond them"
-           + (" (estimated from the residuals)" if w.get("source") == "estimated"
-              else " (given)"))
+           + (" (estimated from the residuals" if w.get("source") == "estimated"
+              else " (given"))
+    if w.get("orientation_sigma_factor") not in (None, 1.0):
+        how += (f"; the orientation weighted as {w['weighted_orientation_deg']:.4g} deg, "
+                f"{w['orientation_sigma_factor']:g} times, positions first")
+    how += ")"
 
     def deg(v):
         return "-" if v is None else f"{v:.4f}"
