@@ -209,3 +209,21 @@ def test_fk_appends_orientation_columns_and_validate_scores_them(industrial, tmp
     assert done.returncode == 0, done.stderr
     figures = json.loads(report.read_text())["models"][0]["placements"]["T"]
     assert figures["orientation_rms_deg"] == pytest.approx(nominal_score["orientation_rms_deg"])
+
+
+def test_held_out_folds_keep_a_6d_row_whole_and_score_positions(industrial):
+    from optcal.identify import identify
+    from optcal.identify.crossval import blocked_folds
+    from tests.pose6d_data import sim6d
+
+    _, meas, _ = sim6d(industrial, poses=60, noise=0.02, rot_noise_deg=0.005)
+    result = _quiet(identify, industrial, meas, validation=True)
+    problem, outcome = result.fit_state
+    folds = blocked_folds(problem, outcome.weights > 0)
+    assert folds.kind == "joint-space regions"
+    source = problem.rows  # the data row of every problem row
+    for held in folds.held:  # a data row's position and orientation rows in one fold
+        assert set(source[held].tolist()).isdisjoint(source[~held].tolist())
+    held_points = result.validation["held_out_points"]
+    assert held_points["points"] == 60  # positions only, not the orientation rows
+    assert 0.015 < held_points["rms_mm"] / np.sqrt(3) < 0.03

@@ -113,7 +113,10 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
                                                              result, fit_informed)
                 opts = replace(opts, loss=first.loss, keep_outliers=first.keep_outliers,
                                outlier_sigma=first.outlier_sigma)
-            if mismatch is None and opts.choose_terms and opts.terms:
+            if mismatch is None and opts.choose_terms and opts.terms and weighting_doc:
+                result, choices["terms"], final = orientation.choose_families_on_positions(
+                    robot, meas, plate, opts, first, result, fit_informed)
+            elif mismatch is None and opts.choose_terms and opts.terms:
                 result, choices["terms"], final = choose_families(robot, meas, plate, opts,
                                                                   result, fit_informed)
                 if opts.choose_loss and choices.get("loss") is None:  # terms excluded touches

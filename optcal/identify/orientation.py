@@ -124,6 +124,24 @@ def weighting(robot, meas: Measurements, plate, opts: IdentifyOptions
                       "would otherwise pull the positions)"}
 
 
+def choose_families_on_positions(robot, meas: Measurements, plate, opts: IdentifyOptions,
+                                 first: IdentifyOptions, result, fit):
+    """(result, choice, options) of the joint-term families for data with 6D rows, chosen
+    on the positions alone (``optcal.identify.choices.choose_families``: the held-out
+    position figure of each family, the orientations left out of the choice, since
+    orientation residuals a family fits within one session need not carry to others), the
+    chosen families then fitted to the 6D rows (``result``: their geometric fit)."""
+    from optcal.identify.choices import choose_families
+
+    alone = without_orientations(meas)
+    _, doc, final = choose_families(robot, alone, plate, opts, fit(robot, alone, plate, first),
+                                    fit)
+    doc = {**doc, "on": "the positions alone (the orientations left out of the choice)"}
+    if not final.terms:
+        return result, doc, final
+    return fit(robot, meas, plate, final), doc, final
+
+
 def orientation_section(result, weighting_doc: dict | None) -> dict | None:
     """The result's ``orientation`` figures: residuals of the 6D rows' positions (mm) and
     orientations (deg) before and after, the weighting, and the fitted target rotation of
