@@ -247,3 +247,25 @@ def test_ipa_ur10(recorded, monkeypatch):
     monkeypatch.setattr(module, "run", lambda quick: (bad, module.check(bad)))
     assert module.main(["--quick"]) == 1
     assert recorded[-1][0] == "ipa_ur10"
+
+
+def test_ipa_ur10_6d(recorded, monkeypatch):
+    module = bench("ipa_ur10_6d")
+
+    def entry(six, three, orientation, other, converged=True):
+        return {"position_6d_mm": six, "position_3d_mm": three, "orientation_6d_deg":
+                orientation, "other": other, "converged": converged}
+
+    good = {"B": entry(0.505, 0.504, 0.06, "C"), "C": entry(0.500, 0.503, 0.056, "B"),
+            "conventions": [(0.083, "XYZ"), (6.0, "XYX")],
+            "nominal": {"B": {"position_mm": 2.9, "orientation_deg": 0.085},
+                        "C": {"position_mm": 5.7, "orientation_deg": 0.083}}}
+    assert all(ok for _, ok in module.check(good))
+    for key, change in (("B", {"position_6d_mm": 0.507}), ("C", {"orientation_6d_deg": 0.11}),
+                        ("C", {"converged": False}),
+                        ("conventions", [(0.08, "ZYX"), (0.09, "XYZ")])):
+        bad = {**good, key: change if key == "conventions" else {**good[key], **change}}
+        assert not all(ok for _, ok in module.check(bad)), (key, change)
+    monkeypatch.setattr(module, "run", lambda quick: (bad, module.check(bad)))
+    assert module.main(["--quick"]) == 1
+    assert recorded[-1][0] == "ipa_ur10_6d"
