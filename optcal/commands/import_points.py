@@ -10,7 +10,7 @@ HELP = ("read an instrument export (laser tracker, 6D probe; the IPA layout or a
 
 
 def add_arguments(parser) -> None:
-    from optcal.files.instrument_exports import DEFAULT_MAX_STD_DEG, DEFAULT_MAX_STD_MM, LAYOUTS
+    from optcal.files.export_layouts import DEFAULT_MAX_STD_DEG, DEFAULT_MAX_STD_MM, LAYOUTS
 
     parser.add_argument("file", metavar="FILE", help="the instrument's export (a table)")
     parser.add_argument("--out", required=True, metavar="DATA.csv",

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from optcal.exceptions import DataError
+from optcal.files.export_layouts import DEFAULT_MAX_STD_DEG, DEFAULT_MAX_STD_MM, LAYOUTS
 from optcal.files.tabular import parse_number, read_table
 
 POINT = ("x", "y", "z")
@@ -34,19 +35,6 @@ QUATERNION = ("qw", "qx", "qy", "qz")
 SIGMA_XYZ = ("sx", "sy", "sz")
 SIGMA_R = ("srx", "sry", "srz")
 KNOWN = POINT + EULER + QUATERNION + SIGMA_XYZ + SIGMA_R + ("placement",)
-
-IPA_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
-              "wrist_2_joint", "wrist_3_joint")
-LAYOUTS: dict[str, dict] = {
-    "ipa": {"map": {**{a: f"measurement_{a}" for a in POINT + EULER},
-                    **{f"s{a}": f"measurement_std_{a}" for a in POINT + EULER},
-                    **{j: j for j in IPA_JOINTS}},
-            "angle_unit": "rad", "length_unit": "mm", "rotation_unit": "deg",
-            "euler": "XYZ"},
-}
-DEFAULT_MAX_STD_MM = 0.1  # a tracker point this unsure is left out
-DEFAULT_MAX_STD_DEG = 0.05
-
 
 @dataclass(frozen=True)
 class Imported:

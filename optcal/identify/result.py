@@ -307,7 +307,7 @@ class IdentificationResult:
                          f"folds): RMS {held['rms_mm']:.4f} mm, max {held['max_mm']:.4f} mm "
                          f"(fitted: RMS {held['in_sample_rms_mm']:.4f} mm): "
                          f"{held_out_verdict(held)}")
-        from optcal.identify.orientation import orientation_lines
+        from optcal.identify.orientation_text import orientation_lines
 
         lines += orientation_lines(self.fit)
         for pose in self.poses:

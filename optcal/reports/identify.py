@@ -561,7 +561,7 @@ def _fit_section(result: dict, st: dict) -> list:
                  ("dof", "Degrees of freedom", str(fit.get("dof"))),
                  ("n_outliers", "Outliers excluded", str(fit.get("n_outliers"))))
                  if fit.get(key) is not None])]
-    from optcal.identify.orientation import orientation_lines
+    from optcal.identify.orientation_text import orientation_lines
 
     story += [Paragraph(escape(line), st["body"]) for line in orientation_lines(fit)]
     touches = [t for t in touches if t.get("residual_before_mm") is not None
