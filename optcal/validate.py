@@ -156,7 +156,8 @@ def iso_repeatability(cluster: np.ndarray) -> float:
 # (key, label) of the figures the tables show, in order
 ROWS = (("touches", "touches"), ("consistency_mm", "consistency mm"),
         ("spacing_error_mm", "spacing error mm"), ("points", "points"),
-        ("rms_mm", "RMS mm"), ("max_mm", "max mm"), ("ap_mm", "AP mm"), ("rp_mm", "RP mm"))
+        ("rms_mm", "RMS mm"), ("max_mm", "max mm"), ("orientation_rms_deg", "orientation RMS deg"),
+        ("ap_mm", "AP mm"), ("rp_mm", "RP mm"))
 
 
 def table_rows(doc: dict) -> list[tuple[str, str, list]]:

@@ -26,11 +26,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from optcal.exceptions import DataError
-from optcal.files.export_layouts import DEFAULT_MAX_STD_DEG, DEFAULT_MAX_STD_MM, LAYOUTS
+from optcal.files.export_layouts import (
+    DEFAULT_MAX_STD_DEG,
+    DEFAULT_MAX_STD_MM,
+    EULER,
+    LAYOUTS,
+    POINT,
+)
 from optcal.files.tabular import parse_number, read_table
 
-POINT = ("x", "y", "z")
-EULER = ("rx", "ry", "rz")
 QUATERNION = ("qw", "qx", "qy", "qz")
 SIGMA_XYZ = ("sx", "sy", "sz")
 SIGMA_R = ("srx", "sry", "srz")

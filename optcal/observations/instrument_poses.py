@@ -142,7 +142,11 @@ class InstrumentPoses(RigidPoses):
     @classmethod
     def of_rows(cls, *, placement, positions, hole=None, point=None, plate=None
                 ) -> InstrumentPoses:
-        raise NotImplementedError("6D rows are built from measurements (from_measurements)")
+        """Positions only (no orientation): the rows as 6D rows of a set-up without
+        orientations."""
+        n = len(np.asarray(placement))
+        return cls.of(placement, point, np.full((n, 3, 3), np.nan), positions,
+                      np.broadcast_to(np.eye(3), (n, 3, 3)))
 
     @classmethod
     def claims(cls, meas, plate) -> np.ndarray:
@@ -207,7 +211,10 @@ class InstrumentPoses(RigidPoses):
         return J
 
     def target_ca(self, nu, a):
-        raise NotImplementedError("6D rows are fitted by method lm (--method lm)")
+        from optcal.exceptions import ModelError
+
+        raise ModelError("6D rows (orientation columns) are fitted by method lm only: use "
+                         "--method lm, or leave the orientation columns out")
 
     def directions(self, targets: np.ndarray) -> np.ndarray:
         """Translation and rotation of the world about the group's position rows' centroid
