@@ -29,6 +29,7 @@ from optcal.exceptions import UnidentifiableError
 from optcal.files.measurements import Measurements
 from optcal.files.plate import Plate
 from optcal.hole_spacing import ValidationWarning, leave_one_hole_out, validate
+from optcal.identify import orientation
 from optcal.identify.assemble import NOT_INFORMED, unchanged_result
 from optcal.identify.checks import (
     MIN_PLACEMENTS_LEFT,
@@ -97,6 +98,7 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
     if opts.terms:
         opts = with_physical_priors(robot, opts)
     with one_blas_thread():
+        opts, weighting_doc = orientation.weighting(robot, meas, plate, opts)
         first = replace(opts, terms=()) if opts.choose_terms else opts
         result = fit_informed(robot, meas, plate, first)
         mismatch, excluded = None, []
@@ -111,7 +113,10 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
                                                              result, fit_informed)
                 opts = replace(opts, loss=first.loss, keep_outliers=first.keep_outliers,
                                outlier_sigma=first.outlier_sigma)
-            if mismatch is None and opts.choose_terms and opts.terms:
+            if mismatch is None and opts.choose_terms and opts.terms and weighting_doc:
+                result, choices["terms"], final = orientation.choose_families_on_positions(
+                    robot, meas, plate, opts, first, result, fit_informed)
+            elif mismatch is None and opts.choose_terms and opts.terms:
                 result, choices["terms"], final = choose_families(robot, meas, plate, opts,
                                                                   result, fit_informed)
                 if opts.choose_loss and choices.get("loss") is None:  # terms excluded touches
@@ -120,6 +125,11 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
         choices = {k: v for k, v in choices.items() if v is not None}
         if choices:
             result = result.with_sections(fit={**result.fit, "choices": choices})
+        section = orientation.orientation_section(result, weighting_doc)
+        if section is not None:
+            section["adds"] = orientation.what_orientation_adds(robot, meas, plate, opts,
+                                                                result)
+            result = result.with_sections(fit={**result.fit, "orientation": section})
         if validation:
             result = add_validation(result, meas, plate, leave_one_out, progress=progress)
         verdict = assess(result)

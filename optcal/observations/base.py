@@ -150,6 +150,50 @@ class Observation(ABC):
         predicts for data it did not see. ``fit_rows`` (N,) bool: fit to those rows only
         (default all) and predict every row (NaN where a group has too few of them)."""
 
+    def probe_scale(self) -> np.ndarray:
+        """(N,) how much of the probe point each row's robot side holds (1; a weighted row
+        its weight, a direction row 0): the robot side is ``probe_scale_i p(q_i) +
+        R_world_flange(q_i) flange_offset_i`` (``optcal.model.kinematics.row_points``)."""
+        return np.ones(len(self))
+
+    def flange_offset(self) -> np.ndarray:
+        """(N, 3) mm, flange frame: the flange vector each row's robot side adds (0)."""
+        return np.zeros((len(self), 3))
+
+    def position_rows(self) -> np.ndarray:
+        """(N,) bool: the rows that are probe positions (all; not an orientation's rows)."""
+        return np.ones(len(self), dtype=bool)
+
+    def weighted(self, noise_mm: float, noise_rad: float) -> Observation:
+        """The observation with its rows weighted for a per-axis position noise (mm) and
+        orientation noise (rad) beyond the rows' own sigmas; itself for kinds that weigh
+        every row alike."""
+        return self
+
+    def instrument_sigmas(self) -> tuple[np.ndarray, np.ndarray]:
+        """(position sigma (N,) mm, orientation sigma (N,) rad) of the rows' own sigma
+        columns, 0 where none."""
+        return np.zeros(len(self)), np.zeros(len(self))
+
+    def rotation_errors_deg(self, positions: np.ndarray, nuisance: np.ndarray,
+                            used: np.ndarray | None = None) -> np.ndarray:
+        """The orientation error (deg) of each measured orientation, from the rows' robot
+        side ``positions`` (N, 3) and the nuisance; none for kinds without."""
+        return np.zeros(0)
+
+    def rotation_sigmas(self, used: np.ndarray | None = None) -> np.ndarray:
+        """The rows' own orientation sigma (rad) of each ``rotation_errors_deg``; none."""
+        return np.zeros(0)
+
+    def target_rotation(self, nuisance: np.ndarray, g: int) -> np.ndarray:
+        """The target frame's rotation relative to the flange fitted with group g (kinds
+        that measure orientation)."""
+        raise NotImplementedError(f"{self.kind} measures no orientation")
+
+    def row_dof(self) -> np.ndarray:
+        """(N,) the independent residual components of each row (3)."""
+        return np.full(len(self), 3.0)
+
     def fixes_scale(self, robot, q: np.ndarray) -> bool:
         """Whether these rows (joint values q (N, n)) fix the robot's overall scale."""
         return self.length_reference

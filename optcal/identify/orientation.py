@@ -1,0 +1,218 @@
+"""What the orientation of 6D rows does in a fit: the position/orientation weighting (the
+rows' sigma columns, or variance components estimated from the residuals, iterated), the
+orientation residuals, and what the orientations add (the parameters only they make
+identifiable, the position uncertainty with and without them)."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import replace
+
+import numpy as np
+
+from optcal.exceptions import UnidentifiableError
+from optcal.files.measurements import Measurements
+from optcal.identify.options import IdentifyOptions
+
+WEIGHTING_ROUNDS = 3  # variance-component rounds (lambda moves by < 1 % after two)
+POSITION_FLOOR_MM = 1e-3  # residual sigmas below these floors weigh as the floors: data
+ORIENTATION_FLOOR_DEG = 1e-4  # fitted to numerical noise keep a sane ratio (573 mm per rad)
+
+
+def has_orientations(meas: Measurements) -> bool:
+    return bool(np.any(meas.has_orientation))
+
+
+def without_orientations(meas: Measurements) -> Measurements:
+    """The same rows with their orientations (and orientation sigmas) left out."""
+    sigma = meas.sigma.copy()
+    sigma[:, 3:] = np.nan
+    return replace(meas, rotation=np.full_like(meas.rotation, np.nan), sigma=sigma)
+
+
+def _quick(opts: IdentifyOptions, noise: tuple[float, float] | None) -> IdentifyOptions:
+    return replace(opts, terms=(), choose_terms=False, choose_loss=False,
+                   orientation_noise=noise)
+
+
+def _squares(problem, x: np.ndarray, used: np.ndarray):
+    """Per used row: (position residual^2 / 3 mm^2, its own sigma^2), and per orientation
+    (error^2 / 3 rad^2, its own sigma^2), the rows' weights taken out."""
+    pos = problem.probe_points(problem.parameters_of(x))
+    p_sq, p_own, r_sq, r_own = [], [], [], []
+    for o, v, s in zip(problem.observations, problem.observations.parts(problem.nuisance_of(x)),
+                       problem.observations.spans, strict=True):
+        rows = o.position_rows() & used[s]
+        scale = np.where(o.probe_scale() > 0, o.probe_scale(), 1.0)
+        r = (pos[s] - o.targets(v)) / scale[:, None]
+        p_sq.append(np.sum(r[rows] ** 2, axis=1) / 3.0)
+        p_own.append(o.instrument_sigmas()[0][rows] ** 2)
+        r_sq.append(np.radians(o.rotation_errors_deg(pos[s], v, used[s])) ** 2 / 3.0)
+        r_own.append(o.rotation_sigmas(used[s]) ** 2)
+    return tuple(np.concatenate(a) for a in (p_sq, p_own, r_sq, r_own))
+
+
+def residual_sigmas(problem, x: np.ndarray, used: np.ndarray | None = None
+                    ) -> tuple[float, float]:
+    """(position sigma per axis, mm; orientation sigma per axis, rad) of a fit's used rows:
+    the RMS position residual and the RMS orientation error over sqrt(3), each row's weight
+    taken out."""
+    used = np.ones(problem.n_touches, dtype=bool) if used is None else np.asarray(used)
+    p_sq, _, r_sq, _ = _squares(problem, x, used)
+    return (math.sqrt(float(np.mean(p_sq))) if p_sq.size else math.nan,
+            math.sqrt(float(np.mean(r_sq))) if r_sq.size else math.nan)
+
+
+def unexplained_noise(problem, x: np.ndarray, used: np.ndarray) -> tuple[float, float]:
+    """(position mm, orientation rad) per-axis noise beyond the rows' own sigmas: the mean
+    of residual^2 / 3 minus own sigma^2 (variance components), at least the floors."""
+    p_sq, p_own, r_sq, r_own = _squares(problem, x, used)
+    tau_p = math.sqrt(max(float(np.mean(p_sq - p_own)), 0.0)) if p_sq.size else math.nan
+    tau_r = math.sqrt(max(float(np.mean(r_sq - r_own)), 0.0)) if r_sq.size else math.nan
+    return max(tau_p, POSITION_FLOOR_MM), max(tau_r, math.radians(ORIENTATION_FLOOR_DEG))
+
+
+def weighting(robot, meas: Measurements, plate, opts: IdentifyOptions
+              ) -> tuple[IdentifyOptions, dict | None]:
+    """(options with ``orientation_noise`` set, the weighting section) for data with 6D
+    rows: each row weighted by its own sigma columns (where given) combined with the noise
+    they do not explain, per axis for positions (mm) and orientations (rad), estimated by
+    variance components: quick geometry fits, each round's residuals giving the next
+    round's noise."""
+    from optcal.identify import build_problem, solve
+
+    if not has_orientations(meas):
+        return opts, None
+    rows = meas.is_point & np.isin(meas.placement, meas.placement[meas.has_orientation])
+    own = {"position": bool(np.isfinite(meas.sigma[rows, :3]).any()),
+           "orientation": bool(np.isfinite(meas.sigma[rows, 3:]).any())}
+    if opts.orientation_noise is not None:
+        mm, rad = opts.orientation_noise
+        return opts, {"source": "given", "noise_position_mm": float(mm),
+                      "noise_orientation_deg": math.degrees(rad), "rows_sigmas": own}
+    noise, history = None, []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for _ in range(WEIGHTING_ROUNDS):
+            try:
+                problem = build_problem(robot, meas, plate, _quick(opts, noise))
+            except UnidentifiableError:
+                return opts, None
+            result = solve(problem)
+            _, outcome = result.fit_state
+            noise = unexplained_noise(problem, outcome.x, outcome.weights > 0)
+            if not all(math.isfinite(v) for v in noise):
+                return opts, None
+            history.append({"noise_position_mm": noise[0],
+                            "noise_orientation_deg": math.degrees(noise[1])})
+    factor = float(opts.orientation_sigma_factor)
+    used = (noise[0], noise[1] * factor)
+    return replace(opts, orientation_noise=used), {
+        "source": "estimated", "noise_position_mm": noise[0],
+        "noise_orientation_deg": math.degrees(noise[1]),
+        "orientation_sigma_factor": factor,
+        "weighted_orientation_deg": math.degrees(used[1]),
+        "lambda_mm_per_rad": used[0] / used[1], "rows_sigmas": own, "rounds": history,
+        "definition": "each 6D row weighted by 1 / sqrt(own sigma^2 + noise^2), per axis, "
+                      "for its position and its orientation; the noise beyond the rows' own "
+                      "sigma columns (the model's error) by variance components: geometry "
+                      "fits, each round's residuals (mean residual^2 minus own sigma^2) "
+                      "giving the next round's noise; the orientation's noise then weighted "
+                      "as orientation_sigma_factor times itself (positions first: an "
+                      "orientation residual that is the model's systematic error, not noise, "
+                      "would otherwise pull the positions)"}
+
+
+def choose_families_on_positions(robot, meas: Measurements, plate, opts: IdentifyOptions,
+                                 first: IdentifyOptions, result, fit):
+    """(result, choice, options) of the joint-term families for data with 6D rows, chosen
+    on the positions alone (``optcal.identify.choices.choose_families``: the held-out
+    position figure of each family, the orientations left out of the choice, since
+    orientation residuals a family fits within one session need not carry to others), the
+    chosen families then fitted to the 6D rows (``result``: their geometric fit)."""
+    from optcal.identify.choices import choose_families
+
+    alone = without_orientations(meas)
+    _, doc, final = choose_families(robot, alone, plate, opts, fit(robot, alone, plate, first),
+                                    fit)
+    doc = {**doc, "on": "the positions alone (the orientations left out of the choice)"}
+    if not final.terms:
+        return result, doc, final
+    return fit(robot, meas, plate, final), doc, final
+
+
+def orientation_section(result, weighting_doc: dict | None) -> dict | None:
+    """The result's ``orientation`` figures: residuals of the 6D rows' positions (mm) and
+    orientations (deg) before and after, the weighting, and the fitted target rotation of
+    every set-up (rx, ry, rz deg, ``Rx Ry Rz``)."""
+    from optcal.model.transforms import rotation_to_euler_xyz
+
+    if result.fit_state is None or weighting_doc is None:
+        return None
+    problem, outcome = result.fit_state
+    used = outcome.weights > 0
+    out = {"weighting": weighting_doc}
+    for label, x in (("before", problem.x0), ("after", outcome.x)):
+        pos = problem.probe_points(problem.parameters_of(x))
+        angles, setups = [], []
+        for o, v, s in zip(problem.observations,
+                           problem.observations.parts(problem.nuisance_of(x)),
+                           problem.observations.spans, strict=True):
+            a = o.rotation_errors_deg(pos[s], v, used[s])
+            angles.append(a)
+            if label == "after":
+                setups += [{"placement": str(name), "target_rotation_rxyz_deg": [
+                    math.degrees(c) for c in rotation_to_euler_xyz(o.target_rotation(v, g))]}
+                    for g, name in enumerate(o.labels) if a.size]
+        a = np.concatenate(angles)
+        out[f"orientation_rms_{label}_deg"] = float(np.sqrt(np.mean(a ** 2))) if a.size \
+            else None
+        out[f"orientation_max_{label}_deg"] = float(a.max()) if a.size else None
+        if label == "after":
+            out["rows"] = int(a.size)
+            out["target_rotation"] = setups
+    sp, sr = residual_sigmas(problem, outcome.x, used)
+    out["position_sigma_after_mm"] = sp
+    out["orientation_sigma_after_deg"] = math.degrees(sr)
+    return out
+
+
+def what_orientation_adds(robot, meas: Measurements, plate, opts: IdentifyOptions,
+                          result) -> dict | None:
+    """The parameters identifiable only with the orientations, and the predicted position
+    uncertainty (workspace and near the data, mean 1-sigma mm) with and without them: the
+    same data's positions fitted alone (a geometry fit each, the options otherwise the
+    same)."""
+    from optcal.identify import build_problem, solve
+
+    if result.fit_state is None or not has_orientations(meas):
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            alone = solve(build_problem(robot, without_orientations(meas), plate,
+                                        _quick(opts, None)))
+        except UnidentifiableError as exc:
+            alone = None
+            why = exc.why
+        both = solve(build_problem(robot, meas, plate, _quick(opts, opts.orientation_noise)))
+    free_both = set(both.free_names)
+    free_alone = set() if alone is None else set(alone.free_names)
+
+    def spread(r) -> dict | None:
+        u = (r.uncertainty or {}) if r is not None else {}
+        if not u.get("workspace_mm"):
+            return None
+        return {"workspace_mean_mm": u["workspace_mm"]["mean"],
+                "near_data_mean_mm": u["plate_mm"]["mean"]}
+
+    out = {"identifiable_only_with_orientation": sorted(free_both - free_alone),
+           "identifiable_only_without": sorted(free_alone - free_both),
+           "n_identified": {"positions_only": len(free_alone), "with_orientation": len(free_both)},
+           "uncertainty": {"positions_only": spread(alone), "with_orientation": spread(both)},
+           "definition": "geometry-only fits of the same rows, with and without the "
+                         "orientations"}
+    if alone is None:
+        out["positions_only_note"] = why
+    return out
