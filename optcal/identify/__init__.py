@@ -12,7 +12,8 @@ The package's modules, in the order they depend on each other: ``losses``, ``opt
 ``problem`` (below everything that solves), ``fit`` (the staged robust fit), ``result`` and
 ``assemble`` (the result of a fit), ``solvers``, ``downdate`` and ``crossval`` (the fit
 without some rows; the blocked held-out validation, "predicted on new poses"), ``choices``
-(every default model choice made by that validation); this module drives them.
+(every default model choice made by that validation), ``payload`` (the tool's mass where
+the robot file does not give it); this module drives them.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ from optcal.identify.crossval import new_poses
 from optcal.identify.holdout import Holdout
 from optcal.identify.losses import Loss
 from optcal.identify.options import FirstStage, Hessian, IdentifyOptions, Method, make_options
+from optcal.identify.payload import choose_payload
 from optcal.identify.problem import IdentificationProblem, build_problem
 from optcal.identify.result import IdentificationResult, ParameterEstimate
 from optcal.identify.solvers import solver_for
@@ -85,7 +87,9 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
     joint-term families fitted with the geometry, ``optcal.model.joint_terms``; with
     ``choose_terms=True`` kept only where the held-out validation shows they pay,
     ``optcal.identify.choices``; by default every family that applies, so chosen, with
-    physical priors; the loss and the touches' exclusion are chosen the same way, ...),
+    physical priors; with compliance and a robot file without the tool's mass, that mass
+    identified where it pays, ``optcal.identify.payload``; the loss and the touches'
+    exclusion are chosen the same way, ...),
     plus ``validation`` (the hole-spacing figures, ``optcal.hole_spacing``, and the
     blocked held-out validation, ``optcal.identify.crossval``), ``leave_one_out`` (with the
     plate: refit without each hole in turn), ``truth`` (a true robot, for simulations:
@@ -117,6 +121,11 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
                 if opts.choose_loss and choices.get("loss") is None:  # terms excluded touches
                     result, _, choices["loss"] = choose_loss(robot, meas, plate, final,
                                                              result, fit_informed)
+            else:
+                final = opts
+            if mismatch is None:
+                result, choices["payload"] = choose_payload(robot, meas, plate, final, result,
+                                                            fit_informed)
         choices = {k: v for k, v in choices.items() if v is not None}
         if choices:
             result = result.with_sections(fit={**result.fit, "choices": choices})

@@ -519,6 +519,15 @@ def _now() -> str:
     return _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
+def payload_line(doc: dict | None) -> str | None:
+    """"payload mass identified: x kg +- s" of the tool-mass choice
+    (``optcal.identify.payload``), None when the mass was not identified."""
+    if not doc or doc.get("payload_mass_kg") is None:
+        return None
+    return (f"payload mass identified: {doc['payload_mass_kg']:.3g} kg "
+            f"\u00b1 {doc['payload_sd_kg']:.2g}")
+
+
 def validation_lines(fit: dict | None, validation: dict | None) -> list[str]:
     """The block of the held-out validation and the choices it made, for the terminal."""
     new = (validation or {}).get("new_poses") or {}
@@ -544,6 +553,8 @@ def validation_lines(fit: dict | None, validation: dict | None) -> list[str]:
                           for c in doc.get("candidates", []))
         out.append(f"choice of {key}: {doc['chosen']} ({doc['reason']})"
                    + (f"; candidates, predicted RMS mm: {cands}" if cands else ""))
+        if payload_line(doc):
+            out.append(f"  {payload_line(doc)}")
         if doc.get("excluded_touches"):
             out.append(f"  rows excluded as outliers: {', '.join(doc['excluded_touches'])}")
         if doc.get("kept_touches"):

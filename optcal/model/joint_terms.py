@@ -15,11 +15,18 @@ The kinematic functions take ``q_eff``. The terms are linear in their parameters
 Jacobian of the sphere centre w.r.t. ``c_j`` is its Jacobian w.r.t. ``theta_j`` (the same
 as w.r.t. ``q_j``) times ``tau_j``, and likewise with ``sin q_j``, ``cos q_j``
 (``term_columns``). Term families (``TermFamily``) are what a fit can switch on.
+
+The tool's (probe's, payload's) mass ``m`` (kg at the probe point, ``Robot.tool_mass``) is
+part of ``tau_j``: ``tau_j = tau_links_j + m u_j`` with ``u_j`` the torque per kg
+(``payload_torques``). Where the robot file does not give it, a fit can identify it
+(``optcal.identify.payload``): d pos / d m is ``sum_j (d pos / d q_j) c_j u_j``
+(``payload_column``), nonzero only where the joints are compliant.
 """
 
 from __future__ import annotations
 
 import enum
+from dataclasses import replace
 
 import numpy as np
 
@@ -118,3 +125,21 @@ def term_names(robot: Robot, families) -> tuple[str, ...]:
     """The term parameters of the families over the robot's term joints."""
     keys = [k for f in families for k in TermFamily(f).keys]
     return tuple(f"{key}{j}" for key in TERM_PARAMS if key in keys for j in robot.term_joints)
+
+
+def payload_torques(robot: Robot, q: np.ndarray) -> np.ndarray:
+    """(N, k) the gravity torque (N m per kg) one more kg at the probe point puts on each
+    term joint at the read values q (N, n): torques are linear in the tool's mass."""
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    cols = np.asarray(robot.term_joints, dtype=int) - 1
+    heavier = replace(robot, tool_mass=robot.tool_mass + 1.0)
+    return (gravity_torques(heavier, q) - gravity_torques(robot, q))[:, cols]
+
+
+def payload_column(layout: ParameterLayout, J_geometric: np.ndarray, compliance: np.ndarray,
+                   unit_torques: np.ndarray) -> np.ndarray:
+    """d pos / d tool mass (N, 3) mm per kg from the geometric Jacobian (N, 3, P_g) at the
+    effective joints, the term joints' compliances (k,) rad/Nm and ``payload_torques``
+    (N, k)."""
+    theta = np.array([layout.row(j).start + 2 for j in layout.term_joints], dtype=int)
+    return np.einsum("nik,nk->ni", J_geometric[:, :, theta], unit_torques * compliance)

@@ -37,6 +37,7 @@ from optcal.identify.result import (
     holdout_name,
     near_data_label,
     non_convergence_message,
+    payload_line,
     prior_spread_text,
     residual_label,
 )
@@ -638,7 +639,9 @@ def _new_poses_section(result: dict, st: dict) -> list:
                                       + (" Rows beyond the outlier threshold kept (excluding "
                                          f"them does not pay): "
                                          f"{', '.join(doc['kept_touches'])}."
-                                         if doc.get("kept_touches") else "")),
+                                         if doc.get("kept_touches") else "")
+                                      + (f" {payload_line(doc).capitalize()} kg."
+                                         if payload_line(doc) else "")),
                                st["body"]))
         if rows:
             story.append(table(rows, ["candidate", "predicted (mm)", "spread (mm)", ""],
