@@ -2,7 +2,8 @@
 
 ``make_plan`` = [placements (``planning.placements``, when the planner chooses them)] ->
 candidates (``planning.candidates``: feasible, away from limits and singularities, clear of
-the plate, drivable from an approach) -> information (``planning.information``: the
+the plate, drivable from an approach; with ``cover``, a hole's candidates beyond where data
+already measured reach, ``cover_candidates``) -> information (``planning.information``: the
 identifiable set, each touch's information with the shop floor's errors,
 ``planning.shopfloor``; the predictor over the region, ``planning.region``) -> design
 (``planning.design``: relaxation with a bound over every candidate, rounding, exchange) ->
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -26,6 +28,7 @@ import numpy as np
 from optcal.defaults import JOINT_NOISE, SEAT_NOISE_MM
 from optcal.exceptions import PlanningError
 from optcal.files.plate import Plate
+from optcal.identify.crossval import outside
 from optcal.model.params import layout_for
 from optcal.model.robot import Robot
 from optcal.programs.touches import approach_configurations
@@ -187,6 +190,31 @@ def check_enough_candidates(cand: CandidateSet, touches: int) -> None:
                                 "placement or plan fewer touches")
 
 
+def cover_candidates(robot: Robot, cand: CandidateSet, cover: dict, touches: int
+                     ) -> tuple[CandidateSet, dict]:
+    """(the candidates to design on, what was done): of each hole, its candidates beyond the
+    coverage ``cover`` of data already measured (``optcal.identify.crossval.coverage``:
+    joint ranges, branches, the workspace box; ``outside``) where at least ``touches`` of its
+    uniform ones lie there, else every candidate of the hole (a warning names how many holes
+    could not be moved beyond the data)."""
+    out, reasons = outside(robot, cover, cand.q)
+    keep = np.ones(len(cand), dtype=bool)
+    moved = 0
+    for g in range(len(cand.groups)):
+        members = cand.members(g)
+        if out[cand.uniform_members(g)].sum() >= touches:
+            keep[members] = out[members]
+            moved += 1
+    if moved < len(cand.groups):
+        warnings.warn(f"{len(cand.groups) - moved} of {len(cand.groups)} holes have fewer than "
+                      f"{touches} candidates outside the data's coverage: their touches are "
+                      "planned from every candidate", stacklevel=2)
+    note = {"data_rows": cover["rows"], "candidates": int(len(cand)),
+            "outside": int(out.sum()), "holes": len(cand.groups), "holes_beyond": moved,
+            "restricted": moved > 0, "not_reached": reasons}
+    return (cand.subset(np.flatnonzero(keep)) if moved else cand), note
+
+
 def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Criterion = "I",
               candidates: int = 200, rng: np.random.Generator | None = None,
               seed: int | None = None, noise_mm: float = SEAT_NOISE_MM, random_plans: int = 20,
@@ -199,7 +227,7 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
               joint_decimals: int | None = None,
               orientation_error_deg: float = DEFAULT_ORIENTATION_ERROR_DEG,
               approach_mm: float | None = 20.0, operator_plans: int = 20,
-              placements: int | None = None) -> PlanResult:
+              placements: int | None = None, cover: dict | None = None) -> PlanResult:
     """Plan ``touches`` probe orientations per hole of every placement.
 
     Parameters
@@ -229,6 +257,8 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
     placements : choose this many plate placements in ``region`` (required then) instead of
         the plate file's (``planning.placements``); the result's plate holds them.
     screen_keep : candidates per hole the relaxation is solved on (None: all of them).
+    cover : the coverage of data already measured (``optcal.identify.crossval.coverage``):
+        each hole touched where those data do not reach (``cover_candidates``).
     """
     crit = criterion if isinstance(criterion, Criterion) else Criterion(str(criterion).upper())
     calibration = Calibration(calibration)
@@ -239,6 +269,9 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
     options = candidate_options(options, shop, candidates, rim_candidates)
     plate, cand, placement_design = plan_candidates(robot, plate, candidates, touches, crit,
                                                     shop, rng, options, region, placements, at)
+    cover_note = None
+    if cover is not None:
+        cand, cover_note = cover_candidates(robot, cand, cover, touches)
     clock.done(1)
     info = {c: candidate_information(robot, plate, cand, c, at=at, shop=shop, region=region)
             for c in Calibration}
@@ -263,7 +296,7 @@ def make_plan(robot: Robot, plate: Plate, touches: int = 5, criterion: str | Cri
                       joint_noise_deg=float(joint_noise_deg),
                       operator_indices=index_stats(compared["operator"]), shop=shop,
                       region=region, error_map=error_map, placement_design=placement_design,
-                      approach_replaced=replaced)
+                      approach_replaced=replaced, cover=cover_note)
 
 
 STAGES = 5  # the progress steps of make_plan

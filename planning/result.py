@@ -78,6 +78,7 @@ class PlanResult:
     error_map: dict = field(default_factory=dict)
     placement_design: dict | None = None
     approach_replaced: int = 0
+    cover: dict | None = None  # where data already measured reach (``cover_candidates``)
     warnings: tuple[str, ...] = ()  # what the planning warned about, one line each
     created: str = field(default_factory=lambda: datetime.now(UTC).strftime(
         "%Y-%m-%dT%H:%M:%SZ"))
@@ -159,6 +160,7 @@ class PlanResult:
                 "region": None if self.region is None else self.region.to_dict(),
                 "error_map": self.error_map,
                 "placements": self.placement_design,
+                "cover": self.cover,
                 "warnings": list(self.warnings),
                 "noise_mm": self.noise_mm, "timing_s": self.timing_s}
 

@@ -137,11 +137,30 @@ def test_cli_falls_back_when_the_data_reach_everywhere(tmp_path):
     assert doc["cover"]["restricted"] is False and len(doc["configurations"]) == 5
 
 
-def test_cli_refuses_cover_for_touches(series_c):
-    folder, data, _, _ = series_c
-    done = run_cli("plan", robot_path("ur5"), PLATE_PATH, "--cover", data, "--out",
-                   folder / "t.csv")
-    assert done.returncode == 2
-    assert done.stderr.strip() == ("optcal plan: error: --cover is for --points N (a plan "
-                                   "of instrument configurations); a plan of touches does "
-                                   "not take it")
+def test_touches_are_planned_beyond_the_data(tmp_path):
+    """A plan of touches with --cover of placement A's touches of an earlier plan: every
+    touch of every hole (A's too) lies beyond those data; the CLI says so."""
+    from optcal.files.plate import load_plate
+    from planning.plan import make_plan
+
+    robot, plate = load_robot(robot_path("ur5")), load_plate(PLATE_PATH)
+    kw = dict(touches=3, candidates=30, seed=0, random_plans=2, operator_plans=2)
+    first = make_plan(robot, plate, **kw)
+    on_a = np.asarray(first.frame()["placement"]) == "A"
+    cover = coverage(robot, first.q[on_a])
+    assert not outside(robot, cover, first.q[on_a])[0].any()
+    second = make_plan(robot, plate, cover=cover, **kw)
+    assert outside(robot, cover, second.q)[0].all() and len(second.q) == len(first.q)
+    note = second.to_dict()["cover"]
+    assert note["restricted"] and note["holes_beyond"] == note["holes"] == 12
+    assert note["data_rows"] == on_a.sum() and note["not_reached"]
+    data = tmp_path / "a.csv"
+    lines = first.csv_text().splitlines()
+    data.write_text("\n".join([lines[0]] + [line for line in lines[1:]
+                                             if line.startswith("A,")]) + "\n")
+    done = run_cli("plan", robot_path("ur5"), PLATE_PATH, "--touches", "3", "--candidates",
+                   "30", "--random-plans", "2", "--seed", "0", "--cover", data, "--out",
+                   tmp_path / "t.csv")
+    assert done.returncode == 0, done.stderr
+    assert re.search(r"^\d+ of \d+ candidates lie outside the coverage of --cover's 18 rows; "
+                     r"12 of 12 holes touched there", done.stdout, re.M), done.stdout

@@ -70,10 +70,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--setups", type=int, default=2, metavar="K",
                         help="instrument set-ups for --points (default 2), named T1, T2, ...")
     parser.add_argument("--cover", metavar="DATA.csv",
-                        help="with --points: plan only configurations beyond where the joint "
-                        "readings of DATA.csv (measurement format) reach (joint ranges, "
-                        "branches, workspace box); every candidate, with a warning, when too "
-                        "few lie beyond")
+                        help="plan only configurations beyond where the joint readings of "
+                        "DATA.csv (measurement format) reach (joint ranges, branches, "
+                        "workspace box): with --points, of every set-up; with PLATE.yaml, of "
+                        "every hole; every candidate (of a set-up or hole), with a warning, "
+                        "when too few lie beyond")
     angle_unit_option(parser, "--cover's DATA.csv")
     parser.add_argument("--json", metavar="PLAN.json", help="also write the plan as JSON")
     parser.add_argument("--report", metavar="PLAN.pdf", help="also write the plan report")
@@ -202,6 +203,14 @@ def _print_summary(args, robot, result, plan: dict) -> None:
           f"{len(result.free_names)} identified parameters")
     print(result.table())
     print(predicted_error_sentence(plan))
+    if result.cover is not None:
+        note = result.cover
+        print(f"{note['outside']} of {note['candidates']} candidates lie outside the coverage "
+              f"of --cover's {note['data_rows']} rows; {note['holes_beyond']} of "
+              f"{note['holes']} holes touched there (the others have too few: planned from "
+              "every candidate)")
+        if note["not_reached"]:
+            print("the data do not reach: " + "; ".join(note["not_reached"]))
     if result.placement_design:
         names = ", ".join(f"{k} ({v})" for k, v in result.placement_design["chosen"].items())
         print(f"placements chosen: {names}")
@@ -237,9 +246,6 @@ def run(args) -> int:
         return _run_points(args, robot)
     if args.plate is None:
         raise DataError(None, "give PLATE.yaml (a plan of touches) or --points N")
-    if args.cover is not None:
-        raise DataError(None, "--cover is for --points N (a plan of instrument "
-                        "configurations); a plan of touches does not take it")
     plate = load_plate(args.plate)
     _check_touch_options(args)
     plan_report_pdf = None
@@ -270,7 +276,8 @@ def run(args) -> int:
                            calibration="hole points" if args.hole_points else "plate pattern",
                            region=region, joint_decimals=args.joint_decimals,
                            orientation_error_deg=args.orientation_error,
-                           approach_mm=args.approach or None, placements=args.placements)
+                           approach_mm=args.approach or None, placements=args.placements,
+                           cover=_coverage_of(args, robot))
         result = replace(result, warnings=_warned(caught))
         t1, cpu1 = time.perf_counter(), time.process_time()
         plan = result.to_dict()
