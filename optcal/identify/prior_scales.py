@@ -4,7 +4,8 @@ Each group of parameters (``optcal.model.priors.PRIOR_GROUPS``: joint lengths, j
 tool, compliances, harmonics) shares one prior 1-sigma ``s_g``; a free parameter whose column
 also carries redundant ones (``d4`` for ``d2 + d3 + d4``, a tool offset for a wrist angle
 times its lever) has the prior variance of that sum: its own ``s_g^2`` plus each redundant
-parameter's coefficient squared times its group's. On the fit linearised at the
+parameter's coefficient squared times its group's (a parameter of the robot's model: not the
+beta of a row that does not declare it, ``modelled``). On the fit linearised at the
 variables reached, with the nuisance (placement and instrument poses) projected out, the
 corrections ``delta`` (internal units) see ``y = A delta + e``, ``e ~ N(0, sigma^2)`` per
 component, ``delta_i ~ N(0, s_g(i)^2)``; the log evidence of the scales is, up to a constant,
@@ -70,6 +71,17 @@ class PriorScales:
         return out
 
 
+def modelled(robot, layout) -> np.ndarray:
+    """(P,) bool: the parameters the robot's model has, every one but the beta of a row that
+    does not declare it (zero and not an error of the robot: four MDH parameters describe
+    a joint whose axis is not parallel to the previous one)."""
+    out = np.ones(len(layout), dtype=bool)
+    for i, joint in enumerate(robot.joints, start=1):
+        if not joint.beta_declared and joint.beta == 0.0:
+            out[layout.row(i).start + 4] = False
+    return out
+
+
 def linear_system(problem, x: np.ndarray, weights: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``A^T A`` (m, m) and ``A^T y`` (m,) of the used rows' linearisation at x, nuisance
@@ -87,7 +99,7 @@ def linear_system(problem, x: np.ndarray, weights: np.ndarray
                               basis=None if basis is None else basis[part])
     targets = problem.targets(x)
     redundant = np.array([r is Reason.REDUNDANT for r in problem.identifiability.reasons])
-    extra = np.flatnonzero(redundant)
+    extra = np.flatnonzero(redundant & modelled(problem.robot, problem.layout))
     stacked = np.zeros((len(used), 3, problem.n_free + extra.size + 1))
     stacked[part] = np.concatenate([Jp[:, :, problem.free], Jp[:, :, extra],
                                     (pos - targets[part])[:, :, None]], axis=2)
