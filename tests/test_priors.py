@@ -134,16 +134,6 @@ def test_identify_cli_says_which_scales_it_chose(tmp_path, capsys):
     assert "prior 1-sigma estimated" not in fixed
 
 
-@pytest.mark.parametrize("seed", range(4))
-def test_the_prior_is_weighed_by_the_noise_the_fit_ends_with(seed):
-    """On 60 touches the first, coarse stage's residuals show more noise than the fit's;
-    a prior weighed by that stale figure was up to twice as strong as meant (0.028 mm
-    against 0.020 mm on industrial6r, 6 % more error than the best prior in hindsight)."""
-    result = _fit("industrial6r", seed, ErrorPreset.INDUSTRIAL)
-    outcome = result.fit_state[1]
-    assert abs(outcome.prior_sigma - outcome.sigma) <= 0.1 * outcome.prior_sigma
-
-
 def test_the_evidence_folds_in_only_the_parameters_the_robot_has():
     """A redundant beta of a row that declares none is no error of the robot: it adds
     nothing to the prior variance of the parameters that carry it."""

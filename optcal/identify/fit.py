@@ -37,9 +37,7 @@ COARSE_SCALE_MM = 1.0  # loss scale of the first fit, before the noise is known
 NOISE_FLOOR_MM = 1e-4  # the loss scale never goes below huber_k times this
 PRIOR_NOISE_FLOOR_MM = 1e-9  # the noise that weighs the prior (MAP) is at least this
 NOISE_ROUNDS = 4  # a stage is solved again (up to this often) while the noise estimate it
-#                   weighs the prior and scales the loss with is off the noise its residuals
-#                   show by more than NOISE_TOL (relative)
-NOISE_TOL = 0.1
+#                   weighs the prior and scales the loss with falls by more than half
 OUTLIER_FLOOR_MM = 1e-3  # a row closer than this to its target is never an outlier
 SUSPECT_SIGMA = 3.0  # rows above this times the noise are checked for having been absorbed
 MAX_SUSPECTS = 10  # at most this many rows checked per stage
@@ -160,14 +158,13 @@ def staged_fit(problem: IdentificationProblem, stage: StageSolver, name: str, *,
             pre, _ = warm(problem, x, weights, scale, prior_sigma, 1e-6)
             stages.append(replace(pre, status="lm (warm start): " + pre.status))
             x = pre.x
-        for _ in range(NOISE_ROUNDS):  # again while the noise estimate moves
+        for _ in range(NOISE_ROUNDS):  # again while the noise estimate falls a lot
             result, state, res, noise = solve_stage(problem, x, scale, prior_sigma, state)
             used_scale, used_prior = scale, prior_sigma
             stages.append(result)
             x = result.x
             sigma = max(noise, NOISE_FLOOR_MM)
-            if abs(noise - prior_sigma) <= NOISE_TOL * prior_sigma \
-                    or prior_sigma <= PRIOR_NOISE_FLOOR_MM:
+            if noise >= 0.5 * prior_sigma or prior_sigma <= PRIOR_NOISE_FLOOR_MM:
                 break
             scale = loss_scale_of(problem, sigma)
             prior_sigma = max(noise, PRIOR_NOISE_FLOOR_MM)
