@@ -38,6 +38,11 @@ NOISE_FLOOR_MM = 1e-4  # the loss scale never goes below huber_k times this
 PRIOR_NOISE_FLOOR_MM = 1e-9  # the noise that weighs the prior (MAP) is at least this
 NOISE_ROUNDS = 4  # a stage is solved again (up to this often) while the noise estimate it
 #                   weighs the prior and scales the loss with falls by more than half
+#                   (so the prior may stay weighed by an earlier stage's noise, up to twice
+#                   the last's: on 60 simulated touches that stronger prior is what the noise
+#                   of the joint readings, which lies in the parameters' own directions and
+#                   which the residuals' figure understates, calls for; weighed by the last
+#                   figure, ur5 went from 0.86x to 1.08x the best prior in hindsight)
 OUTLIER_FLOOR_MM = 1e-3  # a row closer than this to its target is never an outlier
 SUSPECT_SIGMA = 3.0  # rows above this times the noise are checked for having been absorbed
 MAX_SUSPECTS = 10  # at most this many rows checked per stage
