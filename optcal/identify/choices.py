@@ -193,7 +193,9 @@ def pick(scores: list[Scores | None], default: int = 0,
                   f"{scores[default].rms:.3g} mm")
 
 
-def _doc(candidates: list[Candidate], scores, chosen: int, why: str, folds, **extra) -> dict:
+def choice_doc(candidates: list[Candidate], scores, chosen: int, why: str, folds, **extra
+               ) -> dict:
+    """A choice for the result: its candidates' figures, the chosen one, why, the folds."""
     return {"candidates": [{"label": c.label,
                             "predicted_rms_mm": None if s is None else s.rms,
                             "spread_mm": None if s is None else s.spread}
@@ -253,7 +255,7 @@ def choose_loss(robot: Robot, meas: Measurements, plate: Plate | None, opts: Ide
                 f" line {int(meas.lines[problem.rows[k]])}" if meas.lines is not None
                 else str(int(problem.rows[k])) for k in np.flatnonzero(rows)]
 
-    doc = _doc(candidates, scores, chosen, why, folds,
+    doc = choice_doc(candidates, scores, chosen, why, folds,
                excluded_touches=named(excluded & dropped),
                kept_touches=named(excluded & ~dropped))
     if chosen == 0:
@@ -366,7 +368,7 @@ def choose_families(robot: Robot, meas: Measurements, plate: Plate | None,
         return set(subsets[j]) < set(subsets[i])
 
     chosen, why = pick(scores, default=0, smaller=smaller, z=TERMS_SE)
-    doc.update(_doc(candidates, scores, chosen, why, cv.folds))
+    doc.update(choice_doc(candidates, scores, chosen, why, cv.folds))
     doc["priors"] = {k: math.degrees(v) for k, v in opts.prior.items()
                      if k.startswith(TERM_PARAMS)}
     doc["prior_unit"] = "deg (harmonic), deg per N m (compliance)"

@@ -29,7 +29,7 @@ import numpy as np
 
 from optcal.files.measurements import Measurements
 from optcal.files.plate import Plate
-from optcal.identify.choices import SIGNAL_MIN, TERMS_SE, Candidate, Fit, _doc, pick, signal
+from optcal.identify.choices import SIGNAL_MIN, TERMS_SE, Candidate, Fit, choice_doc, pick, signal
 from optcal.identify.crossval import CrossValidation
 from optcal.identify.downdate import Downdates
 from optcal.identify.options import IdentifyOptions
@@ -165,7 +165,7 @@ def choose_payload(robot: Robot, meas: Measurements, plate: Plate | None,
         chosen, why = 0, "the mass estimate is not positive"
     else:
         chosen, why = pick(scores, default=0, z=TERMS_SE)
-    doc.update(_doc([fixed, free], scores, chosen, why, cv.folds))
+    doc.update(choice_doc([fixed, free], scores, chosen, why, cv.folds))
     if chosen == 0:
         return result, doc
     mass, step = first.mass, first
