@@ -1,14 +1,16 @@
 """Measurement files: one row per touch or point.
 
 ``placement`` (optional, blank repeats the row above), ``hole`` (blank repeats the row above),
-``touch`` (optional), one column per joint (robot joint names, or q1..qn), in the robot file's
-joint units unless ``angle_unit`` says otherwise; optionally ``x,y,z``, a point measured by an
-external instrument (mm, in the instrument's frame; each placement of point rows is one set-up
-of the instrument). A row with x, y, z filled is a point and needs no hole; a row without them
-is a touch; a placement holds one kind only. The file may be written with ``,`` ``;`` or tab
-between the cells and with decimal commas (``optcal.files.tabular``). The joint columns are
-checked against the robot before anything else (``check_columns``). Bad input raises DataError
-naming the file, the 1-based line (header = line 1) and the column.
+``plane`` (optional: a flat face's id on a touch whose hole is empty, a plane touch; blank
+plane cells never repeat), ``touch`` (optional), one column per joint (robot joint names, or
+q1..qn), in the robot file's joint units unless ``angle_unit`` says otherwise; optionally
+``x,y,z``, a point measured by an external instrument (mm, in the instrument's frame; each
+placement of point rows is one set-up of the instrument). A row with x, y, z filled is a point
+and needs no hole; a row without them is a touch; a placement holds one kind only. The file
+may be written with ``,`` ``;`` or tab between the cells and with decimal commas
+(``optcal.files.tabular``). The joint columns are checked against the robot before anything
+else (``check_columns``). Bad input raises DataError naming the file, the 1-based line
+(header = line 1) and the column.
 """
 
 from __future__ import annotations
@@ -80,6 +82,7 @@ class Measurements:
     ``point`` (N, 3) is the measured point in the instrument's frame, mm, NaN on touch rows.
     ``angle_unit``: the unit the file's revolute joint values were read in (``deg`` or
     ``rad``), None for the robot file's; joint values written back go in the same unit.
+    ``plane`` (N,) the face id of a plane touch, "" on every other row.
     """
 
     file: str
@@ -93,10 +96,13 @@ class Measurements:
     has_placement: bool
     point: np.ndarray = field(default=None)  # type: ignore[assignment]  # NaN when None
     angle_unit: str | None = None
+    plane: np.ndarray = field(default=None)  # type: ignore[assignment]  # "" when None
 
     def __post_init__(self):
         if self.point is None:
             object.__setattr__(self, "point", np.full((len(self.q), 3), np.nan))
+        if self.plane is None:
+            object.__setattr__(self, "plane", np.array([""] * len(self.q), dtype=object))
 
     def __len__(self) -> int:
         return len(self.q)
@@ -118,17 +124,27 @@ class Measurements:
         return np.all(np.isfinite(self.point), axis=1)
 
     @property
+    def is_plane(self) -> np.ndarray:
+        """(N,) bool: the row is a plane touch (a face id, no hole)."""
+        return np.asarray(self.plane, dtype=object) != ""
+
+    @property
+    def is_hole(self) -> np.ndarray:
+        """(N,) bool: the row is a touch of a hole (neither a point nor a plane touch)."""
+        return ~self.is_point & ~self.is_plane
+
+    @property
     def has_point_columns(self) -> bool:
         """The file has the columns x, y and z (whether or not any row fills them)."""
         return all(c in self.cells.columns for c in POINT_COLUMNS)
 
     def groups(self) -> list[tuple[str, str, np.ndarray]]:
         """(placement, hole, row indices) for each touched hole, in order of appearance
-        (touch rows only)."""
+        (touches of holes only)."""
         cached = self.__dict__.get("_groups")  # immutable: computed once
         if cached is None:
             seen: dict[tuple[str, str], list[int]] = {}
-            for k in np.flatnonzero(~self.is_point):
+            for k in np.flatnonzero(self.is_hole):
                 seen.setdefault((self.placement[k], self.hole[k]), []).append(int(k))
             cached = [(pl, h, np.array(idx)) for (pl, h), idx in seen.items()]
             object.__setattr__(self, "_groups", cached)
@@ -145,7 +161,15 @@ class Measurements:
                        touch=self.touch[rows], q=self.q[rows], lines=self.lines[rows],
                        cells=self.cells.subset(rows) if isinstance(self.cells, TextCells)
                        else self.cells.iloc[rows].reset_index(drop=True),
-                       point=self.point[rows])
+                       point=self.point[rows], plane=self.plane[rows])
+
+    def plane_groups(self) -> list[tuple[str, str, np.ndarray]]:
+        """(placement, plane id, row indices) for each touched plane, in order of
+        appearance."""
+        seen: dict[tuple[str, str], list[int]] = {}
+        for k in np.flatnonzero(self.is_plane):
+            seen.setdefault((self.placement[k], self.plane[k]), []).append(int(k))
+        return [(pl, f, np.array(idx)) for (pl, f), idx in seen.items()]
 
 
 def make_measurements(q: np.ndarray, placement: str | Sequence[str] = DEFAULT_PLACEMENT,
@@ -154,8 +178,8 @@ def make_measurements(q: np.ndarray, placement: str | Sequence[str] = DEFAULT_PL
                       table: pd.DataFrame | TextCells | None = None,
                       robot: Robot | None = None,
                       joint_columns: Sequence[str] | None = None, file: str = "<data>",
-                      has_placement: bool | None = None, angle_unit: str | None = None
-                      ) -> Measurements:
+                      has_placement: bool | None = None, angle_unit: str | None = None,
+                      plane: Sequence[str] | None = None) -> Measurements:
     """Measurements from arrays: the one place that builds ``Measurements``.
 
     Parameters
@@ -173,6 +197,7 @@ def make_measurements(q: np.ndarray, placement: str | Sequence[str] = DEFAULT_PL
     joint_columns : default ``robot.joint_names`` (or q1..qn without a robot).
     has_placement : whether the placement was given (default: True unless it is one id).
     angle_unit : the unit of the file's revolute joint values (default the robot file's).
+    plane : face id per row of a plane touch ("" elsewhere); default "" everywhere.
     """
     q = np.atleast_2d(np.asarray(q, dtype=float))
     count = len(q)
@@ -181,12 +206,14 @@ def make_measurements(q: np.ndarray, placement: str | Sequence[str] = DEFAULT_PL
         placement = [placement] * count
     placement_arr = np.array([str(p) for p in placement], dtype=object)
     hole_arr = np.array([""] * count if hole is None else [str(h) for h in hole], dtype=object)
+    plane_arr = np.array([""] * count if plane is None else [str(f) for f in plane],
+                         dtype=object)
     point_arr = (np.full((count, 3), np.nan) if point is None
                  else np.asarray(point, dtype=float).reshape(-1, 3))
     touch_arr = np.full(count, np.nan) if touch is None else np.asarray(touch, dtype=float)
     lines_arr = (np.arange(2, count + 2) if lines is None else np.asarray(lines, dtype=int))
     for name, arr in (("placement", placement_arr), ("hole", hole_arr), ("point", point_arr),
-                      ("touch", touch_arr), ("lines", lines_arr)):
+                      ("touch", touch_arr), ("lines", lines_arr), ("plane", plane_arr)):
         if len(arr) != count:
             raise DataError(file, f"{name} has {len(arr)} rows, the joint values {count}")
     if robot is not None and q.shape[1] != robot.n_joints:
@@ -198,25 +225,29 @@ def make_measurements(q: np.ndarray, placement: str | Sequence[str] = DEFAULT_PL
         raise DataError(file, "a point needs three finite coordinates (x, y, z)",
                         line=int(lines_arr[partial[0]]))
     hole_arr[finite.all(axis=1)] = ""  # points have no hole
+    plane_arr[finite.all(axis=1)] = ""  # nor a plane
     if joint_columns is None:
         joint_columns = (robot.joint_names if robot is not None
                          else tuple(f"q{i}" for i in range(1, q.shape[1] + 1)))
     if table is None:
-        table = _table_of(q, placement_arr, hole_arr, touch_arr, point_arr, robot, angle_unit)
+        table = _table_of(q, placement_arr, hole_arr, touch_arr, point_arr, robot, angle_unit,
+                          plane_arr)
     return Measurements(file=file, placement=placement_arr, hole=hole_arr, touch=touch_arr,
                         q=q, lines=lines_arr, cells=table, joint_columns=tuple(joint_columns),
                         has_placement=True if has_placement is None else has_placement,
-                        point=point_arr, angle_unit=angle_unit)
+                        point=point_arr, angle_unit=angle_unit, plane=plane_arr)
 
 
-def _table_of(q, placement, hole, touch, point, robot, angle_unit) -> TextCells:
+def _table_of(q, placement, hole, touch, point, robot, angle_unit, plane=None) -> TextCells:
     def text(values):
         return ["" if not math.isfinite(v) else
                 (str(int(v)) if float(v).is_integer() and abs(v) < 2 ** 53 else repr(float(v)))
                 for v in values]
 
-    data: dict[str, list[str]] = {"placement": list(placement), "hole": list(hole),
-                                  "touch": text(touch)}
+    data: dict[str, list[str]] = {"placement": list(placement), "hole": list(hole)}
+    if plane is not None and any(plane):
+        data["plane"] = list(plane)
+    data["touch"] = text(touch)
     if robot is not None:
         q_file = robot.to_file_units(q, angle_unit)
         for j, name in enumerate(robot.joint_names):
@@ -362,12 +393,24 @@ def _check_one_kind_per_placement(placement: list[str], is_point: np.ndarray,
                             line=lines[k], column="x")
 
 
+def _planes(table: Table, is_point: np.ndarray) -> list[str]:
+    """Face id per row ("" where the ``plane`` cell is blank or the row is a point); blank
+    cells do not repeat the row above."""
+    if "plane" not in table.header:
+        return [""] * len(table.rows)
+    at = table.header.index("plane")
+    return ["" if is_point[k] or row[at].strip() == "" else hole_id(row[at])
+            for k, row in enumerate(table.rows)]
+
+
 def _holes(table: Table, placement: list[str], is_point: np.ndarray, file: str,
-           plate: Plate | None, hole_required: bool) -> list[str]:
-    """Hole id per row: "" on point rows, blanks filled down within a placement."""
+           plate: Plate | None, hole_required: bool, plane: list[str]) -> list[str]:
+    """Hole id per row: "" on point rows and plane touches, blanks filled down within a
+    placement from a touch of a hole (a blank after a plane touch is an error: plane cells
+    do not repeat)."""
     lines = table.lines
     if "hole" not in table.header:
-        touches = np.flatnonzero(~is_point)
+        touches = np.flatnonzero(~is_point & (np.asarray(plane, dtype=object) == ""))
         if touches.size and hole_required:
             raise DataError(file, f"missing column 'hole' ({_no_hole_hint(table, is_point)})",
                             line=1, column="hole")
@@ -382,10 +425,21 @@ def _holes(table: Table, placement: list[str], is_point: np.ndarray, file: str,
             hole.append("")
             continue
         h = hole_id(row[at]) if row[at].strip() != "" else ""
+        if plane[k] != "":
+            if h != "":
+                raise DataError(file, f"both a hole ({h!r}) and a plane ({plane[k]!r}): a "
+                                "touch is of a hole or of a plane", line=lines[k],
+                                column="plane")
+            hole.append("")
+            continue
         if h == "":
             if k == 0 or new_placement:
                 raise DataError(file, "blank hole on the first row of a placement",
                                 line=lines[k], column="hole")
+            if hole[-1] == "":
+                raise DataError(file, "blank hole and plane after a plane touch (plane cells "
+                                "do not repeat): name the hole or the plane", line=lines[k],
+                                column="hole")
             h = hole[-1]
         if plate is not None and h not in plate.holes:
             raise DataError(file, f"hole {h!r} is not in the plate file", line=lines[k],
@@ -459,12 +513,13 @@ def parse_measurements(text: str, robot: Robot, file: str = "<data>",
     has_placement = "placement" in table.header
     placement = _fill_down(table, "placement", DEFAULT_PLACEMENT)
     _check_one_kind_per_placement(placement, is_point, table.lines, file)
-    hole = _holes(table, placement, is_point, file, plate, hole_required)
+    plane = _planes(table, is_point)
+    hole = _holes(table, placement, is_point, file, plate, hole_required, plane)
     frame = _plain_numbers(TextCells(tuple(table.header), table.rows), table)
     return make_measurements(robot.to_internal(q_file, angle_unit), placement, hole,
                              point=point, touch=_touch_numbers(table, file), lines=table.lines,
                              table=frame, joint_columns=joint_cols, file=file,
-                             has_placement=has_placement, angle_unit=angle_unit)
+                             has_placement=has_placement, angle_unit=angle_unit, plane=plane)
 
 
 def _plain_numbers(cells: TextCells, table: Table) -> TextCells:
@@ -472,7 +527,7 @@ def _plain_numbers(cells: TextCells, table: Table) -> TextCells:
     decimal point, so that the table writes back as a CSV that reads the same numbers."""
     if table.dialect.decimal != ",":
         return cells
-    numeric = [k for k, c in enumerate(cells.header) if c not in ("", "placement", "hole")]
+    numeric = [k for k, c in enumerate(cells.header) if c not in ("", "placement", "hole", "plane")]
     rows = []
     for row in cells.rows:
         row = list(row)
@@ -541,13 +596,17 @@ def angle_unit_hint(meas: Measurements, robot: Robot) -> str | None:
 
 
 def measurements_frame(robot: Robot, placement, hole, touch, q: np.ndarray,
-                       extra: dict[str, np.ndarray] | None = None) -> pd.DataFrame:
-    """A measurement table (file units) from internal joint values q (N, n)."""
+                       extra: dict[str, np.ndarray] | None = None, plane=None
+                       ) -> pd.DataFrame:
+    """A measurement table (file units) from internal joint values q (N, n); a ``plane``
+    column when ``plane`` (N,) names a face on any row."""
     import pandas as pd
 
     q_file = robot.to_file_units(np.atleast_2d(q))
-    data: dict[str, object] = {"placement": list(placement), "hole": list(hole),
-                               "touch": [int(t) for t in touch]}
+    data: dict[str, object] = {"placement": list(placement), "hole": list(hole)}
+    if plane is not None and any(str(f) for f in plane):
+        data["plane"] = [str(f) for f in plane]
+    data["touch"] = [int(t) for t in touch]
     for j, name in enumerate(robot.joint_names):
         data[name] = q_file[:, j]
     for key, values in (extra or {}).items():
@@ -556,11 +615,12 @@ def measurements_frame(robot: Robot, placement, hole, touch, q: np.ndarray,
 
 
 def read_back_readings(robot: Robot, placement, hole, touch, q: np.ndarray,
-                       plate: Plate | None = None, file: str = "<data>") -> Measurements:
-    """Joint readings q (N, n, internal units) with their placement, hole and touch (N,) as
-    ``optcal identify`` reads them: written as a measurement table (file units, the text
-    ``optcal simulate`` writes) and parsed back, in memory."""
-    frame = measurements_frame(robot, placement, hole, touch, q)
+                       plate: Plate | None = None, file: str = "<data>", plane=None
+                       ) -> Measurements:
+    """Joint readings q (N, n, internal units) with their placement, hole, touch (and
+    plane) (N,) as ``optcal identify`` reads them: written as a measurement table (file
+    units, the text ``optcal simulate`` writes) and parsed back, in memory."""
+    frame = measurements_frame(robot, placement, hole, touch, q, plane=plane)
     return parse_measurements(frame.to_csv(index=False, lineterminator="\n"), robot,
                               file=file, plate=plate)
 

@@ -60,7 +60,7 @@ class HolePoints(Observation):
     @classmethod
     def claims(cls, meas, plate) -> np.ndarray:
         """The touches, when there is no plate pattern."""
-        return ~np.asarray(meas.is_point, dtype=bool) & (plate is None)
+        return np.asarray(meas.is_hole, dtype=bool) & (plate is None)
 
     @classmethod
     def from_measurements(cls, robot, meas, rows, plate, positions):

@@ -75,7 +75,7 @@ class PlatePattern(RigidPoses):
     @classmethod
     def claims(cls, meas, plate) -> np.ndarray:
         """The touches, when there is a plate pattern."""
-        return ~np.asarray(meas.is_point, dtype=bool) & (plate is not None)
+        return np.asarray(meas.is_hole, dtype=bool) & (plate is not None)
 
     @classmethod
     def from_measurements(cls, robot, meas, rows, plate, positions):
