@@ -696,3 +696,129 @@ def simulate_points(true_robot: Robot, rng: np.random.Generator, poses: int = 40
     return PointExperiment(placement=names, touch=touch, q_recorded=q_recorded, q_true=q_true,
                            point_measured=point_measured, point_true=point_true,
                            instruments=matrices)
+
+
+# --------------------------------------------------------------------- face touches
+FACE_TOUCHES = 12  # default touches per face and placement
+BOWL_SHAPE_RMS = math.sqrt(8.0 / 45.0)  # RMS of (u^2 + v^2) - 2/3 over the square [-1, 1]^2
+
+
+@dataclass(frozen=True)
+class FaceExperiment:
+    """Simulated plane touches: per touch placement, face id, touch number, recorded and
+    error-free joint values (internal units), the stylus direction (world) and the sphere
+    centre the true robot rested at (mm)."""
+
+    placement: np.ndarray
+    plane: np.ndarray
+    touch: np.ndarray
+    q_recorded: np.ndarray
+    q_true: np.ndarray
+    directions: np.ndarray
+    centre_true: np.ndarray
+
+
+def face_extent(plate: Plate, face: str) -> tuple[np.ndarray, np.ndarray, float]:
+    """(centre (3,), in-plane axes (3, 2), half-size mm) of the square of a face the
+    simulator touches, plate frame: about the holes' centroid projected onto the face, as
+    wide as the hole pattern (at least 20 mm)."""
+    f = plate.faces[face]
+    n, p0 = np.asarray(f.normal, dtype=float), np.asarray(f.point, dtype=float)
+    holes = np.array(list(plate.holes.values()), dtype=float)
+    c = holes.mean(axis=0)
+    c = c - ((c - p0) @ n) * n
+    helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(n, helper)
+    u /= np.linalg.norm(u)
+    axes = np.stack([u, np.cross(n, u)], axis=1)
+    spread = (holes - c) @ axes
+    half = max(float(np.abs(spread).max()) if spread.size else 0.0, 20.0)
+    return c, axes, half
+
+
+def bowl_height(uv: np.ndarray, half: float, bowl_mm: float) -> np.ndarray:
+    """Height (N,) mm along the face's normal of a shallow bowl at in-plane coordinates uv
+    (N, 2) of a square face of half-size ``half``: a paraboloid, lowest at the centre, of
+    RMS ``bowl_mm`` about its mean over the square."""
+    rho = np.sum((np.asarray(uv, dtype=float) / half) ** 2, axis=1)
+    return bowl_mm / BOWL_SHAPE_RMS * (rho - 2.0 / 3.0)
+
+
+def simulate_face_touches(true_robot: Robot, plate: Plate, rng: np.random.Generator,
+                          touches: int = FACE_TOUCHES, placements: list[str] | None = None,
+                          seat_noise: float | Seating = SEAT_NOISE_MM,
+                          joint_noise: float = JOINT_NOISE, bowl_mm: float = 0.0,
+                          faces: list[str] | None = None, max_attempts: int = 20,
+                          joint_decimals: int | None = None) -> FaceExperiment:
+    """Make ``true_robot`` rest its probe ``touches`` times on every face (``faces``,
+    default all the plate declares) at every placement, at points spread uniformly over the
+    face's square (``face_extent``), stylus directions in the tilt cone about the face's
+    inward normal. The sphere centre rests on the face moved out by the sphere's radius,
+    plus the bowl (``bowl_height``, ``bowl_mm`` RMS about the best plane, 0: flat) and
+    seating noise along the normal only (``seat_noise`` 1-sigma mm, or a ``Seating``'s
+    noise; a ball on a flat face has no lateral seat)."""
+    names = _placements(plate, placements, None, None)
+    faces = list(plate.faces) if faces is None else list(faces)
+    if not faces:
+        raise PlanningError(None, "the plate file declares no faces to touch")
+    for face in faces:
+        if face not in plate.faces:
+            raise PlanningError(None, f"face '{face}' is not in the plate file")
+    seating = _seating(seat_noise)
+    axis = true_robot.tool_axis_unit()
+    placement_col, plane_col, touch_col, qs, dirs_all, centres = [], [], [], [], [], []
+    for name in names:
+        T = plate.placements[name].T_world_plate()
+        q_ref = reference_configuration(true_robot, plate, name, rng)
+        for face in faces:
+            c, axes, half = face_extent(plate, face)
+            m = np.asarray(plate.faces[face].normal, dtype=float)
+            uv = rng.uniform(-half, half, size=(touches, 2))
+            along = plate.sphere_radius + bowl_height(uv, half, bowl_mm) \
+                + seating.draw(touches, rng)[:, 2]
+            local = c + uv @ axes.T + along[:, None] * m
+            centre = local @ T[:3, :3].T + T[:3, 3]
+            n_w = T[:3, :3] @ m
+            q = np.zeros((touches, true_robot.n_joints))
+            dirs = np.zeros((touches, 3))
+            missing = np.arange(touches)
+            for _ in range(max_attempts):
+                d, spin = _cone_directions(-n_w, plate.max_tilt, missing.size, rng)
+                result = reach(true_robot, centre[missing], frame_from_axis(axis, d, spin),
+                               rng, q_ref=q_ref, starts=4)
+                q[missing[result.ok]] = result.q[result.ok]
+                dirs[missing[result.ok]] = d[result.ok]
+                missing = missing[~result.ok]
+                if missing.size == 0:
+                    break
+            if missing.size:
+                raise PlanningError(None, f"placement {name}: face {face} cannot be reached "
+                                    f"in {max_attempts} attempts")
+            placement_col += [name] * touches
+            plane_col += [face] * touches
+            touch_col += list(range(1, touches + 1))
+            qs.append(q)
+            dirs_all.append(dirs)
+            centres.append(centre)
+    q_true, q_rec = recorded_joints(true_robot, np.concatenate(qs), joint_noise, rng,
+                                    joint_decimals)
+    return FaceExperiment(placement=np.array(placement_col, dtype=object),
+                          plane=np.array(plane_col, dtype=object), touch=np.array(touch_col),
+                          q_recorded=q_rec, q_true=q_true, directions=np.concatenate(dirs_all),
+                          centre_true=np.concatenate(centres))
+
+
+def _cone_directions(axis: np.ndarray, max_tilt: float, count: int, rng: np.random.Generator
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Unit directions (count, 3) uniform on the cap of half-angle ``max_tilt`` (rad) about
+    the unit ``axis``, and spins (count,) rad."""
+    cos_tilt = 1.0 - rng.random(count) * (1.0 - math.cos(max_tilt))
+    sin_tilt = np.sqrt(np.maximum(0.0, 1.0 - cos_tilt ** 2))
+    azimuth = rng.random(count) * 2.0 * math.pi
+    helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(axis, helper)
+    u /= np.linalg.norm(u)
+    v = np.cross(axis, u)
+    d = (sin_tilt * np.cos(azimuth))[:, None] * u + (sin_tilt * np.sin(azimuth))[:, None] * v \
+        + cos_tilt[:, None] * axis
+    return d, rng.random(count) * 2.0 * math.pi

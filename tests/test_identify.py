@@ -102,7 +102,7 @@ def test_per_row_derivatives_match_finite_differences(with_plate):
     fun = _row_functions(problem, obs)
     rng = np.random.default_rng(1)
     m, k = problem.n_free, 0
-    q, a = problem.q[k], obs.local[k]
+    q, a = problem.q[k], obs.row_data()[k]
     x = rng.normal(size=m) * 0.1
     nu = obs.nuisance0[obs.group[k]] + rng.normal(size=obs.n_local) * 0.1
     z = np.concatenate([x, nu])

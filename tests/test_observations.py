@@ -120,13 +120,21 @@ def test_the_registry_names_each_kind_and_picks_the_touches_kind(plate):
     assert [kind_named(k.kind) for k in KINDS] == list(KINDS)
     assert touch_kind(plate) is PlatePattern and touch_kind(None) is HolePoints
     with pytest.raises(KeyError, match="known: plate pattern, hole points"):
-        kind_named("plane touches")
+        kind_named("no such kind")
     from types import SimpleNamespace
 
-    rows = SimpleNamespace(is_point=np.array([False, True]))  # a touch, a measured point
+    # a touch of a hole, a measured point, a plane touch
+    rows = SimpleNamespace(is_point=np.array([False, True, False]),
+                           is_hole=np.array([True, False, False]),
+                           is_plane=np.array([False, False, True]),
+                           plane=np.array(["", "", "table"], dtype=object),
+                           placement=np.array(["A", "T", "A"], dtype=object))
     for plate_or_none in (plate, None):  # every row is claimed by exactly one kind
-        claimed = np.sum([k.claims(rows, plate_or_none) for k in KINDS], axis=0)
-        assert claimed.tolist() == [1, 1]
+        taken = np.zeros(3, dtype=bool)
+        for k in KINDS:
+            claimed = k.claims(rows, plate_or_none) & ~taken
+            taken |= claimed
+        assert taken.all()
 
 
 def test_holdout_groups_are_the_hole_the_placement_and_the_setup(pattern, rng):

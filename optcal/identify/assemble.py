@@ -155,7 +155,7 @@ def _rows(problem: IdentificationProblem, outcome: FitOutcome, res_before, res_a
     n_after = np.linalg.norm(res_after, axis=1)
     n_before = np.linalg.norm(res_before, axis=1)
     limit = max(problem.options.outlier_sigma * outcome.sigma * math.sqrt(3.0), 1e-3)
-    pos_after = res_after + problem.targets(x)
+    pos_after = problem.probe_points(problem.parameters_of(x))
     row_of = {int(r): k for k, r in enumerate(problem.rows)}
     rows, outliers, notes = [], [], []
     for r in range(len(meas)):
@@ -281,7 +281,7 @@ def assemble_result(problem: IdentificationProblem, outcome: FitOutcome,
     used = outcome.weights > 0
     res_after, res_before = problem.residuals(x), problem.residuals(problem.x0)
     n_after, n_before = (np.linalg.norm(r, axis=1) for r in (res_after, res_before))
-    dof = problem.noise_dof(int(used.sum()))
+    dof = problem.noise_dof(int(used.sum()), used)
     sigma = math.sqrt(float(np.sum(res_after[used] ** 2)) / dof)
     cov, A, cov_notes = covariance(problem, outcome, sigma)
     estimates, bound_notes = _estimates(problem, p_hat, cov)

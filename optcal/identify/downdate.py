@@ -33,7 +33,7 @@ class Downdates:
         self.problem, self.x = problem, np.asarray(outcome.x, dtype=float)
         m = problem.n_free
         r, Jx, Jn = problem.linearise(self.x)
-        self.points = r + problem.targets(self.x)  # the probe points of the fit (N, 3) mm
+        self.points = problem.probe_points(problem.parameters_of(self.x))  # (N, 3) mm
         w = np.asarray(outcome.weights, dtype=float)
         self.used = w > 0
         K, K3, grad = curvature(problem.options.loss, r, w, outcome.loss_scale, unit=False)

@@ -48,10 +48,23 @@ StageSolver = Callable[[IdentificationProblem, np.ndarray, np.ndarray, float, fl
                        tuple[FitStage, Any]]
 
 
-def robust_sigma(res: np.ndarray, used: np.ndarray, dof: int) -> float:
-    """Robust per-axis noise (mm): 1.4826 MAD of the residual components of the used rows,
-    corrected for the fitted degrees of freedom."""
-    comp = res[used].ravel()
+def residual_components(res: np.ndarray, dims: np.ndarray | None = None) -> np.ndarray:
+    """The residuals' independent components: the 3 of each row, or of a row measured along
+    one normal (``dims`` 1) its signed length (the sign of its largest component)."""
+    if dims is None or np.all(dims == 3):
+        return res.ravel()
+    one = dims == 1
+    big = np.abs(res[one]).argmax(axis=1)
+    signed = np.linalg.norm(res[one], axis=1) * np.sign(res[one][np.arange(one.sum()), big])
+    return np.concatenate([res[~one].ravel(), signed])
+
+
+def robust_sigma(res: np.ndarray, used: np.ndarray, dof: int,
+                 dims: np.ndarray | None = None) -> float:
+    """Robust per-axis noise (mm): 1.4826 MAD of the residual components of the used rows
+    (``residual_components``, ``dims`` (N,) each row's residual dimension), corrected for
+    the fitted degrees of freedom."""
+    comp = residual_components(res[used], None if dims is None else np.asarray(dims)[used])
     if comp.size == 0:
         return 0.0
     mad = 1.4826 * float(np.median(np.abs(comp - np.median(comp))))
@@ -133,7 +146,8 @@ def staged_fit(problem: IdentificationProblem, stage: StageSolver, name: str, *,
     stages.append(result)
     x = result.x
     res = problem.residuals(x)
-    noise = robust_sigma(res, weights > 0, problem.noise_dof(N))
+    dims = problem.residual_dims
+    noise = robust_sigma(res, weights > 0, problem.noise_dof(N, weights > 0), dims)
     sigma = max(noise, NOISE_FLOOR_MM)
     refits = 0
     excluded = np.zeros(N, dtype=bool)
@@ -144,7 +158,8 @@ def staged_fit(problem: IdentificationProblem, stage: StageSolver, name: str, *,
         residuals and the noise they show."""
         result, state = stage(problem, x, weights, scale, prior_sigma, state)
         res, used = problem.residuals(result.x), weights > 0
-        return result, state, res, robust_sigma(res, used, problem.noise_dof(int(used.sum())))
+        return result, state, res, robust_sigma(res, used, problem.noise_dof(
+            int(used.sum()), used), problem.residual_dims)
 
     if estimates_prior(problem):
         scales = prior_scales.estimate(original, x, weights, max(noise, PRIOR_NOISE_FLOOR_MM))

@@ -147,17 +147,26 @@ class IdentificationProblem:
         return pos, Jp[:, :, self.free] * self.scales
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
-        """Row residuals (N, 3) mm: probe point minus its target."""
-        return self.probe_points(self.parameters_of(x)) - self.targets(x)
+        """Row residuals (N, 3) mm: probe point minus its target (along the row's normal
+        for a row measured along one only, ``Observation.residuals``)."""
+        pos = self.probe_points(self.parameters_of(x))
+        parts = self.observations.parts(self.nuisance_of(x))
+        if not parts:
+            return pos
+        return np.concatenate([o.residuals(v, pos[s]) for o, v, s in zip(
+            self.observations, parts, self.observations.spans, strict=True)])
 
     def linearise(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
         """Residuals r (N, 3), d r / d corrections (N, 3, m) and, per observation, d r / d
-        the row's own group nuisance (N_o, 3, n_local) (that is, minus the target's)."""
-        pos, Jx = self.positions(x)
+        the row's own group nuisance (N_o, 3, n_local) (``Observation.linearise``)."""
+        pos, Jp = self.positions(x)
         parts = self.observations.parts(self.nuisance_of(x))
-        r = pos - self.observations.targets(self.nuisance_of(x))
-        Jn = [-o.target_jacobian(v) for o, v in zip(self.observations, parts, strict=True)]
-        return r, Jx, Jn
+        out = [o.linearise(v, pos[s], Jp[s]) for o, v, s in zip(
+            self.observations, parts, self.observations.spans, strict=True)]
+        if not out:
+            return pos, Jp, []
+        return (np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out]),
+                [o[2] for o in out])
 
     def information_jacobian(self, x: np.ndarray, used: np.ndarray | None = None
                              ) -> np.ndarray:
@@ -174,9 +183,19 @@ class IdentificationProblem:
         pos, Jx = self.positions(x, q)
         return pos, Jx / self.scales
 
-    def noise_dof(self, n_used: int) -> int:
-        """Degrees of freedom of the residuals: 3 N_used - m - nuisance."""
-        return max(3 * n_used - self.n_free - self.n_nuisance, 1)
+    @property
+    def residual_dims(self) -> np.ndarray:
+        """Degrees of freedom (N,) of each row's residual: 3, or 1 for a plane touch."""
+        return self.observations.residual_dims()
+
+    def noise_dof(self, n_used: int, used: np.ndarray | None = None) -> int:
+        """Degrees of freedom of the residuals: the used rows' residual dimensions (3 per
+        row, 1 per plane touch; ``used`` (N,) bool, else ``n_used`` rows of the mean
+        dimension) minus m and the nuisance."""
+        dims = self.residual_dims
+        total = (int(dims[np.asarray(used, dtype=bool)].sum()) if used is not None
+                 else int(round(n_used * float(dims.mean()))) if dims.size else 3 * n_used)
+        return max(total - self.n_free - self.n_nuisance, 1)
 
     def subproblem(self, rows: np.ndarray) -> IdentificationProblem:
         """The same problem (identifiable set, bounds, nuisance layout) on a subset of its
@@ -269,8 +288,10 @@ def build_problem(robot: Robot, meas: Measurements, plate: Plate | None = None,
     parts, dropped = _observations(robot, meas, plate)
     notes: list[str] = []
     for d in dropped:
-        msg = (f"hole {d['hole']} of placement {d['placement']} was {d['reason']}: "
-               "it carries no information without the plate pattern and is dropped")
+        what = d.get("what", f"hole {d['hole']}")
+        msg = (f"{what} of placement {d['placement']} was {d['reason']}: it carries no "
+               "information" + ("" if "what" in d else " without the plate pattern")
+               + " and is dropped")
         warnings.warn(msg, stacklevel=2)
         notes.append(msg)
     if not parts and dropped:

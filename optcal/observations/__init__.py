@@ -10,7 +10,10 @@ grouping and its live check (``optcal.observations.base`` says what each of thes
   touch's hole in the plate frame (6 unknowns per placement, ``rigid``);
 - ``InstrumentPoints`` (``instrument_points``): points measured by an external instrument
   (laser tracker) in its own frame, one unknown instrument pose per set-up, the same form with
-  ``a_i`` the measured point.
+  ``a_i`` the measured point;
+- ``PlaneTouches`` (``plane_touches``): touches resting on a flat face, one unknown plane per
+  face and placement (3 unknowns), each row measured along the plane's normal only; a face
+  the plate file declares moves instead with its placement's pose (``PlatePattern``).
 
 ``registry`` lists the kinds and builds them from data (``observations_of``, ``kind_named``,
 ``touch_kind``); ``ObservationSet`` stacks several. Identification, identifiability, the
@@ -27,11 +30,12 @@ from optcal.observations.hole_points import (
 )
 from optcal.observations.instrument_points import InstrumentPoints
 from optcal.observations.observation_set import ObservationSet
+from optcal.observations.plane_touches import PlaneTouches, best_plane, flatness
 from optcal.observations.plate_pattern import PlatePattern, check_plate
 from optcal.observations.registry import KINDS, kind_named, observations_of, touch_kind
 from optcal.observations.rigid import RigidPoses
 
 __all__ = ["KINDS", "MIN_ORIENTATION_SPREAD_DEG", "PRISMATIC_REFERENCE_MM", "HolePoints",
-           "InstrumentPoints", "Observation", "ObservationSet", "PlatePattern", "RigidPoses",
-           "check_plate", "group_means", "group_rows", "indices_of", "kind_named",
-           "observations_of", "orientation_spread", "touch_kind"]
+           "InstrumentPoints", "Observation", "ObservationSet", "PlaneTouches", "PlatePattern",
+           "RigidPoses", "best_plane", "check_plate", "flatness", "group_means", "group_rows",
+           "indices_of", "kind_named", "observations_of", "orientation_spread", "touch_kind"]

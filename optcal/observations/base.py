@@ -16,6 +16,12 @@ a target ``c_i`` that depends on the nuisance ``nu_g`` of its group; its residua
 - which data rows it claims (``claims``) and how it is built from them
   (``from_measurements``, ``of_rows``).
 
+Rows may measure along one direction only (a probe resting on a flat face: the sphere centre
+is known to lie on a plane): for those ``normals`` gives the unit normal ``n_i`` and the
+residual is the part of ``p - c_i`` along it, ``r_i = n_i n_i^T (p - c_i)`` (its norm the
+signed distance to the plane through ``c_i``), one degree of freedom instead of three
+(``residual_dims``). ``residuals`` and ``linearise`` hold the one formula for both.
+
 Each observation holds its own rows (``group`` sorted), its start values (``nuisance0``, from
 the nominal model's positions) and the per-row known points.
 """
@@ -109,10 +115,71 @@ class Observation(ABC):
         """The directions (N, 3, k) in which the group's nuisance moves the targets (N, 3),
         well scaled (for elimination and for planning's information)."""
 
+    # ----------------------------------------------------------------- rows along a normal
+    def normals(self, nuisance: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """The unit normal (N, 3) of each row measured along one direction only (zero on
+        rows measured in full) and its derivative w.r.t. the group's nuisance (N, 3,
+        n_local); None when every row is measured in full."""
+        return None
+
+    def normals_at(self, targets: np.ndarray) -> np.ndarray | None:
+        """``normals`` (N, 3) at the nuisance whose targets are ``targets`` (N, 3)."""
+        return None
+
+    def residual_dims(self) -> np.ndarray:
+        """Degrees of freedom (N,) of each row's residual: 3, or 1 along a normal."""
+        return np.full(len(self), 3)
+
+    def residuals(self, nuisance: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Row residuals (N, 3) mm of the probe points (N, 3): ``p - c``, or its part along
+        the row's normal."""
+        e = np.asarray(points, dtype=float) - self.targets(nuisance)
+        nd = self.normals(nuisance)
+        if nd is None:
+            return e
+        n = nd[0]
+        along = np.einsum("ni,ni->n", n, e)[:, None] * n
+        return np.where(np.any(n != 0.0, axis=1)[:, None], along, e)
+
+    def linearise(self, nuisance: np.ndarray, points: np.ndarray, Jp: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Residuals (N, 3), their Jacobian w.r.t. whatever moves the probe points given
+        theirs ``Jp`` (N, 3, m), and w.r.t. the group's nuisance (N, 3, n_local)."""
+        e = np.asarray(points, dtype=float) - self.targets(nuisance)
+        Jc = self.target_jacobian(nuisance)
+        nd = self.normals(nuisance)
+        if nd is None:
+            return e, Jp, -Jc
+        n, dn = nd
+        face = np.any(n != 0.0, axis=1)
+        s = np.einsum("ni,ni->n", n, e)
+        r = np.where(face[:, None], s[:, None] * n, e)
+        Jx = np.where(face[:, None, None],
+                      n[:, :, None] * np.einsum("ni,nim->nm", n, Jp)[:, None, :], Jp)
+        ds = np.einsum("ni,nik->nk", e, dn) - np.einsum("ni,nik->nk", n, Jc)
+        Jn = np.where(face[:, None, None], dn * s[:, None, None]
+                      + n[:, :, None] * ds[:, None, :], -Jc)
+        return r, Jx, Jn
+
+    def row_data(self) -> np.ndarray:
+        """The per-row known values (N, k) the CasADi residual reads (default ``local``)."""
+        return self.local
+
+    def residual_ca(self, p, nu, a):
+        """The residual of one row as a CasADi expression of its probe point ``p`` (3), its
+        group's nuisance ``nu`` and its ``row_data`` ``a``."""
+        return p - self.target_ca(nu, a)
+
     def eliminate(self, J: np.ndarray, targets: np.ndarray) -> np.ndarray:
-        """The Jacobian (N, 3, P) with the nuisance projected out of each group."""
+        """The Jacobian (N, 3, P) with the nuisance projected out of each group (rows along
+        a normal: their parts along it)."""
         J = np.asarray(J, dtype=float)
         D = self.directions(targets)
+        n = self.normals_at(targets)
+        if n is not None:
+            face = np.any(n != 0.0, axis=1)[:, None, None]
+            J = np.where(face, n[:, :, None] * np.einsum("ni,nim->nm", n, J)[:, None], J)
+            D = np.where(face, n[:, :, None] * np.einsum("ni,nik->nk", n, D)[:, None], D)
         out = np.empty_like(J)
         for rows in group_rows(self.group):
             G = D[rows].reshape(-1, D.shape[-1])

@@ -94,6 +94,11 @@ class ObservationSet:
             parts.append(o.subset(mine))
         return ObservationSet(tuple(parts))
 
+    def residual_dims(self) -> np.ndarray:
+        """Degrees of freedom (N,) of each row's residual (``Observation.residual_dims``)."""
+        out = [o.residual_dims() for o in self.observations]
+        return np.concatenate(out) if out else np.zeros(0, dtype=int)
+
     def row_groups(self) -> np.ndarray:
         """A group label (N,) per row, unique across the observations."""
         out, offset = [], 0

@@ -8,9 +8,11 @@ import numpy as np
 from optcal.observations.base import Observation
 from optcal.observations.hole_points import HolePoints
 from optcal.observations.instrument_points import InstrumentPoints
+from optcal.observations.plane_touches import PlaneTouches
 from optcal.observations.plate_pattern import PlatePattern
 
-KINDS: tuple[type[Observation], ...] = (PlatePattern, HolePoints, InstrumentPoints)
+KINDS: tuple[type[Observation], ...] = (PlatePattern, HolePoints, InstrumentPoints,
+                                        PlaneTouches)
 
 
 def kind_named(name: str) -> type[Observation]:

@@ -65,12 +65,12 @@ def _row_functions(problem: IdentificationProblem, obs: Observation) -> dict[str
     robot, loss = problem.robot, problem.options.loss
     n, m = robot.n_joints, problem.n_free
     q, x = ca.SX.sym("q", n), ca.SX.sym("x", m)
-    nu, a = ca.SX.sym("nu", obs.n_local), ca.SX.sym("a", obs.local.shape[1])
+    nu, a = ca.SX.sym("nu", obs.n_local), ca.SX.sym("a", obs.row_data().shape[1])
     w, s = ca.SX.sym("w"), ca.SX.sym("s")
     p = ca.SX(ca.DM(problem.p0))
     for j, k in enumerate(problem.free):
         p[int(k)] = float(problem.p0[k]) + float(problem.scales[j]) * x[j]
-    r = sphere_position_ca(tuple(jt.type for jt in robot.joints), q, p) - obs.target_ca(nu, a)
+    r = obs.residual_ca(sphere_position_ca(tuple(jt.type for jt in robot.joints), q, p), nu, a)
     value = w * s * s * loss.rho_ca(r / s)
     z = ca.vertcat(x, nu)
     Jz = ca.jacobian(r, z)
@@ -121,7 +121,8 @@ def _nlp_key(problem: IdentificationProblem) -> tuple:
     return (tuple(j.type for j in robot.joints), tuple(problem.p0.tolist()), opts.loss,
             exact_hessian(problem), tuple(problem.free.tolist()),
             tuple(problem.scales.tolist()), opts.max_iter or MAX_ITER, opts.tol,
-            tuple((type(o).__name__, tuple(o.group.tolist()), o.n_groups)
+            tuple((type(o).__name__, tuple(o.group.tolist()), o.n_groups,
+                   o.row_data().shape[1])
                   for o in problem.observations))
 
 
@@ -142,7 +143,7 @@ def nlp_for(problem: IdentificationProblem) -> NLPSolver:
         fun = _row_functions(problem, o)
         N_o = len(o)
         V = ca.MX.sym("nuisance", o.n_local, o.n_groups)
-        A = ca.MX.sym("local", o.local.shape[1], N_o)
+        A = ca.MX.sym("local", o.row_data().shape[1], N_o)
         sel = ca.DM(ca.Sparsity.triplet(o.n_groups, N_o, o.group.tolist(), list(range(N_o))),
                     [1.0] * N_o)
         Vt = ca.mtimes(V, sel)
@@ -185,7 +186,7 @@ def nlp_parameters(problem: IdentificationProblem, weights: np.ndarray, loss_sca
     """The NLP's parameter vector for row weights (N,), loss scale and noise (mm)."""
     parts = [problem.q.ravel(), np.asarray(weights, dtype=float), [loss_scale],
              sigma ** 2 * problem.prior_precision]
-    parts += [o.local.ravel() for o in problem.observations]
+    parts += [o.row_data().ravel() for o in problem.observations]
     return np.concatenate([np.asarray(v, dtype=float).ravel() for v in parts])
 
 
