@@ -55,6 +55,15 @@ def add_arguments(parser) -> None:
     parser.add_argument("--harmonic", type=float, default=0.0, metavar="DEG",
                         help="give the true robot first-harmonic joint errors (sin q and cos "
                         "q parts): 1-sigma, deg (default 0, off)")
+    parser.add_argument("--face-touches", type=int, default=None, metavar="N",
+                        help="where the plate file declares faces: rest the probe N times on "
+                        "every face at every placement (plane rows), at points spread over "
+                        "the face, with the seating noise along the face's normal (default "
+                        "12; 0: no face touches)")
+    parser.add_argument("--face-bowl", type=float, default=0.0, metavar="MM",
+                        help="make every face a shallow bowl (a paraboloid, lowest at its "
+                        "centre) of MM RMS about its best plane, as real tables are (default "
+                        "0: flat)")
     optional_positional(parser, "plate")
 
 
@@ -66,12 +75,15 @@ def _check_options(args):
 
     if args.touches < 1:
         raise DataError(None, f"--touches must be at least 1, got {args.touches}")
+    if args.face_touches is not None and args.face_touches < 0:
+        raise DataError(None, f"--face-touches must be at least 0, got {args.face_touches}")
     if args.joint_decimals is not None and args.joint_decimals < 0:
         raise DataError(None, f"--joint-decimals must be at least 0, got {args.joint_decimals}")
     for flag, value in (("--seat-noise", args.seat_noise), ("--joint-noise", args.joint_noise),
                         ("--error-scale", args.error_scale),
                         ("--point-noise", args.point_noise),
-                        ("--compliance", args.compliance), ("--harmonic", args.harmonic)):
+                        ("--compliance", args.compliance), ("--harmonic", args.harmonic),
+                        ("--face-bowl", args.face_bowl)):
         if value is not None and (not math.isfinite(value) or value < 0):
             raise DataError(None, f"{flag} must be a finite number >= 0, got {value}")
     point_plan = bool(args.plan) and args.plate is None
@@ -161,10 +173,12 @@ def run(args) -> int:
     from optcal.model.robot import load_robot, robot_to_yaml
     from optcal.progress import Progress
     from optcal.simulate import (
+        FACE_TOUCHES,
         REAL,
         ErrorPreset,
         perturb_robot,
         perturb_terms,
+        simulate_face_touches,
         simulate_points,
         simulate_touches,
     )
@@ -204,12 +218,24 @@ def run(args) -> int:
                                          exp.q_recorded))
         holes = len(set(zip(exp.placement, exp.hole, strict=True)))
         counts.append(f"{len(exp.q_recorded)} touches ({holes} holes)")
+    per_face = FACE_TOUCHES if args.face_touches is None else args.face_touches
+    if plate is not None and plate.faces and per_face > 0:
+        faces = simulate_face_touches(truth, plate, rng, touches=per_face,
+                                      placements=placements, seat_noise=seating,
+                                      joint_noise=args.joint_noise, bowl_mm=args.face_bowl,
+                                      joint_decimals=args.joint_decimals)
+        frames.append(measurements_frame(robot, faces.placement, [""] * len(faces.plane),
+                                         faces.touch, faces.q_recorded, plane=faces.plane))
+        counts.append(f"{len(faces.plane)} plane touches "
+                      f"({len(set(zip(faces.placement, faces.plane, strict=True)))} faces)")
     info = {"nominal": str(args.robot), "plate": args.plate, "seed": args.seed,
             "preset": args.preset, "error_scale": args.error_scale,
             "seat_noise_mm": getattr(seating, "noise", seating),
             "joint_noise": args.joint_noise,
             "compliance_deg_per_knm": args.compliance, "harmonic_deg": args.harmonic,
             "joint_decimals": args.joint_decimals, "plan": args.plan}
+    if plate is not None and plate.faces:
+        info["faces"] = {"touches_per_face": per_face, "bowl_rms_mm": args.face_bowl}
     if args.preset == REAL.value:
         info["seating"] = {"student_t_dof": seating.tail,
                            "bias_mm_per_sin_tilt": np.asarray(seating.bias).tolist()}
@@ -239,6 +265,11 @@ def run(args) -> int:
         info["points"] = {"per_instrument": args.points, "noise_mm": noise,
                           "instruments": _instruments_doc(points)}
     frame = pd.concat(frames, ignore_index=True)
+    if "plane" in frame.columns:  # right after the hole, blank on the other rows
+        frame["plane"] = frame["plane"].fillna("")
+        columns = [c for c in frame.columns if c != "plane"]
+        columns.insert(columns.index("hole") + 1, "plane")
+        frame = frame[columns]
     if args.joint_decimals is not None:  # the shortest text of each rounded reading
         names = list(robot.joint_names)
         frame[names] = frame[names].round(args.joint_decimals)
