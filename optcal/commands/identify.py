@@ -55,7 +55,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--force", action="store_true",
                         help="write the calibrated robot even when the data do not fit the "
                         "robot file, or the model is predicted or shown worse than the "
-                        "nominal away from the data")
+                        "nominal away from the data; plane touches are then fitted even "
+                        "where whole surfaces held out do not support them")
     parser.add_argument("--terms", metavar="TERMS", default="auto",
                         help="joint terms beyond the geometry: auto (default: joint "
                         "compliance under gravity, with link masses, and first-harmonic joint "
@@ -242,6 +243,7 @@ def run(args) -> int:
         bounds=_named_values(args.bound, robot, "--bound"),
         prior=_named_values(args.prior, robot, "--prior"), prior_class=args.prior_class,
         loss=args.loss, seed=args.seed, max_iter=args.max_iter, **terms,
+        choose_planes=not args.force,
         leave_one_out=plate is not None and not args.no_leave_one_out)
     if not result.writable and not args.force:
         raise OptcalError(f"nothing written: {result.refusal} (--force writes it anyway)")

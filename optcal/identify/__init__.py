@@ -36,7 +36,12 @@ from optcal.identify.checks import (
     bad_placements,
     diagnose_mismatch,
 )
-from optcal.identify.choices import choose_families, choose_loss, with_physical_priors
+from optcal.identify.choices import (
+    choose_families,
+    choose_loss,
+    choose_planes,
+    with_physical_priors,
+)
 from optcal.identify.crossval import new_poses
 from optcal.identify.holdout import Holdout
 from optcal.identify.losses import Loss
@@ -85,7 +90,9 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
     joint-term families fitted with the geometry, ``optcal.model.joint_terms``; with
     ``choose_terms=True`` kept only where the held-out validation shows they pay,
     ``optcal.identify.choices``; by default every family that applies, so chosen, with
-    physical priors; the loss and the touches' exclusion are chosen the same way, ...),
+    physical priors; the loss and the touches' exclusion are chosen the same way, and
+    plane touches are kept only where whole surfaces held out support them,
+    ``choose_planes``, ...),
     plus ``validation`` (the hole-spacing figures, ``optcal.hole_spacing``, and the
     blocked held-out validation, ``optcal.identify.crossval``), ``leave_one_out`` (with the
     plate: refit without each hole in turn), ``truth`` (a true robot, for simulations:
@@ -106,6 +113,9 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
             if mismatch is None:
                 result, meas, excluded = without_bad_placements(robot, meas, plate, first,
                                                                 result)
+            if mismatch is None and opts.choose_planes:
+                result, meas, choices["planes"] = choose_planes(robot, meas, plate, first,
+                                                                result, fit_informed)
             if mismatch is None and opts.choose_loss:
                 result, first, choices["loss"] = choose_loss(robot, meas, plate, first,
                                                              result, fit_informed)

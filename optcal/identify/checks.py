@@ -148,6 +148,9 @@ def assess(result: IdentificationResult) -> dict:
     shown_better = None if not lopo else bool(lopo["held_out_rms_mm"]
                                               < lopo["nominal_rms_mm"])
     reasons = []
+    planes = (result.fit.get("choices") or {}).get("planes") or {}
+    if planes.get("refused"):
+        reasons.append(planes["why"])
     if predicted_better is False:
         reasons.append(f"the calibrated model is predicted worse than the nominal over the "
                        f"workspace ({post:.3g} mm against the prior's {prior:.3g} mm)")
@@ -155,7 +158,7 @@ def assess(result: IdentificationResult) -> dict:
         reasons.append(f"on placements left out of the fit it is worse than the nominal "
                        f"({lopo['held_out_rms_mm']:.3g} mm against {lopo['nominal_rms_mm']:.3g}"
                        " mm)")
-    notes = []
+    notes = [planes["why"]] if planes.get("dropped_rows") else []
     if lopo and lopo["worse_than_nominal"] and shown_better:
         notes.append(f"placement(s) {', '.join(lopo['worse_than_nominal'])}: predicted worse "
                      "by the fit without them than by the nominal: "

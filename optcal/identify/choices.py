@@ -60,7 +60,7 @@ import numpy as np
 
 from optcal.files.measurements import Measurements
 from optcal.files.plate import Plate
-from optcal.identify.crossval import CrossValidation, Scores
+from optcal.identify.crossval import CrossValidation, Scores, surfaces
 from optcal.identify.downdate import Downdates
 from optcal.identify.identifiability import column_scales
 from optcal.identify.losses import Loss
@@ -81,6 +81,8 @@ HARMONIC_SIGMA_DEG = 0.002
 DEFLECTION_DEG = 0.07
 TAU_FLOOR_NM = 1.0  # torques below this do not scale a compliance prior up further
 TORQUE_SAMPLES = 500
+SURFACE_GAIN = 0.2  # plane touches alone: held-out surfaces this much flatter than nominal
+FLAT_RATIO = 2.0  # with other data: surfaces flat within this times their per-axis noise
 
 Fit = Callable[[Robot, Measurements, Plate | None, IdentifyOptions], IdentificationResult]
 
@@ -374,3 +376,56 @@ def choose_families(robot: Robot, meas: Measurements, plate: Plate | None,
         return result, doc, geometric
     return fit(robot, meas, plate, candidates[chosen].options), doc, \
         candidates[chosen].options
+
+
+# --------------------------------------------------------------------- plane touches
+def choose_planes(robot: Robot, meas: Measurements, plate: Plate | None,
+                  opts: IdentifyOptions, result: IdentificationResult, fit: Fit
+                  ) -> tuple[IdentificationResult, Measurements, dict | None]:
+    """(result, data, choice): plane touches kept only where whole surfaces held out
+    (``optcal.identify.crossval.surfaces``) support them.
+
+    With other data (touches of holes, instrument points) the plane touches stay when the
+    fit without a surface predicts it better than the fit without plane data does, and the
+    surfaces are flat, by that fit, within ``FLAT_RATIO`` times the other rows' per-axis
+    residual (a face that is not flat teaches the kinematics its shape); otherwise they are
+    dropped and the rest fitted again. Plane touches alone must predict held-out surfaces
+    ``SURFACE_GAIN`` flatter than the nominal does; otherwise the choice says ``refused``
+    (the result is then not written, ``optcal.identify.checks.assess``)."""
+    if result.fit_state is None or not np.any(meas.is_plane):
+        return result, meas, None
+    problem, outcome = result.fit_state
+    figure = surfaces(problem, outcome)
+    if figure is None or figure["held_out_rms_mm"] is None:
+        return result, meas, None
+    used = outcome.weights > 0
+    plane_rows = problem.meas.plane[problem.rows] != ""
+    others = used & ~plane_rows
+    held, base = figure["held_out_rms_mm"], figure["without_planes_rms_mm"]
+    choice = dict(figure, dropped_rows=0, refused=False)
+    if others.any():
+        res = problem.residuals(outcome.x)[others]
+        noise = float(np.sqrt(np.mean(res ** 2)))
+        flat = base <= FLAT_RATIO * noise
+        choice.update(other_noise_mm=noise, flat=bool(flat),
+                      kept=bool(figure["supported"] and flat))
+        if choice["kept"]:
+            return result, meas, choice
+        why = ("the surfaces are not flat within the other touches' noise "
+               f"({base:.3g} mm RMS about their planes by the fit without them, against "
+               f"{noise:.3g} mm)" if not flat else
+               f"held-out surfaces are predicted no better with them ({held:.3g} mm against "
+               f"{base:.3g} mm)")
+        keep = np.flatnonzero(~np.asarray(meas.is_plane, dtype=bool))
+        choice.update(dropped_rows=int(len(meas) - len(keep)),
+                      why=f"plane touches left out of the fit: {why}")
+        return fit(robot, meas.subset(keep), plate, opts), meas.subset(keep), choice
+    kept = held < (1.0 - SURFACE_GAIN) * base
+    choice.update(kept=bool(kept), refused=not kept)
+    if not kept:
+        choice["why"] = (f"plane touches alone: held-out surfaces are predicted "
+                         f"{held:.3g} mm RMS off their planes, against {base:.3g} mm by the "
+                         f"nominal, not {100 * SURFACE_GAIN:.0f} % better: faces that are "
+                         "not flat (a table is a shallow bowl) would be absorbed into the "
+                         "kinematics")
+    return result, meas, choice

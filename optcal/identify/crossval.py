@@ -355,3 +355,83 @@ def new_poses(result, downdates: Downdates | None = None) -> dict | None:
                  not_reached=reasons, uncertainty=unc)
     out["coverage"] = cover
     return out
+
+
+# --------------------------------------------------------------------- whole surfaces
+def surface_folds(problem: IdentificationProblem, used: np.ndarray) -> Folds | None:
+    """One fold per surface (a plane id at a placement) of the used plane touches, None
+    without any."""
+    used = np.asarray(used, dtype=bool)
+    plane = problem.meas.plane[problem.rows]
+    placement = problem.meas.placement[problem.rows]
+    on = used & (plane != "")
+    keys = list(dict.fromkeys(zip(placement[on].tolist(), plane[on].tolist(), strict=True)))
+    if not keys:
+        return None
+    return Folds("surfaces", tuple(f"{p}/{f}" for p, f in keys),
+                 tuple(on & (placement == p) & (plane == f) for p, f in keys))
+
+
+def _rms_of(values: np.ndarray) -> float | None:
+    values = values[np.isfinite(values)]
+    return float(np.sqrt(np.mean(values ** 2))) if values.size else None
+
+
+def surfaces(problem: IdentificationProblem, outcome: FitOutcome,
+             downdates: Downdates | None = None) -> dict | None:
+    """Plane data validated by whole surfaces: each surface (a plane id at a placement)
+    predicted by the fit without it, against the fit without any plane touch (the other
+    data's fit; the nominal when only plane touches remain), each surface's own plane
+    fitted to its touches (or a declared face placed by its placement's holes). None
+    without plane touches.
+
+    ``supported``: the fit without a surface predicts it better, on the mean over the
+    surfaces, than the fit without plane data does; where it does not, the plane touches
+    taught the model something that does not hold on a surface it has not seen (a table
+    that is a shallow bowl, absorbed into the kinematics)."""
+    used = outcome.weights > 0
+    folds = surface_folds(problem, used)
+    if folds is None:
+        return None
+    dd = downdates if downdates is not None else Downdates(problem, outcome)
+    planes = np.any(np.stack(folds.held), axis=0)
+    held = CrossValidation(problem, outcome, folds, dd).score().rows
+    others = used & ~planes
+    if others.any():
+        base_kind = "the fit without plane touches"
+        base = CrossValidation(problem, outcome, Folds("planes", ("planes",), (planes,)),
+                               dd).score(scored=planes).rows
+    else:
+        base_kind = "the nominal"
+        base = _own_residuals(problem, problem.probe_points(problem.p0), used)
+    nominal = _own_residuals(problem, problem.probe_points(problem.p0), used)
+    rows_out = []
+    for name, mask in zip(folds.names, folds.held, strict=True):
+        rows_out.append({"surface": name, "rows": int(mask.sum()),
+                         "held_out_rms_mm": _rms_of(held[mask]),
+                         "without_planes_rms_mm": _rms_of(base[mask]),
+                         "nominal_rms_mm": _rms_of(nominal[mask])})
+    h = [r["held_out_rms_mm"] for r in rows_out if r["held_out_rms_mm"] is not None]
+    b = [r["without_planes_rms_mm"] for r in rows_out if r["without_planes_rms_mm"] is not None]
+    held_mean = float(np.mean(h)) if h else None
+    base_mean = float(np.mean(b)) if b else None
+    supported = None if held_mean is None or base_mean is None else bool(held_mean < base_mean)
+    return {"surfaces": rows_out, "held_out_rms_mm": held_mean,
+            "without_planes_rms_mm": base_mean, "baseline": base_kind,
+            "supported": supported,
+            "definition": "each surface (a plane id at a placement) predicted by the fit "
+                          "without it (linearised downdate), its plane fitted to its own "
+                          "touches (a declared face: placed by its placement's holes); RMS "
+                          "distance from it, against " + base_kind}
+
+
+def _own_residuals(problem: IdentificationProblem, positions: np.ndarray, used: np.ndarray
+                   ) -> np.ndarray:
+    """Distances (N,) mm of the used rows' probe points (N, 3) from their group's nuisance
+    fitted to the used rows, the model fixed (NaN elsewhere)."""
+    out = np.full(problem.n_touches, np.nan)
+    for o, s in zip(problem.observations, problem.observations.spans, strict=True):
+        pos = positions[s]
+        targets = o.fitted_targets(pos, used[s])
+        out[s] = np.where(used[s], np.linalg.norm(pos - targets, axis=1), np.nan)
+    return out

@@ -80,6 +80,7 @@ class IdentifyOptions:
     terms: tuple[TermFamily, ...] = ()
     choose_terms: bool = False
     choose_loss: bool = True
+    choose_planes: bool = True  # plane touches kept only where held-out surfaces support them
     compliance_bound: float = math.radians(DEFAULT_COMPLIANCE_BOUND_DEG_PER_NM)
 
     def __post_init__(self):
