@@ -5,6 +5,8 @@ Per placement, by the kind of its rows (all lengths mm):
   touch's sphere centre to the mean of its hole's touches), ``holes`` (that mean per hole)
   and, with a plate, ``spacing_error_mm`` (mean over hole pairs of
   | |m_i - m_j| - |h_i - h_j| |, m the holes' means, h the plate's hole centres);
+- plane touches: ``plane_touches``, ``flatness_mm`` (RMS distance of the sphere centres to
+  the best plane of their plane id's touches at the placement);
 - points: ``points``, ``rms_mm`` and ``max_mm`` of the residuals after the best rigid fit of
   that placement's measured points onto the model's, and where a pose is repeated (the same
   joint values to 1e-6) ISO 9283's pose accuracy ``ap_mm`` (distance of the mean attained
@@ -55,9 +57,16 @@ def score_model(robot: Robot, meas: Measurements, plate: Plate | None = None) ->
 # --------------------------------------------------------------------- touches
 def _touch_parts(meas: Measurements, pos: np.ndarray, rows: np.ndarray,
                  plate: Plate | None, name: str) -> dict:
-    """A placement's distances to their hole's mean, per-hole means and spacing errors."""
+    """A placement's distances to their hole's mean, per-hole means and spacing errors, and
+    its plane touches' distances to their best planes."""
+    is_plane = np.asarray(meas.is_plane, dtype=bool)
+    flat = []
+    for plane in dict.fromkeys(meas.plane[rows[is_plane[rows]]].tolist()):
+        idx = rows[meas.plane[rows] == plane]
+        flat.append(plane_distances(pos[idx]))
+    rows = rows[~is_plane[rows]]
     holes = list(dict.fromkeys(meas.hole[rows].tolist()))
-    distances, per_hole, means = [], {}, {}
+    distances, per_hole, means = [np.zeros(0)], {}, {}
     for hole in holes:
         idx = rows[meas.hole[rows] == hole]
         mean = pos[idx].mean(axis=0)
@@ -72,17 +81,34 @@ def _touch_parts(meas: Measurements, pos: np.ndarray, rows: np.ndarray,
                        - float(np.linalg.norm(np.subtract(plate.holes[a], plate.holes[b]))))
                    for i, a in enumerate(known) for b in known[i + 1:]]
     return {"distances": np.concatenate(distances), "holes": per_hole, "spacing": spacing,
-            "name": name}
+            "name": name, "flatness": np.concatenate(flat) if flat else None}
+
+
+def plane_distances(points: np.ndarray) -> np.ndarray:
+    """Signed distances (k,) mm of points (k, 3) to their least-squares plane (zeros for
+    fewer than 4, which any plane fits)."""
+    points = np.asarray(points, dtype=float)
+    if len(points) < 4:
+        return np.zeros(len(points))
+    centred = points - points.mean(axis=0)
+    normal = np.linalg.svd(centred, full_matrices=False)[2][-1]
+    return centred @ normal
 
 
 def _touch_figures(parts: list[dict]) -> dict:
     d = np.concatenate([p["distances"] for p in parts])
-    out = {"touches": int(d.size), "consistency_mm": float(d.mean())}
-    spacing = [e for p in parts if p["spacing"] is not None for e in p["spacing"]]
-    if any(p["spacing"] is not None for p in parts):
-        out["spacing_error_mm"] = float(np.mean(spacing)) if spacing else None
-    if len(parts) == 1:
-        out["holes"] = parts[0]["holes"]
+    out = {}
+    if d.size:
+        out = {"touches": int(d.size), "consistency_mm": float(d.mean())}
+        spacing = [e for p in parts if p["spacing"] is not None for e in p["spacing"]]
+        if any(p["spacing"] is not None for p in parts):
+            out["spacing_error_mm"] = float(np.mean(spacing)) if spacing else None
+        if len(parts) == 1:
+            out["holes"] = parts[0]["holes"]
+    flat = [p["flatness"] for p in parts if p["flatness"] is not None]
+    if flat:
+        f = np.concatenate(flat)
+        out |= {"plane_touches": int(f.size), "flatness_mm": float(np.sqrt(np.mean(f ** 2)))}
     return out
 
 
@@ -134,7 +160,8 @@ def iso_repeatability(cluster: np.ndarray) -> float:
 # --------------------------------------------------------------------- tables
 # (key, label) of the figures the tables show, in order
 ROWS = (("touches", "touches"), ("consistency_mm", "consistency mm"),
-        ("spacing_error_mm", "spacing error mm"), ("points", "points"),
+        ("spacing_error_mm", "spacing error mm"), ("plane_touches", "plane touches"),
+        ("flatness_mm", "flatness mm"), ("points", "points"),
         ("rms_mm", "RMS mm"), ("max_mm", "max mm"), ("ap_mm", "AP mm"), ("rp_mm", "RP mm"))
 
 
@@ -154,8 +181,9 @@ def table_rows(doc: dict) -> list[tuple[str, str, list]]:
 
 # --------------------------------------------------------------------- checks
 def headline(figures: dict) -> float | None:
-    """The acceptance figure of a placement: consistency (touches) or RMS (points), mm."""
-    value = figures.get("consistency_mm", figures.get("rms_mm"))
+    """The acceptance figure of a placement: consistency (touches), RMS (points) or, for
+    plane touches only, flatness, mm."""
+    value = figures.get("consistency_mm", figures.get("rms_mm", figures.get("flatness_mm")))
     return None if value is None else float(value)
 
 

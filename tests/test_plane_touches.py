@@ -154,3 +154,23 @@ def test_simulate_rests_the_probe_on_declared_faces(tmp_path):
     assert main(["simulate", str(robot_path("ur5")), str(plate_file), "--out", str(out),
                  "--truth", str(truth), "--face-touches", "0"]) == 0
     assert "plane" not in out.read_text().splitlines()[0]
+
+
+def test_validate_scores_flatness_per_placement_and_overall():
+    from optcal.validate import score_model, table_rows
+
+    nominal, plate, truth, he, fe = experiment()
+    meas = measurements(nominal, he, fe)
+    doc = score_model(truth, meas, plate)
+    placement = doc["placements"]["A"]
+    assert placement["touches"] == 30 and placement["plane_touches"] == 12
+    pos = sphere_positions(truth, meas.q[meas.is_plane & (meas.placement == "A")])
+    assert placement["flatness_mm"] == pytest.approx(flatness(pos), rel=1e-9)
+    assert 0.003 < placement["flatness_mm"] < 0.03  # the true robot: the seating noise
+    assert doc["overall"]["plane_touches"] == 24
+    nominal_doc = score_model(nominal, meas, plate)
+    assert nominal_doc["overall"]["flatness_mm"] > 3 * doc["overall"]["flatness_mm"]
+    only = score_model(truth, measurements(nominal, None, fe))
+    assert "consistency_mm" not in only["placements"]["A"]
+    labels = {label for _, label, _ in table_rows({"models": [only]})}
+    assert "flatness mm" in labels
