@@ -700,6 +700,7 @@ def simulate_points(true_robot: Robot, rng: np.random.Generator, poses: int = 40
 
 # --------------------------------------------------------------------- face touches
 FACE_TOUCHES = 12  # default touches per face and placement
+FACE_HALF_MM = 100.0  # smallest half-size of the square of a face the simulator touches
 BOWL_SHAPE_RMS = math.sqrt(8.0 / 45.0)  # RMS of (u^2 + v^2) - 2/3 over the square [-1, 1]^2
 
 
@@ -721,7 +722,8 @@ class FaceExperiment:
 def face_extent(plate: Plate, face: str) -> tuple[np.ndarray, np.ndarray, float]:
     """(centre (3,), in-plane axes (3, 2), half-size mm) of the square of a face the
     simulator touches, plate frame: about the holes' centroid projected onto the face, as
-    wide as the hole pattern (at least 20 mm)."""
+    wide as the hole pattern and at least ``FACE_HALF_MM`` (a plate's face, or the table
+    under it, reaches beyond its holes)."""
     f = plate.faces[face]
     n, p0 = np.asarray(f.normal, dtype=float), np.asarray(f.point, dtype=float)
     holes = np.array(list(plate.holes.values()), dtype=float)
@@ -732,7 +734,7 @@ def face_extent(plate: Plate, face: str) -> tuple[np.ndarray, np.ndarray, float]
     u /= np.linalg.norm(u)
     axes = np.stack([u, np.cross(n, u)], axis=1)
     spread = (holes - c) @ axes
-    half = max(float(np.abs(spread).max()) if spread.size else 0.0, 20.0)
+    half = max(float(np.abs(spread).max()) if spread.size else 0.0, FACE_HALF_MM)
     return c, axes, half
 
 

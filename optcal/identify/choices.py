@@ -402,7 +402,11 @@ def choose_planes(robot: Robot, meas: Measurements, plate: Plate | None,
     plane_rows = problem.meas.plane[problem.rows] != ""
     others = used & ~plane_rows
     held, base = figure["held_out_rms_mm"], figure["without_planes_rms_mm"]
-    choice = dict(figure, dropped_rows=0, refused=False)
+    base_label = ("without plane touches" if figure["baseline"] != "the nominal"
+                  else "the nominal")
+    choice = dict(figure, dropped_rows=0, refused=False, candidates=[
+        {"label": "with plane touches", "predicted_rms_mm": held, "spread_mm": None},
+        {"label": base_label, "predicted_rms_mm": base, "spread_mm": None}])
     if others.any():
         res = problem.residuals(outcome.x)[others]
         noise = float(np.sqrt(np.mean(res ** 2)))
@@ -410,6 +414,10 @@ def choose_planes(robot: Robot, meas: Measurements, plate: Plate | None,
         choice.update(other_noise_mm=noise, flat=bool(flat),
                       kept=bool(figure["supported"] and flat))
         if choice["kept"]:
+            choice.update(chosen="with plane touches", reason=(
+                f"held-out surfaces {held:.3g} mm RMS off their planes, {base:.3g} mm "
+                f"without plane touches; flat within {FLAT_RATIO:g} x the other rows' "
+                f"{noise:.3g} mm"))
             return result, meas, choice
         why = ("the surfaces are not flat within the other touches' noise "
                f"({base:.3g} mm RMS about their planes by the fit without them, against "
@@ -418,10 +426,14 @@ def choose_planes(robot: Robot, meas: Measurements, plate: Plate | None,
                f"{base:.3g} mm)")
         keep = np.flatnonzero(~np.asarray(meas.is_plane, dtype=bool))
         choice.update(dropped_rows=int(len(meas) - len(keep)),
-                      why=f"plane touches left out of the fit: {why}")
+                      why=f"plane touches left out of the fit: {why}",
+                      chosen="without plane touches", reason=why)
         return fit(robot, meas.subset(keep), plate, opts), meas.subset(keep), choice
     kept = held < (1.0 - SURFACE_GAIN) * base
-    choice.update(kept=bool(kept), refused=not kept)
+    choice.update(kept=bool(kept), refused=not kept,
+                  chosen="with plane touches" if kept else "refused",
+                  reason=f"held-out surfaces {held:.3g} mm RMS off their planes, "
+                         f"{base:.3g} mm by the nominal")
     if not kept:
         choice["why"] = (f"plane touches alone: held-out surfaces are predicted "
                          f"{held:.3g} mm RMS off their planes, against {base:.3g} mm by the "
