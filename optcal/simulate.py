@@ -701,6 +701,7 @@ def simulate_points(true_robot: Robot, rng: np.random.Generator, poses: int = 40
 # --------------------------------------------------------------------- face touches
 FACE_TOUCHES = 12  # default touches per face and placement
 FACE_HALF_MM = 100.0  # smallest half-size of the square of a face the simulator touches
+FACE_TILT = math.radians(60.0)  # largest stylus tilt from a face's inward normal
 BOWL_SHAPE_RMS = math.sqrt(8.0 / 45.0)  # RMS of (u^2 + v^2) - 2/3 over the square [-1, 1]^2
 
 
@@ -785,7 +786,7 @@ def simulate_face_touches(true_robot: Robot, plate: Plate, rng: np.random.Genera
             dirs = np.zeros((touches, 3))
             missing = np.arange(touches)
             for _ in range(max_attempts):
-                d, spin = _cone_directions(-n_w, plate.max_tilt, missing.size, rng)
+                d, spin = _cone_directions(-n_w, FACE_TILT, missing.size, rng)
                 result = reach(true_robot, centre[missing], frame_from_axis(axis, d, spin),
                                rng, q_ref=q_ref, starts=4)
                 q[missing[result.ok]] = result.q[result.ok]

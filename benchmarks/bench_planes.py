@@ -1,0 +1,361 @@
+"""Benchmark of plane touches (the probe resting on a flat face) on the bundled robots.
+
+Run from the repository root::
+
+    python benchmarks/bench_planes.py            # 8 seeds per robot and design
+    python benchmarks/bench_planes.py --quick    # 2 seeds, a smaller speed file
+
+Targets (exit 1 on a miss):
+
+- holes plus the plate's face against holes alone, at the same number of touches (the
+  six-hole plate at its two placements with its top face declared, ``identify --plate``;
+  holes alone: 5 touches per hole, 60 touches; holes plus face: 4 per hole and 6 on the face
+  per placement, 60 touches; face touches at stylus tilts up to 60 deg from the face's
+  normal, as a ball resting on a face allows), on every bundled robot: never worse, both as
+  predicted by the covariance (the Cramer-Rao figure: the mean 1-sigma position error over 300
+  random configurations after the best rigid alignment, noise 0.01 mm, no prior) and as simulated
+  (the workspace RMS error against the truth after the best rigid alignment, RMS over the
+  seeds); the gain is printed;
+- plane touches alone (the top and a side face at both placements, the top alone where a
+  robot cannot reach the side, 20 touches each, one unknown plane per face and placement;
+  three times as many seeds as the other sections): every parameter the identifiability analysis
+  calls identifiable is recovered within 1.1 x its Cramer-Rao 1-sigma: the RMS over the
+  seeds and parameters of (estimate - truth) / sigma at most 1.1, the truth's parameters
+  outside the identifiable set kept at their nominal values (what planes cannot see);
+- bowl refusal: plane touches alone on faces that are shallow bowls of 0.26 and 0.42 mm
+  RMS (a good nominal: the industrial errors x 0.2) never give a written model worse than
+  the nominal over the workspace;
+- speed: a file of 2,000 touches of holes and 500 face touches identifies (``optcal
+  identify --plate``, whole process) in under 2 s.
+"""
+
+# ruff: noqa: E402  (imports after putting the repository root on sys.path)
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import argparse
+import math
+import os
+import subprocess
+import tempfile
+import time
+import warnings
+from dataclasses import replace
+
+import numpy as np
+
+from benchmarks.harness import BUNDLED_ROBOTS, Targets, robot_path, six_hole_plate
+from optcal.alignment import aligned_errors
+from optcal.files.measurements import read_back_readings
+from optcal.files.plate import Face
+from optcal.identify import identify
+from optcal.identify.assemble import position_std
+from optcal.model.kinematics import sphere_positions
+from optcal.model.robot import load_robot
+from optcal.simulate import (
+    perturb_robot,
+    random_configurations,
+    simulate_face_touches,
+    simulate_touches,
+)
+
+NOISE_MM = 0.01
+REGION = 300
+CRB_RATIO = 1.1
+SPEED_S = 2.0
+BOWLS_MM = (0.26, 0.42)
+TOP = Face("top", (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+SIDE = Face("side", (0.0, -20.0, -10.0), (0.0, -1.0, 0.0))
+HOLES_ONLY, MIXED = (5, 0), (4, 6)  # (touches per hole, face touches per placement)
+
+
+def reachable_faces(nominal) -> tuple[Face, ...]:
+    """The top and the side face, or the top alone where the robot cannot reach the side
+    face at every placement."""
+    from optcal.exceptions import PlanningError
+
+    try:
+        simulate_face_touches(nominal, plate_with(SIDE), np.random.default_rng(0), touches=4)
+    except PlanningError:
+        return (TOP,)
+    return (TOP, SIDE)
+
+
+def rms(values) -> float:
+    return math.sqrt(float(np.mean(np.square(values))))
+
+
+def plate_with(*faces: Face):
+    return replace(six_hole_plate(), faces={f.name: f for f in faces})
+
+
+def measurements(nominal, plate, holes=None, faces=None):
+    """The rows of a hole and a face experiment (either None) read back as identify does."""
+    pl, h, f, t, q = [], [], [], [], []
+    for exp, is_face in ((holes, False), (faces, True)):
+        if exp is None:
+            continue
+        n = len(exp.q_recorded)
+        pl += list(exp.placement)
+        h += [""] * n if is_face else list(exp.hole)
+        f += list(exp.plane) if is_face else [""] * n
+        t += list(exp.touch)
+        q.append(exp.q_recorded)
+    return read_back_readings(nominal, pl, h, t, np.concatenate(q), plate=plate, plane=f)
+
+
+def fit(nominal, meas, plate, **options):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return identify(nominal, meas, plate, validation=False, terms=(), **options)
+
+
+def crb_covariance(result) -> tuple[np.ndarray, object, np.ndarray]:
+    """(the Cramer-Rao covariance (m, m) of the free corrections, internal units, at noise
+    NOISE_MM without a prior; the problem; the solution) of a fit."""
+    problem, outcome = result.fit_state
+    A = problem.information_jacobian(outcome.x)
+    return NOISE_MM ** 2 * np.linalg.pinv(A.T @ A), problem, outcome.x
+
+
+def workspace_error(model, truth, q_region) -> float:
+    truth_pos = sphere_positions(truth, q_region)
+    return rms(aligned_errors(sphere_positions(model, q_region), truth_pos))
+
+
+# --------------------------------------------------------------------- holes + face
+def gain_section(seeds: int) -> dict[str, dict]:
+    """Per robot: predicted and simulated workspace errors of both designs (mm)."""
+    plate = plate_with(TOP)
+    print(f"\n== Holes alone ({HOLES_ONLY[0]} per hole) against holes ({MIXED[0]} per hole) "
+          f"plus the top face ({MIXED[1]} per placement), 60 touches each, --plate; "
+          f"{seeds} seeds, seat noise {NOISE_MM} mm ==")
+    print(f"{'robot':<14}{'pred holes':>11}{'pred +face':>11}{'gain':>7}"
+          f"{'sim holes':>11}{'sim +face':>11}{'gain':>7}")
+    out = {}
+    for name in BUNDLED_ROBOTS:
+        nominal = load_robot(robot_path(name))
+        pred = {HOLES_ONLY: [], MIXED: []}
+        sim = {HOLES_ONLY: [], MIXED: []}
+        for seed in range(seeds):
+            q_region = random_configurations(nominal, REGION, np.random.default_rng(seed))
+            for design in (HOLES_ONLY, MIXED):
+                rng = np.random.default_rng(900 + seed)
+                truth = perturb_robot(nominal, rng)
+                holes = simulate_touches(truth, plate, rng, touches=design[0],
+                                         seat_noise=NOISE_MM, joint_noise=0.0)
+                faces = simulate_face_touches(truth, plate, rng, touches=design[1],
+                                              seat_noise=NOISE_MM, joint_noise=0.0) \
+                    if design[1] else None
+                result = fit(nominal, measurements(nominal, plate, holes, faces), plate,
+                             choose_planes=False)
+                cov, problem, x = crb_covariance(result)
+                pos, J = problem.position_jacobian(x, q_region)
+                pred[design].append(float(np.mean(position_std(J, cov, pos))))
+                sim[design].append(workspace_error(result.robot, truth, q_region))
+        f = {"pred_holes": float(np.mean(pred[HOLES_ONLY])), "pred_mixed": float(
+            np.mean(pred[MIXED])), "sim_holes": rms(sim[HOLES_ONLY]),
+            "sim_mixed": rms(sim[MIXED]), "seeds": seeds}
+        print(f"{name:<14}{f['pred_holes']:>11.4f}{f['pred_mixed']:>11.4f}"
+              f"{f['pred_holes'] / f['pred_mixed']:>7.2f}{f['sim_holes']:>11.4f}"
+              f"{f['sim_mixed']:>11.4f}{f['sim_holes'] / f['sim_mixed']:>7.2f}")
+        out[name] = f
+    return out
+
+
+# --------------------------------------------------------------------- planes alone
+def crb_section(seeds: int) -> dict[str, dict]:
+    """Per robot: the RMS over seeds and identifiable parameters of (estimate - truth) /
+    Cramer-Rao sigma, planes alone (the truth's other parameters at the nominal's)."""
+    print(f"\n== Plane touches alone: top and side faces (top alone where the side is out of "
+          "reach), 20 touches each per placement, "
+          f"one unknown plane each; {seeds} seeds, seat noise {NOISE_MM} mm, no joint "
+          "noise, no prior, squared loss ==")
+    print(f"{'robot':<14}{'identifiable':>13}{'RMS z':>8}{'worst param z':>16}")
+    out = {}
+    for name in BUNDLED_ROBOTS:
+        nominal = load_robot(robot_path(name))
+        plate = plate_with(*reachable_faces(nominal))
+        z_all, names, free = [], None, None
+        for seed in range(seeds):
+            rng = np.random.default_rng(500 + seed)
+            drawn = perturb_robot(nominal, rng)
+            if free is None:  # the identifiable set of these touches
+                faces = simulate_face_touches(drawn, plate, rng, touches=20,
+                                              seat_noise=NOISE_MM, joint_noise=0.0)
+                probe = fit(nominal, measurements(nominal, None, None, faces), None,
+                            prior_class="none", loss="squared", keep_outliers=True,
+                            choose_planes=False)
+                free = probe.fit_state[0].free
+            p_true = nominal.parameters().copy()
+            p_true[free] = drawn.parameters()[free]  # what planes cannot see stays nominal
+            truth = nominal.with_parameters(p_true)
+            faces = simulate_face_touches(truth, plate, rng, touches=20, seat_noise=NOISE_MM,
+                                          joint_noise=0.0)
+            result = fit(nominal, measurements(nominal, None, None, faces), None,
+                         prior_class="none", loss="squared", keep_outliers=True,
+                         choose_planes=False)
+            cov, problem, _ = crb_covariance(result)
+            if not np.array_equal(problem.free, free):
+                continue  # another identifiable set: not comparable seed to seed
+            names = tuple(problem.free_names)
+            error = (result.robot.parameters() - p_true)[problem.free]
+            z_all.append(error / np.sqrt(np.diag(cov)))
+        z = np.array(z_all)
+        per_param = np.sqrt(np.mean(z ** 2, axis=0))
+        f = {"identifiable": len(names), "names": list(names), "rms_z": rms(z),
+             "worst": float(per_param.max()), "worst_name": names[int(per_param.argmax())],
+             "seeds": len(z_all)}
+        print(f"{name:<14}{f['identifiable']:>13}{f['rms_z']:>8.3f}"
+              f"{f['worst']:>10.2f} ({f['worst_name']})")
+        out[name] = f
+    return out
+
+
+# --------------------------------------------------------------------- bowls
+def bowl_section(seeds: int) -> dict[str, dict]:
+    """Per robot: over seeds and bowl sizes, the written (or refused) planes-alone models'
+    workspace error against the nominal's."""
+    print(f"\n== Plane touches alone on bowls of {', '.join(f'{b:g}' for b in BOWLS_MM)} mm "
+          f"RMS, a good nominal (industrial x 0.2); {seeds} seeds ==")
+    print(f"{'robot':<14}{'runs':>6}{'refused':>9}{'written worse':>15}"
+          f"{'forced/nominal':>16}")
+    out = {}
+    for name in BUNDLED_ROBOTS:
+        nominal = load_robot(robot_path(name))
+        plate = plate_with(*reachable_faces(nominal))
+        runs = refused = worse = 0
+        ratios = []
+        for seed in range(seeds):
+            for bowl in BOWLS_MM:
+                rng = np.random.default_rng(300 + seed)
+                truth = perturb_robot(nominal, rng, scale=0.2)
+                faces = simulate_face_touches(truth, plate, rng, touches=16, bowl_mm=bowl)
+                meas = measurements(nominal, None, None, faces)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    result = identify(nominal, meas, None, terms=())
+                q_region = random_configurations(nominal, REGION, np.random.default_rng(seed))
+                e_nominal = workspace_error(nominal, truth, q_region)
+                runs += 1
+                if not result.writable:
+                    refused += 1
+                    forced = fit(nominal, meas, None, choose_planes=False)
+                    ratios.append(workspace_error(forced.robot, truth, q_region) / e_nominal)
+                elif workspace_error(result.robot, truth, q_region) > e_nominal:
+                    worse += 1
+        f = {"runs": runs, "refused": refused, "written_worse": worse,
+             "forced_ratio": float(np.median(ratios)) if ratios else None}
+        forced = "-" if f["forced_ratio"] is None else f"{f['forced_ratio']:.1f}x"
+        print(f"{name:<14}{runs:>6}{refused:>9}{worse:>15}{forced:>16}")
+        out[name] = f
+    return out
+
+
+# --------------------------------------------------------------------- speed
+def speed_section(quick: bool) -> dict:
+    """Whole-process time (s, median of 3) of ``optcal identify --plate`` on 2,000 hole and
+    500 face touches (ur5)."""
+    from optcal.files.measurements import measurements_frame
+    from optcal.files.plate import plate_to_yaml
+
+    nominal = load_robot(robot_path("ur5"))
+    plate = plate_with(TOP)
+    rng = np.random.default_rng(4)
+    truth = perturb_robot(nominal, rng)
+    per_hole = 2000 // 12 + 1  # 6 holes x 2 placements
+    holes = simulate_touches(truth, plate, rng, touches=per_hole)
+    faces = simulate_face_touches(truth, plate, rng, touches=250)
+    keep = np.arange(2000)
+    import pandas as pd
+
+    frame = pd.concat([
+        measurements_frame(nominal, holes.placement[keep], holes.hole[keep],
+                           holes.touch[keep], holes.q_recorded[keep]),
+        measurements_frame(nominal, faces.placement, [""] * len(faces.plane), faces.touch,
+                           faces.q_recorded, plane=faces.plane)], ignore_index=True)
+    frame["plane"] = frame["plane"].fillna("")
+    env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1",
+               OPTCAL_NO_PROGRESS="1")
+    times = []
+    with tempfile.TemporaryDirectory() as tmp:
+        data, plate_file = Path(tmp) / "mixed.csv", Path(tmp) / "plate.yaml"
+        frame.to_csv(data, index=False, lineterminator="\n")
+        plate_file.write_text(plate_to_yaml(plate))
+        for _ in range(1 if quick else 3):
+            t0 = time.perf_counter()
+            done = subprocess.run([sys.executable, "-m", "optcal", "identify",
+                                   str(robot_path("ur5")), str(data), "--plate",
+                                   str(plate_file), "--out", str(Path(tmp) / "cal.yaml")],
+                                  cwd=ROOT, env=env, capture_output=True, text=True)
+            times.append(time.perf_counter() - t0 if done.returncode == 0 else math.inf)
+    seconds = float(np.median(times))
+    print(f"\n== Speed: 2,000 hole touches + 500 face touches, optcal identify --plate, "
+          f"whole process: {seconds:.2f} s ==")
+    return {"seconds": seconds, "rows": int(len(frame))}
+
+
+# --------------------------------------------------------------------- judging
+def judge(gain: dict, crb: dict, bowls: dict, speed: dict) -> list[tuple[str, bool]]:
+    checks = []
+    for name, f in gain.items():
+        checks.append((f"{name}: holes + face predicted no worse than holes alone "
+                       f"({f['pred_mixed']:.4f} against {f['pred_holes']:.4f} mm, gain "
+                       f"{f['pred_holes'] / f['pred_mixed']:.2f}x)",
+                       f["pred_mixed"] <= f["pred_holes"]))
+        checks.append((f"{name}: holes + face simulated no worse than holes alone "
+                       f"({f['sim_mixed']:.4f} against {f['sim_holes']:.4f} mm, gain "
+                       f"{f['sim_holes'] / f['sim_mixed']:.2f}x)",
+                       f["sim_mixed"] <= f["sim_holes"]))
+    for name, f in crb.items():
+        checks.append((f"{name}: planes alone recover the {f['identifiable']} identifiable "
+                       f"parameters within {CRB_RATIO} x the Cramer-Rao sigma (RMS z "
+                       f"{f['rms_z']:.3f} over {f['seeds']} seeds)",
+                       f["rms_z"] <= CRB_RATIO))
+    for name, f in bowls.items():
+        checks.append((f"{name}: planes alone on bowls write no model worse than the "
+                       f"nominal ({f['written_worse']} of {f['runs']}; {f['refused']} "
+                       "refused)", f["written_worse"] == 0))
+    checks.append((f"2,000 hole + 500 face touches identify in {speed['seconds']:.2f} s "
+                   f"(< {SPEED_S:g} s, whole process)", speed["seconds"] < SPEED_S))
+    return checks
+
+
+def summary(gain: dict, crb: dict, bowls: dict, speed: dict) -> str:
+    g = "; ".join(f"{n} {f['pred_holes'] / f['pred_mixed']:.2f}x predicted, "
+                  f"{f['sim_holes'] / f['sim_mixed']:.2f}x simulated" for n, f in gain.items())
+    c = "; ".join(f"{n} {f['identifiable']} parameters, RMS z {f['rms_z']:.2f}"
+                  for n, f in crb.items())
+    b = "; ".join(f"{n} {f['refused']} of {f['runs']} refused, {f['written_worse']} written "
+                  "worse" for n, f in bowls.items())
+    return (f"Plane touches: holes + the plate's top face against holes alone at 60 touches "
+            f"(gain in workspace error): {g}. Planes alone (two faces, two placements): {c} "
+            f"(estimate error over Cramer-Rao sigma). Bowls of 0.26-0.42 mm RMS, planes "
+            f"alone: {b}. 2,000 hole + 500 face touches: {speed['seconds']:.2f} s whole "
+            "process.")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=8)
+    parser.add_argument("--quick", action="store_true", help="2 seeds, one speed run")
+    args = parser.parse_args(argv)
+    seeds = 2 if args.quick else args.seeds
+    warnings.simplefilter("ignore")
+    os.environ.setdefault("OPTCAL_NO_PROGRESS", "1")
+    targets = Targets("bench_planes")
+    gain = gain_section(seeds)
+    crb = crb_section(3 * seeds)  # pooled z: its sampling spread shrinks with the seeds
+    bowls = bowl_section(seeds)
+    speed = speed_section(args.quick)
+    targets.extend(judge(gain, crb, bowls, speed))
+    return targets.finish(None if args.quick else summary(gain, crb, bowls, speed))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
