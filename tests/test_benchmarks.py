@@ -247,3 +247,26 @@ def test_ipa_ur10(recorded, monkeypatch):
     monkeypatch.setattr(module, "run", lambda quick: (bad, module.check(bad)))
     assert module.main(["--quick"]) == 1
     assert recorded[-1][0] == "ipa_ur10"
+
+
+def test_planes(recorded, monkeypatch):
+    module = bench("bench_planes")
+    gain = {"ur5": {"pred_holes": 0.14, "pred_mixed": 0.13, "sim_holes": 0.15,
+                    "sim_mixed": 0.14, "seeds": 2}}
+    crb = {"ur5": {"identifiable": 20, "rms_z": 1.0, "seeds": 6}}
+    bowls = {"ur5": {"runs": 4, "refused": 4, "written_worse": 0, "forced_ratio": 3.0}}
+    speed = {"seconds": 1.3, "rows": 2500}
+    assert Targets("x").extend(module.judge(gain, crb, bowls, speed)).met
+    worse = {"ur5": {**gain["ur5"], "sim_mixed": 0.16}}
+    assert not Targets("x").extend(module.judge(worse, crb, bowls, speed)).met
+    assert not Targets("x").extend(module.judge(gain, {"ur5": {**crb["ur5"], "rms_z": 1.2}},
+                                                bowls, speed)).met
+    assert not Targets("x").extend(module.judge(gain, crb, {"ur5": {**bowls["ur5"],
+                                                                     "written_worse": 1}},
+                                                speed)).met
+    assert not Targets("x").extend(module.judge(gain, crb, bowls, {"seconds": 2.5})).met
+    for section, value in (("gain_section", worse), ("crb_section", crb),
+                           ("bowl_section", bowls)):
+        monkeypatch.setattr(module, section, lambda seeds, value=value: value)
+    monkeypatch.setattr(module, "speed_section", lambda quick: speed)
+    assert module.main(["--seeds", "1"]) == 1 and recorded[-1][0] == "bench_planes"
