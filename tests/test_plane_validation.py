@@ -77,3 +77,24 @@ def test_surfaces_are_the_held_out_units():
     assert [s["surface"] for s in figure["surfaces"]] == ["A/top", "B/top"]
     assert all(s["rows"] == 12 for s in figure["surfaces"])
     assert figure["baseline"] == "the fit without plane touches"
+
+
+def test_identify_refuses_planes_alone_on_a_bowl_and_force_writes(tmp_path, capsys):
+    from optcal.cli import main
+    from optcal.files.measurements import measurements_frame
+    from optcal.model.robot import load_robot
+    from optcal.simulate import perturb_robot, simulate_face_touches
+    from tests.conftest import robot_path
+
+    nominal = load_robot(robot_path("ur5"))
+    rng = np.random.default_rng(1)
+    truth = perturb_robot(nominal, rng, scale=0.2)
+    fe = simulate_face_touches(truth, replace(face_plate(), faces=TWO_FACES), rng,
+                               touches=16, bowl_mm=0.42)
+    data, out = tmp_path / "planes.csv", tmp_path / "cal.yaml"
+    measurements_frame(nominal, fe.placement, [""] * len(fe.plane), fe.touch, fe.q_recorded,
+                       plane=fe.plane).to_csv(data, index=False)
+    args = ["identify", str(robot_path("ur5")), str(data), "--out", str(out), "--terms", "none"]
+    assert main(args) != 0 and not out.exists()
+    assert "plane touches alone" in capsys.readouterr().err
+    assert main(args + ["--force"]) == 0 and out.exists()

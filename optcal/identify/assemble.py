@@ -165,13 +165,16 @@ def _rows(problem: IdentificationProblem, outcome: FitOutcome, res_before, res_a
                  "residual_before_mm": None if k is None else float(n_before[k]),
                  "residual_after_mm": None if k is None else float(n_after[k]),
                  "outlier": bool(k is not None and not used[k]), "better_hole": None}
+        if meas.plane[r] != "":
+            entry["plane"] = str(meas.plane[r])
         if k is not None and not used[k]:
             better = _better_target(problem, x, k, pos_after[k], float(n_after[k]), limit)
             entry["better_hole"] = better
             outliers.append({"line": entry["line"], "placement": entry["placement"],
                              "hole": entry["hole"], "touch": entry["touch"],
                              "residual_mm": float(n_after[k]), "better_hole": better})
-            what = f"hole {entry['hole']}" if entry["hole"] else "measured point"
+            what = (f"hole {entry['hole']}" if entry["hole"] else
+                    f"plane {entry['plane']}" if entry.get("plane") else "measured point")
             msg = (f"line {entry['line']} (placement {entry['placement']}, {what}) is "
                    f"{n_after[k]:.3f} mm off its target: flagged as an outlier and excluded")
             if better:

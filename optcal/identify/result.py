@@ -338,8 +338,10 @@ def data_section(meas, used=None, dropped=()) -> dict:
     is_point = meas.is_point[used]
     placement = meas.placement[used]
     holes = {(meas.placement[r], meas.hole[r]) for r in used[~is_point] if meas.hole[r] != ""}
+    planes = {(meas.placement[r], meas.plane[r]) for r in used[~is_point] if meas.plane[r] != ""}
     return {"file": meas.file, "rows": int(len(meas)),
             "touches": int(len(meas) - meas.is_point.sum()), "holes": len(holes),
+            "plane_touches": int(np.sum(meas.is_plane)), "planes": len(planes),
             "points": int(meas.is_point.sum()),
             "placements": list(dict.fromkeys(placement.tolist())),
             "plate_placements": list(dict.fromkeys(placement[~is_point].tolist())),
