@@ -350,7 +350,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OPTCAL_NO_PROGRESS", "1")
     targets = Targets("bench_planes")
     gain = gain_section(seeds)
-    crb = crb_section(3 * seeds)  # pooled z: its sampling spread shrinks with the seeds
+    crb = crb_section(max(12, 3 * seeds))  # pooled z: its spread shrinks with the seeds
     bowls = bowl_section(seeds)
     speed = speed_section(args.quick)
     targets.extend(judge(gain, crb, bowls, speed))
