@@ -174,3 +174,22 @@ def test_validate_scores_flatness_per_placement_and_overall():
     assert "consistency_mm" not in only["placements"]["A"]
     labels = {label for _, label, _ in table_rows({"models": [only]})}
     assert "flatness mm" in labels
+
+
+@pytest.mark.parametrize("holes,with_plate", [(False, False), (True, True)])
+def test_information_is_the_schur_complement_of_the_residual_jacobians(holes, with_plate):
+    """The uncertainty's information (nuisance eliminated by the observations' geometry)
+    against the Schur complement of the exact residual Jacobians, at the fit (which also
+    carry the residual times the normal's derivative: a difference of under 2 %)."""
+    problem = _problem(holes, True, with_plate)
+    x = solve(problem).fit_state[1].x
+    r, Jx, Jn = problem.linearise(x)
+    M = np.einsum("nki,nkj->ij", Jx, Jx)
+    for o, s, jn in zip(problem.observations, problem.observations.spans, Jn, strict=True):
+        for g in range(o.n_groups):
+            rows = np.flatnonzero(o.group == g)
+            A, B = Jx[s][rows].reshape(-1, problem.n_free), jn[rows].reshape(-1, o.n_local)
+            M -= A.T @ B @ np.linalg.pinv(B.T @ B) @ B.T @ A
+    A = problem.information_jacobian(x) * problem.scales
+    d = np.sqrt(np.diag(M))
+    assert np.abs((A.T @ A - M) / np.outer(d, d)).max() < 0.02

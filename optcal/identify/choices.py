@@ -387,9 +387,10 @@ def choose_planes(robot: Robot, meas: Measurements, plate: Plate | None,
 
     With other data (touches of holes, instrument points) the plane touches stay when the
     fit without a surface predicts it better than the fit without plane data does, and the
-    surfaces are flat, by that fit, within ``FLAT_RATIO`` times the other rows' per-axis
-    residual (a face that is not flat teaches the kinematics its shape); otherwise they are
-    dropped and the rest fitted again. Plane touches alone must predict held-out surfaces
+    fit leaves the plane touches within ``FLAT_RATIO`` times the other rows' per-axis
+    residual off their planes (a face that is not flat cannot be fitted flat, and what the
+    kinematics absorb of its shape is no robot error); otherwise they are dropped and the
+    rest fitted again. Plane touches alone must predict held-out surfaces
     ``SURFACE_GAIN`` flatter than the nominal does; otherwise the choice says ``refused``
     (the result is then not written, ``optcal.identify.checks.assess``)."""
     if result.fit_state is None or not np.any(meas.is_plane):
@@ -408,20 +409,21 @@ def choose_planes(robot: Robot, meas: Measurements, plate: Plate | None,
         {"label": "with plane touches", "predicted_rms_mm": held, "spread_mm": None},
         {"label": base_label, "predicted_rms_mm": base, "spread_mm": None}])
     if others.any():
-        res = problem.residuals(outcome.x)[others]
-        noise = float(np.sqrt(np.mean(res ** 2)))
-        flat = base <= FLAT_RATIO * noise
-        choice.update(other_noise_mm=noise, flat=bool(flat),
+        res = problem.residuals(outcome.x)
+        noise = float(np.sqrt(np.mean(res[others] ** 2)))  # per axis
+        on_planes = float(np.sqrt(np.mean(np.sum(res[used & plane_rows] ** 2, axis=1))))
+        flat = on_planes <= FLAT_RATIO * noise
+        choice.update(other_noise_mm=noise, plane_residual_mm=on_planes, flat=bool(flat),
                       kept=bool(figure["supported"] and flat))
         if choice["kept"]:
             choice.update(chosen="with plane touches", reason=(
                 f"held-out surfaces {held:.3g} mm RMS off their planes, {base:.3g} mm "
-                f"without plane touches; flat within {FLAT_RATIO:g} x the other rows' "
-                f"{noise:.3g} mm"))
+                f"without plane touches; fitted, {on_planes:.3g} mm off, within "
+                f"{FLAT_RATIO:g} x the other rows' {noise:.3g} mm"))
             return result, meas, choice
-        why = ("the surfaces are not flat within the other touches' noise "
-               f"({base:.3g} mm RMS about their planes by the fit without them, against "
-               f"{noise:.3g} mm)" if not flat else
+        why = ("the surfaces are not flat within the other touches' noise (the fit leaves "
+               f"them {on_planes:.3g} mm RMS off their planes, the other rows "
+               f"{noise:.3g} mm per axis)" if not flat else
                f"held-out surfaces are predicted no better with them ({held:.3g} mm against "
                f"{base:.3g} mm)")
         keep = np.flatnonzero(~np.asarray(meas.is_plane, dtype=bool))

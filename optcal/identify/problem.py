@@ -321,7 +321,9 @@ def build_problem(robot: Robot, meas: Measurements, plate: Plate | None = None,
         kept = [n for n, r in zip(ident.names, ident.reasons, strict=True)
                 if r is Reason.SCALE]
         notes.append("the overall scale is not observable: no plate pattern and no prismatic "
-                     f"joint moving within a hole's touches; {', '.join(kept)} "
+                     "joint moving within a hole's touches"
+                     + "".join(dict.fromkeys(o.scale_note for o in obs))
+                     + f"; {', '.join(kept)} "
                      "kept at the nominal value, so the calibrated lengths keep the nominal's "
                      "overall scale (use --plate for a length reference)")
     scales = column_scales(robot, layout)[free]

@@ -79,6 +79,7 @@ class Observation(ABC):
     length_reference: ClassVar[bool]  # it fixes the overall scale of the robot
     min_rows: ClassVar[int]  # rows a group keeps when outliers are excluded
     uses_hole_pattern: ClassVar[bool] = False  # the plate's known hole pattern is fitted
+    scale_note: ClassVar[str] = ""  # why these rows fix no length, for the scale's note
 
     group: np.ndarray
     labels: tuple[str, ...]

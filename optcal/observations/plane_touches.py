@@ -57,6 +57,7 @@ class PlaneTouches(Observation):
     identity_nuisance: ClassVar[bool] = False
     length_reference: ClassVar[bool] = False
     min_rows: ClassVar[int] = MIN_PLANE_TOUCHES
+    scale_note: ClassVar[str] = " (touches of unknown planes fix no length)"
 
     plane: np.ndarray = None  # type: ignore[assignment]
     frame: np.ndarray = None  # type: ignore[assignment]
