@@ -19,9 +19,12 @@ Targets (exit 1 on a miss):
 - plane touches alone (the top and a side face at both placements, the top alone where a
   robot cannot reach the side, 20 touches each, one unknown plane per face and placement;
   three times as many seeds as the other sections): every parameter the identifiability analysis
-  calls identifiable is recovered within 1.1 x its Cramer-Rao 1-sigma: the RMS over the
-  seeds and parameters of (estimate - truth) / sigma at most 1.1, the truth's parameters
-  outside the identifiable set kept at their nominal values (what planes cannot see);
+  calls identifiable is recovered within 1.1 x the Cramer-Rao figure: the estimate's
+  error e in the metric of the Cramer-Rao covariance C, sqrt(mean over the seeds of
+  e^T C^-1 e / m), at most 1.1 (1 for an efficient estimate; the RMS over seeds and
+  parameters of e_k / sigma_k and the worst parameter's are printed, not judged: the
+  correlated parameters make them spread more), the truth's parameters outside the
+  identifiable set kept at their nominal values (what planes cannot see);
 - bowl refusal: plane touches alone on faces that are shallow bowls of 0.26 and 0.42 mm
   RMS (a good nominal: the industrial errors x 0.2) never give a written model worse than
   the nominal over the workspace;
@@ -176,12 +179,12 @@ def crb_section(seeds: int) -> dict[str, dict]:
           "reach), 20 touches each per placement, "
           f"one unknown plane each; {seeds} seeds, seat noise {NOISE_MM} mm, no joint "
           "noise, no prior, squared loss ==")
-    print(f"{'robot':<14}{'identifiable':>13}{'RMS z':>8}{'worst param z':>16}")
+    print(f"{'robot':<14}{'identifiable':>13}{'ratio':>8}{'RMS z':>8}{'worst param z':>16}")
     out = {}
     for name in BUNDLED_ROBOTS:
         nominal = load_robot(robot_path(name))
         plate = plate_with(*reachable_faces(nominal))
-        z_all, names, free = [], None, None
+        z_all, chi2, names, free = [], [], None, None
         for seed in range(seeds):
             rng = np.random.default_rng(500 + seed)
             drawn = perturb_robot(nominal, rng)
@@ -206,12 +209,14 @@ def crb_section(seeds: int) -> dict[str, dict]:
             names = tuple(problem.free_names)
             error = (result.robot.parameters() - p_true)[problem.free]
             z_all.append(error / np.sqrt(np.diag(cov)))
+            chi2.append(float(error @ np.linalg.solve(cov, error)) / len(error))
         z = np.array(z_all)
         per_param = np.sqrt(np.mean(z ** 2, axis=0))
         f = {"identifiable": len(names), "names": list(names), "rms_z": rms(z),
+             "ratio": math.sqrt(float(np.mean(chi2))),
              "worst": float(per_param.max()), "worst_name": names[int(per_param.argmax())],
              "seeds": len(z_all)}
-        print(f"{name:<14}{f['identifiable']:>13}{f['rms_z']:>8.3f}"
+        print(f"{name:<14}{f['identifiable']:>13}{f['ratio']:>8.3f}{f['rms_z']:>8.3f}"
               f"{f['worst']:>10.2f} ({f['worst_name']})")
         out[name] = f
     return out
@@ -314,9 +319,9 @@ def judge(gain: dict, crb: dict, bowls: dict, speed: dict) -> list[tuple[str, bo
                        f["sim_mixed"] <= f["sim_holes"]))
     for name, f in crb.items():
         checks.append((f"{name}: planes alone recover the {f['identifiable']} identifiable "
-                       f"parameters within {CRB_RATIO} x the Cramer-Rao sigma (RMS z "
-                       f"{f['rms_z']:.3f} over {f['seeds']} seeds)",
-                       f["rms_z"] <= CRB_RATIO))
+                       f"parameters within {CRB_RATIO} x the Cramer-Rao figure ({f['ratio']:.3f}"
+                       f"x over {f['seeds']} seeds; RMS of error / sigma {f['rms_z']:.3f})",
+                       f["ratio"] <= CRB_RATIO))
     for name, f in bowls.items():
         checks.append((f"{name}: planes alone on bowls write no model worse than the "
                        f"nominal ({f['written_worse']} of {f['runs']}; {f['refused']} "
@@ -329,14 +334,14 @@ def judge(gain: dict, crb: dict, bowls: dict, speed: dict) -> list[tuple[str, bo
 def summary(gain: dict, crb: dict, bowls: dict, speed: dict) -> str:
     g = "; ".join(f"{n} {f['pred_holes'] / f['pred_mixed']:.2f}x predicted, "
                   f"{f['sim_holes'] / f['sim_mixed']:.2f}x simulated" for n, f in gain.items())
-    c = "; ".join(f"{n} {f['identifiable']} parameters, RMS z {f['rms_z']:.2f}"
+    c = "; ".join(f"{n} {f['identifiable']} parameters, {f['ratio']:.2f}x"
                   for n, f in crb.items())
     b = "; ".join(f"{n} {f['refused']} of {f['runs']} refused, {f['written_worse']} written "
                   "worse" for n, f in bowls.items())
     return (f"Plane touches: holes + the plate's top face against holes alone at 60 touches "
             f"(gain in workspace error): {g}. Planes alone (two faces, two placements): {c} "
-            f"(estimate error over Cramer-Rao sigma). Bowls of 0.26-0.42 mm RMS, planes "
-            f"alone: {b}. 2,000 hole + 500 face touches: {speed['seconds']:.2f} s whole "
+            f"(estimate error against the Cramer-Rao covariance). Bowls of 0.26-0.42 mm RMS, "
+            f"planes alone: {b}. 2,000 hole + 500 face touches: {speed['seconds']:.2f} s whole "
             "process.")
 
 

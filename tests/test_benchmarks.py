@@ -253,13 +253,13 @@ def test_planes(recorded, monkeypatch):
     module = bench("bench_planes")
     gain = {"ur5": {"pred_holes": 0.14, "pred_mixed": 0.13, "sim_holes": 0.15,
                     "sim_mixed": 0.14, "seeds": 2}}
-    crb = {"ur5": {"identifiable": 20, "rms_z": 1.0, "seeds": 6}}
+    crb = {"ur5": {"identifiable": 20, "ratio": 1.0, "rms_z": 1.1, "seeds": 6}}
     bowls = {"ur5": {"runs": 4, "refused": 4, "written_worse": 0, "forced_ratio": 3.0}}
     speed = {"seconds": 1.3, "rows": 2500}
     assert Targets("x").extend(module.judge(gain, crb, bowls, speed)).met
     worse = {"ur5": {**gain["ur5"], "sim_mixed": 0.16}}
     assert not Targets("x").extend(module.judge(worse, crb, bowls, speed)).met
-    assert not Targets("x").extend(module.judge(gain, {"ur5": {**crb["ur5"], "rms_z": 1.2}},
+    assert not Targets("x").extend(module.judge(gain, {"ur5": {**crb["ur5"], "ratio": 1.2}},
                                                 bowls, speed)).met
     assert not Targets("x").extend(module.judge(gain, crb, {"ur5": {**bowls["ur5"],
                                                                      "written_worse": 1}},
