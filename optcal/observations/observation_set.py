@@ -110,9 +110,9 @@ class ObservationSet:
         """(N,) bool every row's ``Observation.position_rows``."""
         return self._stacked("position_rows", (), bool)
 
-    def row_dof(self) -> np.ndarray:
-        """(N,) every row's ``Observation.row_dof``."""
-        return self._stacked("row_dof", ())
+    def residual_dims(self) -> np.ndarray:
+        """Degrees of freedom (N,) of each row's residual (``Observation.residual_dims``)."""
+        return self._stacked("residual_dims", (), int)
 
     def row_groups(self) -> np.ndarray:
         """A group label (N,) per row, unique across the observations."""
