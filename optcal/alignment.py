@@ -180,6 +180,32 @@ def position_error(truth: Robot, model: Robot, q: np.ndarray) -> float:
     return rms(aligned_errors(sphere_positions(model, q), sphere_positions(truth, q)))
 
 
+def position_errors(truth: Robot, model: Robot, sets: dict[str, np.ndarray]
+                    ) -> dict[str, float]:
+    """``position_error`` at each configuration set of ``sets`` ({name: (S, n)}), every set
+    after its own best rigid alignment, the sphere centres of all sets computed in one
+    batched call per robot (what a study scores every trial with)."""
+    names = list(sets)
+    if not names:
+        return {}
+    q = np.concatenate([np.atleast_2d(sets[name]) for name in names])
+    p_model, p_truth = sphere_positions(model, q), sphere_positions(truth, q)
+    edges = np.cumsum([0] + [len(np.atleast_2d(sets[name])) for name in names])
+    return {name: rms(aligned_errors(p_model[a:b], p_truth[a:b]))
+            for name, a, b in zip(names, edges[:-1], edges[1:], strict=True)}
+
+
+def scoring_sample(nominal: Robot, plate: Plate, count: int, rng: np.random.Generator
+                   ) -> dict[str, np.ndarray]:
+    """The configurations a study scores all its trials at, drawn once on the NOMINAL robot:
+    ``workspace`` (count uniform within the limits) and ``plate`` (up to count seating the
+    nominal's probe in the plate's holes, ``plate_configurations``); internal units. A true
+    robot's sphere centres there stand within its parameter errors of the holes, the region
+    where the calibration data were taken."""
+    return {"workspace": workspace_configurations(nominal, count, rng),
+            "plate": plate_configurations(nominal, plate, count, rng)}
+
+
 def region_errors(region: str, description: str, q: np.ndarray, nominal: Robot,
                   truth: Robot, model: Robot) -> RegionErrors:
     """Errors of ``model`` and ``nominal`` against ``truth`` at configurations q (N, n)."""

@@ -39,13 +39,15 @@ from optcal.study.trial import (
     TrialOutcome,
     most_common_count,
     run_task,
+    score_rng,
     trial_rng,
 )
 
 __all__ = ["Arm", "OneBranch", "PlannedTouches", "RandomPlans", "StudyResult",
            "StudySettings", "StudySpec", "Task", "TrialOutcome", "check_seed", "check_trials",
            "distribution", "load_plan", "make_engine", "make_spec",
-           "most_common_count", "one_branch", "run_study", "run_task", "trial_rng"]
+           "most_common_count", "one_branch", "run_study", "run_task", "score_rng",
+           "trial_rng"]
 
 
 def check_seed(seed) -> None:
@@ -65,16 +67,39 @@ def make_spec(robot: Robot, plate: Plate, arms, settings: StudySettings | None =
     """A StudySpec whose code path (CasADi compiled to C or not) and compile cache are
     those of this process, imposed on every worker; ``region_q`` (S, n) the nominal's
     configurations of the region where the robot must be accurate (internal units), scored
-    in every trial after their own best rigid alignment, ``region`` its description."""
+    in every trial after their own best rigid alignment, ``region`` its description. The
+    scoring configurations (``optcal.alignment.scoring_sample`` of the nominal, one set
+    per plate) and the planned touches' layouts are made here, once per study."""
+    from threadpoolctl import threadpool_limits
+
+    from optcal.alignment import scoring_sample
     from optcal.model import compiled
+    from optcal.study.batch_sim import PlannedLayout
 
     check_seed(seed)
+    settings = StudySettings() if settings is None else settings
+    arms = tuple(arms)
     jit = compiled.enabled() and compiled.compiler() is not None
-    return StudySpec(robot=robot, plate=plate, arms=tuple(arms),
-                     settings=StudySettings() if settings is None else settings, seed=seed,
-                     jit=jit, cache_dir=str(compiled.cache_dir()),
-                     region_q=None if region_q is None else np.asarray(region_q, dtype=float),
-                     region=region)
+    region_q = None if region_q is None else np.asarray(region_q, dtype=float)
+    samples: dict[int, dict] = {}
+    score, layouts = [], []
+    with threadpool_limits(limits=1):  # the same bits whatever the machine's BLAS threads
+        rng = score_rng(seed)
+        workspace = None
+        for arm in arms:
+            arm_plate = arm.plate or plate
+            if id(arm_plate) not in samples:
+                sample = scoring_sample(robot, arm_plate, settings.eval_count, rng)
+                workspace = sample["workspace"] if workspace is None else workspace
+                samples[id(arm_plate)] = {**sample, "workspace": workspace}
+                if region_q is not None:
+                    samples[id(arm_plate)]["region"] = region_q
+            score.append(samples[id(arm_plate)])
+            layouts.append(PlannedLayout.of(robot, arm_plate, arm.touching.plan)
+                           if isinstance(arm.touching, PlannedTouches) else None)
+    return StudySpec(robot=robot, plate=plate, arms=arms, settings=settings, seed=seed,
+                     jit=jit, cache_dir=str(compiled.cache_dir()), region_q=region_q,
+                     region=region, score=tuple(score), layouts=tuple(layouts))
 
 
 def load_plan(path, robot: Robot, plate: Plate) -> tuple[dict, object]:

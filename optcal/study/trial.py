@@ -4,8 +4,9 @@ A trial is a pure function of the study (``StudySpec``), the arm (the plan, or a
 alternative way of touching) and the trial index k: its random generators come from
 ``numpy.random.SeedSequence(seed).spawn(trials)[k]`` and its children, never from the
 engine, the worker or the order in which trials run. Trial k of every arm draws the same
-true robot (child 0) and is scored at the same configurations (child 2); the touches get
-child 1, spawned once more per arm. The dense algebra runs on one BLAS thread, one trial at
+true robot (child 0); the touches get child 1, spawned once more per arm. Every trial is
+scored at the same configurations, drawn once per study from the seed itself
+(``score_rng``) on the nominal robot. The dense algebra runs on one BLAS thread, one trial at
 a time per process, and the CasADi functions on the path the study chose (compiled to C or
 CasADi's virtual machine, ``optcal.model.compiled``), so every engine computes the same bits.
 """
@@ -79,6 +80,7 @@ class Arm:
     label: str
     touching: Touching
     file: str | None = None
+    plate: Plate | None = None  # another plate than the study's (a candidate plate)
 
 
 @dataclass(frozen=True)
@@ -143,7 +145,11 @@ class StudySpec:
     the process that builds the study and imposed on every worker. ``cache_dir``: the
     compile cache the workers use (None: their own default). ``region_q`` (S, n): the
     nominal's configurations of the region where the robot must be accurate (internal
-    units; None: no region figure), ``region`` its description for STUDY.json.
+    units; None: no region figure), ``region`` its description for STUDY.json. ``score``:
+    per arm, the configuration sets every trial is scored at (``workspace``, ``plate``,
+    ``region``; drawn once per study on the nominal, ``optcal.alignment.scoring_sample``).
+    ``layouts``: per arm, the planned touches laid out once (``PlannedLayout``; None for
+    the arms drawn anew per trial).
     """
 
     robot: Robot
@@ -155,10 +161,16 @@ class StudySpec:
     cache_dir: str | None = None
     region_q: np.ndarray | None = field(default=None, compare=False)
     region: dict | None = None
+    score: tuple[dict[str, np.ndarray], ...] = field(default=(), compare=False)
+    layouts: tuple = field(default=(), compare=False)
 
     def run(self, task: Task) -> TrialOutcome:
         """One trial (what the engines call): ``run_task``."""
         return run_task(self, task)
+
+    def plate_of(self, arm: int) -> Plate:
+        """The plate arm ``arm`` touches."""
+        return self.arms[arm].plate or self.plate
 
 
 @dataclass(frozen=True)
@@ -189,10 +201,16 @@ class Task:
 # --------------------------------------------------------------------- seeds
 def trial_rng(seed: int, k: int, part: int, arm: int | None = None) -> np.random.Generator:
     """The generator of one part of trial k: ``SeedSequence(seed).spawn(trials)[k]
-    .spawn(3)[part]`` (0: the true robot, 1: the touches, 2: the score), the touches'
+    .spawn(3)[part]`` (0: the true robot, 1: the touches; 2 is no longer drawn from), the touches'
     spawned once more per arm (``.spawn(arms)[arm]``)."""
     key = (k, part) if arm is None else (k, part, arm)
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
+
+
+def score_rng(seed: int) -> np.random.Generator:
+    """The generator of a study's scoring configurations: ``SeedSequence(seed)`` itself
+    (its trials' generators are its spawned children)."""
+    return np.random.default_rng(np.random.SeedSequence(seed))
 
 
 def most_common_count(plan: Plan) -> int:
@@ -274,25 +292,53 @@ def _impose_code_path(spec: StudySpec) -> None:
 
 
 def _trial(spec: StudySpec, task: Task) -> TrialOutcome:
-    from optcal.alignment import plate_configurations, workspace_configurations
+    from optcal.alignment import position_errors
+    from optcal.hole_spacing import spacing_figures
+    from optcal.identify import identify
     from optcal.simulate import perturb_robot
 
     s = spec.settings
-    nominal, plate = spec.robot, spec.plate
+    nominal, plate = spec.robot, spec.plate_of(task.arm)
     truth = perturb_robot(nominal, trial_rng(spec.seed, task.k, 0), s.preset, s.error_scale)
-    score_rng = trial_rng(spec.seed, task.k, 2)
-    score = {"workspace": workspace_configurations(truth, s.eval_count, score_rng),
-             "plate": plate_configurations(truth, plate, s.eval_count, score_rng)}
-    if spec.region_q is not None:
-        score["region"] = spec.region_q
-    trial = simulated_trial(nominal, truth, plate, spec.arms[task.arm].touching, s,
-                            trial_rng(spec.seed, task.k, 1, task.arm), score,
-                            validation=True)
-    spacing = trial.result.validation["summary"]["after_third"]["mean"]
-    return TrialOutcome(task.arm, task.k, workspace_rms=trial.errors["workspace"],
-                        plate_rms=trial.errors["plate"],
+    layout = spec.layouts[task.arm] if spec.layouts else None
+    meas = study_touches(nominal, truth, plate, spec.arms[task.arm].touching, s,
+                         trial_rng(spec.seed, task.k, 1, task.arm), layout)
+    result = identify(nominal, meas, plate, validation=False)
+    spacing = spacing_figures(result.robot, meas, plate).third.mean
+    errors = position_errors(truth, result.robot, spec.score[task.arm])
+    return TrialOutcome(task.arm, task.k, workspace_rms=errors["workspace"],
+                        plate_rms=errors["plate"],
                         spacing_mean=None if spacing is None else float(spacing),
-                        region_rms=trial.errors.get("region"))
+                        region_rms=errors.get("region"))
+
+
+def study_touches(nominal: Robot, truth: Robot, plate: Plate, touching: Touching,
+                  settings: StudySettings, rng: np.random.Generator, layout=None):
+    """The Measurements of one study trial: planned touches (a plan, or a random plan drawn
+    from its pool) simulated all at once (``optcal.study.batch_sim``; ``layout`` the plan's
+    ``PlannedLayout`` when it is laid out already), falling back to ``recorded_touches``
+    when a touch needs more than one inverse kinematics from its planned joints; the
+    one-branch touches by ``recorded_touches``."""
+    from optcal.study.batch_sim import PlannedLayout, planned_readings
+
+    s = settings
+    match touching:
+        case PlannedTouches(plan=plan):
+            pass
+        case RandomPlans(pool=pool, counts=counts):
+            plan = {key: rows[np.sort(rng.choice(len(rows), counts[key], replace=False))]
+                    for key, rows in pool.items()}
+            touching, layout = PlannedTouches(plan), None
+        case _:
+            return recorded_touches(nominal, truth, plate, touching, settings, rng)
+    layout = PlannedLayout.of(nominal, plate, plan) if layout is None else layout
+    q = planned_readings(truth, layout, s.seat_noise_mm, s.joint_noise, s.joint_decimals, rng)
+    if q is None:
+        return recorded_touches(nominal, truth, plate, touching, settings, rng)
+    from optcal.files.measurements import read_back_readings
+
+    return read_back_readings(nominal, layout.placement, layout.hole, layout.touch, q, plate,
+                              file="<simulated touches>")
 
 
 @dataclass(frozen=True)
