@@ -415,3 +415,93 @@ def test_the_one_simulated_trial_recovers_a_noiseless_truth(industrial, plate):
     assert trial.errors["workspace"] < 1e-4
     assert position_error(truth, industrial, q) > 0.1
     assert len(trial.meas) == 4 * len(plate.hole_ids) * len(plate.placements)
+
+
+# --------------------------------------------------------------------- speed and resumption
+def test_batched_touches_are_what_simulate_touches_makes(setup):
+    from optcal.simulate import perturb_robot, simulate_touches
+    from optcal.study.batch_sim import PlannedLayout, planned_readings
+
+    spec, _ = setup
+    nominal, plate = spec.robot, spec.plate
+    plan = spec.arms[0].touching.plan
+    truth = perturb_robot(nominal, np.random.default_rng(3))
+    q = planned_readings(truth, PlannedLayout.of(nominal, plate, plan), 0.0, 0.0, None,
+                         np.random.default_rng(4))
+    exp = simulate_touches(truth, plate, np.random.default_rng(4), plan=plan,
+                           nominal=nominal, seat_noise=0.0, joint_noise=0.0)
+    assert q is not None and q.shape == exp.q_recorded.shape
+    assert np.allclose(q, exp.q_recorded, atol=1e-9)
+
+
+def test_trials_are_scored_at_one_sample_drawn_on_the_nominal(setup):
+    from optcal.alignment import plate_configurations, scoring_sample
+    from optcal.study import score_rng
+
+    spec, _ = setup
+    sets = spec.score[0]
+    again = scoring_sample(spec.robot, spec.plate, spec.settings.eval_count, score_rng(0))
+    assert set(sets) == {"workspace", "plate"}
+    for name in sets:
+        assert np.array_equal(sets[name], again[name])
+    rng = score_rng(0)
+    rng.random((spec.settings.eval_count, spec.robot.n_joints))  # the workspace draw
+    assert np.array_equal(sets["plate"], plate_configurations(
+        spec.robot, spec.plate, spec.settings.eval_count, rng))
+
+
+def test_chunks_cover_the_tasks_in_order():
+    from optcal.study.engines import MAX_CHUNK, chunks
+
+    tasks = list(range(203))
+    parts = chunks(tasks, 2)
+    assert [t for p in parts for t in p] == tasks
+    assert max(map(len, parts)) <= MAX_CHUNK and len(parts) >= 8
+    assert chunks([1, 2, 3], 4) == [(1,), (2,), (3,)]
+
+
+def test_a_checkpoint_resumes_and_refuses_another_study(setup, serial_json, tmp_path):
+    from dataclasses import replace
+
+    from optcal.exceptions import DataError
+
+    spec, predicted = setup
+    ck = tmp_path / "study.ckpt"
+    run_study(spec, TRIALS // 2, Serial(), checkpoint=ck)
+    with open(ck, "ab") as fh:
+        fh.write(b'{"arm": 0, "k": 9, "workspace')  # a torn last line (killed writing)
+    ran = []
+    result = run_study(spec, TRIALS, Serial(), predicted=predicted, checkpoint=ck,
+                       progress=lambda done, total: ran.append(done))
+    assert ran == list(range(TRIALS // 2 + 1, TRIALS + 1))  # only the missing half ran
+    assert as_json(result) == serial_json
+    assert len(ck.read_text().splitlines()) == 1 + TRIALS
+    with pytest.raises(DataError, match="another study"):
+        run_study(replace(spec, seed=1), TRIALS, Serial(), checkpoint=ck)
+
+
+def test_a_study_killed_at_half_way_resumes_to_the_same_json(small_plan, tmp_path):
+    import time
+
+    trials = 80
+    base = ["study", ROBOT, PLATE_PATH, small_plan[0], "--trials", str(trials),
+            "--workers", "1"]
+    whole = tmp_path / "whole.json"
+    assert run_cli(*base, "--json", whole).returncode == 0
+    ck, out = tmp_path / "study.ckpt", tmp_path / "resumed.json"
+    env = {**os.environ, "PYTHONPATH": str(REPO), "OPTCAL_NO_PROGRESS": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "optcal", *map(str, base), "--json",
+                             str(out), "--checkpoint", str(ck)], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if ck.exists() and ck.read_bytes().count(b"\n") > 1 + trials // 2:
+            break
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL and not out.exists()
+    recorded = ck.read_bytes().count(b"\n") - 1
+    assert trials // 2 <= recorded < trials
+    assert run_cli(*base, "--json", out, "--checkpoint", ck).returncode == 0
+    assert out.read_text() == whole.read_text()

@@ -46,6 +46,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                         help="run the trials on this Dask scheduler's workers (needs the "
                         "'distributed' extra)")
+    parser.add_argument("--checkpoint", metavar="FILE",
+                        help="append every trial's outcome to FILE as it comes; run again "
+                        "with the same FILE, a stopped study resumes where it was and ends "
+                        "with the same figures")
     parser.add_argument("--json", metavar="STUDY.json", help="write the figures as JSON")
     parser.add_argument("--report", metavar="STUDY.pdf", help="write the study report")
 
@@ -81,7 +85,8 @@ def run(args) -> int:
                      region=None if region is None else region.to_dict())
     total = args.trials * len(arms)
     with Progress(total=total, desc="study", unit="trial") as bar:
-        result = run_study(spec, args.trials, engine, progress=bar, predicted=predicted)
+        result = run_study(spec, args.trials, engine, progress=bar, predicted=predicted,
+                           checkpoint=args.checkpoint)
     doc = to_plain(result.to_dict())
     if doc["plan"]["completed"] == 0:
         raise DataError(args.plan, "every trial of the plan failed, the first: "

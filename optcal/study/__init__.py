@@ -125,7 +125,8 @@ def one_branch(plan: dict, plate: Plate) -> OneBranch:
 
 
 def run_study(spec: StudySpec, trials: int, engine: Engine | None = None, progress=None,
-              predicted: Mapping[str, dict | None] | None = None) -> StudyResult:
+              predicted: Mapping[str, dict | None] | None = None,
+              checkpoint=None) -> StudyResult:
     """Run ``trials`` trials of every arm of ``spec`` on ``engine`` (default: local
     processes on every core).
 
@@ -133,14 +134,31 @@ def run_study(spec: StudySpec, trials: int, engine: Engine | None = None, progre
     ----------
     spec : the study (``make_spec``). trials : trials per arm (>= 1).
     engine : ``optcal.study.engines`` engine (``make_engine(workers, scheduler)``).
-    progress : optional callable(done, total) after each trial.
+    progress : optional callable(done, total) as trials complete.
     predicted : the planner's prediction per arm name (``planning.study.predicted_errors``).
+    checkpoint : a file (``optcal.study.checkpoint``): the trials it holds are not run
+        again, every new outcome is appended to it as it comes.
     """
+    from optcal.study.checkpoint import Checkpoint
+
     check_trials(trials)
     engine = make_engine() if engine is None else engine
     tasks = [Task(arm, k) for arm in range(len(spec.arms)) for k in range(trials)]
-    outcomes = engine.run(spec, tasks, progress)
-    order = sorted(outcomes, key=lambda o: (o.arm, o.k))
+    store = None if checkpoint is None else Checkpoint(checkpoint, spec)
+    known = {} if store is None else store.load()
+    done = {t: known[(t.arm, t.k)] for t in tasks if (t.arm, t.k) in known}
+    todo = [t for t in tasks if t not in done]
+    report = None if progress is None else \
+        (lambda count, _total: progress(len(done) + count, len(tasks)))
+    try:
+        if todo:
+            outcomes = engine.run(spec, todo, report,
+                                  None if store is None else (lambda _t, o: store.append(o)))
+            done.update(zip(todo, outcomes, strict=True))
+    finally:
+        if store is not None:
+            store.close()
+    order = sorted(done.values(), key=lambda o: (o.arm, o.k))
     if [(o.arm, o.k) for o in order] != [(t.arm, t.k) for t in tasks]:
         raise RuntimeError("the engine did not return every trial exactly once")
     return StudyResult(spec=spec, trials=trials, outcomes=tuple(order),

@@ -1,6 +1,7 @@
 """Where a study's trials run: one interface, three engines, no home-made scheduler.
 
-``Engine.run(spec, tasks, progress) -> list`` (the outcomes in the order of ``tasks``).
+``Engine.run(spec, tasks, progress, on_result) -> list`` (the outcomes in the order of
+``tasks``; ``on_result(task, outcome)`` is called as each one arrives, in any order).
 ``spec`` is any picklable object with a method ``run(task)`` (a study's ``StudySpec`` runs
 ``optcal.study.trial.run_task``; the planning benchmark's ``planning.confirm.Trials`` its
 own trial function), so the numbers depend on the spec and the task only:
@@ -8,13 +9,14 @@ own trial function), so the numbers depend on the spec and the task only:
 - ``Serial``: in this process, one trial after the other (``--workers 1``);
 - ``LocalProcesses(workers)``: ``concurrent.futures.ProcessPoolExecutor`` with freshly
   spawned interpreters (as Dask's workers are); the study is sent once per worker (the
-  initializer). A pool that breaks (a worker process killed or crashed:
-  ``BrokenProcessPool``) is recreated and the unfinished trials are submitted again, up to
-  ``max_restarts`` times;
+  initializer), the trials in chunks (``chunks``), so a worker builds its compiled
+  functions once and a trial costs one message in a chunk's. A pool that breaks (a worker
+  process killed or crashed: ``BrokenProcessPool``) is recreated and the unfinished
+  trials are submitted again, up to ``max_restarts`` times;
 - ``DaskCluster(address)``: a ``distributed.Client`` on the scheduler at ``address``;
-  ``client.map(..., pure=False, retries=...)`` over the trials. A worker lost mid-study is
-  the scheduler's business (it reschedules the trials that were on it); ``retries``
-  covers a trial that raised on a worker. Needs the optional extra ``distributed``.
+  ``client.map(..., pure=False, retries=...)`` over chunks of trials. A worker lost
+  mid-study is the scheduler's business (it reschedules the chunks that were on it);
+  ``retries`` covers a chunk that raised on a worker. Needs the optional extra ``distributed``.
 """
 
 from __future__ import annotations
@@ -31,6 +33,9 @@ from optcal.study.trial import EngineMismatch
 
 log = logging.getLogger(__name__)
 ProgressFn = Callable[[int, int], None] | None
+ResultFn = Callable[[object, object], None] | None
+MAX_CHUNK = 16  # trials per chunk at most (a lost worker loses at most this many)
+CHUNKS_PER_WORKER = 4  # at least this many chunks per worker (the load stays balanced)
 
 
 class Runnable(Protocol):
@@ -45,12 +50,25 @@ def run_one(spec: Runnable, task):
     return spec.run(task)
 
 
+def run_chunk(spec: Runnable, tasks: Sequence) -> list:
+    """The tasks of one chunk, in order (what the workers of a pool or cluster call)."""
+    return [spec.run(task) for task in tasks]
+
+
+def chunks(tasks: Sequence, workers: int) -> list[tuple]:
+    """``tasks`` cut into consecutive chunks: at most ``MAX_CHUNK`` each and at least
+    ``CHUNKS_PER_WORKER`` per worker when there are that many tasks."""
+    size = max(1, min(MAX_CHUNK, len(tasks) // max(1, CHUNKS_PER_WORKER * workers)))
+    return [tuple(tasks[i:i + size]) for i in range(0, len(tasks), size)]
+
+
 class Engine:
     """Runs the tasks of a spec; subclasses say where."""
 
     description = "engine"
 
-    def run(self, spec: Runnable, tasks: Sequence, progress: ProgressFn = None) -> list:
+    def run(self, spec: Runnable, tasks: Sequence, progress: ProgressFn = None,
+            on_result: ResultFn = None) -> list:
         raise NotImplementedError
 
 
@@ -60,10 +78,13 @@ class Serial(Engine):
 
     description = "serial, in this process"
 
-    def run(self, spec: Runnable, tasks: Sequence, progress: ProgressFn = None) -> list:
+    def run(self, spec: Runnable, tasks: Sequence, progress: ProgressFn = None,
+            on_result: ResultFn = None) -> list:
         out = []
         for task in tasks:
             out.append(_checked(run_one, spec, task))
+            if on_result is not None:
+                on_result(task, out[-1])
             if progress is not None:
                 progress(len(out), len(tasks))
         return out
@@ -80,10 +101,10 @@ def _init_worker(spec: Runnable) -> None:
     import optcal.identify  # noqa: F401
 
 
-def _run_in_worker(task):
+def _run_in_worker(tasks):
     if _WORKER_SPEC is None:  # pragma: no cover - the initializer always ran
         raise EngineMismatch("a worker process without its study")
-    return run_one(_WORKER_SPEC, task)
+    return run_chunk(_WORKER_SPEC, tasks)
 
 
 @dataclass
@@ -97,7 +118,8 @@ class LocalProcesses(Engine):
     def description(self) -> str:
         return f"{self.workers} local processes"
 
-    def run(self, spec: Runnable, tasks: Sequence, progress: ProgressFn = None) -> list:
+    def run(self, spec: Runnable, tasks: Sequence, progress: ProgressFn = None,
+            on_result: ResultFn = None) -> list:
         from concurrent.futures import ProcessPoolExecutor, as_completed
         from concurrent.futures.process import BrokenProcessPool
 
@@ -113,12 +135,16 @@ class LocalProcesses(Engine):
                                        initializer=_init_worker, initargs=(spec,))
             try:
                 futures = {}
-                for task in todo:
-                    futures[pool.submit(_run_in_worker, task)] = task
+                for chunk in chunks(todo, self.workers):
+                    futures[pool.submit(_run_in_worker, chunk)] = chunk
                 for future in as_completed(futures):
                     exc = future.exception()
                     if exc is None:
-                        done[futures[future]] = future.result()
+                        for task, outcome in zip(futures[future], future.result(),
+                                                 strict=True):
+                            done[task] = outcome
+                            if on_result is not None:
+                                on_result(task, outcome)
                         if progress is not None:
                             progress(len(done), len(tasks))
                     elif isinstance(exc, BrokenProcessPool):
@@ -155,7 +181,8 @@ class DaskCluster(Engine):
     def description(self) -> str:
         return f"the Dask cluster at {self.address}"
 
-    def run(self, spec: Runnable, tasks: Sequence, progress: ProgressFn = None) -> list:
+    def run(self, spec: Runnable, tasks: Sequence, progress: ProgressFn = None,
+            on_result: ResultFn = None) -> list:
         Client, as_completed = require_distributed()
         try:
             client = Client(self.address, timeout=self.timeout_s, set_as_default=False)
@@ -170,15 +197,22 @@ class DaskCluster(Engine):
             if hasattr(spec, "cache_dir"):
                 spec = replace(spec, cache_dir=None)
             spec_future = client.submit(_spec_on_cluster, spec, pure=False)
-            futures = client.map(run_one, [spec_future] * len(tasks), list(tasks),
+            workers = max(1, sum(client.nthreads().values()))
+            parts = chunks(list(tasks), workers)
+            futures = client.map(run_chunk, [spec_future] * len(parts), parts,
                                  pure=False, retries=self.retries)
+            chunk_of = {f.key: part for f, part in zip(futures, parts, strict=True)}
             count = 0
-            for _ in as_completed(futures, loop=client.loop):
-                count += 1
-                if progress is not None:
-                    progress(count, len(tasks))
             try:
-                return list(client.gather(futures))
+                for future in as_completed(futures, loop=client.loop):
+                    outcomes = future.result()
+                    for task, outcome in zip(chunk_of[future.key], outcomes, strict=True):
+                        if on_result is not None:
+                            on_result(task, outcome)
+                    count += len(outcomes)
+                    if progress is not None:
+                        progress(count, len(tasks))
+                return [o for part in client.gather(futures) for o in part]
             except Exception as exc:
                 raise _engine_error(exc) from exc
         finally:
