@@ -505,3 +505,77 @@ def test_a_study_killed_at_half_way_resumes_to_the_same_json(small_plan, tmp_pat
     assert trials // 2 <= recorded < trials
     assert run_cli(*base, "--json", out, "--checkpoint", ck).returncode == 0
     assert out.read_text() == whole.read_text()
+
+
+# --------------------------------------------------------------------- comparisons
+@pytest.fixture(scope="module")
+def paired(setup):
+    """The plan against itself thinned to 2 touches per hole: 40 paired trials."""
+    spec, _ = setup
+    plan = spec.arms[0].touching.plan
+    thin = {key: q[:2] for key, q in plan.items()}
+    arms = [spec.arms[0], Arm("compare_1", "thin", PlannedTouches(thin))]
+    both = make_spec(spec.robot, spec.plate, arms, spec.settings, seed=0)
+    return both, run_study(both, 40, Serial())
+
+
+def test_paired_interval_matches_a_bootstrap_of_the_trials(paired):
+    spec, result = paired
+    (pair,) = result.to_dict()["pairs"]
+    assert (pair["a"], pair["b"]) == ("plan", "compare_1")
+    for figure in ("workspace_rms", "plate_rms"):
+        a, b = (np.array(result.values(k, figure)) for k in (0, 1))
+        d = b - a
+        got = pair[figure]
+        assert got["trials"] == 40 and got["mean"] == pytest.approx(d.mean(), rel=1e-12)
+        rng = np.random.default_rng(11)
+        means = d[rng.integers(0, d.size, size=(4000, d.size))].mean(axis=1)
+        low, high = np.percentile(means, [2.5, 97.5])
+        width = got["ci95"][1] - got["ci95"][0]
+        assert width == pytest.approx(got["width"])
+        assert abs(got["ci95"][0] - low) < 0.12 * width, (figure, got, low, high)
+        assert abs(got["ci95"][1] - high) < 0.12 * width, (figure, got, low, high)
+    # the same true robots: the paired interval is narrower than the unpaired one
+    a, b = (np.array(result.values(k, "plate_rms")) for k in (0, 1))
+    unpaired = 2 * 1.96 * np.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
+    assert pair["plate_rms"]["width"] < unpaired
+
+
+def test_until_stops_when_the_interval_is_narrow_enough(paired):
+    from optcal.study import run_until
+
+    spec, result = paired
+    loose = run_until(spec, 1.0, 40, Serial(), first=8)
+    assert loose.trials == 8 and loose.to_dict()["until"] == {"width_mm": 1.0, "met": True}
+    assert loose.values(1, "plate_rms") == result.values(1, "plate_rms")[:8]
+    tight = run_until(spec, 1e-6, 20, Serial(), first=8)  # 8, 16, then 20: the maximum
+    assert tight.trials == 20 and tight.to_dict()["until"]["met"] is False
+    assert tight.values(0, "workspace_rms") == result.values(0, "workspace_rms")[:20]
+
+
+def test_report_shows_the_pairs(paired, tmp_path):
+    from optcal.files.io_utils import to_plain
+    from optcal.reports.study import write_study_report
+
+    _, result = paired
+    doc = to_plain(result.to_dict())
+    write_study_report(doc, tmp_path / "pairs.pdf")
+    text = " ".join(page_texts(tmp_path / "pairs.pdf"))
+    assert "Paired differences" in text and "thin - plan.csv" in text
+    assert f"{doc['pairs'][0]['plate_rms']['ci95'][1]:.4f}" in text
+
+
+def test_cli_compare_another_plate_and_plan(small_plan, tmp_path):
+    plan, _ = small_plan
+    out = tmp_path / "study.json"
+    proc = run_cli("study", ROBOT, PLATE_PATH, plan, "--trials", "3", "--workers", "1",
+                   "--compare", plan, f"{PLATE_PATH}:{plan}", "--json", out)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    assert doc["compare_1"]["label"] == plan.name
+    assert doc["compare_2"]["label"] == f"{PLATE_PATH.name}:{plan.name}"
+    assert [(p["a"], p["b"]) for p in doc["pairs"]] == [
+        ("plan", "compare_1"), ("plan", "compare_2"), ("compare_1", "compare_2")]
+    assert "paired differences" in proc.stdout
+    bad = run_cli("study", ROBOT, PLATE_PATH, plan, "--until", "0", "--json", out)
+    assert bad.returncode == 2 and "--until" in bad.stderr

@@ -37,6 +37,15 @@ def add_arguments(parser) -> None:
                         "plans (random stylus orientations in the tilt cone on every arm "
                         "branch), random orientations all on one arm branch per placement, "
                         "or another plan file")
+    parser.add_argument("--compare", nargs="+", metavar="[PLATE.yaml:]PLAN.csv",
+                        help="also study these candidates (another plan on the plate, or "
+                        "another plate with its plan) with the same true robots, and report "
+                        "for every pair the difference in workspace and plate-region error "
+                        "with its 95%% confidence interval from the paired trials")
+    parser.add_argument("--until", type=float, default=None, metavar="MM",
+                        help="run trials in rounds (50, 100, 200, ... per arm, at most "
+                        "--trials) until every 95%% interval (of the pairs' differences, or "
+                        "of the plan's mean errors) is narrower than MM")
     parser.add_argument("--random-candidates", type=int, default=200, metavar="N",
                         help="feasible candidates per hole the random plans are drawn from "
                         "(default 200, as optcal plan)")
@@ -63,7 +72,14 @@ def run(args) -> int:
     from optcal.model.robot import load_robot
     from optcal.progress import Progress
     from optcal.simulate import ErrorPreset
-    from optcal.study import StudySettings, check_seed, check_trials, make_spec, run_study
+    from optcal.study import (
+        StudySettings,
+        check_seed,
+        check_trials,
+        make_spec,
+        run_study,
+        run_until,
+    )
     from optcal.study.engines import make_engine
 
     check_trials(args.trials)  # the study's own checks, before any work
@@ -71,6 +87,8 @@ def run(args) -> int:
     settings = StudySettings(preset=ErrorPreset(args.preset), error_scale=args.error_scale,
                              seat_noise_mm=args.seat_noise, joint_noise=args.joint_noise,
                              joint_decimals=args.joint_decimals)
+    if args.until is not None and not args.until > 0:
+        raise DataError(None, f"--until must be a width > 0 in mm, got {args.until:g}")
     if args.random_candidates < 1:
         raise DataError(None, f"--random-candidates must be at least 1, got "
                         f"{args.random_candidates}")
@@ -83,10 +101,14 @@ def run(args) -> int:
     spec = make_spec(robot, plate, arms, settings, seed=args.seed,
                      region_q=None if region is None else region.q,
                      region=None if region is None else region.to_dict())
-    total = args.trials * len(arms)
-    with Progress(total=total, desc="study", unit="trial") as bar:
-        result = run_study(spec, args.trials, engine, progress=bar, predicted=predicted,
-                           checkpoint=args.checkpoint)
+    with Progress(total=args.trials * len(arms), desc="study", unit="trial") as bar:
+        if args.until is None:
+            result = run_study(spec, args.trials, engine, progress=bar, predicted=predicted,
+                               checkpoint=args.checkpoint)
+        else:
+            result = run_until(spec, args.until, args.trials, engine, progress=bar,
+                               predicted=predicted, checkpoint=args.checkpoint)
+    total = result.trials * len(arms)
     doc = to_plain(result.to_dict())
     if doc["plan"]["completed"] == 0:
         raise DataError(args.plan, "every trial of the plan failed, the first: "
@@ -144,4 +166,24 @@ def _arms(args, robot, plate, settings, q_region=None):
                 plan2, rows2 = load_plan(other, robot, plate)
                 arms.append(Arm("against", Path(other).name, PlannedTouches(plan2), other))
                 predicted["against"] = predicted_for(robot, plate, rows2, settings, q_region)
+        for k, candidate in enumerate(args.compare or (), start=1):
+            name = f"compare_{k}"
+            cand_plate, plan_file = _candidate(candidate, plate)
+            plan_c, rows_c = load_plan(plan_file, robot, cand_plate)
+            label = Path(plan_file).name if cand_plate is plate else \
+                f"{Path(candidate.split(':')[0]).name}:{Path(plan_file).name}"
+            arms.append(Arm(name, label, PlannedTouches(plan_c), plan_file,
+                            None if cand_plate is plate else cand_plate))
+            predicted[name] = predicted_for(robot, cand_plate, rows_c, settings, q_region)
     return arms, predicted
+
+
+def _candidate(text: str, plate):
+    """(plate, plan file) of a --compare candidate: ``PLAN.csv`` on the study's plate or
+    ``PLATE.yaml:PLAN.csv``."""
+    from optcal.files.plate import load_plate
+
+    head, sep, tail = text.partition(":")
+    if sep and head.lower().endswith((".yaml", ".yml")):
+        return load_plate(head), tail
+    return plate, text

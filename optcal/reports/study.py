@@ -1,10 +1,12 @@
 """The study report: an A4 PDF of a Monte Carlo study (``optcal study``'s STUDY.json).
 
 ``write_study_report(study, path)`` writes: a cover with the settings and the headline
-(confirmed against predicted); the distribution table of every arm (plan, and the
-alternative with ``--against``); histograms and box plots of the workspace and
-plate-region RMS error after alignment and of the hole-spacing figure; the planner's
-prediction against the confirmed figures; and the failed trials, if any.
+(confirmed against predicted); the distribution table of every arm (plan, the
+alternative with ``--against``, the candidates of ``--compare``); histograms and box plots
+of the workspace and plate-region RMS error after alignment and of the hole-spacing figure,
+the arms side by side; with several arms the paired differences (the same true robots)
+with their 95 % intervals and their distributions; the planner's prediction against the
+confirmed figures; and the failed trials, if any.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ FIGURES = (("workspace_rms", "workspace RMS error"),
            ("spacing_mean", "hole-spacing error (3rd touch), mean"))
 REGION = ("region_rms", "region RMS error (--region)")
 STATS = ("median", "p10", "p90", "mean")
-COLOURS = ("#2b6cb0", "#c05621")
+COLOURS = ("#2b6cb0", "#c05621", "#2f855a", "#6b46c1", "#b7791f", "#c53030", "#319795")
 
 
 def check_study(study) -> None:
@@ -61,7 +63,14 @@ def _position_figures(study: dict) -> list[tuple[str, str]]:
 
 
 def _arms(study: dict) -> list[tuple[str, dict]]:
-    return [(k, study[k]) for k in ("plan", "against") if isinstance(study.get(k), dict)]
+    """(name, block) of every arm: the plan, the alternative, the --compare candidates."""
+    names = ["plan", "against"] + sorted((k for k in study if k.startswith("compare_")),
+                                         key=lambda k: int(k.split("_")[1]))
+    return [(k, study[k]) for k in names if isinstance(study.get(k), dict)]
+
+
+def _colour(k: int) -> str:
+    return COLOURS[k % len(COLOURS)]
 
 
 def _values(block: dict, figure: str) -> np.ndarray:
@@ -111,7 +120,7 @@ def _histograms(study: dict):
             lo, hi = float(every.min()), float(every.max())
             edges = np.linspace(lo, hi if hi > lo else lo + 1e-6, 21)
             for k, (_, block) in enumerate(arms):
-                ax.hist(_values(block, figure), bins=edges, alpha=0.55, color=COLOURS[k],
+                ax.hist(_values(block, figure), bins=edges, alpha=0.55, color=_colour(k),
                         label=block["label"])
         p = pred.get(figure) if isinstance(pred, dict) else None
         if isinstance(p, dict) and p.get("median") is not None:
@@ -159,6 +168,45 @@ def _box_plots(study: dict):
     return fig
 
 
+def _pair_rows(study: dict) -> list[list[str]]:
+    """One row per pair and position figure: the mean paired difference b - a and its
+    95 % interval, mm."""
+    labels = dict(_position_figures(study))
+    rows = []
+    for p in study.get("pairs") or ():
+        for figure, label in labels.items():
+            d = p.get(figure) or {}
+            low, high = d.get("ci95") or (None, None)
+            rows.append([f"{p['b_label']} - {p['a_label']}", label, str(d.get("trials")),
+                         fmt(d.get("mean"), 4), fmt(low, 4), fmt(high, 4)])
+    return rows
+
+
+def _pair_histograms(study: dict):
+    """Per position figure, the distribution over the trials of each pair's difference."""
+    names = dict(_arms(study))
+    figures = _position_figures(study)
+    fig = new_figure(170, 58)
+    for col, (figure, label) in enumerate(figures):
+        ax = fig.add_subplot(1, len(figures), col + 1)
+        for k, p in enumerate(study.get("pairs") or ()):
+            a, b = names[p["a"]]["values"][figure], names[p["b"]]["values"][figure]
+            d = np.array([y - x for x, y in zip(a, b, strict=True)
+                          if x is not None and y is not None], dtype=float)
+            if d.size:
+                ax.hist(d, bins=21, alpha=0.55, color=_colour(k),
+                        label=f"{p['b_label']} - {p['a_label']}")
+        ax.axvline(0.0, color="#222222", lw=0.8)
+        ax.set_title(f"difference in {label}", fontsize=6.5)
+        ax.set_xlabel("mm", fontsize=6)
+        ax.set_ylabel("trials" if col == 0 else "", fontsize=6)
+        ax.tick_params(labelsize=5.5)
+        if col == 0:
+            ax.legend(fontsize=5, frameon=False)
+    fig.tight_layout()
+    return fig
+
+
 def _settings_pairs(study: dict, engine: str | None) -> list[tuple[str, str]]:
     s = study["settings"]
     plan = study["plan"]
@@ -172,6 +220,15 @@ def _settings_pairs(study: dict, engine: str | None) -> list[tuple[str, str]]:
     if isinstance(against, dict):
         pairs.append(("Against", f"{against['label']} ({against.get('kind')}): "
                                  f"{against.get('touches')} touches per trial"))
+    for name, block in _arms(study):
+        if name.startswith("compare_"):
+            pairs.append(("Compared", f"{block['label']}: {block.get('touches')} touches "
+                                      "per trial"))
+    until = study.get("until")
+    if isinstance(until, dict):
+        pairs.append(("Until", f"every 95 % interval narrower than "
+                               f"{fmt_sig(until.get('width_mm'), 4)} mm: "
+                               + ("met" if until.get("met") else "not met (trials reached)")))
     pairs += [
         ("Trials", f"{study['trials']} per arm; completed: "
                    + ", ".join(f"{b['label']} {b.get('completed')}" for _, b in _arms(study))),
@@ -184,9 +241,10 @@ def _settings_pairs(study: dict, engine: str | None) -> list[tuple[str, str]]:
                                      f"; readings rounded to {decimals} decimals")),
         ("Identification", "optcal identify with the plate pattern (defaults)"),
         ("Score", f"after the best rigid alignment onto the true robot, over "
-                  f"{s.get('eval_count')} configurations per region (workspace: uniform "
-                  "within the joint limits; plate region: the true robot seated in the "
-                  "holes); hole spacing from each hole's 3rd touch"),
+                  f"{s.get('eval_count')} configurations per region, drawn once for the "
+                  "whole study on the nominal robot (workspace: uniform within the joint "
+                  "limits; plate region: the nominal seated in the holes); hole spacing "
+                  "from each hole's 3rd touch"),
     ]
     region = s.get("region")
     if isinstance(region, dict):
@@ -245,7 +303,9 @@ def write_study_report(study: dict, path: str | Path, engine: str | None = None)
              Paragraph(escape(f"robot {s.get('robot')} on plate {s.get('plate')}: "
                               f"{study['trials']} simulated calibrations of the plan"
                               + (f" and of {study['against']['label']}"
-                                 if isinstance(study.get("against"), dict) else "")),
+                                 if isinstance(study.get("against"), dict) else "")
+                              + "".join(f" and of {b['label']}" for n, b in _arms(study)
+                                        if n.startswith("compare_"))),
                        st["subtitle"]),
              key_value_table(_settings_pairs(study, engine)), Spacer(1, 4 * MM),
              Paragraph("Headline", st["h2"])]
@@ -266,6 +326,17 @@ def write_study_report(study: dict, path: str | Path, engine: str | None = None)
                         "90th percentiles, the triangle is the mean; the planner's predicted "
                         "distribution (median, 10-90 %) beside them.", st["small"]),
               figure_flowable(_box_plots(study))]
+    pair_rows = _pair_rows(study)
+    if pair_rows:
+        story += [Paragraph("Paired differences", st["h1"]),
+                  Paragraph("Trial k of every arm calibrates the same true robot, so the "
+                            "arms are compared trial by trial: the mean difference b - a "
+                            "over the trials both completed (positive: b is worse) and its "
+                            "95 % Student-t confidence interval. Lengths in mm.", st["body"]),
+                  table(pair_rows, ["pair (b - a)", "figure (mm)", "pairs", "mean",
+                                    "95 % low", "95 % high"], [50, 46, 16, 20, 20, 20],
+                        align_right=(2, 3, 4, 5)),
+                  figure_flowable(_pair_histograms(study))]
     rows = _prediction_rows(study)
     story += [Paragraph("Predicted against confirmed", st["h1"]),
               Paragraph("The planner's prediction comes from the plan's information (the "

@@ -46,7 +46,7 @@ from optcal.study.trial import (
 __all__ = ["Arm", "OneBranch", "PlannedTouches", "RandomPlans", "StudyResult",
            "StudySettings", "StudySpec", "Task", "TrialOutcome", "check_seed", "check_trials",
            "distribution", "load_plan", "make_engine", "make_spec",
-           "most_common_count", "one_branch", "run_study", "run_task", "score_rng",
+           "most_common_count", "one_branch", "run_study", "run_until", "run_task", "score_rng",
            "trial_rng"]
 
 
@@ -126,7 +126,7 @@ def one_branch(plan: dict, plate: Plate) -> OneBranch:
 
 def run_study(spec: StudySpec, trials: int, engine: Engine | None = None, progress=None,
               predicted: Mapping[str, dict | None] | None = None,
-              checkpoint=None) -> StudyResult:
+              checkpoint=None, known: dict | None = None) -> StudyResult:
     """Run ``trials`` trials of every arm of ``spec`` on ``engine`` (default: local
     processes on every core).
 
@@ -138,6 +138,7 @@ def run_study(spec: StudySpec, trials: int, engine: Engine | None = None, progre
     predicted : the planner's prediction per arm name (``planning.study.predicted_errors``).
     checkpoint : a file (``optcal.study.checkpoint``): the trials it holds are not run
         again, every new outcome is appended to it as it comes.
+    known : outcomes already computed, by (arm, k) (not run again; new ones are added).
     """
     from optcal.study.checkpoint import Checkpoint
 
@@ -145,7 +146,9 @@ def run_study(spec: StudySpec, trials: int, engine: Engine | None = None, progre
     engine = make_engine() if engine is None else engine
     tasks = [Task(arm, k) for arm in range(len(spec.arms)) for k in range(trials)]
     store = None if checkpoint is None else Checkpoint(checkpoint, spec)
-    known = {} if store is None else store.load()
+    known = {} if known is None else known
+    if store is not None:
+        known.update(store.load())
     done = {t: known[(t.arm, t.k)] for t in tasks if (t.arm, t.k) in known}
     todo = [t for t in tasks if t not in done]
     report = None if progress is None else \
@@ -155,6 +158,7 @@ def run_study(spec: StudySpec, trials: int, engine: Engine | None = None, progre
             outcomes = engine.run(spec, todo, report,
                                   None if store is None else (lambda _t, o: store.append(o)))
             done.update(zip(todo, outcomes, strict=True))
+            known.update({(t.arm, t.k): o for t, o in zip(todo, outcomes, strict=True)})
     finally:
         if store is not None:
             store.close()
@@ -163,3 +167,32 @@ def run_study(spec: StudySpec, trials: int, engine: Engine | None = None, progre
         raise RuntimeError("the engine did not return every trial exactly once")
     return StudyResult(spec=spec, trials=trials, outcomes=tuple(order),
                        predicted=dict(predicted or {}))
+
+
+FIRST_ROUND = 50  # trials per arm before --until first looks at the intervals
+
+
+def run_until(spec: StudySpec, width_mm: float, max_trials: int, engine: Engine | None = None,
+              progress=None, predicted: Mapping[str, dict | None] | None = None,
+              checkpoint=None, first: int = FIRST_ROUND) -> StudyResult:
+    """``run_study`` in rounds of ``first``, then twice as many trials per arm, ... (at
+    most ``max_trials``) until every 95 % interval (``StudyResult.widest_interval``: the
+    pairs' differences, or with one arm its figures' means) is narrower than ``width_mm``.
+    The rounds depend only on the seed, so the same seed stops at the same count."""
+    import math
+    from dataclasses import replace
+
+    check_trials(max_trials)
+    if not (isinstance(width_mm, (int, float)) and math.isfinite(width_mm) and width_mm > 0):
+        raise OptcalError(f"the interval width must be a number > 0 (mm), got {width_mm!r}")
+    engine = make_engine() if engine is None else engine
+    known: dict = {}
+    trials = min(max(first, 2), max_trials)
+    while True:
+        report = None if progress is None else \
+            (lambda done, _total: progress(done, max_trials * len(spec.arms)))
+        result = run_study(spec, trials, engine, report, predicted, checkpoint, known)
+        met = result.widest_interval() < width_mm
+        if met or trials >= max_trials:
+            return replace(result, until={"width_mm": float(width_mm), "met": bool(met)})
+        trials = min(2 * trials, max_trials)

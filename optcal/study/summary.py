@@ -24,6 +24,31 @@ FIGURE_LABELS = {"workspace_rms": "workspace RMS", "plate_rms": "plate-region RM
                  "spacing_mean": "hole spacing (3rd touch), mean",
                  REGION_FIGURE: "region RMS"}
 STATS = ("median", "p10", "p90", "mean")
+CONFIDENCE = 0.95  # of the paired differences' intervals
+
+
+def paired_difference(a_values, b_values) -> dict:
+    """The mean paired difference b - a (mm) over the trials both completed, with its
+    two-sided 95 % Student-t confidence interval: ``{"trials", "mean", "sd", "ci95",
+    "width"}`` (the interval infinite below 2 pairs, None with none)."""
+    from scipy.stats import t as student
+
+    d = np.array([b - a for a, b in zip(a_values, b_values, strict=True)
+                  if a is not None and b is not None], dtype=float)
+    if d.size == 0:
+        return {"trials": 0, "mean": None, "sd": None, "ci95": [None, None], "width": None}
+    mean = float(d.mean())
+    sd = float(d.std(ddof=1)) if d.size > 1 else math.inf
+    half = float(student.ppf(0.5 + CONFIDENCE / 2, d.size - 1)) * sd / math.sqrt(d.size) \
+        if d.size > 1 else math.inf
+    return {"trials": int(d.size), "mean": mean, "sd": sd,
+            "ci95": [mean - half, mean + half], "width": 2.0 * half}
+
+
+def mean_interval(values) -> dict:
+    """The mean of one arm's figure with its 95 % Student-t interval (as
+    ``paired_difference`` against zero)."""
+    return paired_difference([0.0] * len(values), values)
 
 
 def distribution(values) -> dict[str, float | None]:
@@ -72,6 +97,7 @@ class StudyResult:
     trials: int
     outcomes: tuple[TrialOutcome, ...]
     predicted: Mapping[str, dict | None] = field(default_factory=dict)
+    until: dict | None = None  # {"width_mm", "met"} of a study run until an interval
 
     @property
     def figures(self) -> tuple[str, ...]:
@@ -110,7 +136,41 @@ class StudyResult:
                "plan": self.block(0), "predicted": self.predicted.get(s.arms[0].name)}
         for k, arm in enumerate(s.arms[1:], start=1):
             doc[arm.name] = {**self.block(k), "predicted": self.predicted.get(arm.name)}
+        if len(s.arms) > 1:
+            doc["pairs"] = self.pairs()
+        if self.until is not None:
+            doc["until"] = self.until
         return _finite_or_none(doc)
+
+    @property
+    def paired_figures(self) -> tuple[str, ...]:
+        """The position figures compared pair by pair."""
+        return tuple(f for f in self.figures if f in POSITION_FIGURES)
+
+    def pairs(self) -> list[dict]:
+        """Every pair of arms (a before b), per position figure the paired difference
+        b - a over the same true robots (``paired_difference``), mm."""
+        arms = self.spec.arms
+        out = []
+        for i in range(len(arms)):
+            for j in range(i + 1, len(arms)):
+                doc = {"a": arms[i].name, "b": arms[j].name, "a_label": arms[i].label,
+                       "b_label": arms[j].label}
+                for figure in self.paired_figures:
+                    doc[figure] = paired_difference(self.values(i, figure),
+                                                    self.values(j, figure))
+                out.append(doc)
+        return out
+
+    def widest_interval(self) -> float:
+        """The widest 95 % interval (mm) of the pairs' differences, or with one arm of its
+        figures' means: what ``--until`` narrows."""
+        if len(self.spec.arms) > 1:
+            return max(p[f]["width"] if p[f]["width"] is not None else math.inf
+                       for p in self.pairs() for f in self.paired_figures)
+        widths = [mean_interval([v for v in self.values(0, f) if v is not None])["width"]
+                  for f in self.paired_figures]
+        return max(math.inf if w is None else w for w in widths)
 
     def table(self) -> str:
         """The distributions of every arm, then predicted against confirmed."""
@@ -139,6 +199,20 @@ class StudyResult:
                       for f in self.figures if f in POSITION_FIGURES]
             lines.append(f"{s.arms[0].label} / {s.arms[1].label}, medians: "
                          + ", ".join(ratios))
+        if len(s.arms) > 1:
+            lines.append(f"paired differences (b - a, the same true robots; mean and "
+                         f"{CONFIDENCE:.0%} interval, mm):")
+            for p in self.pairs():
+                figures = ", ".join(
+                    f"{FIGURE_LABELS[f].split(' RMS')[0]} {_signed(p[f]['mean'])} "
+                    f"[{_signed(p[f]['ci95'][0])}, {_signed(p[f]['ci95'][1])}]"
+                    for f in self.paired_figures)
+                count = p[self.paired_figures[0]]["trials"]
+                lines.append(f"  {p['b_label']} - {p['a_label']} ({count} pairs): {figures}")
+        if self.until is not None:
+            met = "met" if self.until["met"] else "NOT met (--trials reached)"
+            lines.append(f"until every interval is narrower than {self.until['width_mm']:g} "
+                         f"mm: {met} at {self.trials} trials per arm")
         for k in range(len(s.arms)):
             lines += self.comparison(k)
         return "\n".join(lines)
@@ -169,6 +243,10 @@ def _finite_or_none(obj):
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
+
+
+def _signed(x: float | None) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{x:+.4f}"
 
 
 def _num(x: float | None) -> str:
