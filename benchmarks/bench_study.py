@@ -1,25 +1,29 @@
-"""Benchmark of ``optcal study``'s engines and their targets, timed against each other in
-the same run.
+"""Benchmark of ``optcal study``: a trial at the speed of its fit, the engines, the paired
+comparison and the resumption, ratios timed against each other in the same run.
 
-    python benchmarks/bench_study.py [--quick] [--trials 200] [--serial-trials 40]
-                                     [--scaling-trials 80] [--max-busy 0.3] [--wait 600]
-                                     [--attempts 2]
+    python benchmarks/bench_study.py [--quick] [--trials 100] [--dask-trials 400]
+                                     [--compare-trials 2000] [--attempts 2]
 
-On a plan of the industrial arm (5 touches per hole, 60 touches): trials per second serially
-(in this process, warm), on local processes with 1 worker (``--serial-trials``) and 2
-workers (``--scaling-trials``, pool start-up included), and at ``--trials`` on 2 local
-processes and on a Dask ``LocalCluster`` with 2 single-threaded worker processes (cluster
-already running, as a user's scheduler is; worker warm-up included on both sides). Targets:
-2 local processes >= 1.8x the serial rate; the Dask path's per-trial time at most 10 %
-above the local processes' at ``--trials``; the same STUDY.json bit for bit from every
-engine at the same trial count.
+On a plan of the industrial arm with 5 touches per hole on the six-hole plate's two
+placements (60 touches). Targets:
 
-The machine's cores are shared: before every measurement the benchmark waits (up to
-``--wait`` s) until processes other than its own keep fewer than ``--max-busy`` cores busy
-(/proc/stat minus this process tree's CPU time, over 3 s), measures what they kept busy
-DURING the measurement too, and measures again (``--attempts``) when that was more than
-``--max-busy``, keeping the least disturbed attempt; both figures and the load average are
-printed next to every result.
+- one core: ``optcal study --trials 100 --workers 1`` (a process, start-up included) in at
+  most 5x the wall time of one ``optcal identify --plate`` process on 60 such touches, and
+  at least 20 trials/s after start-up (``run_study`` on the serial engine, warm);
+- two local processes (started ahead, as the command starts them while it prepares the
+  study): at most 0.6x the serial wall for the same trials, the same STUDY.json;
+- Dask (a ``LocalCluster`` with two single-threaded worker processes started here): the
+  per-trial time at most 10 % above two local processes' at ``--dask-trials``, the same
+  STUDY.json;
+- a paired comparison of two plans (5 and 3 touches per hole), ``--compare-trials`` each,
+  on two local processes within 5 minutes (``--quick``: the same rate, scaled), its 95 %
+  intervals within 10 % of their width of a percentile bootstrap of the trials;
+- a study killed (SIGKILL) at half way and started again on its checkpoint writes the
+  identical STUDY.json.
+
+The machine's cores may be shared: next to every timing the cores that OTHER processes
+kept busy during it are printed (/proc/stat minus this process tree's CPU time); each
+timing is the best of ``--attempts``.
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
+import subprocess
 import sys
 import tempfile
 import time
@@ -35,12 +41,25 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.harness import PLATE_PATH, Targets, load, robot_path, run_optcal  # noqa: E402
+from benchmarks.harness import (  # noqa: E402
+    PLATE_PATH,
+    ROOT,
+    Targets,
+    load,
+    robot_path,
+    run_optcal,
+    subprocess_env,
+)
 
 ROBOT = robot_path("industrial6r")
 PLATE = PLATE_PATH
-SCALING = 1.8  # 2 local processes at least this times the serial rate
+IDENTIFY_FACTOR = 5.0  # the study of 100 trials at most this many identify processes
+SERIAL_RATE = 20.0  # trials/s after start-up, one core
+TWO_WORKERS = 0.6  # two local processes' wall at most this fraction of the serial wall
 DASK_OVERHEAD = 0.10  # the Dask path's per-trial time at most this fraction above theirs
+COMPARE_S = 300.0  # a paired comparison of 2,000 trials per plan within this, two cores
+COMPARE_FULL = 2000
+BOOTSTRAP_TOLERANCE = 0.10  # interval ends within this fraction of its width
 
 
 def _proc_stat() -> tuple[float, float]:
@@ -113,176 +132,255 @@ def busy_cores(seconds: float = 3.0) -> float:
     return meter.others
 
 
-def wait_for_quiet(max_busy: float, wait_s: float) -> str:
-    """Wait until fewer than ``max_busy`` cores are busy (at most ``wait_s``); returns the
-    figure to print."""
-    t0 = time.perf_counter()
-    busy = busy_cores()
-    while busy > max_busy and time.perf_counter() - t0 < wait_s:
-        time.sleep(7.0)
-        busy = busy_cores()
-    waited = time.perf_counter() - t0
-    note = "" if busy <= max_busy else f" (still busy after waiting {waited:.0f} s)"
-    return f"{busy:.2f} cores busy before{note}"
-
-
-def timed(label: str, spec, trials: int, engine, predicted, quiet: tuple[float, float],
-          attempts: int):
-    """(trials/s, wall s, STUDY.json text) of one study, measured again (up to
-    ``attempts`` times in all) while other processes kept more than ``max_busy`` cores
-    busy during it; the least disturbed attempt counts."""
-    from optcal.files.io_utils import to_plain
-    from optcal.study import run_study
-
-    best = None
+def best(label: str, fun, attempts: int):
+    """(wall s, result, others' cores) of the least disturbed of ``attempts`` runs of
+    ``fun()`` (the quickest), printed."""
+    runs = []
     for _ in range(attempts):
-        before = wait_for_quiet(*quiet)
         with OthersMeter() as meter:
             t0 = time.perf_counter()
-            result = run_study(spec, trials, engine, predicted=predicted)
+            out = fun()
             wall = time.perf_counter() - t0
-        disturbed = meter.others > quiet[0]
-        print(f"  {label:<31}{trials:>4} trials {wall:7.1f} s {trials / wall:6.3f} trials/s  "
-              f"[other processes: {before}, {meter.others:.2f} during; {load()} after]"
-              + (" (disturbed)" if disturbed else ""), flush=True)
-        if best is None or meter.others < best[0]:
-            best = (meter.others, wall, json.dumps(to_plain(result.to_dict())))
-        if not disturbed:
-            break
-    others, wall, text = best
-    return trials / wall, wall, text, others
+        runs.append((wall, out, meter.others))
+        print(f"  {label:<52}{wall:8.2f} s  [other processes kept {meter.others:.2f} cores "
+              f"busy; {load()}]", flush=True)
+    return min(runs, key=lambda r: r[0])
 
 
-def make_study(folder: Path):
+def make_plans(folder: Path) -> tuple[Path, Path, Path]:
+    """The 60-touch plan (5 per hole), a 36-touch one (3 per hole) and 60 simulated
+    touches of the first (the ``optcal identify --plate`` input)."""
+    plans = []
+    for touches in (5, 3):
+        path = folder / f"plan{touches}.csv"
+        _, proc = run_optcal("plan", ROBOT, PLATE, "--out", path, "--touches", str(touches),
+                             "--candidates", "60", "--random-plans", "1")
+        if proc.returncode:
+            raise SystemExit(proc.stderr)
+        plans.append(path)
+    data = folder / "touches.csv"
+    _, proc = run_optcal("simulate", ROBOT, PLATE, "--plan", plans[0], "--out", data,
+                         "--truth", folder / "truth.yaml")
+    if proc.returncode:
+        raise SystemExit(proc.stderr)
+    return plans[0], plans[1], data
+
+
+def make_study(*plans: Path):
     from optcal.files.plate import load_plate
     from optcal.model.robot import load_robot
     from optcal.study import Arm, PlannedTouches, StudySettings, load_plan, make_spec
-    from planning.study import predicted_for
 
-    plan_csv = folder / "plan.csv"
-    _, proc = run_optcal("plan", ROBOT, PLATE, "--out", plan_csv, "--touches", "5",
-                         "--candidates", "60", "--random-plans", "1")
-    if proc.returncode:
-        raise SystemExit(proc.stderr)
     robot, plate = load_robot(ROBOT), load_plate(PLATE)
-    plan, rows = load_plan(plan_csv, robot, plate)
-    settings = StudySettings()
-    spec = make_spec(robot, plate, [Arm("plan", "plan.csv", PlannedTouches(plan))], settings)
-    return spec, {"plan": predicted_for(robot, plate, rows, settings)}, len(rows)
+    arms = [Arm("plan" if k == 0 else f"compare_{k}", p.name,
+                PlannedTouches(load_plan(p, robot, plate)[0]), str(p))
+            for k, p in enumerate(plans)]
+    return make_spec(robot, plate, arms, StudySettings())
+
+
+def as_json(result) -> str:
+    from optcal.files.io_utils import to_plain
+
+    return json.dumps(to_plain(result.to_dict()), indent=2) + "\n"
+
+
+def killed_and_resumed(plan: Path, trials: int, folder: Path) -> tuple[bool, int, str]:
+    """(same JSON, trials recorded when killed, note): ``optcal study --checkpoint`` on
+    one process killed with SIGKILL once half its trials are in the checkpoint, then run
+    again on it, against the same study run without a stop."""
+    base = ["study", ROBOT, PLATE, plan, "--trials", str(trials), "--workers", "1"]
+    whole, resumed, ck = folder / "whole.json", folder / "resumed.json", folder / "ck.jsonl"
+    _, proc = run_optcal(*base, "--json", whole)
+    if proc.returncode:
+        return False, 0, proc.stderr.strip()
+    child = subprocess.Popen([sys.executable, "-m", "optcal", *map(str, base), "--json",
+                              str(resumed), "--checkpoint", str(ck)], cwd=ROOT,
+                             env=subprocess_env(), stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 600
+    while child.poll() is None and time.monotonic() < deadline:
+        if ck.exists() and ck.read_bytes().count(b"\n") > 1 + trials // 2:
+            break
+        time.sleep(0.002)
+    child.send_signal(signal.SIGKILL)
+    child.wait()
+    recorded = ck.read_bytes().count(b"\n") - 1 if ck.exists() else 0
+    if child.returncode != -signal.SIGKILL or resumed.exists():
+        return False, recorded, "the study ended before it was killed"
+    _, proc = run_optcal(*base, "--json", resumed, "--checkpoint", ck)
+    same = proc.returncode == 0 and resumed.read_text() == whole.read_text()
+    return same, recorded, proc.stderr.strip()
+
+
+def bootstrap_gap(result, rng_seed: int = 5, resamples: int = 4000) -> float:
+    """The largest gap between a pair's 95 % interval end and the percentile bootstrap's
+    (resampling the paired trials), as a fraction of the interval's width."""
+    import numpy as np
+
+    pair = result.pairs()[0]
+    rng = np.random.default_rng(rng_seed)
+    worst = 0.0
+    for figure in result.paired_figures:
+        a, b = (np.array([v for v in result.values(k, figure)], dtype=float) for k in (0, 1))
+        d = b - a
+        d = d[np.isfinite(d)]
+        means = d[rng.integers(0, d.size, size=(resamples, d.size))].mean(axis=1)
+        low, high = np.percentile(means, [2.5, 97.5])
+        got = pair[figure]
+        worst = max(worst, abs(got["ci95"][0] - low) / got["width"],
+                    abs(got["ci95"][1] - high) / got["width"])
+    return worst
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
-                        help="8 serial trials, 16 for the scaling, 40 for the Dask comparison")
+                        help="20 trials, 40 on Dask, 100 per plan compared, 40 killed")
     parser.add_argument("--trials", type=int, default=None,
-                        help="trials of the 2-worker engines (default 200)")
-    parser.add_argument("--serial-trials", type=int, default=None,
-                        help="trials of the serial and 1-worker runs (default 40)")
-    parser.add_argument("--scaling-trials", type=int, default=None,
-                        help="trials of the 2-worker run the scaling is judged on "
-                        "(default 80)")
-    parser.add_argument("--max-busy", type=float, default=0.3,
-                        help="wait until fewer cores than this are busy (default 0.3)")
-    parser.add_argument("--wait", type=float, default=600.0,
-                        help="longest wait for a quiet machine, s (default 600)")
-    parser.add_argument("--attempts", type=int, default=2,
-                        help="measure a figure again when other processes kept more than "
-                        "--max-busy cores busy during it, up to this many times in all "
-                        "(default 2)")
+                        help="trials of the one-core and two-worker figures (default 100)")
+    parser.add_argument("--dask-trials", type=int, default=None,
+                        help="trials of the Dask comparison (default 400)")
+    parser.add_argument("--compare-trials", type=int, default=None,
+                        help="trials per plan of the paired comparison (default 2000)")
+    parser.add_argument("--attempts", type=int, default=None,
+                        help="each timing is the best of this many runs (default 2; "
+                        "--quick 1)")
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore")
-    n = args.trials or (40 if args.quick else 200)
-    s = args.serial_trials or (8 if args.quick else 40)
-    m = args.scaling_trials or (16 if args.quick else 80)
-    quiet = (args.max_busy, args.wait)
-    figures = measure(n, s, m, quiet, args.attempts)
+    q = args.quick
+    sizes = {"n": args.trials or (20 if q else 100),
+             "dask": args.dask_trials or (40 if q else 400),
+             "compare": args.compare_trials or (100 if q else COMPARE_FULL),
+             "attempts": args.attempts or (1 if q else 2)}
+    figures = measure(sizes)
     return judge(figures).finish(summary(figures))
 
 
-def measure(n: int, s: int, m: int, quiet: tuple[float, float], attempts: int) -> dict:
-    """The engines' rates (trials/s), wall times (s), STUDY.json texts and the cores other
-    processes kept busy; the Dask figures only when ``distributed`` is installed."""
+def measure(z: dict) -> dict:
+    """The figures the targets judge (walls in s, STUDY.json texts, cores others kept
+    busy); the Dask ones only when ``distributed`` is installed."""
     import importlib.util
 
-    from optcal.study import Task, run_task
+    from optcal.study import run_study
     from optcal.study.engines import DaskCluster, LocalProcesses, Serial
 
     t_start = time.perf_counter()
+    n, attempts = z["n"], z["attempts"]
+    f = dict(z)
     with tempfile.TemporaryDirectory() as tmp:
-        spec, predicted, touches = make_study(Path(tmp))
-    print(f"== optcal study engines: industrial6r, {touches}-touch plan, {os.cpu_count()} "
-          f"cores ({load()})")
-    run_task(spec, Task(0, n + 1))  # warm this process (CasADi functions, compile cache)
-    how = (predicted, quiet, attempts)
-    f = {"n": n, "s": s, "m": m, "touches": touches}
-    f["r_serial"], _, f["j_serial"], f["o_serial"] = timed(
-        "serial (in this process, warm)", spec, s, Serial(), *how)
-    f["r_p1"], _, f["j_p1"], _ = timed("local processes, 1 worker", spec, s,
-                                       LocalProcesses(1), *how)
-    f["r_scale"], _, _, f["o_scale"] = timed("local processes, 2 workers", spec, m,
-                                             LocalProcesses(2), *how)
-    f["r_p2"], f["w_p2"], f["j_p2"], f["o_p2"] = timed("local processes, 2 workers", spec, n,
-                                                       LocalProcesses(2), *how)
-    if importlib.util.find_spec("distributed") is not None:
-        from distributed import LocalCluster
+        folder = Path(tmp)
+        plan5, plan3, data = make_plans(folder)
+        print(f"== optcal study: industrial6r, 60-touch two-placement plan, "
+              f"{os.cpu_count()} cores ({load()})")
+        f["w_identify"], _, f["o_identify"] = best(
+            "one `optcal identify --plate` process (60 touches)",
+            lambda: run_optcal("identify", ROBOT, data, "--plate", PLATE, "--out",
+                               folder / "cal.yaml")[1].check_returncode(), attempts)
+        f["w_study"], _, f["o_study"] = best(
+            f"`optcal study --trials {n} --workers 1` process",
+            lambda: run_optcal("study", ROBOT, PLATE, plan5, "--trials", str(n), "--workers",
+                               "1")[1].check_returncode(), attempts)
+        spec = make_study(plan5)
+        run_study(spec, 2, Serial())  # warm this process
+        f["w_serial"], serial, f["o_serial"] = best(
+            f"{n} trials serially (in this process, warm)",
+            lambda: run_study(spec, n, Serial()), attempts)
+        f["j_serial"] = as_json(serial)
+        with LocalProcesses(2) as local:
+            run_study(spec, 4, local)  # the workers warm, as after the command's start-up
+            f["w_two"], two, f["o_two"] = best(f"{n} trials on 2 local processes",
+                                               lambda: run_study(spec, n, local), attempts)
+            f["j_two"] = as_json(two)
+            m = z["dask"]
+            f["w_local_m"], local_m, f["o_local_m"] = best(
+                f"{m} trials on 2 local processes", lambda: run_study(spec, m, local),
+                attempts)
+            f["j_local_m"] = as_json(local_m)
+            pair_spec = make_study(plan5, plan3)
+            c = z["compare"]
+            f["w_compare"], compared, f["o_compare"] = best(
+                f"paired comparison, 2 plans x {c} trials, 2 local processes",
+                lambda: run_study(pair_spec, c, local), 1)
+            f["bootstrap_gap"] = bootstrap_gap(compared)
+            f["pair"] = compared.pairs()[0]
+        if importlib.util.find_spec("distributed") is not None:
+            from distributed import LocalCluster
 
-        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                          dashboard_address=None) as cluster:
-            f["r_dask"], f["w_dask"], f["j_dask"], f["o_dask"] = timed(
-                "Dask LocalCluster, 2 workers", spec, n,
-                DaskCluster(cluster.scheduler_address), *how)
-    r = f["r_serial"]
-    print("scaling with workers (trials/s over the serial rate): "
-          f"1 process {f['r_p1'] / r:.2f}x, 2 processes {f['r_scale'] / r:.2f}x "
-          f"({m} trials), {f['r_p2'] / r:.2f}x ({n} trials)"
-          + (f"; Dask 2 workers {f['r_dask'] / r:.2f}x ({n} trials)" if "r_dask" in f else ""))
+            with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                              dashboard_address=None) as cluster:
+                engine = DaskCluster(cluster.scheduler_address)
+                run_study(spec, 4, engine)  # the workers warm, as the local ones
+                f["w_dask"], dask, f["o_dask"] = best(
+                    f"{m} trials on Dask LocalCluster, 2 workers",
+                    lambda: run_study(spec, m, engine), attempts)
+                f["j_dask"] = as_json(dask)
+        k = 40 if z["n"] < 100 else 100
+        f["killed_same"], f["killed_at"], f["killed_note"] = killed_and_resumed(plan5, k,
+                                                                                folder)
+        f["killed_trials"] = k
     print(f"({time.perf_counter() - t_start:.0f} s, {load()})")
     return f
 
 
 def judge(f: dict) -> Targets:
     """The targets of the figures ``measure`` returns (the Dask ones missed without Dask)."""
-    targets = Targets("bench_study")
-    n, s, m, r_serial = f["n"], f["s"], f["m"], f["r_serial"]
-    targets.check(f"2 local processes >= {SCALING}x the serial rate: "
-                  f"{f['r_scale'] / r_serial:.2f}x at {m} trials ({f['r_scale']:.3f} against "
-                  f"{r_serial:.3f} trials/s; other processes kept {f['o_scale']:.2f} and "
-                  f"{f['o_serial']:.2f} cores busy)", f["r_scale"] >= SCALING * r_serial)
-    targets.check(f"same STUDY.json serially and on 1 local process: {s} trials, "
-                  f"{len(f['j_serial'])} characters", f["j_serial"] == f["j_p1"])
-    head = json.loads(f["j_p2"])["plan"]["values"]
-    serial = json.loads(f["j_serial"])["plan"]["values"]
-    targets.check(f"a trial's numbers do not depend on the trial count or the engine: the "
-                  f"first {s} of the {n} trials on 2 processes = the {s} serial ones",
-                  all(head[k][:s] == serial[k] for k in head))
-    dask = (f"Dask per-trial overhead <= {DASK_OVERHEAD:.0%} against local processes at {n} "
-            f"trials", "same STUDY.json on 2 local processes and on Dask")
+    t = Targets("bench_study")
+    n = f["n"]
+    t.check(f"one core: `optcal study` of {n} trials <= {IDENTIFY_FACTOR:g}x one `optcal "
+            f"identify --plate` process: {f['w_study'] / f['w_identify']:.2f}x "
+            f"({f['w_study']:.2f} against {f['w_identify']:.2f} s; other processes kept "
+            f"{f['o_study']:.2f} and {f['o_identify']:.2f} cores busy)",
+            f["w_study"] <= IDENTIFY_FACTOR * f["w_identify"])
+    rate = n / f["w_serial"]
+    t.check(f"one core after start-up >= {SERIAL_RATE:g} trials/s: {rate:.1f} trials/s "
+            f"({n} trials in {f['w_serial']:.2f} s; others kept {f['o_serial']:.2f} cores "
+            "busy)", rate >= SERIAL_RATE)
+    ratio = f["w_two"] / f["w_serial"]
+    t.check(f"two local processes <= {TWO_WORKERS:g}x the serial wall: {ratio:.2f}x "
+            f"({f['w_two']:.2f} against {f['w_serial']:.2f} s; others kept "
+            f"{f['o_two']:.2f} cores busy)", ratio <= TWO_WORKERS)
+    t.check(f"same STUDY.json serially and on two local processes: {n} trials",
+            f["j_serial"] == f["j_two"])
+    c = f["compare"]
+    limit = COMPARE_S * c / COMPARE_FULL
+    t.check(f"paired comparison of two plans x {c} trials on two local processes within "
+            f"{limit:.0f} s ({COMPARE_S:.0f} s at {COMPARE_FULL}): {f['w_compare']:.1f} s "
+            f"(others kept {f['o_compare']:.2f} cores busy)", f["w_compare"] <= limit)
+    t.check(f"its 95 % intervals match a percentile bootstrap of the trials within "
+            f"{BOOTSTRAP_TOLERANCE:.0%} of their width: {f['bootstrap_gap']:.1%}",
+            f["bootstrap_gap"] <= BOOTSTRAP_TOLERANCE)
+    t.check(f"killed (SIGKILL) at {f['killed_at']} of {f['killed_trials']} trials and "
+            f"restarted on its checkpoint: identical STUDY.json"
+            + ("" if f["killed_same"] else f" -- NOT ({f['killed_note'][-200:]})"),
+            bool(f["killed_same"]))
+    m = f["dask"]
+    dask = (f"Dask per-trial overhead <= {DASK_OVERHEAD:.0%} against two local processes at "
+            f"{m} trials", f"same STUDY.json on two local processes and on Dask: {m} trials")
     if "w_dask" not in f:
         for text in dask:
-            targets.unjudged(text, "distributed is not installed: pip install -e "
-                             "'.[distributed]'")
-        return targets
-    overhead = f["w_dask"] / f["w_p2"] - 1.0
-    targets.check(f"{dask[0]}: {100 * overhead:+.1f} % ({1000 * f['w_dask'] / n:.0f} against "
-                  f"{1000 * f['w_p2'] / n:.0f} ms per trial; other processes kept "
-                  f"{f['o_dask']:.2f} and {f['o_p2']:.2f} cores busy)",
-                  overhead <= DASK_OVERHEAD)
-    targets.check(f"{dask[1]}: {n} trials, {len(f['j_p2'])} characters",
-                  f["j_p2"] == f["j_dask"])
-    return targets
+            t.unjudged(text, "distributed is not installed: pip install -e '.[distributed]'")
+        return t
+    overhead = f["w_dask"] / f["w_local_m"] - 1.0
+    t.check(f"{dask[0]}: {100 * overhead:+.1f} % ({1000 * f['w_dask'] / m:.1f} against "
+            f"{1000 * f['w_local_m'] / m:.1f} ms per trial; others kept {f['o_dask']:.2f} "
+            f"and {f['o_local_m']:.2f} cores busy)", overhead <= DASK_OVERHEAD)
+    t.check(dask[1], f["j_local_m"] == f["j_dask"])
+    return t
 
 
 def summary(f: dict) -> str:
-    n, m, r = f["n"], f["m"], f["r_serial"]
-    dask = (f"Dask LocalCluster 2 workers {f['r_dask'] / r:.2f}x ({n} trials), "
-            f"{1000 * f['w_dask'] / n:.0f} against {1000 * f['w_p2'] / n:.0f} ms per trial on "
-            f"local processes ({100 * (f['w_dask'] / f['w_p2'] - 1.0):+.1f} %)"
-            if "w_dask" in f else "Dask not installed")
-    return (f"`optcal study`'s engines on a {f['touches']}-touch plan of industrial6r: serial "
-            f"{r:.3f} trials/s; local processes 1 worker {f['r_p1'] / r:.2f}x the serial rate, "
-            f"2 workers {f['r_scale'] / r:.2f}x ({m} trials) and {f['r_p2'] / r:.2f}x ({n} "
-            f"trials); {dask}. STUDY.json compared bit for bit across engines.")
+    n, m, c = f["n"], f["dask"], f["compare"]
+    dask = (f"Dask 2 workers {1000 * f['w_dask'] / m:.1f} against {1000 * f['w_local_m'] / m:.1f}"
+            f" ms per trial on local processes ({100 * (f['w_dask'] / f['w_local_m'] - 1):+.1f}"
+            f" %, {m} trials)" if "w_dask" in f else "Dask not installed")
+    return (f"`optcal study` on a 60-touch two-placement plan of industrial6r: {n} trials in "
+            f"{f['w_study']:.2f} s as a process ({f['w_study'] / f['w_identify']:.2f}x one "
+            f"`optcal identify --plate`), {n / f['w_serial']:.1f} trials/s on one core after "
+            f"start-up, two local processes {f['w_two'] / f['w_serial']:.2f}x the serial wall; "
+            f"{dask}; paired comparison of two plans x {c} trials in {f['w_compare']:.1f} s; "
+            f"killed at half and resumed: {'identical' if f['killed_same'] else 'DIFFERENT'} "
+            "STUDY.json.")
+
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -64,22 +64,9 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    import json
-
     from optcal.exceptions import DataError
-    from optcal.files.io_utils import atomic_write_text, to_plain
-    from optcal.files.plate import load_plate
-    from optcal.model.robot import load_robot
-    from optcal.progress import Progress
     from optcal.simulate import ErrorPreset
-    from optcal.study import (
-        StudySettings,
-        check_seed,
-        check_trials,
-        make_spec,
-        run_study,
-        run_until,
-    )
+    from optcal.study import StudySettings, check_seed, check_trials
     from optcal.study.engines import make_engine
 
     check_trials(args.trials)  # the study's own checks, before any work
@@ -92,7 +79,24 @@ def run(args) -> int:
     if args.random_candidates < 1:
         raise DataError(None, f"--random-candidates must be at least 1, got "
                         f"{args.random_candidates}")
-    engine = make_engine(args.workers, args.scheduler)
+    engine = make_engine(args.workers, args.scheduler).start()  # they import meanwhile
+    try:
+        return _study(args, settings, engine)
+    finally:
+        engine.close()
+
+
+def _study(args, settings, engine) -> int:
+    """The study of ``args`` on the started ``engine``."""
+    import json
+
+    from optcal.exceptions import DataError
+    from optcal.files.io_utils import atomic_write_text, to_plain
+    from optcal.files.plate import load_plate
+    from optcal.model.robot import load_robot
+    from optcal.progress import Progress
+    from optcal.study import make_spec, run_study, run_until
+
     robot = load_robot(args.robot)
     plate = load_plate(args.plate)
     region = _region(args, robot)

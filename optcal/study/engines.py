@@ -8,9 +8,10 @@ own trial function), so the numbers depend on the spec and the task only:
 
 - ``Serial``: in this process, one trial after the other (``--workers 1``);
 - ``LocalProcesses(workers)``: ``concurrent.futures.ProcessPoolExecutor`` with freshly
-  spawned interpreters (as Dask's workers are); the study is sent once per worker (the
-  initializer), the trials in chunks (``chunks``), so a worker builds its compiled
-  functions once and a trial costs one message in a chunk's. A pool that breaks (a worker
+  spawned interpreters (as Dask's workers are), started ahead with ``start()`` or by
+  ``run``; the trials go in chunks (``chunks``) with the study pickled once, unpickled
+  once per worker, so a worker builds its compiled functions once and a trial costs one
+  message in a chunk's. A pool that breaks (a worker
   process killed or crashed: ``BrokenProcessPool``) is recreated and the unfinished
   trials are submitted again, up to ``max_restarts`` times;
 - ``DaskCluster(address)``: a ``distributed.Client`` on the scheduler at ``address``;
@@ -25,7 +26,7 @@ import logging
 import multiprocessing
 import os
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 from optcal.exceptions import OptcalError
@@ -67,6 +68,14 @@ class Engine:
 
     description = "engine"
 
+    def start(self) -> Engine:
+        """Get the workers ready ahead of the first ``run`` (where there is anything to
+        do); ``close()`` lets them go."""
+        return self
+
+    def close(self) -> None:
+        return None
+
     def run(self, spec: Runnable, tasks: Sequence, progress: ProgressFn = None,
             on_result: ResultFn = None) -> list:
         raise NotImplementedError
@@ -91,77 +100,123 @@ class Serial(Engine):
 
 
 # --------------------------------------------------------------------- local processes
-_WORKER_SPEC: Runnable | None = None
+_WORKER_SPEC: tuple[int, Runnable] | None = None  # (key, spec) of the study this worker runs
 
 
-def _init_worker(spec: Runnable) -> None:
-    global _WORKER_SPEC
-    _WORKER_SPEC = spec
-    import optcal.alignment  # noqa: F401  (imports once, before the first trial's clock)
+def warm_worker() -> int:
+    """Import what a trial needs (before the first trial's clock); the worker's pid."""
+    import pandas  # noqa: F401  (the readings are read back as a table)
+    import pinocchio  # noqa: F401  (the physical priors of the joint terms)
+
+    import optcal.alignment  # noqa: F401
     import optcal.identify  # noqa: F401
+    import optcal.study.batch_sim  # noqa: F401
+
+    return os.getpid()
 
 
-def _run_in_worker(tasks):
-    if _WORKER_SPEC is None:  # pragma: no cover - the initializer always ran
-        raise EngineMismatch("a worker process without its study")
-    return run_chunk(_WORKER_SPEC, tasks)
+def _run_in_worker(key: int, payload: bytes, tasks):
+    """A chunk of the study pickled as ``payload`` (unpickled once per worker and study)."""
+    import pickle
+
+    global _WORKER_SPEC
+    if _WORKER_SPEC is None or _WORKER_SPEC[0] != key:
+        _WORKER_SPEC = (key, pickle.loads(payload))
+    return run_chunk(_WORKER_SPEC[1], tasks)
+
+
+_STUDY_KEYS = iter(range(1, 1 << 62))  # one key per study sent from this process
 
 
 @dataclass
 class LocalProcesses(Engine):
-    """``workers`` local processes (``concurrent.futures.ProcessPoolExecutor``, spawned)."""
+    """``workers`` local processes (``concurrent.futures.ProcessPoolExecutor``, spawned).
+
+    ``start()`` spawns them ahead (they import while this process prepares the study) and
+    keeps them for every ``run`` until ``close()``; without it, ``run`` starts and closes
+    its own. The study goes with each chunk, pickled once, and is unpickled once per
+    worker."""
 
     workers: int
     max_restarts: int = 3
+    _pool: object = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def description(self) -> str:
         return f"{self.workers} local processes"
 
+    def start(self) -> LocalProcesses:
+        """Spawn the workers now (each imports what a trial needs)."""
+        from concurrent.futures import ProcessPoolExecutor
+
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(max_workers=self.workers,
+                                             mp_context=multiprocessing.get_context("spawn"))
+            for _ in range(self.workers):
+                self._pool.submit(warm_worker)
+        return self
+
+    def close(self) -> None:
+        """Stop the workers."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self) -> LocalProcesses:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
     def run(self, spec: Runnable, tasks: Sequence, progress: ProgressFn = None,
             on_result: ResultFn = None) -> list:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        import pickle
+        from concurrent.futures import as_completed
         from concurrent.futures.process import BrokenProcessPool
 
+        owned = self._pool is None
+        key, payload = next(_STUDY_KEYS), pickle.dumps(spec)
         done: dict = {}
         restarts = 0
-        while True:
-            todo = [t for t in tasks if t not in done]
-            if not todo:
-                return [done[t] for t in tasks]
-            broken = None
-            pool = ProcessPoolExecutor(max_workers=min(self.workers, len(todo)),
-                                       mp_context=multiprocessing.get_context("spawn"),
-                                       initializer=_init_worker, initargs=(spec,))
-            try:
-                futures = {}
-                for chunk in chunks(todo, self.workers):
-                    futures[pool.submit(_run_in_worker, chunk)] = chunk
-                for future in as_completed(futures):
-                    exc = future.exception()
-                    if exc is None:
-                        for task, outcome in zip(futures[future], future.result(),
-                                                 strict=True):
-                            done[task] = outcome
-                            if on_result is not None:
-                                on_result(task, outcome)
-                        if progress is not None:
-                            progress(len(done), len(tasks))
-                    elif isinstance(exc, BrokenProcessPool):
-                        broken = exc
-                    else:
-                        raise _engine_error(exc) from exc
-            except BrokenProcessPool as exc:  # broken while submitting
-                broken = exc
-            finally:
-                pool.shutdown(wait=True, cancel_futures=True)
-            if broken is not None:
-                restarts += 1
-                if restarts > self.max_restarts:
-                    raise OptcalError(f"the local worker processes broke {restarts} times "
-                                      f"({broken}); {len(done)} of {len(tasks)} trials done")
-                log.warning("a worker process died (%s): restarting the pool for the %d "
-                            "unfinished trials", broken, len(tasks) - len(done))
+        try:
+            while True:
+                todo = [t for t in tasks if t not in done]
+                if not todo:
+                    return [done[t] for t in tasks]
+                broken = None
+                pool = self.start()._pool
+                try:
+                    futures = {}
+                    for chunk in chunks(todo, self.workers):
+                        futures[pool.submit(_run_in_worker, key, payload, chunk)] = chunk
+                    for future in as_completed(futures):
+                        exc = future.exception()
+                        if exc is None:
+                            for task, outcome in zip(futures[future], future.result(),
+                                                     strict=True):
+                                done[task] = outcome
+                                if on_result is not None:
+                                    on_result(task, outcome)
+                            if progress is not None:
+                                progress(len(done), len(tasks))
+                        elif isinstance(exc, BrokenProcessPool):
+                            broken = exc
+                        else:
+                            raise _engine_error(exc) from exc
+                except BrokenProcessPool as exc:  # broken while submitting
+                    broken = exc
+                if broken is not None:
+                    self.close()
+                    restarts += 1
+                    if restarts > self.max_restarts:
+                        raise OptcalError(f"the local worker processes broke {restarts} "
+                                          f"times ({broken}); {len(done)} of {len(tasks)} "
+                                          "trials done")
+                    log.warning("a worker process died (%s): restarting the pool for the "
+                                "%d unfinished trials", broken, len(tasks) - len(done))
+        finally:
+            if owned:
+                self.close()
 
 
 # --------------------------------------------------------------------- Dask
@@ -196,6 +251,7 @@ class DaskCluster(Engine):
             # there; where the compiled functions are kept changes no result)
             if hasattr(spec, "cache_dir"):
                 spec = replace(spec, cache_dir=None)
+            client.run(warm_worker)  # every worker imports what a trial needs, at once
             spec_future = client.submit(_spec_on_cluster, spec, pure=False)
             workers = max(1, sum(client.nthreads().values()))
             parts = chunks(list(tasks), workers)
