@@ -229,9 +229,7 @@ def run_task(spec: StudySpec, task: Task) -> TrialOutcome:
     with _ONE_AT_A_TIME:
         _undo_fixed_malloc_thresholds()
         _impose_code_path(spec)
-        from threadpoolctl import threadpool_limits
-
-        with threadpool_limits(limits=1), warnings.catch_warnings():
+        with _one_thread(), warnings.catch_warnings():
             warnings.simplefilter("ignore")
             try:
                 return _trial(spec, task)
@@ -240,6 +238,19 @@ def run_task(spec: StudySpec, task: Task) -> TrialOutcome:
 
 
 _PROBED = False  # this process compiled the probe function (the compiled path works)
+_CONTROLLER: tuple[int, object] | None = None  # (modules loaded, ThreadpoolController)
+
+
+def _one_thread():
+    """Every thread pool (BLAS, OpenMP) of this process limited to one thread; the pools are
+    looked up once, again only when modules were imported since (reading them costs some
+    4 ms, more than a fifth of a trial)."""
+    global _CONTROLLER
+    from threadpoolctl import ThreadpoolController
+
+    if _CONTROLLER is None or _CONTROLLER[0] != len(sys.modules):
+        _CONTROLLER = (len(sys.modules), ThreadpoolController())
+    return _CONTROLLER[1].limit(limits=1)
 
 
 _ALLOCATOR_SET = False
