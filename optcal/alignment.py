@@ -31,6 +31,7 @@ from optcal.model.transforms import kabsch
 from optcal.simulate import random_configurations, reference_configuration, seat_from_reference
 
 DEFAULT_COUNT = 300
+PLATE_SAMPLE_SEED = 2026  # a study's plate region: the region the planner predicts over
 
 
 @dataclass(frozen=True)
@@ -198,12 +199,14 @@ def position_errors(truth: Robot, model: Robot, sets: dict[str, np.ndarray]
 def scoring_sample(nominal: Robot, plate: Plate, count: int, rng: np.random.Generator
                    ) -> dict[str, np.ndarray]:
     """The configurations a study scores all its trials at, drawn once on the NOMINAL robot:
-    ``workspace`` (count uniform within the limits) and ``plate`` (up to count seating the
-    nominal's probe in the plate's holes, ``plate_configurations``); internal units. A true
-    robot's sphere centres there stand within its parameter errors of the holes, the region
-    where the calibration data were taken."""
+    ``workspace`` (count uniform within the limits, from ``rng``) and ``plate`` (up to
+    count seating the nominal's probe in the plate's holes, ``plate_configurations`` with
+    its own generator, seeded ``PLATE_SAMPLE_SEED``: with the default count, the plate
+    region the planner predicts over); internal units. A true robot's sphere centres there
+    stand within its parameter errors of the holes, where the calibration data were taken."""
     return {"workspace": workspace_configurations(nominal, count, rng),
-            "plate": plate_configurations(nominal, plate, count, rng)}
+            "plate": plate_configurations(nominal, plate, count,
+                                          np.random.default_rng(PLATE_SAMPLE_SEED))}
 
 
 def region_errors(region: str, description: str, q: np.ndarray, nominal: Robot,

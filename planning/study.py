@@ -28,12 +28,14 @@ RANDOM_POOL_KEY = 0x72616E64  # the pool's SeedSequence is [seed, this]: no tria
 
 
 def predicted_for(robot: Robot, plate: Plate, rows, settings,
-                  q_region: np.ndarray | None = None) -> dict:
+                  q_region: np.ndarray | None = None, q_plate: np.ndarray | None = None
+                  ) -> dict:
     """``predicted_errors`` of the plan ``rows`` (``optcal.files.measurements.Measurements``) at a
-    study's noise and rounding (``optcal.study.StudySettings``), and over its region."""
+    study's noise and rounding (``optcal.study.StudySettings``), and over its region (and
+    its plate region ``q_plate``, when given)."""
     return predicted_errors(robot, plate, rows.q, rows.placement, rows.hole,
                             settings.seat_noise_mm, settings.joint_noise,
-                            settings.joint_decimals, q_region)
+                            settings.joint_decimals, q_region, q_plate)
 
 
 def random_plans(robot: Robot, plate: Plate, plan: dict, seed: int, candidates: int = 200):
@@ -52,7 +54,8 @@ def random_plans(robot: Robot, plate: Plate, plan: dict, seed: int, candidates: 
 def predicted_errors(robot: Robot, plate: Plate, plan_q: np.ndarray, placements,
                      holes, noise_mm: float, joint_noise_deg: float,
                      joint_decimals: int | None = None,
-                     q_region: np.ndarray | None = None) -> dict:
+                     q_region: np.ndarray | None = None,
+                     q_plate: np.ndarray | None = None) -> dict:
     """The predicted distribution over calibrations of a plan's errors after alignment.
 
     Parameters
@@ -66,6 +69,7 @@ def predicted_errors(robot: Robot, plate: Plate, plan_q: np.ndarray, placements,
         (their rounding error uniform, ``planning.shopfloor.ShopFloor``); None: not rounded.
     q_region : (S, n) configurations of the region where the robot must be accurate
         (``planning.region``); with it the result has ``region_rms`` too.
+    q_plate : (S, n) the plate region's configurations (default: the nominal's, below).
 
     Returns
     -------
@@ -95,8 +99,9 @@ def predicted_errors(robot: Robot, plate: Plate, plan_q: np.ndarray, placements,
     shop = ShopFloor(seat_noise_mm=noise_mm, joint_noise=joint_noise_deg,
                      joint_decimals=joint_decimals, orientation_error_deg=0.0,
                      approach_mm=None)
-    q_plate = plate_configurations(robot, plate, PLATE_REGION_COUNT,
-                                   np.random.default_rng(PLATE_REGION_SEED))
+    if q_plate is None:
+        q_plate = plate_configurations(robot, plate, PLATE_REGION_COUNT,
+                                       np.random.default_rng(PLATE_REGION_SEED))
     model = InformationModel.build(robot, plate, Calibration.PLATE_PATTERN, plan_q,
                                    placement, hole, points, shop, q_plate, q_region=q_region)
     V = model.covariance(plan_q, placement, hole, points)

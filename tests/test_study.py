@@ -435,19 +435,20 @@ def test_batched_touches_are_what_simulate_touches_makes(setup):
 
 
 def test_trials_are_scored_at_one_sample_drawn_on_the_nominal(setup):
-    from optcal.alignment import plate_configurations, scoring_sample
+    from optcal.alignment import plate_configurations, workspace_configurations
     from optcal.study import score_rng
+    from planning.study import PLATE_REGION_COUNT, PLATE_REGION_SEED
 
     spec, _ = setup
     sets = spec.score[0]
-    again = scoring_sample(spec.robot, spec.plate, spec.settings.eval_count, score_rng(0))
     assert set(sets) == {"workspace", "plate"}
-    for name in sets:
-        assert np.array_equal(sets[name], again[name])
-    rng = score_rng(0)
-    rng.random((spec.settings.eval_count, spec.robot.n_joints))  # the workspace draw
+    count = spec.settings.eval_count
+    assert np.array_equal(sets["workspace"],
+                          workspace_configurations(spec.robot, count, score_rng(0)))
+    # the plate region the planner predicts over
+    assert count == PLATE_REGION_COUNT
     assert np.array_equal(sets["plate"], plate_configurations(
-        spec.robot, spec.plate, spec.settings.eval_count, rng))
+        spec.robot, spec.plate, count, np.random.default_rng(PLATE_REGION_SEED)))
 
 
 def test_chunks_cover_the_tasks_in_order():

@@ -100,11 +100,11 @@ def _study(args, settings, engine) -> int:
     robot = load_robot(args.robot)
     plate = load_plate(args.plate)
     region = _region(args, robot)
-    arms, predicted = _arms(args, robot, plate, settings,
-                            None if region is None else region.q)
+    arms, pending = _arms(args, robot, plate, settings, None if region is None else region.q)
     spec = make_spec(robot, plate, arms, settings, seed=args.seed,
                      region_q=None if region is None else region.q,
                      region=None if region is None else region.to_dict())
+    predicted = _predictions(spec, pending)
     with Progress(total=args.trials * len(arms), desc="study", unit="trial") as bar:
         if args.until is None:
             result = run_study(spec, args.trials, engine, progress=bar, predicted=predicted,
@@ -143,7 +143,10 @@ def _region(args, robot):
 
 
 def _arms(args, robot, plate, settings, q_region=None):
-    """The plan's arm and the alternative's (with --against), and the predictions."""
+    """The plan's arm, the alternative's (with --against) and the candidates' (with
+    --compare), and per arm name how to predict it (given the plate region's
+    configurations) or None."""
+    from functools import partial
     from pathlib import Path
 
     from threadpoolctl import threadpool_limits
@@ -154,7 +157,7 @@ def _arms(args, robot, plate, settings, q_region=None):
     with threadpool_limits(limits=1):  # the same bits whatever the machine's BLAS threads
         plan, rows = load_plan(args.plan, robot, plate)
         arms = [Arm("plan", Path(args.plan).name, PlannedTouches(plan), args.plan)]
-        predicted = {"plan": predicted_for(robot, plate, rows, settings, q_region)}
+        predicted = {"plan": partial(predicted_for, robot, plate, rows, settings, q_region)}
         match args.against:
             case None:
                 pass
@@ -169,7 +172,8 @@ def _arms(args, robot, plate, settings, q_region=None):
             case other:
                 plan2, rows2 = load_plan(other, robot, plate)
                 arms.append(Arm("against", Path(other).name, PlannedTouches(plan2), other))
-                predicted["against"] = predicted_for(robot, plate, rows2, settings, q_region)
+                predicted["against"] = partial(predicted_for, robot, plate, rows2, settings,
+                                               q_region)
         for k, candidate in enumerate(args.compare or (), start=1):
             name = f"compare_{k}"
             cand_plate, plan_file = _candidate(candidate, plate)
@@ -178,8 +182,20 @@ def _arms(args, robot, plate, settings, q_region=None):
                 f"{Path(candidate.split(':')[0]).name}:{Path(plan_file).name}"
             arms.append(Arm(name, label, PlannedTouches(plan_c), plan_file,
                             None if cand_plate is plate else cand_plate))
-            predicted[name] = predicted_for(robot, cand_plate, rows_c, settings, q_region)
+            predicted[name] = partial(predicted_for, robot, cand_plate, rows_c, settings,
+                                      q_region)
     return arms, predicted
+
+
+def _predictions(spec, pending: dict) -> dict:
+    """The planner's prediction of every arm that has one, over the plate region the study
+    scores it at (its configurations solved once, for both)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        return {arm.name: None if pending.get(arm.name) is None else
+                pending[arm.name](q_plate=spec.score[k]["plate"])
+                for k, arm in enumerate(spec.arms)}
 
 
 def _candidate(text: str, plate):
