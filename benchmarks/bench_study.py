@@ -29,6 +29,7 @@ timing is the best of ``--attempts``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import signal
@@ -132,19 +133,42 @@ def busy_cores(seconds: float = 3.0) -> float:
     return meter.others
 
 
+def timed(label: str, fun):
+    """(wall s, result, cores other processes kept busy) of ``fun()``, printed."""
+    with OthersMeter() as meter:
+        t0 = time.perf_counter()
+        out = fun()
+        wall = time.perf_counter() - t0
+    print(f"  {label:<58}{wall:8.2f} s  [other processes kept {meter.others:.2f} cores "
+          f"busy; {load()}]", flush=True)
+    return wall, out, meter.others
+
+
 def best(label: str, fun, attempts: int):
-    """(wall s, result, others' cores) of the least disturbed of ``attempts`` runs of
-    ``fun()`` (the quickest), printed."""
-    runs = []
-    for _ in range(attempts):
-        with OthersMeter() as meter:
-            t0 = time.perf_counter()
-            out = fun()
-            wall = time.perf_counter() - t0
-        runs.append((wall, out, meter.others))
-        print(f"  {label:<52}{wall:8.2f} s  [other processes kept {meter.others:.2f} cores "
-              f"busy; {load()}]", flush=True)
-    return min(runs, key=lambda r: r[0])
+    """The quickest of ``attempts`` runs of ``fun()`` (``timed``)."""
+    return min((timed(label, fun) for _ in range(attempts)), key=lambda r: r[0])
+
+
+@contextlib.contextmanager
+def dask_engine():
+    """A ``DaskCluster`` engine on a ``LocalCluster`` of two single-threaded worker
+    processes started here, or None without ``distributed``."""
+    import importlib.util
+
+    from optcal.study.engines import DaskCluster
+
+    if importlib.util.find_spec("distributed") is None:
+        yield None
+        return
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        engine = DaskCluster(cluster.scheduler_address).start()
+        try:
+            yield engine
+        finally:
+            engine.close()
 
 
 def make_plans(folder: Path) -> tuple[Path, Path, Path]:
@@ -259,10 +283,8 @@ def main(argv: list[str] | None = None) -> int:
 def measure(z: dict) -> dict:
     """The figures the targets judge (walls in s, STUDY.json texts, cores others kept
     busy); the Dask ones only when ``distributed`` is installed."""
-    import importlib.util
-
     from optcal.study import run_study
-    from optcal.study.engines import DaskCluster, LocalProcesses, Serial
+    from optcal.study.engines import LocalProcesses, Serial
 
     t_start = time.perf_counter()
     n, attempts = z["n"], z["attempts"]
@@ -282,38 +304,34 @@ def measure(z: dict) -> dict:
                                "1")[1].check_returncode(), attempts)
         spec = make_study(plan5)
         run_study(spec, 2, Serial())  # warm this process
-        f["w_serial"], serial, f["o_serial"] = best(
-            f"{n} trials serially (in this process, warm)",
-            lambda: run_study(spec, n, Serial()), attempts)
-        f["j_serial"] = as_json(serial)
-        with LocalProcesses(2) as local:
+        m, c = z["dask"], z["compare"]
+        with LocalProcesses(2) as local, dask_engine() as dask:
             run_study(spec, 4, local)  # the workers warm, as after the command's start-up
-            f["w_two"], two, f["o_two"] = best(f"{n} trials on 2 local processes",
-                                               lambda: run_study(spec, n, local), attempts)
-            f["j_two"] = as_json(two)
-            m = z["dask"]
-            f["w_local_m"], local_m, f["o_local_m"] = best(
-                f"{m} trials on 2 local processes", lambda: run_study(spec, m, local),
-                attempts)
-            f["j_local_m"] = as_json(local_m)
+            if dask is not None:
+                run_study(spec, 4, dask)  # the same for Dask's
+            # interleaved, each figure the best of its attempts: a load that comes and goes
+            # weighs on both sides of a ratio alike
+            serial, two, local_m, dask_m = [], [], [], []
+            for _ in range(attempts):
+                serial.append(timed(f"{n} trials serially (in this process, warm)",
+                                    lambda: run_study(spec, n, Serial())))
+                two.append(timed(f"{n} trials on 2 local processes",
+                                 lambda: run_study(spec, n, local)))
+                local_m.append(timed(f"{m} trials on 2 local processes",
+                                     lambda: run_study(spec, m, local)))
+                if dask is not None:
+                    dask_m.append(timed(f"{m} trials on Dask LocalCluster, 2 workers",
+                                        lambda: run_study(spec, m, dask)))
+            for key, runs in (("serial", serial), ("two", two), ("local_m", local_m),
+                              ("dask", dask_m)):
+                if runs:
+                    wall, result, others = min(runs, key=lambda r: r[0])
+                    f[f"w_{key}"], f[f"j_{key}"], f[f"o_{key}"] = wall, as_json(result), others
             pair_spec = make_study(plan5, plan3)
-            c = z["compare"]
-            f["w_compare"], compared, f["o_compare"] = best(
+            f["w_compare"], compared, f["o_compare"] = timed(
                 f"paired comparison, 2 plans x {c} trials, 2 local processes",
-                lambda: run_study(pair_spec, c, local), 1)
+                lambda: run_study(pair_spec, c, local))
             f["bootstrap_gap"] = bootstrap_gap(compared)
-            f["pair"] = compared.pairs()[0]
-        if importlib.util.find_spec("distributed") is not None:
-            from distributed import LocalCluster
-
-            with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                              dashboard_address=None) as cluster:
-                engine = DaskCluster(cluster.scheduler_address)
-                run_study(spec, 4, engine)  # the workers warm, as the local ones
-                f["w_dask"], dask, f["o_dask"] = best(
-                    f"{m} trials on Dask LocalCluster, 2 workers",
-                    lambda: run_study(spec, m, engine), attempts)
-                f["j_dask"] = as_json(dask)
         k = 40 if z["n"] < 100 else 100
         f["killed_same"], f["killed_at"], f["killed_note"] = killed_and_resumed(plan5, k,
                                                                                 folder)

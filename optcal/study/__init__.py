@@ -2,14 +2,20 @@
 
 A trial draws a true robot (``optcal.simulate.perturb_robot``), touches at the plan (or at
 an alternative: random plans on every arm branch, random orientations on one branch,
-another plan), identifies with the plate pattern (``optcal.identify.identify``) and scores
-the calibrated model against the truth after the best rigid alignment
-(``optcal.alignment.evaluate_models``: workspace and plate-region RMS) and by the hole
-spacing (3rd touch, mean over the adjacent pairs). ``run_study(spec, trials, engine)``
-runs the trials on an engine (``optcal.study.engines``: serial, local processes, a Dask
-cluster) and returns a ``StudyResult``, whose ``to_dict()`` (the STUDY.json layout) holds
-nothing that depends on the engine: the same seed gives the same file, bit for bit, whatever
-ran it. Lengths in mm.
+another plan, a candidate plate with its plan), identifies with the plate pattern
+(``optcal.identify.identify``, without the held-out validation a study does not read) and
+scores the calibrated model against the truth after the best rigid alignment
+(``optcal.alignment.position_errors``: workspace and plate-region RMS, at configurations
+drawn once per study on the nominal, ``scoring_sample``) and by the hole spacing (3rd touch,
+mean over the adjacent pairs). The planned touches of a trial are solved in one batched call
+(``optcal.study.batch_sim``). ``run_study(spec, trials, engine)`` runs the trials on an
+engine (``optcal.study.engines``: serial, local processes, a Dask cluster; with a
+checkpoint, ``optcal.study.checkpoint``, a stopped study resumes) and returns a
+``StudyResult``, whose ``to_dict()`` (the STUDY.json layout) holds nothing that depends on
+the engine: the same seed gives the same file, bit for bit, whatever ran it. Trial k of
+every arm calibrates the same true robot, so arms are compared pair by pair
+(``StudyResult.pairs``); ``run_until`` adds trials until the intervals are narrow enough.
+Lengths in mm.
 
 The planner's prediction of the same figures is not computed here (optcal's library never
 imports ``planning``): ``planning.study.predicted_errors`` gives it and ``run_study`` takes

@@ -226,24 +226,43 @@ def _spec_on_cluster(spec: Runnable) -> Runnable:
 
 @dataclass
 class DaskCluster(Engine):
-    """The workers of the Dask scheduler at ``address`` (``tcp://HOST:PORT``)."""
+    """The workers of the Dask scheduler at ``address`` (``tcp://HOST:PORT``).
+
+    ``start()`` connects a client and warms the workers (they import what a trial needs)
+    and keeps them for every ``run`` until ``close()``; without it, ``run`` connects and
+    closes its own."""
 
     address: str
     retries: int = 2
     timeout_s: float = 30.0
+    _client: object = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def description(self) -> str:
         return f"the Dask cluster at {self.address}"
 
+    def start(self) -> DaskCluster:
+        if self._client is None:
+            Client, _ = require_distributed()
+            try:
+                self._client = Client(self.address, timeout=self.timeout_s,
+                                      set_as_default=False)
+            except (OSError, TimeoutError) as exc:
+                raise OptcalError(f"cannot reach the Dask scheduler at {self.address} "
+                                  f"({' '.join(str(exc).split())})") from None
+            self._client.run(warm_worker)  # every worker imports what a trial needs
+        return self
+
+    def close(self) -> None:
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+
     def run(self, spec: Runnable, tasks: Sequence, progress: ProgressFn = None,
             on_result: ResultFn = None) -> list:
-        Client, as_completed = require_distributed()
-        try:
-            client = Client(self.address, timeout=self.timeout_s, set_as_default=False)
-        except (OSError, TimeoutError) as exc:
-            raise OptcalError(f"cannot reach the Dask scheduler at {self.address} "
-                              f"({' '.join(str(exc).split())})") from None
+        _, as_completed = require_distributed()
+        owned = self._client is None
+        client = self.start()._client
         try:
             # the study as a task (not scattered data): if every worker holding it is
             # lost, the scheduler computes it again from the graph
@@ -251,7 +270,6 @@ class DaskCluster(Engine):
             # there; where the compiled functions are kept changes no result)
             if hasattr(spec, "cache_dir"):
                 spec = replace(spec, cache_dir=None)
-            client.run(warm_worker)  # every worker imports what a trial needs, at once
             spec_future = client.submit(_spec_on_cluster, spec, pure=False)
             workers = max(1, sum(client.nthreads().values()))
             parts = chunks(list(tasks), workers)
@@ -272,7 +290,8 @@ class DaskCluster(Engine):
             except Exception as exc:
                 raise _engine_error(exc) from exc
         finally:
-            client.close()
+            if owned:
+                self.close()
 
 
 def require_distributed():
