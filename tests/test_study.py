@@ -434,6 +434,20 @@ def test_batched_touches_are_what_simulate_touches_makes(setup):
     assert np.allclose(q, exp.q_recorded, atol=1e-9)
 
 
+def test_a_touch_the_batch_misses_falls_back_to_simulate_touches(setup, monkeypatch):
+    import optcal.study.batch_sim as batch_sim
+    import optcal.study.trial as trial
+
+    spec, _ = setup
+    calls = []
+    fallback = trial.recorded_touches
+    monkeypatch.setattr(batch_sim, "planned_readings", lambda *a, **k: None)
+    monkeypatch.setattr(trial, "recorded_touches",
+                        lambda *a, **k: calls.append(1) or fallback(*a, **k))
+    outcome = run_task(spec, Task(0, 3))
+    assert calls == [1] and outcome.ok and 0 < outcome.plate_rms < 0.05
+
+
 def test_trials_are_scored_at_one_sample_drawn_on_the_nominal(setup):
     from optcal.alignment import plate_configurations, workspace_configurations
     from optcal.study import score_rng
