@@ -589,6 +589,7 @@ def test_cli_compare_another_plate_and_plan(small_plan, tmp_path):
     doc = json.loads(out.read_text())
     assert doc["compare_1"]["label"] == plan.name
     assert doc["compare_2"]["label"] == f"{PLATE_PATH.name}:{plan.name}"
+    assert doc["compare_2"]["plate"] == doc["settings"]["plate"] and "plate" not in doc["plan"]
     assert [(p["a"], p["b"]) for p in doc["pairs"]] == [
         ("plan", "compare_1"), ("plan", "compare_2"), ("compare_1", "compare_2")]
     assert "paired differences" in proc.stdout

@@ -120,6 +120,8 @@ class StudyResult:
                "touches": touch_count(a, self.spec.plate),
                "completed": sum(o.ok for o in out),
                "failed": [{"trial": o.k, "reason": o.error} for o in out if not o.ok]}
+        if a.plate is not None:  # a candidate plate (--compare PLATE.yaml:PLAN.csv)
+            doc["plate"] = a.plate.name
         for name in self.figures:
             doc[name] = distribution(self.values(arm, name))
         doc["values"] = {name: self.values(arm, name) for name in self.figures}
