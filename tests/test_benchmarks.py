@@ -110,14 +110,14 @@ def test_study_and_its_dask_targets_without_distributed():
     module = bench("bench_study")
     json_text = '{"plan": {"values": {"workspace_rms": [1, 2, 3]}}}'
     good = {"n": 100, "dask": 400, "compare": 2000, "w_identify": 1.0, "o_identify": 0.0,
-            "w_study": 4.0, "o_study": 0.0, "w_serial": 2.0, "o_serial": 0.0,
-            "w_two": 1.1, "o_two": 0.0, "j_serial": json_text, "j_two": json_text,
+            "w_study": 4.0, "o_study": 0.0, "w_serial": 1.5, "o_serial": 0.0,
+            "w_two": 0.85, "o_two": 0.0, "j_serial": json_text, "j_two": json_text,
             "w_local_m": 4.0, "o_local_m": 0.0, "j_local_m": json_text,
             "w_compare": 100.0, "o_compare": 0.0, "bootstrap_gap": 0.03,
             "killed_same": True, "killed_at": 51, "killed_trials": 100, "killed_note": "",
             "w_dask": 4.2, "o_dask": 0.0, "j_dask": json_text}
     assert module.judge(good).exit_code == 0
-    for worse in ({"w_study": 6.0}, {"w_serial": 6.0, "w_two": 1.0}, {"w_two": 1.5},
+    for worse in ({"w_identify": 0.2}, {"w_serial": 6.0, "w_two": 1.0}, {"w_two": 1.5},
                   {"w_compare": 400.0}, {"bootstrap_gap": 0.2}, {"killed_same": False},
                   {"w_dask": 4.5}, {"j_dask": "{}"}):
         assert module.judge({**good, **worse}).exit_code == 1, worse
