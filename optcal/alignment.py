@@ -31,6 +31,7 @@ from optcal.model.transforms import kabsch
 from optcal.simulate import random_configurations, reference_configuration, seat_from_reference
 
 DEFAULT_COUNT = 300
+PLATE_SAMPLE_SEED = 2026  # a study's plate region: the region the planner predicts over
 
 
 @dataclass(frozen=True)
@@ -178,6 +179,34 @@ def position_error(truth: Robot, model: Robot, q: np.ndarray) -> float:
     """RMS 3-D position error (mm) of ``model`` against ``truth`` at the configurations q
     (N, n), after the best rigid alignment."""
     return rms(aligned_errors(sphere_positions(model, q), sphere_positions(truth, q)))
+
+
+def position_errors(truth: Robot, model: Robot, sets: dict[str, np.ndarray]
+                    ) -> dict[str, float]:
+    """``position_error`` at each configuration set of ``sets`` ({name: (S, n)}), every set
+    after its own best rigid alignment, the sphere centres of all sets computed in one
+    batched call per robot (what a study scores every trial with)."""
+    names = list(sets)
+    if not names:
+        return {}
+    q = np.concatenate([np.atleast_2d(sets[name]) for name in names])
+    p_model, p_truth = sphere_positions(model, q), sphere_positions(truth, q)
+    edges = np.cumsum([0] + [len(np.atleast_2d(sets[name])) for name in names])
+    return {name: rms(aligned_errors(p_model[a:b], p_truth[a:b]))
+            for name, a, b in zip(names, edges[:-1], edges[1:], strict=True)}
+
+
+def scoring_sample(nominal: Robot, plate: Plate, count: int, rng: np.random.Generator
+                   ) -> dict[str, np.ndarray]:
+    """The configurations a study scores all its trials at, drawn once on the NOMINAL robot:
+    ``workspace`` (count uniform within the limits, from ``rng``) and ``plate`` (up to
+    count seating the nominal's probe in the plate's holes, ``plate_configurations`` with
+    its own generator, seeded ``PLATE_SAMPLE_SEED``: with the default count, the plate
+    region the planner predicts over); internal units. A true robot's sphere centres there
+    stand within its parameter errors of the holes, where the calibration data were taken."""
+    return {"workspace": workspace_configurations(nominal, count, rng),
+            "plate": plate_configurations(nominal, plate, count,
+                                          np.random.default_rng(PLATE_SAMPLE_SEED))}
 
 
 def region_errors(region: str, description: str, q: np.ndarray, nominal: Robot,
