@@ -141,6 +141,51 @@ def test_zero_noise_6d_rows_recover_the_robot_and_the_target_frame(industrial):
     assert "orientation of 40 6D rows" in result.table()
 
 
+def test_two_setups_share_one_target_rotation(industrial):
+    from optcal.identify import build_problem, identify
+    from optcal.model.joint_terms import effective_joints
+    from optcal.model.kinematics import model_for
+    from tests.pose6d_data import sim6d_setups
+
+    _, meas, _ = sim6d_setups(industrial, poses=30)
+    problem = _quiet(build_problem, industrial, meas)
+    obs = problem.observations.observations[0]
+    assert obs.setups == ("S1", "S2") and obs.n_local == 6 * 2 + 3 and obs.n_groups == 1
+    rng = np.random.default_rng(1)
+    nu = obs.nuisance0 + 1e-2 * rng.normal(size=obs.nuisance0.shape)
+    h, J = 1e-6, obs.target_jacobian(nu)
+    for k in range(obs.n_local):  # both set-ups' poses and the shared rotation
+        d = np.zeros_like(nu)
+        d[:, k] = h
+        fd = (obs.targets(nu + d) - obs.targets(nu - d)) / (2 * h)
+        assert np.abs(fd - J[:, :, k]).max() < 1e-5 * max(1.0, np.abs(J).max())
+    x = problem.x0 + 1e-3 * rng.normal(size=problem.x0.size)
+    _, _, Jn = problem.linearise(x)
+    for k in range(problem.n_free, problem.x0.size):
+        d = np.zeros_like(x)
+        d[k] = h
+        fd = (problem.residuals(x + d) - problem.residuals(x - d)) / (2 * h)
+        exact = Jn[0][:, :, k - problem.n_free]
+        assert np.abs(fd - exact).max() < 1e-5 * max(1.0, np.abs(exact).max())
+
+    result = _quiet(identify, industrial, meas, validation=False)
+    problem, outcome = result.fit_state
+    obs, nu = problem.observations.observations[0], problem.nuisance_of(outcome.x)
+    W_fit = obs.target_rotation(nu)
+    q = meas.q
+    R = model_for(result.robot).pose(effective_joints(result.robot, q),
+                                     result.robot.parameters())[:, :3, :3]
+    for g, name in enumerate(obs.setups):  # one rotation explains both set-ups exactly
+        rows = meas.placement == name
+        measured = obs.pose(nu, g)[0] @ meas.rotation[rows]
+        assert np.abs(R[rows] @ W_fit - measured).max() < 1e-8
+    assert result.fit["orientation"]["orientation_rms_after_deg"] < 1e-6
+    (shared,) = result.fit["orientation"]["target_rotation"]
+    assert shared["placement"] == "S1, S2"
+    poses = [p for p in result.poses if "set-up" in p["kind"]]
+    assert [p["placement"] for p in poses] == ["S1", "S2"] and poses[0]["rows"] == 30 * 4
+
+
 def test_noisy_6d_rows_estimate_the_weighting_and_orientation_adds(industrial):
     from optcal.identify import identify
     from tests.pose6d_data import sim6d

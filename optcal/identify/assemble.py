@@ -218,10 +218,9 @@ def fitted_poses(problem: IdentificationProblem, x: np.ndarray) -> tuple[dict, .
     nouns = {"set-up": "instrument set-up", "placement": "plate placement"}
     for o, v in zip(problem.observations, problem.observations.parts(problem.nuisance_of(x)),
                     strict=True):
-        counts = np.bincount(o.group, minlength=o.n_groups)
-        for g, (name, R, t) in enumerate(o.frame_poses(v)):
+        for name, R, t in o.frame_poses(v):
             out.append({"placement": name, "kind": nouns.get(o.holdout_unit, o.holdout_unit),
-                        "rows": int(counts[g]), "xyz_mm": [float(c) for c in t],
+                        "rows": int(np.sum(o.placement == name)), "xyz_mm": [float(c) for c in t],
                         "rpy_deg": [math.degrees(a) for a in rotation_to_rpy(R)]})
     return tuple(out)
 

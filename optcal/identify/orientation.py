@@ -161,10 +161,9 @@ def orientation_section(result, weighting_doc: dict | None) -> dict | None:
                            problem.observations.spans, strict=True):
             a = o.rotation_errors_deg(pos[s], v, used[s])
             angles.append(a)
-            if label == "after":
-                setups += [{"placement": str(name), "target_rotation_rxyz_deg": [
-                    math.degrees(c) for c in rotation_to_euler_xyz(o.target_rotation(v, g))]}
-                    for g, name in enumerate(o.labels) if a.size]
+            if label == "after" and a.size:  # one target rotation, shared by the set-ups
+                setups.append({"placement": ", ".join(o.setups), "target_rotation_rxyz_deg": [
+                    math.degrees(c) for c in rotation_to_euler_xyz(o.target_rotation(v))]})
         a = np.concatenate(angles)
         out[f"orientation_rms_{label}_deg"] = float(np.sqrt(np.mean(a ** 2))) if a.size \
             else None

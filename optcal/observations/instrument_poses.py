@@ -1,6 +1,7 @@
 """6D poses measured by an external instrument (a laser tracker's 6D probe, a camera's
 marker): the target frame's position and orientation in the instrument's frame, one unknown
-instrument pose per set-up and the target frame's unknown rotation relative to the flange.
+instrument pose per set-up and the target frame's unknown rotation relative to the flange,
+one for the tool (the target is fixed on the flange), shared by every set-up.
 
 Each 6D row gives one position row, ``w_i (p(q_i) - (R(v) R0 a_i + t))``, and three
 orientation rows, ``L_i (R_world_flange(q_i) e_k - R(v) B_i R(-u) e_k)`` for the flange axes
@@ -11,8 +12,9 @@ lambda_i / sqrt(2)`` weighs an orientation error of ``1 / lambda_i`` rad like 1 
 position: ``lambda`` (mm per rad) is the ratio of the position and orientation sigmas, from
 the rows' sigma columns and the noise they do not explain, estimated from the residuals
 (``optcal.identify.orientation``). Rows of a
-set-up without an orientation are position rows only. The nine unknowns (v, t, u) belong to
-each set-up."""
+set-up without an orientation are position rows only. The unknowns (v, t) belong to each
+set-up, u to them all: the rows form one group whose nuisance is ``(v_0, t_0, ..., v_S-1,
+t_S-1, u)``, 6 S + 3 values."""
 
 from __future__ import annotations
 
@@ -23,7 +25,7 @@ from typing import ClassVar
 import numpy as np
 
 from optcal.model.transforms import cayley, cayley_apply, kabsch, rotation_vector, skew
-from optcal.observations.base import group_rows, indices_of
+from optcal.observations.base import indices_of
 from optcal.observations.instrument_points import InstrumentPoints, oriented_setups
 from optcal.observations.rigid import RigidPoses
 
@@ -51,13 +53,14 @@ class InstrumentPoses(RigidPoses):
     (mm, an orientation row's L, 0 on position rows), ``B`` (N, 3, 3) (identity on position
     rows), ``measured`` (N, 3, 3) the measured rotation, ``sigma`` (N, 6) the rows' sigma
     columns (mm, deg; NaN where not given), ``source`` (N,) the 6D row each comes from
-    (0..); ``W0`` (G, 3, 3) the start target-to-flange rotation of each set-up and
-    ``noise`` (mm, rad) the per-axis sigmas beyond the rows' own that weight them."""
+    (0..), ``setup`` (N,) its set-up (0..S-1, named by ``setups``); ``R0`` (S, 3, 3) the
+    set-ups' start rotations, ``W0`` (3, 3) the start target-to-flange rotation and
+    ``noise`` (mm, rad) the per-axis sigmas beyond the rows' own that weight them. All
+    rows are one group (the shared target rotation couples the set-ups)."""
 
     kind: ClassVar[str] = "instrument poses"
     holdout_unit: ClassVar[str] = "set-up"
     folds_within_groups: ClassVar[bool] = True
-    n_local: ClassVar[int] = 9  # v (Cayley, about R0), t (mm), u (Cayley, about W0)
 
     axis: np.ndarray = None  # type: ignore[assignment]
     weight: np.ndarray = None  # type: ignore[assignment]
@@ -67,9 +70,17 @@ class InstrumentPoses(RigidPoses):
     sigma: np.ndarray = None  # type: ignore[assignment]
     source: np.ndarray = None  # type: ignore[assignment]
     W0: np.ndarray = None  # type: ignore[assignment]
+    setup: np.ndarray = None  # type: ignore[assignment]
+    setups: tuple[str, ...] = ()
     noise: tuple[float, float] = START_NOISE
     _per_row: ClassVar[tuple[str, ...]] = ("group", "placement", "local", "axis", "weight",
-                                           "lever", "B", "measured", "sigma", "source")
+                                           "lever", "B", "measured", "sigma", "source",
+                                           "setup")
+
+    @property
+    def n_local(self) -> int:  # type: ignore[override]
+        """v (Cayley, about R0), t (mm) per set-up, then u (Cayley, about W0)."""
+        return 6 * len(self.setups) + 3
 
     # ----------------------------------------------------------------- building
     @classmethod
@@ -89,12 +100,10 @@ class InstrumentPoses(RigidPoses):
                                         np.asarray(measured_point, dtype=float),
                                         np.asarray(positions, dtype=float))
         R0 = base.R0
-        W0 = np.zeros((len(names), 3, 3))
-        for g, rows in zip(np.unique(group6), group_rows(group6), strict=True):
-            rows = rows[has[rows]]
-            acc = np.einsum("nji,jk,nkl->il", measured_rotation[rows], R0[g].T,
-                            flange_rotation[rows]) if rows.size else np.eye(3)
-            W0[g] = project_rotation(acc).T  # W^T = R_meas^T R0^T R_flange
+        rows = np.flatnonzero(has)
+        acc = np.einsum("nji,njk,nkl->il", measured_rotation[rows], R0[group6[rows]]
+                        .transpose(0, 2, 1), flange_rotation[rows]) if rows.size else np.eye(3)
+        W0 = project_rotation(acc).T  # W^T = R_meas^T R0^T R_flange, over every set-up
         # the rows: one position row per 6D row, then three orientation rows per orientation
         src = np.concatenate([np.arange(M), np.repeat(np.flatnonzero(has), 3)])
         axis = np.concatenate([np.full(M, -1), np.tile(np.arange(3), int(has.sum()))])
@@ -102,15 +111,14 @@ class InstrumentPoses(RigidPoses):
         src, axis = src[order], axis[order]
         rot = np.where(has[:, None, None], measured_rotation, np.eye(3))
         B = np.where((axis >= 0)[:, None, None],
-                     np.einsum("nij,njk,nlk->nil", R0[group6[src]], rot[src],
-                               W0[group6[src]]), np.eye(3))
+                     np.einsum("nij,njk,lk->nil", R0[group6[src]], rot[src], W0), np.eye(3))
         local = np.where((axis < 0)[:, None], base.local[src], 0.0)
-        out = cls(group=group6[src], labels=tuple(names), placement=placement[src],
-                  nuisance0=np.concatenate([base.nuisance0, np.zeros((len(names), 3))],
-                                           axis=1),
-                  local=local, R0=R0, axis=axis, weight=np.ones(len(src)),
-                  lever=np.zeros(len(src)), B=B, measured=rot[src], sigma=sigma[src],
-                  source=src, W0=W0)
+        start = np.concatenate([base.nuisance0.ravel(), np.zeros(3)])[None, :]
+        out = cls(group=np.zeros(len(src), dtype=int), labels=(", ".join(map(str, names)),),
+                  placement=placement[src], nuisance0=start, local=local, R0=R0, axis=axis,
+                  weight=np.ones(len(src)), lever=np.zeros(len(src)), B=B,
+                  measured=rot[src], sigma=sigma[src], source=src, W0=W0,
+                  setup=group6[src], setups=tuple(map(str, names)))
         return out.weighted(*noise)
 
     def weighted(self, noise_mm: float, noise_rad: float) -> InstrumentPoses:
@@ -179,8 +187,19 @@ class InstrumentPoses(RigidPoses):
 
     # ----------------------------------------------------------------- residual
     def _parts(self, nuisance: np.ndarray):
-        nu = np.asarray(nuisance, dtype=float).reshape(-1, 9)[self.group]
-        return nu[:, :3], nu[:, 3:6], nu[:, 6:]
+        nu = np.asarray(nuisance, dtype=float).reshape(-1)
+        poses = nu[:-3].reshape(-1, 6)[self.setup]
+        return poses[:, :3], poses[:, 3:], np.broadcast_to(nu[-3:], (len(self), 3))
+
+    def _spread(self, J9: np.ndarray) -> np.ndarray:
+        """(N, 3, n_local) from per-row columns (N, 3, 9): (v, t) into the row's set-up's
+        six, u into the last three."""
+        out = np.zeros(J9.shape[:2] + (self.n_local,))
+        for s in np.unique(self.setup):
+            rows = self.setup == s
+            out[rows, :, 6 * s:6 * s + 6] = J9[rows, :, :6]
+        out[:, :, -3:] = J9[:, :, 6:]
+        return out
 
     def targets(self, nuisance: np.ndarray) -> np.ndarray:
         v, t, u = self._parts(nuisance)
@@ -208,7 +227,7 @@ class InstrumentPoses(RigidPoses):
         J_u = -L * np.einsum("nij,njk,nkl->nil", Ry, self.B, d_inner)
         J[:, :, 0:3] += np.where(pos[:, None, None], 0.0, J_v)
         J[:, :, 6:9] = np.where(pos[:, None, None], 0.0, J_u)
-        return J
+        return self._spread(J)
 
     def target_ca(self, nu, a):
         from optcal.exceptions import ModelError
@@ -217,12 +236,14 @@ class InstrumentPoses(RigidPoses):
                          "--method lm, or leave the orientation columns out")
 
     def directions(self, targets: np.ndarray) -> np.ndarray:
-        """Translation and rotation of the world about the group's position rows' centroid
-        for every row, and the target rotation's directions of the orientation rows."""
+        """Translation and rotation of each set-up's world about its position rows'
+        centroid for every row, and the target rotation's directions of the orientation
+        rows (shared by the set-ups)."""
         out = np.zeros((len(self), 3, 9))
         pos = self.axis < 0
         e = AXES[np.maximum(self.axis, 0)]
-        for rows in group_rows(self.group):
+        for s in np.unique(self.setup):
+            rows = np.flatnonzero(self.setup == s)
             p = rows[pos[rows]]
             centre = targets[p].mean(axis=0) if p.size else np.zeros(3)
             out[p, :, 0:3] = np.eye(3)
@@ -231,32 +252,53 @@ class InstrumentPoses(RigidPoses):
             out[o, :, 3:6] = -skew(targets[o])
             out[o, :, 6:9] = -self.lever[o, None, None] * np.einsum(
                 "nij,njk->nik", self.B[o], -skew(e[o]))
-        return out
+        return self._spread(out)
+
+    def protect(self, excluded: np.ndarray, norms: np.ndarray) -> np.ndarray:
+        """``excluded`` (N,) with rows put back so that every set-up keeps ``min_rows``
+        position rows (its best fitting ones)."""
+        excluded = np.array(excluded, dtype=bool)
+        pos = self.axis < 0
+        for s in np.unique(self.setup[excluded]):
+            rows = np.flatnonzero((self.setup == s) & pos)
+            if np.sum(~excluded[rows]) < self.min_rows:
+                excluded[rows[np.argsort(norms[rows])[:self.min_rows]]] = False
+        return excluded
+
+    def holdout_groups(self) -> np.ndarray:
+        """The set-up of each row: a set-up is held out whole."""
+        return self.setup
 
     def fitted_targets(self, positions: np.ndarray, fit_rows: np.ndarray | None = None
                        ) -> np.ndarray:
-        """The set-up's pose fitted to the position rows (Kabsch), then its target rotation
-        to the orientation rows (Procrustes)."""
+        """Each set-up's pose fitted to its position rows (Kabsch), then the shared target
+        rotation to every set-up's orientation rows (Procrustes)."""
         out = np.full((len(self), 3), np.nan)
         pos = self.axis < 0
         e = AXES[np.maximum(self.axis, 0)]
-        for rows in group_rows(self.group):
-            fit = rows if fit_rows is None else rows[np.asarray(fit_rows)[rows]]
+        fit_all = np.ones(len(self), bool) if fit_rows is None else np.asarray(fit_rows)
+        R_of, acc = {}, np.zeros((3, 3))
+        for s in np.unique(self.setup):
+            rows = np.flatnonzero(self.setup == s)
+            fit = rows[fit_all[rows]]
             fp = fit[pos[fit]]
             if len(fp) < self.min_rows:
                 continue
             w = self.weight[fp, None]
             R, t = kabsch(self.local[fp], positions[fp] / w)
+            R_of[s] = R
             p_rows = rows[pos[rows]]
             out[p_rows] = self.weight[p_rows, None] * (self.local[p_rows] @ R.T + t)
             fo = fit[~pos[fit]]
-            o_rows = rows[~pos[rows]]
-            if not fo.size or not o_rows.size:
-                continue
             # L R B C e = position  ->  C = argmin sum |R B C e - position / L|^2
             target_dirs = np.einsum("nji,kj,nk->ni", self.B[fo], R,
                                     positions[fo] / self.lever[fo, None])  # B^T R^T P / L
-            C = project_rotation(np.einsum("ni,nj->ij", target_dirs, e[fo]))
+            acc += np.einsum("ni,nj->ij", target_dirs, e[fo])
+        if not np.any(acc):
+            return out
+        C = project_rotation(acc)
+        for s, R in R_of.items():
+            o_rows = np.flatnonzero((self.setup == s) & ~pos)
             out[o_rows] = self.lever[o_rows, None] * np.einsum(
                 "ij,njk,kl,nl->ni", R, self.B[o_rows], C, e[o_rows])
         return out
@@ -276,23 +318,25 @@ class InstrumentPoses(RigidPoses):
         return self.instrument_sigmas()[1][self._whole_orientations(used)][::3]
 
     # ----------------------------------------------------------------- the frames
-    def pose(self, nuisance: np.ndarray, g: int) -> tuple[np.ndarray, np.ndarray]:
-        """(R, t) of set-up g: ``T_world_instrument`` for nuisance (G, 9)."""
-        nu = np.asarray(nuisance, dtype=float).reshape(-1, 9)
-        return cayley(nu[g, :3]) @ self.R0[g], nu[g, 3:6].copy()
+    def frame_poses(self, nuisance: np.ndarray) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        return [(name, *self.pose(nuisance, g)) for g, name in enumerate(self.setups)]
 
-    def target_rotation(self, nuisance: np.ndarray, g: int) -> np.ndarray:
-        """The target frame's rotation relative to the flange (3, 3) fitted with set-up g:
+    def pose(self, nuisance: np.ndarray, g: int) -> tuple[np.ndarray, np.ndarray]:
+        """(R, t) of set-up g: ``T_world_instrument`` for the nuisance (1, n_local)."""
+        nu = np.asarray(nuisance, dtype=float).reshape(-1)
+        return cayley(nu[6 * g:6 * g + 3]) @ self.R0[g], nu[6 * g + 3:6 * g + 6].copy()
+
+    def target_rotation(self, nuisance: np.ndarray, g: int = 0) -> np.ndarray:
+        """The target frame's rotation relative to the flange (3, 3), one for every set-up:
         ``R_flange_target = R(u) W0``."""
-        nu = np.asarray(nuisance, dtype=float).reshape(-1, 9)
-        return cayley(nu[g, 6:]) @ self.W0[g]
+        return cayley(np.asarray(nuisance, dtype=float).reshape(-1)[-3:]) @ self.W0
 
     # ----------------------------------------------------------------- for people
     def rotation_errors_deg(self, positions: np.ndarray, nuisance: np.ndarray,
                             used: np.ndarray | None = None) -> np.ndarray:
         """The orientation error (deg) of each 6D row with an orientation whose three rows
         are used (``used`` (N,) bool, default all), (K,) in the order of ``source``, from
-        the rows' robot side ``positions`` (N, 3) and the nuisance (G, 9)."""
+        the rows' robot side ``positions`` (N, 3) and the nuisance (1, n_local)."""
         ori = self._whole_orientations(used)
         if not ori.any():
             return np.zeros(0)
