@@ -109,14 +109,19 @@ def test_identify_accuracy_and_the_main_path(recorded, monkeypatch):
 def test_study_and_its_dask_targets_without_distributed():
     module = bench("bench_study")
     json_text = '{"plan": {"values": {"workspace_rms": [1, 2, 3]}}}'
-    good = {"n": 3, "s": 3, "m": 3, "touches": 60, "r_serial": 1.0, "r_p1": 1.0,
-            "r_scale": 1.9, "r_p2": 1.9, "w_p2": 1.0, "o_serial": 0.0, "o_scale": 0.0,
-            "o_p2": 0.0, "j_serial": json_text, "j_p1": json_text, "j_p2": json_text,
-            "r_dask": 1.9, "w_dask": 1.05, "j_dask": json_text, "o_dask": 0.0}
+    good = {"n": 100, "dask": 400, "compare": 2000, "w_identify": 1.0, "o_identify": 0.0,
+            "w_study": 4.0, "o_study": 0.0, "w_serial": 1.5, "o_serial": 0.0,
+            "w_two": 0.85, "o_two": 0.0, "j_serial": json_text, "j_two": json_text,
+            "w_local_m": 4.0, "o_local_m": 0.0, "j_local_m": json_text,
+            "w_compare": 100.0, "o_compare": 0.0, "bootstrap_gap": 0.03,
+            "killed_same": True, "killed_at": 51, "killed_trials": 100, "killed_note": "",
+            "w_dask": 4.2, "o_dask": 0.0, "j_dask": json_text}
     assert module.judge(good).exit_code == 0
-    assert module.judge({**good, "r_scale": 1.5}).exit_code == 1
-    assert module.judge({**good, "w_dask": 1.2}).exit_code == 1
-    without = {k: v for k, v in good.items() if "dask" not in k}
+    for worse in ({"w_identify": 0.2}, {"w_serial": 6.0, "w_two": 1.0}, {"w_two": 1.5},
+                  {"w_compare": 400.0}, {"bootstrap_gap": 0.2}, {"killed_same": False},
+                  {"w_dask": 4.5}, {"j_dask": "{}"}):
+        assert module.judge({**good, **worse}).exit_code == 1, worse
+    without = {k: v for k, v in good.items() if "dask" not in k or k == "dask"}
     assert module.judge(without).exit_code == 1  # not judged on this machine: a miss
     assert "Dask not installed" in module.summary(without)
 
@@ -312,3 +317,26 @@ def test_ipa_ur10_6d(recorded, monkeypatch):
     monkeypatch.setattr(module, "run", lambda quick: (bad, module.check(bad)))
     assert module.main(["--quick"]) == 1
     assert recorded[-1][0] == "ipa_ur10_6d"
+
+
+def test_planes(recorded, monkeypatch):
+    module = bench("bench_planes")
+    gain = {"ur5": {"pred_holes": 0.14, "pred_mixed": 0.13, "sim_holes": 0.15,
+                    "sim_mixed": 0.14, "seeds": 2}}
+    crb = {"ur5": {"identifiable": 20, "ratio": 1.0, "rms_z": 1.1, "seeds": 6}}
+    bowls = {"ur5": {"runs": 4, "refused": 4, "written_worse": 0, "forced_ratio": 3.0}}
+    speed = {"seconds": 1.3, "rows": 2500}
+    assert Targets("x").extend(module.judge(gain, crb, bowls, speed)).met
+    worse = {"ur5": {**gain["ur5"], "sim_mixed": 0.16}}
+    assert not Targets("x").extend(module.judge(worse, crb, bowls, speed)).met
+    assert not Targets("x").extend(module.judge(gain, {"ur5": {**crb["ur5"], "ratio": 1.2}},
+                                                bowls, speed)).met
+    assert not Targets("x").extend(module.judge(gain, crb, {"ur5": {**bowls["ur5"],
+                                                                     "written_worse": 1}},
+                                                speed)).met
+    assert not Targets("x").extend(module.judge(gain, crb, bowls, {"seconds": 2.5})).met
+    for section, value in (("gain_section", worse), ("crb_section", crb),
+                           ("bowl_section", bowls)):
+        monkeypatch.setattr(module, section, lambda seeds, value=value: value)
+    monkeypatch.setattr(module, "speed_section", lambda quick: speed)
+    assert module.main(["--seeds", "1"]) == 1 and recorded[-1][0] == "bench_planes"

@@ -415,3 +415,183 @@ def test_the_one_simulated_trial_recovers_a_noiseless_truth(industrial, plate):
     assert trial.errors["workspace"] < 1e-4
     assert position_error(truth, industrial, q) > 0.1
     assert len(trial.meas) == 4 * len(plate.hole_ids) * len(plate.placements)
+
+
+# --------------------------------------------------------------------- speed and resumption
+def test_batched_touches_are_what_simulate_touches_makes(setup):
+    from optcal.simulate import perturb_robot, simulate_touches
+    from optcal.study.batch_sim import PlannedLayout, planned_readings
+
+    spec, _ = setup
+    nominal, plate = spec.robot, spec.plate
+    plan = spec.arms[0].touching.plan
+    truth = perturb_robot(nominal, np.random.default_rng(3))
+    q = planned_readings(truth, PlannedLayout.of(nominal, plate, plan), 0.0, 0.0, None,
+                         np.random.default_rng(4))
+    exp = simulate_touches(truth, plate, np.random.default_rng(4), plan=plan,
+                           nominal=nominal, seat_noise=0.0, joint_noise=0.0)
+    assert q is not None and q.shape == exp.q_recorded.shape
+    assert np.allclose(q, exp.q_recorded, atol=1e-9)
+
+
+def test_a_touch_the_batch_misses_falls_back_to_simulate_touches(setup, monkeypatch):
+    import optcal.study.batch_sim as batch_sim
+    import optcal.study.trial as trial
+
+    spec, _ = setup
+    calls = []
+    fallback = trial.recorded_touches
+    monkeypatch.setattr(batch_sim, "planned_readings", lambda *a, **k: None)
+    monkeypatch.setattr(trial, "recorded_touches",
+                        lambda *a, **k: calls.append(1) or fallback(*a, **k))
+    outcome = run_task(spec, Task(0, 3))
+    assert calls == [1] and outcome.ok and 0 < outcome.plate_rms < 0.05
+
+
+def test_trials_are_scored_at_one_sample_drawn_on_the_nominal(setup):
+    from optcal.alignment import plate_configurations, workspace_configurations
+    from optcal.study import score_rng
+    from planning.study import PLATE_REGION_COUNT, PLATE_REGION_SEED
+
+    spec, _ = setup
+    sets = spec.score[0]
+    assert set(sets) == {"workspace", "plate"}
+    count = spec.settings.eval_count
+    assert np.array_equal(sets["workspace"],
+                          workspace_configurations(spec.robot, count, score_rng(0)))
+    # the plate region the planner predicts over
+    assert count == PLATE_REGION_COUNT
+    assert np.array_equal(sets["plate"], plate_configurations(
+        spec.robot, spec.plate, count, np.random.default_rng(PLATE_REGION_SEED)))
+
+
+def test_chunks_cover_the_tasks_in_order():
+    from optcal.study.engines import MAX_CHUNK, chunks
+
+    tasks = list(range(203))
+    parts = chunks(tasks, 2)
+    assert [t for p in parts for t in p] == tasks
+    assert max(map(len, parts)) <= MAX_CHUNK and len(parts) >= 8
+    assert chunks([1, 2, 3], 4) == [(1,), (2,), (3,)]
+
+
+def test_a_checkpoint_resumes_and_refuses_another_study(setup, serial_json, tmp_path):
+    from dataclasses import replace
+
+    from optcal.exceptions import DataError
+
+    spec, predicted = setup
+    ck = tmp_path / "study.ckpt"
+    run_study(spec, TRIALS // 2, Serial(), checkpoint=ck)
+    with open(ck, "ab") as fh:
+        fh.write(b'{"arm": 0, "k": 9, "workspace')  # a torn last line (killed writing)
+    ran = []
+    result = run_study(spec, TRIALS, Serial(), predicted=predicted, checkpoint=ck,
+                       progress=lambda done, total: ran.append(done))
+    assert ran == list(range(TRIALS // 2 + 1, TRIALS + 1))  # only the missing half ran
+    assert as_json(result) == serial_json
+    assert len(ck.read_text().splitlines()) == 1 + TRIALS
+    with pytest.raises(DataError, match="another study"):
+        run_study(replace(spec, seed=1), TRIALS, Serial(), checkpoint=ck)
+
+
+def test_a_study_killed_at_half_way_resumes_to_the_same_json(small_plan, tmp_path):
+    import time
+
+    trials = 80
+    base = ["study", ROBOT, PLATE_PATH, small_plan[0], "--trials", str(trials),
+            "--workers", "1"]
+    whole = tmp_path / "whole.json"
+    assert run_cli(*base, "--json", whole).returncode == 0
+    ck, out = tmp_path / "study.ckpt", tmp_path / "resumed.json"
+    env = {**os.environ, "PYTHONPATH": str(REPO), "OPTCAL_NO_PROGRESS": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "optcal", *map(str, base), "--json",
+                             str(out), "--checkpoint", str(ck)], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if ck.exists() and ck.read_bytes().count(b"\n") > 1 + trials // 2:
+            break
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL and not out.exists()
+    recorded = ck.read_bytes().count(b"\n") - 1
+    assert trials // 2 <= recorded < trials
+    assert run_cli(*base, "--json", out, "--checkpoint", ck).returncode == 0
+    assert out.read_text() == whole.read_text()
+
+
+# --------------------------------------------------------------------- comparisons
+@pytest.fixture(scope="module")
+def paired(setup):
+    """The plan against itself thinned to 2 touches per hole: 40 paired trials."""
+    spec, _ = setup
+    plan = spec.arms[0].touching.plan
+    thin = {key: q[:2] for key, q in plan.items()}
+    arms = [spec.arms[0], Arm("compare_1", "thin", PlannedTouches(thin))]
+    both = make_spec(spec.robot, spec.plate, arms, spec.settings, seed=0)
+    return both, run_study(both, 40, Serial())
+
+
+def test_paired_interval_matches_a_bootstrap_of_the_trials(paired):
+    spec, result = paired
+    (pair,) = result.to_dict()["pairs"]
+    assert (pair["a"], pair["b"]) == ("plan", "compare_1")
+    for figure in ("workspace_rms", "plate_rms"):
+        a, b = (np.array(result.values(k, figure)) for k in (0, 1))
+        d = b - a
+        got = pair[figure]
+        assert got["trials"] == 40 and got["mean"] == pytest.approx(d.mean(), rel=1e-12)
+        rng = np.random.default_rng(11)
+        means = d[rng.integers(0, d.size, size=(4000, d.size))].mean(axis=1)
+        low, high = np.percentile(means, [2.5, 97.5])
+        width = got["ci95"][1] - got["ci95"][0]
+        assert width == pytest.approx(got["width"])
+        assert abs(got["ci95"][0] - low) < 0.12 * width, (figure, got, low, high)
+        assert abs(got["ci95"][1] - high) < 0.12 * width, (figure, got, low, high)
+    # the same true robots: the paired interval is narrower than the unpaired one
+    a, b = (np.array(result.values(k, "plate_rms")) for k in (0, 1))
+    unpaired = 2 * 1.96 * np.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
+    assert pair["plate_rms"]["width"] < unpaired
+
+
+def test_until_stops_when_the_interval_is_narrow_enough(paired):
+    from optcal.study import run_until
+
+    spec, result = paired
+    loose = run_until(spec, 1.0, 40, Serial(), first=8)
+    assert loose.trials == 8 and loose.to_dict()["until"] == {"width_mm": 1.0, "met": True}
+    assert loose.values(1, "plate_rms") == result.values(1, "plate_rms")[:8]
+    tight = run_until(spec, 1e-6, 20, Serial(), first=8)  # 8, 16, then 20: the maximum
+    assert tight.trials == 20 and tight.to_dict()["until"]["met"] is False
+    assert tight.values(0, "workspace_rms") == result.values(0, "workspace_rms")[:20]
+
+
+def test_report_shows_the_pairs(paired, tmp_path):
+    from optcal.files.io_utils import to_plain
+    from optcal.reports.study import write_study_report
+
+    _, result = paired
+    doc = to_plain(result.to_dict())
+    write_study_report(doc, tmp_path / "pairs.pdf")
+    text = " ".join(page_texts(tmp_path / "pairs.pdf"))
+    assert "Paired differences" in text and "thin - plan.csv" in text
+    assert f"{doc['pairs'][0]['plate_rms']['ci95'][1]:.4f}" in text
+
+
+def test_cli_compare_another_plate_and_plan(small_plan, tmp_path):
+    plan, _ = small_plan
+    out = tmp_path / "study.json"
+    proc = run_cli("study", ROBOT, PLATE_PATH, plan, "--trials", "3", "--workers", "1",
+                   "--compare", plan, f"{PLATE_PATH}:{plan}", "--json", out)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    assert doc["compare_1"]["label"] == plan.name
+    assert doc["compare_2"]["label"] == f"{PLATE_PATH.name}:{plan.name}"
+    assert doc["compare_2"]["plate"] == doc["settings"]["plate"] and "plate" not in doc["plan"]
+    assert [(p["a"], p["b"]) for p in doc["pairs"]] == [
+        ("plan", "compare_1"), ("plan", "compare_2"), ("compare_1", "compare_2")]
+    assert "paired differences" in proc.stdout
+    bad = run_cli("study", ROBOT, PLATE_PATH, plan, "--until", "0", "--json", out)
+    assert bad.returncode == 2 and "--until" in bad.stderr

@@ -155,7 +155,7 @@ def _rows(problem: IdentificationProblem, outcome: FitOutcome, res_before, res_a
     n_after = np.linalg.norm(res_after, axis=1)
     n_before = np.linalg.norm(res_before, axis=1)
     limit = max(problem.options.outlier_sigma * outcome.sigma * math.sqrt(3.0), 1e-3)
-    pos_after = res_after + problem.targets(x)
+    pos_after = problem.probe_points(problem.parameters_of(x))
     row_of = {int(r): k for k, r in enumerate(problem.rows)}
     rows, outliers, notes = [], [], []
     for r in range(len(meas)):
@@ -165,13 +165,16 @@ def _rows(problem: IdentificationProblem, outcome: FitOutcome, res_before, res_a
                  "residual_before_mm": None if k is None else float(n_before[k]),
                  "residual_after_mm": None if k is None else float(n_after[k]),
                  "outlier": bool(k is not None and not used[k]), "better_hole": None}
+        if meas.plane[r] != "":
+            entry["plane"] = str(meas.plane[r])
         if k is not None and not used[k]:
             better = _better_target(problem, x, k, pos_after[k], float(n_after[k]), limit)
             entry["better_hole"] = better
             outliers.append({"line": entry["line"], "placement": entry["placement"],
                              "hole": entry["hole"], "touch": entry["touch"],
                              "residual_mm": float(n_after[k]), "better_hole": better})
-            what = f"hole {entry['hole']}" if entry["hole"] else "measured point"
+            what = (f"hole {entry['hole']}" if entry["hole"] else
+                    f"plane {entry['plane']}" if entry.get("plane") else "measured point")
             msg = (f"line {entry['line']} (placement {entry['placement']}, {what}) is "
                    f"{n_after[k]:.3f} mm off its target: flagged as an outlier and excluded")
             if better:
@@ -280,7 +283,7 @@ def assemble_result(problem: IdentificationProblem, outcome: FitOutcome,
     used = outcome.weights > 0
     res_after, res_before = problem.residuals(x), problem.residuals(problem.x0)
     n_after, n_before = (np.linalg.norm(r, axis=1) for r in (res_after, res_before))
-    dof = problem.noise_dof(int(used.sum()))
+    dof = problem.noise_dof(int(used.sum()), used)
     sigma = math.sqrt(float(np.sum(res_after[used] ** 2)) / dof)
     cov, A, cov_notes = covariance(problem, outcome, sigma)
     estimates, bound_notes = _estimates(problem, p_hat, cov)

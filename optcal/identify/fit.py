@@ -53,10 +53,23 @@ StageSolver = Callable[[IdentificationProblem, np.ndarray, np.ndarray, float, fl
                        tuple[FitStage, Any]]
 
 
-def robust_sigma(res: np.ndarray, used: np.ndarray, dof: int) -> float:
-    """Robust per-axis noise (mm): 1.4826 MAD of the residual components of the used rows,
-    corrected for the fitted degrees of freedom."""
-    comp = res[used].ravel()
+def residual_components(res: np.ndarray, dims: np.ndarray | None = None) -> np.ndarray:
+    """The residuals' independent components: the 3 of each row, or of a row measured along
+    one normal (``dims`` 1) its signed length (the sign of its largest component)."""
+    if dims is None or np.all(dims == 3):
+        return res.ravel()
+    one = dims == 1
+    big = np.abs(res[one]).argmax(axis=1)
+    signed = np.linalg.norm(res[one], axis=1) * np.sign(res[one][np.arange(one.sum()), big])
+    return np.concatenate([res[~one].ravel(), signed])
+
+
+def robust_sigma(res: np.ndarray, used: np.ndarray, dof: int,
+                 dims: np.ndarray | None = None) -> float:
+    """Robust per-axis noise (mm): 1.4826 MAD of the residual components of the used rows
+    (``residual_components``, ``dims`` (N,) each row's residual dimension), corrected for
+    the fitted degrees of freedom."""
+    comp = residual_components(res[used], None if dims is None else np.asarray(dims)[used])
     if comp.size == 0:
         return 0.0
     mad = 1.4826 * float(np.median(np.abs(comp - np.median(comp))))
@@ -69,13 +82,13 @@ def position_noise(problem: IdentificationProblem, res: np.ndarray, used: np.nda
     same scale but with components that vanish to first order, left out), their share of
     the degrees of freedom."""
     used = np.asarray(used, dtype=bool)
-    dof = problem.noise_dof(int(used.sum()))
+    dims = problem.residual_dims
+    dof = problem.noise_dof(int(used.sum()), used)
     positions = problem.observations.position_rows()
     if positions.all() or not (used & positions).any():
-        return robust_sigma(res, used, dof)
-    row_dof = problem.observations.row_dof()
-    share = 3.0 * np.sum(used & positions) / max(float(np.sum(row_dof[used])), 1.0)
-    return robust_sigma(res, used & positions, max(int(round(dof * share)), 1))
+        return robust_sigma(res, used, dof, dims)
+    share = float(np.sum(dims[used & positions])) / max(float(np.sum(dims[used])), 1.0)
+    return robust_sigma(res, used & positions, max(int(round(dof * share)), 1), dims)
 
 
 def loss_scale_of(problem: IdentificationProblem, sigma: float) -> float:

@@ -80,6 +80,7 @@ class IdentifyOptions:
     terms: tuple[TermFamily, ...] = ()
     choose_terms: bool = False
     choose_loss: bool = True
+    choose_planes: bool = True  # plane touches kept only where held-out surfaces support them
     compliance_bound: float = math.radians(DEFAULT_COMPLIANCE_BOUND_DEG_PER_NM)
     orientation_noise: tuple[float, float] | None = None  # 6D rows: per-axis position (mm)
     # and orientation (rad) sigma beyond the rows' own (None: the observation's start)

@@ -14,6 +14,9 @@ grouping and its live check (``optcal.observations.base`` says what each of thes
 - ``InstrumentPoses`` (``instrument_poses``): 6D rows (position and orientation) of such an
   instrument, one unknown pose per set-up and the target frame's unknown rotation relative
   to the flange (9 unknowns per set-up), each row a position row and three orientation rows.
+- ``PlaneTouches`` (``plane_touches``): touches resting on a flat face, one unknown plane per
+  face and placement (3 unknowns), each row measured along the plane's normal only; a face
+  the plate file declares moves instead with its placement's pose (``PlatePattern``).
 
 ``registry`` lists the kinds and builds them from data (``observations_of``, ``kind_named``,
 ``touch_kind``); ``ObservationSet`` stacks several. Identification, identifiability, the
@@ -31,12 +34,13 @@ from optcal.observations.hole_points import (
 from optcal.observations.instrument_points import InstrumentPoints
 from optcal.observations.instrument_poses import InstrumentPoses
 from optcal.observations.observation_set import ObservationSet
+from optcal.observations.plane_touches import PlaneTouches, best_plane, flatness
 from optcal.observations.plate_pattern import PlatePattern, check_plate
 from optcal.observations.registry import KINDS, kind_named, observations_of, touch_kind
 from optcal.observations.rigid import RigidPoses
 
 __all__ = ["KINDS", "MIN_ORIENTATION_SPREAD_DEG", "PRISMATIC_REFERENCE_MM", "HolePoints",
            "InstrumentPoints", "InstrumentPoses", "Observation", "ObservationSet",
-           "PlatePattern", "RigidPoses",
-           "check_plate", "group_means", "group_rows", "indices_of", "kind_named",
+           "PlaneTouches", "PlatePattern", "RigidPoses", "best_plane", "check_plate",
+           "flatness", "group_means", "group_rows", "indices_of", "kind_named",
            "observations_of", "orientation_spread", "touch_kind"]

@@ -182,8 +182,8 @@ class InstrumentPoses(RigidPoses):
     def position_rows(self) -> np.ndarray:
         return self.axis < 0
 
-    def row_dof(self) -> np.ndarray:
-        return np.where(self.axis < 0, 3.0, 1.0)
+    def residual_dims(self) -> np.ndarray:
+        return np.where(self.axis < 0, 3, 1)
 
     # ----------------------------------------------------------------- residual
     def _parts(self, nuisance: np.ndarray):
