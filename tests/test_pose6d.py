@@ -272,3 +272,55 @@ def test_held_out_folds_keep_a_6d_row_whole_and_score_positions(industrial):
     held_points = result.validation["held_out_points"]
     assert held_points["points"] == 60  # positions only, not the orientation rows
     assert 0.015 < held_points["rms_mm"] / np.sqrt(3) < 0.03
+
+
+def test_orientation_weight_is_chosen_by_held_out_positions_or_given(industrial):
+    from optcal.identify import identify
+    from optcal.identify.orientation import WEIGHT_FACTORS
+    from tests.pose6d_data import sim6d
+
+    _, meas, _ = sim6d(industrial, poses=60, noise=0.02, rot_noise_deg=0.005)
+    result = _quiet(identify, industrial, meas, validation=False, terms=())
+    w = result.fit["orientation"]["weighting"]
+    choice = result.fit["choices"]["orientation_weight"]
+    assert [c["label"].split(" x")[0] for c in choice["candidates"]] == \
+        [f"{f:g}" for f in WEIGHT_FACTORS]
+    assert all(c["predicted_rms_mm"] > 0 for c in choice["candidates"])
+    assert choice["folds"] == "joint-space regions" and w["factor_source"] == "chosen"
+    assert w["orientation_sigma_factor"] == float(choice["chosen"].split(" x")[0])
+    assert "choice of orientation_weight" in result.table()
+    given = _quiet(identify, industrial, meas, validation=False, terms=(),
+                   orientation_sigma_factor=3.0)
+    w = given.fit["orientation"]["weighting"]
+    assert w["orientation_sigma_factor"] == 3.0 and w["factor_source"] == "given"
+    assert "orientation_weight" not in (given.fit.get("choices") or {})
+    assert w["weighted_orientation_deg"] == pytest.approx(3 * w["noise_orientation_deg"])
+
+
+def write_6d(robot, meas, path):
+    from optcal.model.transforms import rotation_to_euler_xyz
+
+    angles = np.degrees(rotation_to_euler_xyz(meas.rotation))
+    q = robot.to_file_units(meas.q)
+    lines = ["placement,x,y,z,rx,ry,rz," + ",".join(robot.joint_names)]
+    for k in range(len(meas)):
+        lines.append(",".join([str(meas.placement[k]), *map(repr, meas.point[k].tolist()),
+                               *map(repr, angles[k].tolist()), *map(repr, q[k].tolist())]))
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_identify_cli_takes_the_orientation_weight(industrial, tmp_path, cli):
+    import json
+
+    from tests.conftest import robot_path
+    from tests.pose6d_data import sim6d
+
+    _, meas, _ = sim6d(industrial, poses=30, noise=0.02, rot_noise_deg=0.005)
+    data = write_6d(industrial, meas, tmp_path / "d.csv")
+    out = cli("identify", robot_path("industrial6r"), data, "--out", tmp_path / "c.yaml",
+              "--json", tmp_path / "r.json", "--terms", "none", "--orientation-weight", "30")
+    assert out.returncode == 0, out.stderr
+    w = json.loads((tmp_path / "r.json").read_text())["fit"]["orientation"]["weighting"]
+    assert w["orientation_sigma_factor"] == 30.0 and w["factor_source"] == "given"
+    assert "30 times its noise, given" in out.stdout

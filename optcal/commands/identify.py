@@ -2,7 +2,7 @@
 [--json RESULT.json] [--report REPORT.pdf] [--truth TRUE.yaml] [--keep-outliers]
 [--method nlp|lm|paper] [--fix NAMES] [--free NAMES] [--bound NAME=VALUE ...]
 [--terms none|auto|compliance|harmonic|compliance,harmonic] [--max-iter N]
-[--angle-unit deg|rad]``."""
+[--orientation-weight F] [--angle-unit deg|rad]``."""
 
 from __future__ import annotations
 
@@ -73,6 +73,11 @@ def add_arguments(parser) -> None:
                         help="comma-separated placements (or instrument set-ups) left out of "
                         "the fit, for optcal validate; the result and the calibrated robot "
                         "file name them")
+    parser.add_argument("--orientation-weight", type=float, metavar="F",
+                        help="6D rows: weight the orientations as F times their estimated "
+                        "noise (1: as estimated; larger: the positions first); default: "
+                        "chosen among 1, 3, 10, 30, 100, 1000 by the blocked held-out "
+                        "validation of the positions")
     angle_unit_option(parser)
 
 
@@ -243,6 +248,7 @@ def run(args) -> int:
         bounds=_named_values(args.bound, robot, "--bound"),
         prior=_named_values(args.prior, robot, "--prior"), prior_class=args.prior_class,
         loss=args.loss, seed=args.seed, max_iter=args.max_iter, **terms,
+        orientation_sigma_factor=args.orientation_weight,
         choose_planes=not args.force,
         leave_one_out=plate is not None and not args.no_leave_one_out)
     if not result.writable and not args.force:

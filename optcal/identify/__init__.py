@@ -140,6 +140,8 @@ def identify(robot: Robot, meas: Measurements, plate: Plate | None = None, *,
             if mismatch is None:
                 result, choices["payload"] = choose_payload(robot, meas, plate, final, result,
                                                             fit_informed)
+        if weighting_doc:
+            choices["orientation_weight"] = weighting_doc.get("choice")
         choices = {k: v for k, v in choices.items() if v is not None}
         if choices:
             result = result.with_sections(fit={**result.fit, "choices": choices})

@@ -198,10 +198,13 @@ class CrossValidation:
                     o_index, _, members = dd.groups[block]
                     o = problem.observations.observations[o_index]
                     pts = dd.points[members] + dd.Jx[members] @ step
-                    fit = dd.used[members] & ~held[members]
-                    if fit.sum() < o.min_rows:  # the whole group held out: its own nuisance
-                        fit = dd.used[members] & held[members]
                     sub = o.subset(members - dd.start[o_index])
+                    fit = dd.used[members] & ~held[members]
+                    unit = sub.holdout_groups()  # a group, or a set-up within one
+                    for u in np.unique(unit[held[members]]):
+                        mine = unit == u
+                        if np.sum(fit & mine) < o.min_rows:  # held out whole: its own
+                            fit[mine] = dd.used[members][mine] & held[members][mine]
                     targets = sub.fitted_targets(pts, fit)
                     mine = held[members] & scored[members] & sub.position_rows()  # mm
                     out[c][members[mine]] = np.linalg.norm(pts[mine] - targets[mine], axis=1) \

@@ -84,8 +84,9 @@ class IdentifyOptions:
     compliance_bound: float = math.radians(DEFAULT_COMPLIANCE_BOUND_DEG_PER_NM)
     orientation_noise: tuple[float, float] | None = None  # 6D rows: per-axis position (mm)
     # and orientation (rad) sigma beyond the rows' own (None: the observation's start)
-    orientation_sigma_factor: float = 10.0  # 6D rows: the estimated orientation noise is
-    # weighted as this many times itself (positions first; 1: variance components as is)
+    orientation_sigma_factor: float | None = None  # 6D rows: the estimated orientation
+    # noise weighted as this many times itself (1: variance components as is); None: chosen
+    # by the blocked held-out validation (``optcal.identify.orientation``)
 
     def __post_init__(self):
         """Modes given as text become their enums; anything the command line would refuse

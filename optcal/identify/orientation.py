@@ -1,7 +1,9 @@
 """What the orientation of 6D rows does in a fit: the position/orientation weighting (the
-rows' sigma columns, or variance components estimated from the residuals, iterated), the
-orientation residuals, and what the orientations add (the parameters only they make
-identifiable, the position uncertainty with and without them)."""
+rows' sigma columns, or variance components estimated from the residuals, iterated; how
+much the orientations then weigh against the positions chosen by the blocked held-out
+validation of positions, ``choose_orientation_weight``), the orientation residuals, and
+what the orientations add (the parameters only they make identifiable, the position
+uncertainty with and without them)."""
 
 from __future__ import annotations
 
@@ -18,6 +20,8 @@ from optcal.identify.options import IdentifyOptions
 WEIGHTING_ROUNDS = 3  # variance-component rounds (lambda moves by < 1 % after two)
 POSITION_FLOOR_MM = 1e-3  # residual sigmas below these floors weigh as the floors: data
 ORIENTATION_FLOOR_DEG = 1e-4  # fitted to numerical noise keep a sane ratio (573 mm per rad)
+WEIGHT_FACTORS = (1.0, 3.0, 10.0, 30.0, 100.0, 1000.0)  # orientation sigma x its noise; the
+# first (variance components as they are) is the default a candidate must beat
 
 
 def has_orientations(meas: Measurements) -> bool:
@@ -106,22 +110,66 @@ def weighting(robot, meas: Measurements, plate, opts: IdentifyOptions
                 return opts, None
             history.append({"noise_position_mm": noise[0],
                             "noise_orientation_deg": math.degrees(noise[1])})
-    factor = float(opts.orientation_sigma_factor)
+    if opts.orientation_sigma_factor is not None:
+        factor, choice = float(opts.orientation_sigma_factor), None
+        if not (math.isfinite(factor) and factor > 0):
+            from optcal.exceptions import ModelError
+            raise ModelError(f"the orientation weight must be a positive number, got {factor}")
+    else:
+        factor, choice = choose_orientation_weight(robot, meas, plate, opts, noise)
     used = (noise[0], noise[1] * factor)
     return replace(opts, orientation_noise=used), {
         "source": "estimated", "noise_position_mm": noise[0],
         "noise_orientation_deg": math.degrees(noise[1]),
         "orientation_sigma_factor": factor,
+        "factor_source": "given" if choice is None else "chosen",
         "weighted_orientation_deg": math.degrees(used[1]),
         "lambda_mm_per_rad": used[0] / used[1], "rows_sigmas": own, "rounds": history,
+        "choice": choice,
         "definition": "each 6D row weighted by 1 / sqrt(own sigma^2 + noise^2), per axis, "
                       "for its position and its orientation; the noise beyond the rows' own "
                       "sigma columns (the model's error) by variance components: geometry "
                       "fits, each round's residuals (mean residual^2 minus own sigma^2) "
                       "giving the next round's noise; the orientation's noise then weighted "
-                      "as orientation_sigma_factor times itself (positions first: an "
-                      "orientation residual that is the model's systematic error, not noise, "
-                      "would otherwise pull the positions)"}
+                      "as orientation_sigma_factor times itself, the factor given "
+                      "(--orientation-weight) or chosen by the blocked held-out validation "
+                      "of the positions (fit.choices.orientation_weight)"}
+
+
+def _factor_label(f: float) -> str:
+    return f"{f:g} x" + (" (variance components)" if f == 1.0 else
+                         " (about positions only)" if f == max(WEIGHT_FACTORS) else "")
+
+
+def choose_orientation_weight(robot, meas: Measurements, plate, opts: IdentifyOptions,
+                              noise: tuple[float, float]) -> tuple[float, dict | None]:
+    """(factor, choice) of how much the orientations weigh: their estimated noise weighted
+    as each of ``WEIGHT_FACTORS`` times itself, scored by the blocked "predicted on new
+    poses" validation of the positions (``optcal.identify.choices.rank``: whole set-ups, or
+    regions of the joint space within one, held out), all from one linearisation of a
+    geometry fit with the variance components as they are (a factor f scales the
+    orientation rows' weights by 1 / f^2). The first factor stays unless another predicts
+    the held-out positions better (``optcal.identify.choices.pick``)."""
+    from optcal.identify import build_problem, solve
+    from optcal.identify.choices import Candidate, choice_doc, pick, rank
+
+    try:
+        result = solve(build_problem(robot, meas, plate, _quick(opts, noise)))
+    except UnidentifiableError:
+        return WEIGHT_FACTORS[0], None
+    if result.fit_state is None:
+        return WEIGHT_FACTORS[0], None
+    problem, outcome = result.fit_state
+    ori = ~problem.observations.position_rows()
+    w = np.asarray(outcome.weights, dtype=float)
+    candidates = [Candidate(_factor_label(f), replace(opts, orientation_sigma_factor=f),
+                            weights=np.where(ori, w / f ** 2, w)) for f in WEIGHT_FACTORS]
+    scores, folds = rank(problem, outcome, candidates, scored=(w > 0) & ~ori)
+    chosen, why = pick(scores, default=0)
+    return WEIGHT_FACTORS[chosen], choice_doc(
+        candidates, scores, chosen, why, folds, factors=list(WEIGHT_FACTORS),
+        on="the positions of the held-out folds (the orientations weighted as each factor "
+           "times their estimated noise)")
 
 
 def choose_families_on_positions(robot, meas: Measurements, plate, opts: IdentifyOptions,

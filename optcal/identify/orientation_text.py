@@ -17,9 +17,11 @@ def orientation_lines(fit: dict) -> list[str]:
            f"{w.get('noise_orientation_deg', 0):.4g} deg per axis beyond them"
            + (" (estimated from the residuals" if w.get("source") == "estimated"
               else " (given"))
-    if w.get("orientation_sigma_factor") not in (None, 1.0):
+    if w.get("orientation_sigma_factor") is not None:
         how += (f"; the orientation weighted as {w['weighted_orientation_deg']:.4g} deg, "
-                f"{w['orientation_sigma_factor']:g} times, positions first")
+                f"{w['orientation_sigma_factor']:g} times its noise"
+                + (", given" if w.get("factor_source") == "given" else
+                   ", chosen by the held-out positions" if w.get("choice") else ""))
     how += ")"
 
     def deg(v):
