@@ -324,3 +324,20 @@ def test_identify_cli_takes_the_orientation_weight(industrial, tmp_path, cli):
     w = json.loads((tmp_path / "r.json").read_text())["fit"]["orientation"]["weighting"]
     assert w["orientation_sigma_factor"] == 30.0 and w["factor_source"] == "given"
     assert "30 times its noise, given" in out.stdout
+
+
+def test_ipopt_and_gauss_newton_agree_on_6d_rows(industrial):
+    from optcal.identify import identify
+    from tests.pose6d_data import sim6d_setups
+
+    _, meas, _ = sim6d_setups(industrial, poses=15, noise=0.02)
+    kw = dict(validation=False, terms=(), orientation_sigma_factor=1.0, choose_loss=False)
+    lm = _quiet(identify, industrial, meas, method="lm", **kw)
+    nlp = _quiet(identify, industrial, meas, method="nlp", **kw)
+    assert nlp.solver["name"] == "ipopt" and nlp.solver["success"]
+    assert np.abs(lm.robot.parameters() - nlp.robot.parameters()).max() < 1e-6
+    assert nlp.fit["orientation"]["orientation_rms_after_deg"] == pytest.approx(
+        lm.fit["orientation"]["orientation_rms_after_deg"], rel=1e-4)
+    assert nlp.fit["n_used_orientation_rows"] == 3 * 30
+    assert "30 data rows and 90 orientation rows (30 orientations, 3 rows each) used" \
+        in nlp.table()

@@ -302,6 +302,7 @@ def assemble_result(problem: IdentificationProblem, outcome: FitOutcome,
            "rms_after_mm": _rms(n_after[used]),
            "max_after_mm": float(n_after[used].max()) if used.any() else None,
            "n_used": int(used.sum()), "n_outliers": len(outliers),
+           "n_used_orientation_rows": int(np.sum(used & ~problem.observations.position_rows())),
            "prior_scales": outcome.prior_scales}
     data = data_section(meas, problem.rows, problem.dropped_holes)
     plate = None if problem.plate is None else {

@@ -240,7 +240,7 @@ class IdentificationResult:
             lines.append(f"{what} RMS {_num(f.get('rms_before_mm'))} mm -> "
                          f"{_num(f.get('rms_after_mm'))} mm (max {_num(f.get('max_after_mm'))}),"
                          f" noise {_num(f.get('noise_sigma_mm'))} mm per axis, "
-                         f"{f.get('n_used')} rows used, loss {f.get('loss')}")
+                         f"{used_rows_text(f)}, loss {f.get('loss')}")
         scales = (f or {}).get("prior_scales")
         if scales:
             lines.append("prior 1-sigma estimated from the data (marginal likelihood per group; "
@@ -531,6 +531,15 @@ def payload_line(doc: dict | None) -> str | None:
         return None
     return (f"payload mass identified: {doc['payload_mass_kg']:.3g} kg "
             f"\u00b1 {doc['payload_sd_kg']:.2g}")
+
+
+def used_rows_text(fit: dict) -> str:
+    """'N rows used', or with 6D rows the data rows and the orientation rows apart."""
+    ori = int(fit.get("n_used_orientation_rows") or 0)
+    if not ori:
+        return f"{fit.get('n_used')} rows used"
+    return (f"{int(fit.get('n_used') or 0) - ori} data rows and {ori} orientation rows "
+            f"({ori // 3} orientations, 3 rows each) used")
 
 
 def validation_lines(fit: dict | None, validation: dict | None) -> list[str]:

@@ -167,6 +167,14 @@ class Observation(ABC):
         """The per-row known values (N, k) the CasADi residual reads (default ``local``)."""
         return self.local
 
+    flange_rows: ClassVar[bool] = False  # some rows' robot side holds a flange vector
+
+    def robot_side_ca(self, p, R_flange, a):
+        """The robot side of one row as a CasADi expression (``probe_scale`` times the probe
+        point ``p`` (3) plus ``R_flange`` (3 x 3) times its ``flange_offset``, read from its
+        ``row_data`` ``a``); the probe point itself by default."""
+        return p
+
     def residual_ca(self, p, nu, a):
         """The residual of one row as a CasADi expression of its probe point ``p`` (3), its
         group's nuisance ``nu`` and its ``row_data`` ``a``."""

@@ -229,11 +229,35 @@ class InstrumentPoses(RigidPoses):
         J[:, :, 6:9] = np.where(pos[:, None, None], 0.0, J_u)
         return self._spread(J)
 
-    def target_ca(self, nu, a):
-        from optcal.exceptions import ModelError
+    flange_rows: ClassVar[bool] = True
 
-        raise ModelError("6D rows (orientation columns) are fitted by method lm only: use "
-                         "--method lm, or leave the orientation columns out")
+    def row_data(self) -> np.ndarray:
+        """Per row (N, 17 + S): local point (3), weight, lever, flange axis e_k (3), B (9,
+        row-major), the set-up one-hot (S)."""
+        e = AXES[np.maximum(self.axis, 0)]
+        onehot = np.eye(len(self.setups))[self.setup]
+        return np.column_stack([self.local, self.weight, self.lever, e,
+                                self.B.reshape(-1, 9), onehot])
+
+    def _ca_parts(self, nu, a):
+        import casadi as ca
+
+        S = len(self.setups)
+        pose = sum((a[17 + s] * nu[6 * s:6 * s + 6] for s in range(S)), ca.SX.zeros(6))
+        return pose[0:3], pose[3:6], nu[6 * S:6 * S + 3]
+
+    def target_ca(self, nu, a):
+        import casadi as ca
+
+        from optcal.model.transforms import cayley_ca
+
+        v, t, u = self._ca_parts(nu, a)
+        B = ca.reshape(a[8:17], 3, 3).T  # row-major
+        Rv = cayley_ca(v)
+        return a[3] * (Rv @ a[0:3] + t) + a[4] * (Rv @ (B @ (cayley_ca(-u) @ a[5:8])))
+
+    def robot_side_ca(self, p, R_flange, a):
+        return a[3] * p + R_flange @ (a[4] * a[5:8])
 
     def directions(self, targets: np.ndarray) -> np.ndarray:
         """Translation and rotation of each set-up's world about its position rows'

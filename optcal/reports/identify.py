@@ -40,6 +40,7 @@ from optcal.identify.result import (
     payload_line,
     prior_spread_text,
     residual_label,
+    used_rows_text,
 )
 from optcal.reports.common import (
     escape,
@@ -554,7 +555,8 @@ def _fit_section(result: dict, st: dict) -> list:
                  ("RMS residual before / after", f"{mm(fit.get('rms_before_mm'))} mm / "
                                                  f"{mm(fit.get('rms_after_mm'))} mm"),
                  ("Max residual after", f"{mm(fit.get('max_after_mm'))} mm"),
-                 ("Rows used", str(fit.get("n_used", "-"))),
+                 ("Rows used", used_rows_text(fit).removesuffix(" used")
+                  if fit.get("n_used") is not None else "-"),
              ] + [(label, text) for key, label, text in (
                  ("robust_sigma_mm", "Robust noise sigma",
                   f"{mm(fit.get('robust_sigma_mm'))} mm"),

@@ -32,7 +32,7 @@ from optcal.identify.outcome import FitOutcome, FitStage
 from optcal.identify.problem import IdentificationProblem
 from optcal.identify.result import IdentificationResult
 from optcal.identify.solvers.gauss_newton import GaussNewtonSolver, lm_stage, warm_stage
-from optcal.model.kinematics import sphere_position_ca
+from optcal.model.kinematics import flange_chain_ca, sphere_position_ca
 from optcal.observations import Observation
 
 EXACT_HESSIAN_MAX_TOUCHES = 2000  # above: Gauss-Newton Hessian for IPOPT (hessian='auto')
@@ -70,7 +70,11 @@ def _row_functions(problem: IdentificationProblem, obs: Observation) -> dict[str
     p = ca.SX(ca.DM(problem.p0))
     for j, k in enumerate(problem.free):
         p[int(k)] = float(problem.p0[k]) + float(problem.scales[j]) * x[j]
-    r = obs.residual_ca(sphere_position_ca(tuple(jt.type for jt in robot.joints), q, p), nu, a)
+    types = tuple(jt.type for jt in robot.joints)
+    side = sphere_position_ca(types, q, p)
+    if obs.flange_rows:  # a flange vector in the robot side (an orientation's rows)
+        side = obs.robot_side_ca(side, flange_chain_ca(types, q, p)[0], a)
+    r = obs.residual_ca(side, nu, a)
     value = w * s * s * loss.rho_ca(r / s)
     z = ca.vertcat(x, nu)
     Jz = ca.jacobian(r, z)
