@@ -6,6 +6,13 @@ like a plate placement); the candidates are configurations drawn uniformly withi
 limits (a margin kept) of the nominal robot, the same pool for every set-up; the design is
 ``planning.design.design`` with the set-ups as the cardinality groups (K configurations per
 set-up), for the same criteria as the plate plans (D, A, E, I).
+
+With ``orientation`` (a 6D instrument: a tracker's 6D probe, a camera's marker) each
+configuration also measures the target frame's orientation (``InstrumentPoses``: its three
+orientation rows, weighted by the ratio of the position and orientation noises, and the
+target's unknown rotation relative to the flange shared by the set-ups); the plan then says
+what the orientations buy: the plan's predicted error with them and from its positions
+alone.
 """
 
 from __future__ import annotations
@@ -26,10 +33,10 @@ from optcal.exceptions import PlanningError
 from optcal.files.measurements import write_table
 from optcal.identify.crossval import outside
 from optcal.identify.identifiability import perturbed_parameters
-from optcal.model.kinematics import model_for
+from optcal.model.kinematics import model_for, row_points
 from optcal.model.params import layout_for
 from optcal.model.robot import Robot
-from optcal.observations import InstrumentPoints
+from optcal.observations import InstrumentPoints, InstrumentPoses
 from optcal.reports.plan import INDEX_LABELS
 from optcal.simulate import random_configurations
 from planning.design import Criterion, DesignResult, design
@@ -42,6 +49,7 @@ from planning.information import (
 )
 
 LIMIT_MARGIN_DEG = 5.0  # candidates keep this far from every revolute joint limit
+ORIENTATION_NOISE_DEG = 0.01  # 1-sigma per axis of a measured orientation (a 6D probe's)
 
 
 @dataclass(frozen=True)
@@ -64,6 +72,7 @@ class PointPlan:
     timing_s: dict
     robot_file: str | None = None
     cover: dict | None = None
+    orientation: dict | None = None
     created: str = field(default_factory=lambda: datetime.now(UTC).strftime(
         "%Y-%m-%dT%H:%M:%SZ"))
 
@@ -102,7 +111,8 @@ class PointPlan:
                                                    strict=True)],
                 "indices": {"plan": self.indices, "random": self.random_indices},
                 "relaxation": d.to_dict(), "noise_mm": self.noise_mm,
-                "cover": self.cover, "timing_s": self.timing_s}
+                "cover": self.cover, "orientation": self.orientation,
+                "timing_s": self.timing_s}
 
     def table(self) -> str:
         """The plan's predicted errors against random selections."""
@@ -112,6 +122,14 @@ class PointPlan:
             name, _, unit = INDEX_LABELS[key]
             label = f"{name} ({unit})" if unit == "mm" else name
             lines.append(f"{label:<24}{self.indices[key]:>12.5g}{r[key]:>15.5g}")
+        o = self.orientation
+        if o:
+            lines.append(f"with orientations ({o['noise_deg']:g} deg per axis): predicted "
+                         f"workspace error {o['pred_std_mm']['with_orientation']:.5g} mm, "
+                         f"{o['pred_std_mm']['positions_only']:.5g} mm from the plan's "
+                         "positions alone"
+                         + (f"; identifiable only with them: {', '.join(o['only_with'])}"
+                            if o["only_with"] else ""))
         d = self.design
         lines.append(f"relaxation ({d.criterion.value}): bound over all candidates "
                      f"{d.bound_all:.6g}, plan {d.exchanged:.6g}, gap {d.gap:.4g}"
@@ -147,18 +165,49 @@ def outside_cover(robot: Robot, cover: dict, q: np.ndarray, setup: np.ndarray,
     return (np.flatnonzero(out) if enough else np.arange(len(q))), note
 
 
+def information_blocks(robot: Robot, q: np.ndarray, setup: np.ndarray, at: np.ndarray,
+                       pick: np.ndarray, orientation: bool, noise_mm: float, noise_rad: float
+                       ) -> tuple[np.ndarray, np.ndarray, GroupBlocks]:
+    """(free indices, column scales, blocks of every candidate) of the configurations q
+    (N, n) at set-ups ``setup`` (N,), the identifiable set judged on the rows ``pick``; a
+    candidate's block holds its position row and, with ``orientation``, its three
+    orientation rows (each weighted to the position noise ``noise_mm``)."""
+    positions = model_for(robot).position(q, at)
+    if not orientation:
+        obs = InstrumentPoints.of(setup, positions, positions)
+        free, scales = identifiable_set(robot, q[pick], obs.subset(pick))
+        J = scaled_jacobians(robot, q, free, scales, at=at)
+        return free, scales, GroupBlocks.build(J, obs.directions(positions), obs.group)
+    flange = model_for(robot).pose(q, at)[:, :3, :3]
+    obs = InstrumentPoses.of(setup, positions, flange, positions, flange,
+                             noise=(noise_mm, noise_rad))
+    rows = np.flatnonzero(np.isin(obs.source, pick))
+    free, scales = identifiable_set(robot, q[obs.source[rows]], obs.subset(rows))
+    side, Jp = row_points(robot, q[obs.source], at, obs.probe_scale(), obs.flange_offset())
+    J = Jp[:, :, free] * scales[free]
+    D = obs.directions(side)
+    order = np.argsort(obs.source, kind="stable")  # every candidate's 4 rows together
+    per = 4
+    J = J[order].reshape(len(q), 3 * per, -1)
+    D = D[order].reshape(len(q), 3 * per, -1)
+    return free, scales, GroupBlocks.build(J, D, np.zeros(len(q), dtype=int))
+
+
 def plan_points(robot: Robot, setups: int = 2, poses: int = 40,
                 criterion: str | Criterion = "D", candidates: int = 400,
                 rng: np.random.Generator | None = None, seed: int | None = None,
                 noise_mm: float = POINT_NOISE_MM, random_plans: int = 20,
-                robot_file: str | None = None, cover: dict | None = None
-                ) -> PointPlan:
+                robot_file: str | None = None, cover: dict | None = None,
+                orientation: bool = False,
+                orientation_noise_deg: float = ORIENTATION_NOISE_DEG) -> PointPlan:
     """Choose ``poses`` configurations for each of ``setups`` instrument set-ups (named T1,
     T2, ...) from ``candidates`` uniform configurations per set-up, by ``criterion``.
 
     noise_mm : 1-sigma noise of a measured point per axis, for the predicted accuracy.
     cover : the coverage of data already measured (``optcal.identify.crossval.coverage``):
         the candidates are those beyond it (``outside_cover``).
+    orientation : every configuration also measures the target's orientation, 1-sigma
+        ``orientation_noise_deg`` per axis (module docstring).
     """
     crit = criterion if isinstance(criterion, Criterion) else Criterion(str(criterion).upper())
     if setups < 1 or poses < 3:
@@ -175,33 +224,44 @@ def plan_points(robot: Robot, setups: int = 2, poses: int = 40,
         rows, cover_note = outside_cover(robot, cover, q, setup, poses)
         q, setup = q[rows], setup[rows]
     at = perturbed_parameters(robot, np.random.default_rng(0))
-    positions = model_for(robot).position(q, at)
-    obs = InstrumentPoints.of(setup, positions, positions)
+    setup_index = np.unique(setup, return_inverse=True)[1]
     pick = np.concatenate([np.flatnonzero(setup == n)[:200] for n in names])
-    free, scales = identifiable_set(robot, q[pick], obs.subset(pick))
-    J = scaled_jacobians(robot, q, free, scales, at=at)
-    blocks = GroupBlocks.build(J, obs.directions(positions), obs.group)
+    noise_rad = math.radians(orientation_noise_deg)
+    free, scales, blocks = information_blocks(robot, q, setup, at, pick, orientation,
+                                              noise_mm, noise_rad)
     predictor = Predictor.build(robot, free, scales, q, at=at)
     t1 = time.perf_counter()
-    result = design(blocks, obs.group, poses, crit, gram=predictor.gram_workspace)
+    result = design(blocks, setup_index, poses, crit, gram=predictor.gram_workspace)
     t2 = time.perf_counter()
     n_rows = poses * setups
 
-    def indices_of(sel: np.ndarray) -> dict:
+    def indices_of(sel: np.ndarray, of=(blocks, predictor)) -> dict:
         w = np.zeros(len(q))
         w[sel] = 1.0
-        return summary(blocks.information(w), n_rows, predictor, noise_mm)
+        return summary(of[0].information(w), n_rows, of[1], noise_mm)
 
-    rand = [indices_of(np.concatenate([rng.choice(np.flatnonzero(obs.group == g), poses,
+    rand = [indices_of(np.concatenate([rng.choice(np.flatnonzero(setup_index == g), poses,
                                                   replace=False) for g in range(setups)]))
             for _ in range(random_plans)]
     median = {k: float(np.median([r[k] for r in rand])) for k in rand[0]}
     sel = np.sort(result.selection)
     layout = layout_for(robot.n_joints)
+    buys = None
+    if orientation:  # the same plan's positions alone: their own identifiable set
+        free3, scales3, blocks3 = information_blocks(robot, q, setup, at, pick, False,
+                                                     noise_mm, noise_rad)
+        alone = indices_of(sel, (blocks3, Predictor.build(robot, free3, scales3, q, at=at)))
+        buys = {"noise_deg": float(orientation_noise_deg),
+                "pred_std_mm": {"with_orientation": indices_of(sel)["pred_std_mm"],
+                                "positions_only": alone["pred_std_mm"]},
+                "only_with": [layout.names[k] for k in sorted(set(free) - set(free3))],
+                "definition": "the plan's predicted 1-sigma workspace position error (mm) "
+                              "with its orientations and from its positions alone (each with "
+                              "its own identifiable set)"}
     return PointPlan(robot=robot, q=q[sel], setup=setup[sel], criterion=crit,
                      poses_per_setup=poses, free_names=tuple(layout.names[k] for k in free),
                      indices=indices_of(sel), random_indices=median, design=result,
                      noise_mm=noise_mm, candidates=candidates, seed=seed,
                      timing_s={"information": t1 - t0, "design": t2 - t1,
                                "total": time.perf_counter() - t0},
-                     robot_file=robot_file, cover=cover_note)
+                     robot_file=robot_file, cover=cover_note, orientation=buys)

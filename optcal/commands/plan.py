@@ -71,6 +71,13 @@ def add_arguments(parser) -> None:
                         help="plan N configurations per instrument set-up (laser tracker) "
                         "instead of touches: chosen from --candidates configurations per "
                         "set-up uniform within the joint limits; --noise defaults to 0.02 mm")
+    parser.add_argument("--orientation", action="store_true",
+                        help="with --points: the instrument measures the target frame's "
+                        "orientation too (a 6D probe); the plan says what it buys (on by "
+                        "default when --cover's data carry orientations)")
+    parser.add_argument("--orientation-noise", type=float, default=0.01, metavar="DEG",
+                        help="with --orientation: 1-sigma per axis of a measured orientation "
+                        "(default 0.01)")
     parser.add_argument("--setups", type=int, default=2, metavar="K",
                         help="instrument set-ups for --points (default 2), named T1, T2, ...")
     parser.add_argument("--cover", metavar="DATA.csv",
@@ -83,6 +90,17 @@ def add_arguments(parser) -> None:
     parser.add_argument("--json", metavar="PLAN.json", help="also write the plan as JSON")
     parser.add_argument("--report", metavar="PLAN.pdf", help="also write the plan report")
     optional_positional(parser, "plate")
+
+
+def _cover_has_orientations(args, robot) -> bool:
+    """Whether ``--cover``'s rows carry orientations (a 6D instrument's)."""
+    from optcal.files.measurements import load_measurements
+
+    if args.cover is None:
+        return False
+    meas = load_measurements(args.cover, robot, None, hole_required=False,
+                             angle_unit=args.angle_unit)
+    return bool(meas.has_orientation.any())
 
 
 def _coverage_of(args, robot) -> dict | None:
@@ -130,13 +148,19 @@ def _run_points(args, robot) -> int:
     if not (math.isfinite(noise) and noise > 0):
         raise DataError(None, f"--noise must be a positive number, got {noise}")
     cover = _coverage_of(args, robot)
+    orientation = args.orientation or _cover_has_orientations(args, robot)
+    if orientation and not (math.isfinite(args.orientation_noise)
+                            and args.orientation_noise > 0):
+        raise DataError(None, "--orientation-noise must be a positive number, got "
+                        f"{args.orientation_noise}")
     with Progress(total=1, desc="plan", unit="design") as bar, \
             warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", UserWarning)
         result = plan_points(robot, args.setups, args.points, criterion=args.criterion,
                              candidates=args.candidates, seed=args.seed, noise_mm=noise,
                              random_plans=args.random_plans, robot_file=str(args.robot),
-                             cover=cover)
+                             cover=cover, orientation=orientation,
+                             orientation_noise_deg=args.orientation_noise)
         bar(1)
     files = {args.out: result.csv_text()}  # both files or neither
     if args.json:
