@@ -141,6 +141,51 @@ def test_zero_noise_6d_rows_recover_the_robot_and_the_target_frame(industrial):
     assert "orientation of 40 6D rows" in result.table()
 
 
+def test_two_setups_share_one_target_rotation(industrial):
+    from optcal.identify import build_problem, identify
+    from optcal.model.joint_terms import effective_joints
+    from optcal.model.kinematics import model_for
+    from tests.pose6d_data import sim6d_setups
+
+    _, meas, _ = sim6d_setups(industrial, poses=30)
+    problem = _quiet(build_problem, industrial, meas)
+    obs = problem.observations.observations[0]
+    assert obs.setups == ("S1", "S2") and obs.n_local == 6 * 2 + 3 and obs.n_groups == 1
+    rng = np.random.default_rng(1)
+    nu = obs.nuisance0 + 1e-2 * rng.normal(size=obs.nuisance0.shape)
+    h, J = 1e-6, obs.target_jacobian(nu)
+    for k in range(obs.n_local):  # both set-ups' poses and the shared rotation
+        d = np.zeros_like(nu)
+        d[:, k] = h
+        fd = (obs.targets(nu + d) - obs.targets(nu - d)) / (2 * h)
+        assert np.abs(fd - J[:, :, k]).max() < 1e-5 * max(1.0, np.abs(J).max())
+    x = problem.x0 + 1e-3 * rng.normal(size=problem.x0.size)
+    _, _, Jn = problem.linearise(x)
+    for k in range(problem.n_free, problem.x0.size):
+        d = np.zeros_like(x)
+        d[k] = h
+        fd = (problem.residuals(x + d) - problem.residuals(x - d)) / (2 * h)
+        exact = Jn[0][:, :, k - problem.n_free]
+        assert np.abs(fd - exact).max() < 1e-5 * max(1.0, np.abs(exact).max())
+
+    result = _quiet(identify, industrial, meas, validation=False)
+    problem, outcome = result.fit_state
+    obs, nu = problem.observations.observations[0], problem.nuisance_of(outcome.x)
+    W_fit = obs.target_rotation(nu)
+    q = meas.q
+    R = model_for(result.robot).pose(effective_joints(result.robot, q),
+                                     result.robot.parameters())[:, :3, :3]
+    for g, name in enumerate(obs.setups):  # one rotation explains both set-ups exactly
+        rows = meas.placement == name
+        measured = obs.pose(nu, g)[0] @ meas.rotation[rows]
+        assert np.abs(R[rows] @ W_fit - measured).max() < 1e-8
+    assert result.fit["orientation"]["orientation_rms_after_deg"] < 1e-6
+    (shared,) = result.fit["orientation"]["target_rotation"]
+    assert shared["placement"] == "S1, S2"
+    poses = [p for p in result.poses if "set-up" in p["kind"]]
+    assert [p["placement"] for p in poses] == ["S1", "S2"] and poses[0]["rows"] == 30 * 4
+
+
 def test_noisy_6d_rows_estimate_the_weighting_and_orientation_adds(industrial):
     from optcal.identify import identify
     from tests.pose6d_data import sim6d
@@ -227,3 +272,72 @@ def test_held_out_folds_keep_a_6d_row_whole_and_score_positions(industrial):
     held_points = result.validation["held_out_points"]
     assert held_points["points"] == 60  # positions only, not the orientation rows
     assert 0.015 < held_points["rms_mm"] / np.sqrt(3) < 0.03
+
+
+def test_orientation_weight_is_chosen_by_held_out_positions_or_given(industrial):
+    from optcal.identify import identify
+    from optcal.identify.orientation import WEIGHT_FACTORS
+    from tests.pose6d_data import sim6d
+
+    _, meas, _ = sim6d(industrial, poses=60, noise=0.02, rot_noise_deg=0.005)
+    result = _quiet(identify, industrial, meas, validation=False, terms=())
+    w = result.fit["orientation"]["weighting"]
+    choice = result.fit["choices"]["orientation_weight"]
+    assert [c["label"].split(" x")[0] for c in choice["candidates"]] == \
+        [f"{f:g}" for f in WEIGHT_FACTORS]
+    assert all(c["predicted_rms_mm"] > 0 for c in choice["candidates"])
+    assert choice["folds"] == "joint-space regions" and w["factor_source"] == "chosen"
+    assert w["orientation_sigma_factor"] == float(choice["chosen"].split(" x")[0])
+    assert "choice of orientation_weight" in result.table()
+    given = _quiet(identify, industrial, meas, validation=False, terms=(),
+                   orientation_sigma_factor=3.0)
+    w = given.fit["orientation"]["weighting"]
+    assert w["orientation_sigma_factor"] == 3.0 and w["factor_source"] == "given"
+    assert "orientation_weight" not in (given.fit.get("choices") or {})
+    assert w["weighted_orientation_deg"] == pytest.approx(3 * w["noise_orientation_deg"])
+
+
+def write_6d(robot, meas, path):
+    from optcal.model.transforms import rotation_to_euler_xyz
+
+    angles = np.degrees(rotation_to_euler_xyz(meas.rotation))
+    q = robot.to_file_units(meas.q)
+    lines = ["placement,x,y,z,rx,ry,rz," + ",".join(robot.joint_names)]
+    for k in range(len(meas)):
+        lines.append(",".join([str(meas.placement[k]), *map(repr, meas.point[k].tolist()),
+                               *map(repr, angles[k].tolist()), *map(repr, q[k].tolist())]))
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_identify_cli_takes_the_orientation_weight(industrial, tmp_path, cli):
+    import json
+
+    from tests.conftest import robot_path
+    from tests.pose6d_data import sim6d
+
+    _, meas, _ = sim6d(industrial, poses=30, noise=0.02, rot_noise_deg=0.005)
+    data = write_6d(industrial, meas, tmp_path / "d.csv")
+    out = cli("identify", robot_path("industrial6r"), data, "--out", tmp_path / "c.yaml",
+              "--json", tmp_path / "r.json", "--terms", "none", "--orientation-weight", "30")
+    assert out.returncode == 0, out.stderr
+    w = json.loads((tmp_path / "r.json").read_text())["fit"]["orientation"]["weighting"]
+    assert w["orientation_sigma_factor"] == 30.0 and w["factor_source"] == "given"
+    assert "30 times its noise, given" in out.stdout
+
+
+def test_ipopt_and_gauss_newton_agree_on_6d_rows(industrial):
+    from optcal.identify import identify
+    from tests.pose6d_data import sim6d_setups
+
+    _, meas, _ = sim6d_setups(industrial, poses=15, noise=0.02)
+    kw = dict(validation=False, terms=(), orientation_sigma_factor=1.0, choose_loss=False)
+    lm = _quiet(identify, industrial, meas, method="lm", **kw)
+    nlp = _quiet(identify, industrial, meas, method="nlp", **kw)
+    assert nlp.solver["name"] == "ipopt" and nlp.solver["success"]
+    assert np.abs(lm.robot.parameters() - nlp.robot.parameters()).max() < 1e-6
+    assert nlp.fit["orientation"]["orientation_rms_after_deg"] == pytest.approx(
+        lm.fit["orientation"]["orientation_rms_after_deg"], rel=1e-4)
+    assert nlp.fit["n_used_orientation_rows"] == 3 * 30
+    assert "30 data rows and 90 orientation rows (30 orientations, 3 rows each) used" \
+        in nlp.table()
