@@ -288,6 +288,8 @@ def test_orientation_weight_is_chosen_by_held_out_positions_or_given(industrial)
     assert all(c["predicted_rms_mm"] > 0 for c in choice["candidates"])
     assert choice["folds"] == "joint-space regions" and w["factor_source"] == "chosen"
     assert w["orientation_sigma_factor"] == float(choice["chosen"].split(" x")[0])
+    # one set-up: its folds share the session's orientation error, so positions first stays
+    assert w["orientation_sigma_factor"] == 10.0 and "one set-up" in choice["reason"]
     assert "choice of orientation_weight" in result.table()
     given = _quiet(identify, industrial, meas, validation=False, terms=(),
                    orientation_sigma_factor=3.0)

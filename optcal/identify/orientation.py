@@ -20,8 +20,14 @@ from optcal.identify.options import IdentifyOptions
 WEIGHTING_ROUNDS = 3  # variance-component rounds (lambda moves by < 1 % after two)
 POSITION_FLOOR_MM = 1e-3  # residual sigmas below these floors weigh as the floors: data
 ORIENTATION_FLOOR_DEG = 1e-4  # fitted to numerical noise keep a sane ratio (573 mm per rad)
-WEIGHT_FACTORS = (1.0, 3.0, 10.0, 30.0, 100.0, 1000.0)  # orientation sigma x its noise; the
-# first (variance components as they are) is the default a candidate must beat
+WEIGHT_FACTORS = (1.0, 3.0, 10.0, 30.0, 100.0, 1000.0)  # orientation sigma x its noise
+# The default a candidate must beat: positions first, the orientations' estimated noise
+# weighted as 10 times itself. Within one session a 6D probe's orientation residuals hold
+# that session's systematic error (the target's mounting, the tracker's own rotation), which
+# folds of the same session share, so they favour the orientations' full weight; on the
+# shared IPA UR10 (series B and C, the only 6D data here, so this is not a held-out figure)
+# full weight fitted on one series costs the other 1.02-1.20x in positions, 10 times none.
+POSITIONS_FIRST = 10.0
 
 
 def has_orientations(meas: Measurements) -> bool:
@@ -137,7 +143,7 @@ def weighting(robot, meas: Measurements, plate, opts: IdentifyOptions
 
 
 def _factor_label(f: float) -> str:
-    return f"{f:g} x" + (" (variance components)" if f == 1.0 else
+    return f"{f:g} x" + (" (variance components)" if f == 1.0 else " (positions first)" if f == POSITIONS_FIRST else
                          " (about positions only)" if f == max(WEIGHT_FACTORS) else "")
 
 
@@ -148,8 +154,9 @@ def choose_orientation_weight(robot, meas: Measurements, plate, opts: IdentifyOp
     poses" validation of the positions (``optcal.identify.choices.rank``: whole set-ups, or
     regions of the joint space within one, held out), all from one linearisation of a
     geometry fit with the variance components as they are (a factor f scales the
-    orientation rows' weights by 1 / f^2). The first factor stays unless another predicts
-    the held-out positions better (``optcal.identify.choices.pick``)."""
+    orientation rows' weights by 1 / f^2). ``POSITIONS_FIRST`` stays unless, with 6D rows
+    from two or more set-ups (whole set-ups held out), another predicts the held-out
+    positions better (``optcal.identify.choices.pick``); with one set-up it stays."""
     from optcal.identify import build_problem, solve
     from optcal.identify.choices import Candidate, choice_doc, pick, rank
 
@@ -165,7 +172,16 @@ def choose_orientation_weight(robot, meas: Measurements, plate, opts: IdentifyOp
     candidates = [Candidate(_factor_label(f), replace(opts, orientation_sigma_factor=f),
                             weights=np.where(ori, w / f ** 2, w)) for f in WEIGHT_FACTORS]
     scores, folds = rank(problem, outcome, candidates, scored=(w > 0) & ~ori)
-    chosen, why = pick(scores, default=0)
+    default = WEIGHT_FACTORS.index(POSITIONS_FIRST)
+    sessions = sorted(set(meas.placement[meas.has_orientation].tolist()))
+    if len(sessions) < 2:
+        chosen = default
+        why = (f"positions first ({POSITIONS_FIRST:g} x): one set-up of 6D rows, whose "
+               "held-out folds share its session's orientation error, so they cannot tell "
+               "how the orientations' weight carries to other sessions (the candidates' "
+               "figures are shown, not used)")
+    else:
+        chosen, why = pick(scores, default=default)
     return WEIGHT_FACTORS[chosen], choice_doc(
         candidates, scores, chosen, why, folds, factors=list(WEIGHT_FACTORS),
         on="the positions of the held-out folds (the orientations weighted as each factor "
