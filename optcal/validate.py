@@ -43,14 +43,11 @@ def score_model(robot: Robot, meas: Measurements, plate: Plate | None = None) ->
                                        robot.parameters())[:, :3, :3]
     placements = {}
     touch_parts, point_parts = [], []
-    for name in meas.placements():
-        rows = np.flatnonzero(meas.placement == name)
-        if meas.is_point[rows].all():
-            part = _point_parts(meas, pos, rows, flange)
+    for name, kind, part in _placement_parts(meas, pos, plate, flange):
+        if kind == "points":
             point_parts.append(part)
             placements[name] = _point_figures([part])
         else:
-            part = _touch_parts(meas, pos, rows, plate, name)
             touch_parts.append(part)
             placements[name] = _touch_figures([part])
     overall = {}
@@ -61,24 +58,59 @@ def score_model(robot: Robot, meas: Measurements, plate: Plate | None = None) ->
     return {"placements": placements, "overall": overall}
 
 
+def residual_maps(robot: Robot, meas: Measurements) -> dict:
+    """Per placement, where ``robot`` puts each row and its residual (for the report's 3D
+    maps), all mm in the robot's base frame: touches ``{"kind": "touches", "xyz": (n, 3)
+    sphere centres, "residual": (n,) distances to their hole's mean, "hole": (n,) hole ids,
+    "means": {HOLE: (3,)}, "plane_xyz": (m, 3), "plane_residual": (m,) distances to their
+    best plane}``; points ``{"kind": "points", "xyz": (n, 3) the model's points,
+    "residual": (n,) after the set-up's best rigid fit}``."""
+    pos = sphere_positions(robot, meas.q)
+    out = {}
+    for name, kind, part in _placement_parts(meas, pos, None, None):
+        if kind == "points":
+            out[name] = {"kind": kind, "xyz": pos[part["rows"]], "residual": part["residual"]}
+            continue
+        touched, planar = part["rows"], part["plane_rows"]
+        out[name] = {"kind": kind, "xyz": pos[touched], "residual": part["distances"],
+                     "hole": meas.hole[touched], "means": part["means"],
+                     "plane_xyz": pos[planar],
+                     "plane_residual": (np.abs(part["flatness"]) if part["flatness"] is not None
+                                        else np.zeros(0))}
+    return out
+
+
+def _placement_parts(meas: Measurements, pos: np.ndarray, plate: Plate | None,
+                     flange: np.ndarray | None):
+    """(placement, "points" or "touches", its parts) for every placement, in file order."""
+    for name in meas.placements():
+        rows = np.flatnonzero(meas.placement == name)
+        if meas.is_point[rows].all():
+            yield name, "points", _point_parts(meas, pos, rows, flange)
+        else:
+            yield name, "touches", _touch_parts(meas, pos, rows, plate, name)
+
+
 # --------------------------------------------------------------------- touches
 def _touch_parts(meas: Measurements, pos: np.ndarray, rows: np.ndarray,
                  plate: Plate | None, name: str) -> dict:
     """A placement's distances to their hole's mean, per-hole means and spacing errors, and
     its plane touches' distances to their best planes."""
     is_plane = np.asarray(meas.is_plane, dtype=bool)
-    flat = []
+    flat, plane_rows = [], [np.zeros(0, dtype=int)]
     for plane in dict.fromkeys(meas.plane[rows[is_plane[rows]]].tolist()):
         idx = rows[meas.plane[rows] == plane]
         flat.append(plane_distances(pos[idx]))
+        plane_rows.append(idx)
     rows = rows[~is_plane[rows]]
     holes = list(dict.fromkeys(meas.hole[rows].tolist()))
-    distances, per_hole, means = [np.zeros(0)], {}, {}
+    distances, per_hole, means, order = [np.zeros(0)], {}, {}, [np.zeros(0, dtype=int)]
     for hole in holes:
         idx = rows[meas.hole[rows] == hole]
         mean = pos[idx].mean(axis=0)
         d = np.linalg.norm(pos[idx] - mean, axis=1)
         distances.append(d)
+        order.append(idx)
         per_hole[hole] = float(d.mean())
         means[hole] = mean
     spacing = None
@@ -88,7 +120,9 @@ def _touch_parts(meas: Measurements, pos: np.ndarray, rows: np.ndarray,
                        - float(np.linalg.norm(np.subtract(plate.holes[a], plate.holes[b]))))
                    for i, a in enumerate(known) for b in known[i + 1:]]
     return {"distances": np.concatenate(distances), "holes": per_hole, "spacing": spacing,
-            "name": name, "flatness": np.concatenate(flat) if flat else None}
+            "name": name, "flatness": np.concatenate(flat) if flat else None,
+            "rows": np.concatenate(order), "means": means,
+            "plane_rows": np.concatenate(plane_rows)}
 
 
 def plane_distances(points: np.ndarray) -> np.ndarray:
@@ -143,7 +177,7 @@ def _point_parts(meas: Measurements, pos: np.ndarray, rows: np.ndarray,
         centre = cluster.mean(axis=0)
         ap.append(float(np.linalg.norm(centre - model[group].mean(axis=0))))
         rp.append(iso_repeatability(cluster))
-    return {"residual": residual, "ap": ap, "rp": rp, "angles": angles}
+    return {"residual": residual, "ap": ap, "rp": rp, "angles": angles, "rows": rows}
 
 
 def _point_figures(parts: list[dict]) -> dict:

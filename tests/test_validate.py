@@ -313,3 +313,113 @@ def test_identify_holds_a_placement_out_and_validate_knows_it(tmp_path):
     bad = run_cli("identify", robot, data, "--out", tmp_path / "x.yaml", "--hold-out", "Z")
     assert bad.returncode == 2 and "no placement or set-up 'Z'" in bad.stderr
     assert not (tmp_path / "x.yaml").exists()
+
+
+# --------------------------------------------------------------------- report maps
+def _images_per_page(pdf: Path) -> list[int]:
+    from pypdf import PdfReader
+
+    return [len(page.images) for page in PdfReader(str(pdf)).pages]
+
+
+def test_report_maps_touches_on_mukca(files):
+    """After the per-hole bars, one 3D map per placement (one panel per model): six figures
+    for panda_3's six placements, on a few pages, built in about a second."""
+    pdf = files["dir"] / "maps.pdf"
+    calibrated = mukca("calibrated_urdf", "panda_3", "panda_calibrated.urdf")
+    start = time.perf_counter()
+    done = run_cli("validate", files["robot"], calibrated, files["data"], "--plate",
+                   files["plate"], "--base", "panda_link0", "--tip", "ball_link",
+                   "--report", pdf)
+    elapsed = time.perf_counter() - start
+    assert done.returncode == 0, done.stderr
+    print(f"validate --report with maps: {elapsed:.3f} s whole process")
+    text = page_texts(pdf)
+    assert len(text) <= 6
+    bars = next(k for k, t in enumerate(text) if "Consistency per hole" in t)
+    maps = next(k for k, t in enumerate(text) if "Residual maps" in t)
+    assert maps > bars
+    images = _images_per_page(pdf)
+    assert sum(images[bars:maps]) == 6  # one bar chart per placement
+    assert sum(images[maps:]) == 6  # one map per placement
+    assert "Not shown" not in " ".join(text[maps:])
+
+
+def test_report_maps_points_and_the_cap(points, tmp_path):
+    """A simulated tracker file: one map per set-up; with four models only three are mapped
+    and, at 12 panels, placements beyond four are named as left out."""
+    pdf = tmp_path / "p.pdf"
+    done = run_cli("validate", points["nominal"], points["truth"], points["data"],
+                   "--report", pdf)
+    assert done.returncode == 0, done.stderr
+    text = page_texts(pdf)
+    assert len(text) == 2 and "Residual maps" in text[1]
+    assert _images_per_page(pdf) == [0, 2]  # T1 and T2
+    five, truth = tmp_path / "five.csv", tmp_path / "truth.yaml"
+    done = run_cli("simulate", points["nominal"], "--points", "10", "--instruments", "5",
+                   "--out", five, "--truth", truth, "--seed", "4")
+    assert done.returncode == 0, done.stderr
+    models = [points["nominal"], truth, truth, points["nominal"]]
+    done = run_cli("validate", *models, five, "--report", pdf)
+    assert done.returncode == 0, done.stderr
+    text = " ".join(page_texts(pdf))
+    assert "Not shown (at most 12 panels): placements T5." in text
+    assert "Models 4 to 4 are not mapped" in text
+    assert sum(_images_per_page(pdf)) == 4
+
+
+def test_residual_maps_agree_with_the_figures(files, points):
+    """The maps' residuals are the figures' own: touch distances to the hole's mean, point
+    residuals after the rigid fit, in an independent computation."""
+    from optcal.files.measurements import load_measurements
+    from optcal.validate import residual_maps
+
+    robot = load_robot(files["robot"])
+    meas = load_measurements(files["data"], robot)
+    maps = residual_maps(robot, meas)
+    pos = sphere_positions(robot, meas.q)
+    for name, m in maps.items():
+        assert m["kind"] == "touches"
+        for hole in HOLES:
+            rows = np.flatnonzero((meas.placement == name) & (meas.hole == hole))
+            mean = pos[rows].mean(axis=0)
+            np.testing.assert_allclose(m["means"][hole], mean, atol=1e-9)
+            mine = m["residual"][m["hole"] == hole]
+            np.testing.assert_allclose(np.sort(mine),
+                                       np.sort(np.linalg.norm(pos[rows] - mean, axis=1)),
+                                       atol=1e-9)
+    robot = load_robot(points["truth"])
+    meas = load_measurements(points["data"], robot, hole_required=False)
+    pos = sphere_positions(robot, meas.q)
+    for name, m in residual_maps(robot, meas).items():
+        rows = np.flatnonzero(meas.placement == name)
+        fitted = _rigid_fit(meas.point[rows], pos[rows])
+        np.testing.assert_allclose(m["xyz"], pos[rows], atol=1e-9)
+        np.testing.assert_allclose(m["residual"], np.linalg.norm(fitted - pos[rows], axis=1),
+                                   atol=1e-6)
+
+
+def test_report_maps_plane_touches(tmp_path):
+    """Plane touches are mapped by their distance to their face's best plane."""
+    from optcal.files.measurements import load_measurements
+    from optcal.files.plate import load_plate
+    from optcal.validate import plane_distances, residual_maps
+
+    root = Path(__file__).resolve().parents[1] / "optcal" / "data"
+    nominal, plate = root / "robots" / "industrial6r.yaml", root / "plates" / "six_hole_faces.yaml"
+    data, truth, pdf = tmp_path / "f.csv", tmp_path / "t.yaml", tmp_path / "f.pdf"
+    done = run_cli("simulate", nominal, plate, "--face-touches", "8", "--out", data,
+                   "--truth", truth, "--seed", "2", "--placements", "A")
+    assert done.returncode == 0, done.stderr
+    robot = load_robot(nominal)
+    meas = load_measurements(data, robot, load_plate(plate))
+    m = residual_maps(robot, meas)["A"]
+    pos = sphere_positions(robot, meas.q)
+    want = np.concatenate([np.abs(plane_distances(pos[meas.plane == p]))
+                           for p in dict.fromkeys(meas.plane[meas.is_plane].tolist())])
+    np.testing.assert_allclose(np.sort(m["plane_residual"]), np.sort(want), atol=1e-9)
+    done = run_cli("validate", nominal, truth, data, "--plate", plate, "--report", pdf)
+    assert done.returncode == 0, done.stderr
+    text = page_texts(pdf)
+    assert "Residual maps" in text[-1] and "plane touches (triangles)" in text[-1]
+    assert _images_per_page(pdf)[-1] == 1  # placement A, two panels in one figure

@@ -88,8 +88,9 @@ def run(args) -> int:
         outputs[args.json] = json.dumps(doc, indent=2) + "\n"
     if args.report:
         from optcal.reports.validate import validation_pdf
+        from optcal.validate import residual_maps
 
-        outputs[args.report] = validation_pdf(doc)
+        outputs[args.report] = validation_pdf(doc, [residual_maps(r, data) for r in robots])
     if outputs:
         atomic_write_texts(outputs)
     print(side_by_side(doc))
