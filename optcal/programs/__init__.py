@@ -2,7 +2,8 @@
 
 ``read_program`` finds every motion target of a program with its exact text span
 (``optcal.programs.common``); ``optcal.programs.touches`` writes the plan as a program that
-visits every planned touch (``optcal program``); ``optcal.programs.compensation`` moves the
+visits every planned touch (``optcal program``), ``optcal.programs.points`` a point plan as
+one that stops at every planned point to measure; ``optcal.programs.compensation`` moves the
 targets of a program for a calibrated robot and rewrites only their numbers
 (``optcal compensate ... PROGRAM``).
 

@@ -347,6 +347,30 @@ class PlannedTouch:
         return "Seat the probe"
 
 
+@dataclass(frozen=True)
+class PlannedPoint:
+    """One planned configuration of a point plan, where the instrument measures: joints
+    (rad)."""
+
+    setup: str  # the plan's placement: the instrument's set-up
+    point: str  # its number within the set-up
+    line: int  # the plan file's line
+    q: np.ndarray
+    first_of_setup: bool = False  # the set-up's first point (the operator sets it up)
+
+    def title(self) -> str:
+        return f"set-up {plain_text(self.setup, 40)}, point {plain_text(self.point, 20)}"
+
+    def step(self) -> str:
+        """What the operator (or the instrument) does at the stop."""
+        return f"Measure point {plain_text(self.point, 20)} of set-up " \
+            f"{plain_text(self.setup, 40)}"
+
+    def setup_step(self) -> str:
+        """The stop before a set-up's first point."""
+        return f"Set up the instrument for set-up {plain_text(self.setup, 40)}"
+
+
 class Dialect(abc.ABC):
     """One robot language: its lexical rules, where its targets are, what their fields
     mean, how a controller picks a joint solution, and the touch program."""
@@ -413,3 +437,7 @@ class Dialect(abc.ABC):
     @abc.abstractmethod
     def touch_program(self, touches: list[PlannedTouch], name: str, header: list[str]) -> str:
         """The program that visits the planned touches (see ``optcal.programs.touches``)."""
+
+    @abc.abstractmethod
+    def point_program(self, points: list[PlannedPoint], name: str, header: list[str]) -> str:
+        """The program that visits the planned points (see ``optcal.programs.points``)."""

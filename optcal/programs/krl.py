@@ -23,6 +23,7 @@ from optcal.programs.common import (
     Language,
     Lines,
     Number,
+    PlannedPoint,
     PlannedTouch,
     Syntax,
     Target,
@@ -146,11 +147,30 @@ class KRL(Dialect):
             lines.append(f"HALT ; {step[0].lower()}{step[1:]} and record the joints: "
                          f"{t.title()}")
             lines.append(f"PTP {_axis_aggregate(t.approach)} ; back")
-        lines += ["END", "", "DEF AXIS_SPEED(PERCENT:IN)",
-                  "; axis speed and acceleration of the following PTP motions, percent",
-                  "DECL INT PERCENT", "DECL INT I", "FOR I=1 TO 6",
-                  "  $VEL_AXIS[I]=PERCENT", "  $ACC_AXIS[I]=PERCENT", "ENDFOR", "END"]
-        return "\r\n".join(lines) + "\r\n"
+        return _with_axis_speed(lines)
+
+    def point_program(self, points: list[PlannedPoint], name: str, header: list[str]) -> str:
+        lines = ["&ACCESS RVP", "&REL 1", f"DEF {name}( )"]
+        lines += [f"; {h}" for h in header]
+        lines.append(f"AXIS_SPEED({APPROACH_PERCENT})")
+        for t in points:
+            if t.first_of_setup:
+                step = t.setup_step()
+                lines.append(f"HALT ; {step[0].lower()}{step[1:]}")
+            lines.append(f"; {t.title()[0].upper()}{t.title()[1:]} (plan line {t.line})")
+            lines.append(f"PTP {_axis_aggregate(t.q)} ; point")
+            step = t.step()
+            lines.append(f"HALT ; {step[0].lower()}{step[1:]}")
+        return _with_axis_speed(lines)
+
+
+def _with_axis_speed(lines: list[str]) -> str:
+    """The program's lines, its END and the local AXIS_SPEED subprogram, CRLF ends."""
+    lines = lines + ["END", "", "DEF AXIS_SPEED(PERCENT:IN)",
+                     "; axis speed and acceleration of the following PTP motions, percent",
+                     "DECL INT PERCENT", "DECL INT I", "FOR I=1 TO 6",
+                     "  $VEL_AXIS[I]=PERCENT", "  $ACC_AXIS[I]=PERCENT", "ENDFOR", "END"]
+    return "\r\n".join(lines) + "\r\n"
 
 
 def _axis_aggregate(q: np.ndarray) -> str:

@@ -22,6 +22,7 @@ from optcal.programs.common import (
     Language,
     Lines,
     Number,
+    PlannedPoint,
     PlannedTouch,
     Syntax,
     Target,
@@ -121,6 +122,20 @@ class RAPID(Dialect):
             lines.append("    Stop;")
             lines.append(f"    MoveAbsJ {_jointtarget(t.approach)}, {TOUCH_SPEED}, fine, "
                          "tool0;  ! back")
+        lines += ["  ENDPROC", "ENDMODULE"]
+        return "\n".join(lines) + "\n"
+
+    def point_program(self, points: list[PlannedPoint], name: str, header: list[str]) -> str:
+        lines = [f"MODULE {name}"]
+        lines += [f"  ! {h}" for h in header]
+        lines.append("  PROC main()")
+        for t in points:  # TPWrite takes at most 80 characters
+            if t.first_of_setup:
+                lines += [f'    TPWrite "{t.setup_step()[:78]}";', "    Stop;"]
+            lines.append(f"    ! {t.title()[0].upper()}{t.title()[1:]} (plan line {t.line})")
+            lines.append(f"    MoveAbsJ {_jointtarget(t.q)}, {APPROACH_SPEED}, fine, "
+                         "tool0;  ! point")
+            lines += [f'    TPWrite "{t.step()[:78]}";', "    Stop;"]
         lines += ["  ENDPROC", "ENDMODULE"]
         return "\n".join(lines) + "\n"
 

@@ -20,6 +20,7 @@ from optcal.programs.common import (
     Language,
     Lines,
     Number,
+    PlannedPoint,
     PlannedTouch,
     Syntax,
     Target,
@@ -106,6 +107,18 @@ class URScript(Dialect):
             lines.append(f'  popup("{t.step()} and record the joints: {t.title()}", '
                          f'title="optcal", blocking=True)')
             lines.append(f"  movej({_joint_list(t.approach)}, {TOUCH_SPEED})  # back")
+        lines.append("end")
+        return "\n".join(lines) + "\n"
+
+    def point_program(self, points: list[PlannedPoint], name: str, header: list[str]) -> str:
+        lines = [f"# {h}" for h in header]
+        lines.append(f"def {name}():")
+        for t in points:
+            if t.first_of_setup:
+                lines.append(f'  popup("{t.setup_step()}", title="optcal", blocking=True)')
+            lines.append(f"  # {t.title()[0].upper()}{t.title()[1:]} (plan line {t.line})")
+            lines.append(f"  movej({_joint_list(t.q)}, {APPROACH_SPEED})  # point")
+            lines.append(f'  popup("{t.step()}", title="optcal", blocking=True)')
         lines.append("end")
         return "\n".join(lines) + "\n"
 
