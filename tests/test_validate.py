@@ -423,3 +423,11 @@ def test_report_maps_plane_touches(tmp_path):
     text = page_texts(pdf)
     assert "Residual maps" in text[-1] and "plane touches (triangles)" in text[-1]
     assert _images_per_page(pdf)[-1] == 1  # placement A, two panels in one figure
+    lines = data.read_text().splitlines()
+    column = lines[0].split(",").index("plane")
+    faces_only = tmp_path / "faces.csv"
+    faces_only.write_text("\n".join([lines[0]] + [r for r in lines[1:]
+                                                  if r.split(",")[column]]) + "\n")
+    done = run_cli("validate", nominal, faces_only, "--plate", plate, "--report", pdf)
+    assert done.returncode == 0, done.stderr
+    assert _images_per_page(pdf)[-1] == 1 and "Residual maps" in page_texts(pdf)[-1]

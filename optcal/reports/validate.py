@@ -146,8 +146,8 @@ def _magnification(entry: dict) -> float:
 def _map_figure(name: str, entries: list[dict]):
     """One placement's row of 3D panels, one per model, with one colour bar."""
     n = len(entries)
-    fig = new_figure(170.0, 62.0 if n > 1 else 80.0)
-    fig.subplots_adjust(left=0.0, right=0.9, bottom=0.0, top=0.9, wspace=0.0)
+    fig = new_figure(170.0, 64.0 if n > 1 else 82.0)
+    fig.subplots_adjust(left=0.0, right=0.9, bottom=0.05, top=0.9, wspace=0.0)
     values = np.concatenate([np.concatenate([e["residual"], e.get("plane_residual",
                                                                   np.zeros(0))])
                              for e in entries])
