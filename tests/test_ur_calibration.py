@@ -53,21 +53,9 @@ def _q(count: int, seed: int = 0) -> np.ndarray:
 @pytest.fixture(scope="module")
 def ur10_calibrated(tmp_path_factory):
     """The UR10 calibrated from 300 rows of IPA's series B (joints in rad, points in mm)."""
-    import pandas as pd
+    from tests.ipa_tools import calibrate_ur10
 
-    folder = tmp_path_factory.mktemp("ur10")
-    raw = pd.read_csv(IPA / "Series_B" / "measurements_joint_configurations.csv", sep=";",
-                      decimal=",").iloc[:300]
-    frame = pd.DataFrame({"placement": "T1", "x": raw["measurement_x"],
-                          "y": raw["measurement_y"], "z": raw["measurement_z"]})
-    for joint in JOINTS:
-        frame[joint] = raw[joint]
-    frame.to_csv(folder / "b.csv", index=False)
-    cal = folder / "cal.yaml"
-    done = run_cli("identify", IPA / "ur10.yaml", folder / "b.csv", "--out", cal,
-                   "--angle-unit", "rad", "--terms", "none")
-    assert done.returncode == 0, done.stderr
-    return cal
+    return calibrate_ur10(tmp_path_factory.mktemp("ur10"))
 
 
 def _export(robot_file, out):
