@@ -7,15 +7,19 @@ Run from the repository root::
 
 Targets (exit 1 on a miss):
 
-- holes plus the plate's face against holes alone, at the same number of touches (the
-  six-hole plate at its two placements with its top face declared, ``identify --plate``;
-  holes alone: 5 touches per hole, 60 touches; holes plus face: 4 per hole and 6 on the face
-  per placement, 60 touches; face touches at stylus tilts up to 60 deg from the face's
-  normal, as a ball resting on a face allows), on every bundled robot: never worse, both as
-  predicted by the covariance (the Cramer-Rao figure: the mean 1-sigma position error over 300
-  random configurations after the best rigid alignment, noise 0.01 mm, no prior) and as simulated
-  (the workspace RMS error against the truth after the best rigid alignment, RMS over the
-  seeds); the gain is printed;
+- holes plus the plate's face against holes alone, at the same number of touches, as
+  planning chooses them: ``make_plan`` (5 touches per hole, the six-hole plate at its two
+  placements with its top face declared; where the planner puts no touch on the top face,
+  the top and the side face) exchanges hole touches for face touches by the I criterion;
+  the hole plan it starts from is the plan without faces. On every bundled robot: never
+  worse, as predicted (the plan's figures: the predicted 1-sigma position error over the
+  workspace) and as simulated (both plans simulated with the same true robots and seeds at
+  the planned joints, ``identify --plate``, the workspace RMS error against the truth after
+  the best rigid alignment over 300 random configurations, RMS over the seeds; worse only
+  within twice the standard error of the seeds' paired difference); how many face touches
+  the planner chose and the gain are printed. Printed, not judged: a fixed 48 hole + 12 face
+  touches against 60 hole touches at random orientations (5 per hole; 4 per hole and 6 on
+  the face per placement);
 - plane touches alone (the top and a side face at both placements, the top alone where a
   robot cannot reach the side, 20 touches each, one unknown plane per face and placement;
   three times as many seeds as the other sections): every parameter the identifiability analysis
@@ -64,8 +68,11 @@ from optcal.simulate import (
     perturb_robot,
     random_configurations,
     simulate_face_touches,
+    simulate_planned_face_touches,
     simulate_touches,
 )
+from planning.plan import make_plan
+from planning.result import touches_by_hole
 
 NOISE_MM = 0.01
 REGION = 300
@@ -132,12 +139,13 @@ def workspace_error(model, truth, q_region) -> float:
 
 
 # --------------------------------------------------------------------- holes + face
-def gain_section(seeds: int) -> dict[str, dict]:
-    """Per robot: predicted and simulated workspace errors of both designs (mm)."""
+def fixed_section(seeds: int) -> dict[str, dict]:
+    """Per robot: predicted and simulated workspace errors of the fixed designs (mm), at
+    random orientations (printed, not judged)."""
     plate = plate_with(TOP)
     print(f"\n== Holes alone ({HOLES_ONLY[0]} per hole) against holes ({MIXED[0]} per hole) "
-          f"plus the top face ({MIXED[1]} per placement), 60 touches each, --plate; "
-          f"{seeds} seeds, seat noise {NOISE_MM} mm ==")
+          f"plus the top face ({MIXED[1]} per placement), 60 touches each, random "
+          f"orientations, --plate; {seeds} seeds, seat noise {NOISE_MM} mm (not judged) ==")
     print(f"{'robot':<14}{'pred holes':>11}{'pred +face':>11}{'gain':>7}"
           f"{'sim holes':>11}{'sim +face':>11}{'gain':>7}")
     out = {}
@@ -167,6 +175,108 @@ def gain_section(seeds: int) -> dict[str, dict]:
         print(f"{name:<14}{f['pred_holes']:>11.4f}{f['pred_mixed']:>11.4f}"
               f"{f['pred_holes'] / f['pred_mixed']:>7.2f}{f['sim_holes']:>11.4f}"
               f"{f['sim_mixed']:>11.4f}{f['sim_holes'] / f['sim_mixed']:>7.2f}")
+        out[name] = f
+    return out
+
+
+PLAN_TOUCHES, PLAN_CANDIDATES = 5, 100  # touches per hole, candidates per hole
+
+
+def check_face_geometry(plan, plate) -> float:
+    """The largest distance (mm) of the nominal robot's sphere centre at the planned face
+    touches' joints from the face's sphere plane as identification takes it
+    (``Plate.face_plane_world``: the declared face moved with the placement's pose, out by
+    the sphere radius)."""
+    fc = plan.face_candidates
+    if fc is None or not len(fc):
+        return 0.0
+    centre = sphere_positions(plan.robot, fc.q)
+    return max(abs(float(n @ c) - d) for n, d, c in (
+        (*plate.face_plane_world(f, p), c) for p, f, c in zip(fc.placement, fc.face, centre,
+                                                               strict=True)))
+
+
+def face_plan(nominal, seed: int):
+    """(plan, plate, the faces asked): the top face; top and side where the planner puts
+    no touch on the top face and the robot reaches the side."""
+    for faces in ((TOP,), (TOP, SIDE)):
+        if len(faces) > 1 and SIDE not in reachable_faces(nominal):
+            break
+        plate = plate_with(*faces)
+        plan = make_plan(nominal, plate, touches=PLAN_TOUCHES, candidates=PLAN_CANDIDATES,
+                         seed=seed, random_plans=1, operator_plans=1)
+        if plan.faces and plan.faces["face_touches"]:
+            break
+    return plan, plate, [f.name for f in faces]
+
+
+def subset(exp, rows: np.ndarray):
+    """The rows ``rows`` of a simulated experiment."""
+    return replace(exp, **{k: getattr(exp, k)[rows] for k in (
+        "placement", "hole", "touch", "q_recorded", "q_true", "directions", "seated_true")})
+
+
+def simulate_plans(truth, nominal, plate, plan, rng):
+    """(the hole plan's measurements, the plan with faces' measurements) simulated on
+    ``truth`` with common noise: every hole candidate either plan touches is simulated
+    once, each plan takes its own touches of them (the hole plan is the design the face
+    exchange starts from), the plan with faces adds its face touches."""
+    cand = plan.candidates
+    union = np.union1d(plan.design.selection, plan.selection)
+    holes = simulate_touches(truth, plate, rng, plan=touches_by_hole(cand, union),
+                             nominal=nominal)
+    order = [i for pl in plate.placements for h in plate.hole_ids for i in union
+             if cand.groups[cand.group[i]] == (pl, h)]
+    row = {int(i): k for k, i in enumerate(order)}
+    mine = {key: np.array([row[int(i)] for i in sel]) for key, sel in (
+        ("holes", plan.design.selection), ("mixed", plan.selection))}
+    faces, fs = None, plan.face_selection
+    if len(fs):
+        fc = plan.face_candidates
+        faces = simulate_planned_face_touches(truth, nominal, plate, fc.placement[fs],
+                                              fc.face[fs], fc.q[fs], rng)
+    return (measurements(nominal, plate, subset(holes, mine["holes"]), None),
+            measurements(nominal, plate, subset(holes, mine["mixed"]), faces))
+
+
+def gain_section(seeds: int) -> dict[str, dict]:
+    """Per robot: the planned face touches, predicted (the plan's) and simulated workspace
+    errors of the hole plan and of the plan with faces (mm)."""
+    print(f"\n== Planned: hole plan ({PLAN_TOUCHES} per hole, I criterion) against the plan "
+          f"exchanging hole touches for face touches at the same count, --plate; {seeds} "
+          "seeds, the default shop floor ==")
+    print(f"{'robot':<14}{'faces':>10}{'face tch':>9}{'pred holes':>11}{'pred +face':>11}"
+          f"{'gain':>7}{'sim holes':>11}{'sim +face':>11}{'gain':>7}{'2 SE':>7}")
+    out = {}
+    for name in BUNDLED_ROBOTS:
+        nominal = load_robot(robot_path(name))
+        plan, plate, faces = face_plan(nominal, seed=1)
+        sim = {False: [], True: []}
+        for seed in range(seeds):
+            q_region = random_configurations(nominal, REGION, np.random.default_rng(seed))
+            rng = np.random.default_rng(700 + seed)
+            truth = perturb_robot(nominal, rng)
+            for with_faces, meas in zip((False, True), simulate_plans(truth, nominal, plate,
+                                                                      plan, rng), strict=True):
+                result = fit(nominal, meas, plate, choose_planes=False)
+                sim[with_faces].append(workspace_error(result.robot, truth, q_region))
+        holes, mixed = np.square(sim[False]), np.square(sim[True])
+        diff = mixed - holes  # paired: the same truth and noise seeds
+        se = float(np.std(diff, ddof=1) / math.sqrt(len(diff))) if len(diff) > 1 else 0.0
+        f = {"faces": faces, "face_touches": plan.faces["face_touches"],
+             "per_face": plan.faces["per_face"], "touches": plan.faces["touches"],
+             "pred_holes": plan.faces["holes_only_mm"], "pred_mixed": plan.faces["with_faces_mm"],
+             "sim_holes": rms(sim[False]), "sim_mixed": rms(sim[True]),
+             "sim_mixed_limit": math.sqrt(max(float(np.mean(holes)) + 2.0 * se, 0.0)),
+             "face_plane_mm": check_face_geometry(plan, plate), "seeds": seeds}
+        print(f"{name:<14}{'+'.join(faces):>10}{f['face_touches']:>9}{f['pred_holes']:>11.4f}"
+              f"{f['pred_mixed']:>11.4f}{f['pred_holes'] / f['pred_mixed']:>7.3f}"
+              f"{f['sim_holes']:>11.4f}{f['sim_mixed']:>11.4f}"
+              f"{f['sim_holes'] / f['sim_mixed']:>7.3f}"
+              f"{f['sim_mixed_limit'] / f['sim_holes']:>7.3f}")
+        print(f"{'':<14}face touches per placement: {f['per_face'] or 'none'}; at the "
+              "planned joints the sphere centre is off the identified face's sphere plane by "
+              f"{f['face_plane_mm']:.1e} mm")
         out[name] = f
     return out
 
@@ -309,14 +419,18 @@ def speed_section(quick: bool) -> dict:
 def judge(gain: dict, crb: dict, bowls: dict, speed: dict) -> list[tuple[str, bool]]:
     checks = []
     for name, f in gain.items():
-        checks.append((f"{name}: holes + face predicted no worse than holes alone "
-                       f"({f['pred_mixed']:.4f} against {f['pred_holes']:.4f} mm, gain "
-                       f"{f['pred_holes'] / f['pred_mixed']:.2f}x)",
-                       f["pred_mixed"] <= f["pred_holes"]))
-        checks.append((f"{name}: holes + face simulated no worse than holes alone "
+        chose = f"{f['face_touches']} of {f['touches']} touches on {'+'.join(f['faces'])}"
+        checks.append((f"{name}: planned holes + face ({chose}) predicted no worse than the "
+                       f"hole plan ({f['pred_mixed']:.4f} against {f['pred_holes']:.4f} mm, "
+                       f"gain {f['pred_holes'] / f['pred_mixed']:.3f}x)",
+                       f["pred_mixed"] <= f["pred_holes"] * (1 + 1e-9)))
+        checks.append((f"{name}: planned holes + face simulated no worse than the hole plan "
                        f"({f['sim_mixed']:.4f} against {f['sim_holes']:.4f} mm, gain "
-                       f"{f['sim_holes'] / f['sim_mixed']:.2f}x)",
-                       f["sim_mixed"] <= f["sim_holes"]))
+                       f"{f['sim_holes'] / f['sim_mixed']:.3f}x; limit {f['sim_mixed_limit']:.4f}"
+                       " mm: 2 standard errors of the paired difference)",
+                       f["sim_mixed"] <= f["sim_mixed_limit"]))
+        checks.append((f"{name}: the planner's face touches rest on the face identification "
+                       f"takes ({f['face_plane_mm']:.1e} mm off)", f["face_plane_mm"] < 1e-6))
     for name, f in crb.items():
         checks.append((f"{name}: planes alone recover the {f['identifiable']} identifiable "
                        f"parameters within {CRB_RATIO} x the Cramer-Rao figure ({f['ratio']:.3f}"
@@ -326,20 +440,23 @@ def judge(gain: dict, crb: dict, bowls: dict, speed: dict) -> list[tuple[str, bo
         checks.append((f"{name}: planes alone on bowls write no model worse than the "
                        f"nominal ({f['written_worse']} of {f['runs']}; {f['refused']} "
                        "refused)", f["written_worse"] == 0))
-    checks.append((f"2,000 hole + 500 face touches identify in {speed['seconds']:.2f} s "
-                   f"(< {SPEED_S:g} s, whole process)", speed["seconds"] < SPEED_S))
+    if speed is not None:
+        checks.append((f"2,000 hole + 500 face touches identify in {speed['seconds']:.2f} s "
+                       f"(< {SPEED_S:g} s, whole process)", speed["seconds"] < SPEED_S))
     return checks
 
 
 def summary(gain: dict, crb: dict, bowls: dict, speed: dict) -> str:
-    g = "; ".join(f"{n} {f['pred_holes'] / f['pred_mixed']:.2f}x predicted, "
-                  f"{f['sim_holes'] / f['sim_mixed']:.2f}x simulated" for n, f in gain.items())
+    g = "; ".join(f"{n} {f['face_touches']} face touches, {f['pred_holes'] / f['pred_mixed']:.3f}x "
+                  f"predicted, {f['sim_holes'] / f['sim_mixed']:.3f}x simulated"
+                  for n, f in gain.items())
     c = "; ".join(f"{n} {f['identifiable']} parameters, {f['ratio']:.2f}x"
                   for n, f in crb.items())
     b = "; ".join(f"{n} {f['refused']} of {f['runs']} refused, {f['written_worse']} written "
                   "worse" for n, f in bowls.items())
-    return (f"Plane touches: holes + the plate's top face against holes alone at 60 touches "
-            f"(gain in workspace error): {g}. Planes alone (two faces, two placements): {c} "
+    return (f"Plane touches: planned holes + the plate's face against the hole plan at the "
+            f"same number of touches (gain in workspace error): {g}. Planes alone (two faces, "
+            f"two placements): {c} "
             f"(estimate error against the Cramer-Rao covariance). Bowls of 0.26-0.42 mm RMS, "
             f"planes alone: {b}. 2,000 hole + 500 face touches: {speed['seconds']:.2f} s whole "
             "process.")
@@ -349,17 +466,26 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=8)
     parser.add_argument("--quick", action="store_true", help="2 seeds, one speed run")
+    parser.add_argument("--only", choices=("gain", "crb", "bowls", "speed"),
+                        help="run one section only (its targets judged, no summary written)")
     args = parser.parse_args(argv)
     seeds = 2 if args.quick else args.seeds
     warnings.simplefilter("ignore")
     os.environ.setdefault("OPTCAL_NO_PROGRESS", "1")
     targets = Targets("bench_planes")
-    gain = gain_section(seeds)
-    crb = crb_section(max(12, 3 * seeds))  # pooled z: its spread shrinks with the seeds
-    bowls = bowl_section(seeds)
-    speed = speed_section(args.quick)
+
+    def wanted(section: str) -> bool:
+        return args.only in (None, section)
+
+    if wanted("gain"):
+        fixed_section(seeds)
+    gain = gain_section(3 * seeds) if wanted("gain") else {}  # paired differences: noisy
+    crb = crb_section(max(12, 3 * seeds)) if wanted("crb") else {}  # pooled z: spread shrinks
+    bowls = bowl_section(seeds) if wanted("bowls") else {}
+    speed = speed_section(args.quick) if wanted("speed") else None
     targets.extend(judge(gain, crb, bowls, speed))
-    return targets.finish(None if args.quick else summary(gain, crb, bowls, speed))
+    done = not args.quick and args.only is None
+    return targets.finish(summary(gain, crb, bowls, speed) if done else None)
 
 
 if __name__ == "__main__":

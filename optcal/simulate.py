@@ -811,6 +811,50 @@ def simulate_face_touches(true_robot: Robot, plate: Plate, rng: np.random.Genera
                           centre_true=np.concatenate(centres))
 
 
+def simulate_planned_face_touches(true_robot: Robot, nominal: Robot, plate: Plate,
+                                  placement, plane, q_plan: np.ndarray,
+                                  rng: np.random.Generator,
+                                  seat_noise: float | Seating = SEAT_NOISE_MM,
+                                  joint_noise: float = JOINT_NOISE, bowl_mm: float = 0.0,
+                                  joint_decimals: int | None = None) -> FaceExperiment:
+    """Face touches at a plan's joints ``q_plan`` (N, n) (``placement``, ``plane`` (N,) its
+    placement and face ids): each rests the true robot's sphere centre where the NOMINAL
+    robot's lies at the planned joints, projected onto the face's sphere plane (moved along
+    the normal by the bowl, ``bowl_height`` over the face's square, and by the seating
+    noise), at the nominal's flange orientation, reached from the planned joints."""
+    placement = np.asarray(placement, dtype=object)
+    plane = np.asarray(plane, dtype=object)
+    q_plan = np.atleast_2d(np.asarray(q_plan, dtype=float))
+    seating = _seating(seat_noise)
+    pose = model_for(nominal).pose(q_plan, nominal.parameters())
+    R = pose[:, :3, :3]
+    planned = sphere_positions(nominal, q_plan)
+    centre = np.zeros_like(planned)
+    for k, (pl, f) in enumerate(zip(placement.tolist(), plane.tolist(), strict=True)):
+        n, d = plate.face_plane_world(f, pl)
+        centre[k] = planned[k] - (planned[k] @ n - d) * n
+        if bowl_mm:
+            c, axes, half = face_extent(plate, f)
+            T = plate.placements[pl].T_world_plate()
+            uv = ((centre[k] - T[:3, 3]) @ T[:3, :3] - c) @ axes
+            centre[k] += bowl_height(uv[None], half, bowl_mm)[0] * n
+        centre[k] += seating.draw(1, rng)[0, 2] * n
+    result = _reach_from(true_robot, centre, R, q_plan, rng)
+    q = result.q
+    if not result.ok.all():
+        raise PlanningError(None, f"{int((~result.ok).sum())} planned face touch(es) cannot "
+                            "be reached by the true robot at the planned flange orientation")
+    touch = np.zeros(len(q), dtype=int)
+    count: dict[tuple, int] = {}
+    for k, key in enumerate(zip(placement.tolist(), plane.tolist(), strict=True)):
+        count[key] = count.get(key, 0) + 1
+        touch[k] = count[key]
+    q_true, q_rec = recorded_joints(true_robot, q, joint_noise, rng, joint_decimals)
+    return FaceExperiment(placement=placement, plane=plane, touch=touch, q_recorded=q_rec,
+                          q_true=q_true, directions=R @ true_robot.tool_axis_unit(),
+                          centre_true=centre)
+
+
 def _cone_directions(axis: np.ndarray, max_tilt: float, count: int, rng: np.random.Generator
                      ) -> tuple[np.ndarray, np.ndarray]:
     """Unit directions (count, 3) uniform on the cap of half-angle ``max_tilt`` (rad) about

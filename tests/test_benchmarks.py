@@ -322,13 +322,17 @@ def test_ipa_ur10_6d(recorded, monkeypatch):
 def test_planes(recorded, monkeypatch):
     module = bench("bench_planes")
     gain = {"ur5": {"pred_holes": 0.14, "pred_mixed": 0.13, "sim_holes": 0.15,
-                    "sim_mixed": 0.14, "seeds": 2}}
+                    "sim_mixed": 0.14, "sim_mixed_limit": 0.155, "seeds": 2, "faces": ["top"],
+                    "face_touches": 4, "touches": 60, "face_plane_mm": 1e-8}}
     crb = {"ur5": {"identifiable": 20, "ratio": 1.0, "rms_z": 1.1, "seeds": 6}}
     bowls = {"ur5": {"runs": 4, "refused": 4, "written_worse": 0, "forced_ratio": 3.0}}
     speed = {"seconds": 1.3, "rows": 2500}
     assert Targets("x").extend(module.judge(gain, crb, bowls, speed)).met
     worse = {"ur5": {**gain["ur5"], "sim_mixed": 0.16}}
     assert not Targets("x").extend(module.judge(worse, crb, bowls, speed)).met
+    for change in ({"pred_mixed": 0.15}, {"face_plane_mm": 0.01}):
+        bad = {"ur5": {**gain["ur5"], **change}}
+        assert not Targets("x").extend(module.judge(bad, crb, bowls, speed)).met
     assert not Targets("x").extend(module.judge(gain, {"ur5": {**crb["ur5"], "ratio": 1.2}},
                                                 bowls, speed)).met
     assert not Targets("x").extend(module.judge(gain, crb, {"ur5": {**bowls["ur5"],
@@ -339,4 +343,5 @@ def test_planes(recorded, monkeypatch):
                            ("bowl_section", bowls)):
         monkeypatch.setattr(module, section, lambda seeds, value=value: value)
     monkeypatch.setattr(module, "speed_section", lambda quick: speed)
+    monkeypatch.setattr(module, "fixed_section", lambda seeds: None)
     assert module.main(["--seeds", "1"]) == 1 and recorded[-1][0] == "bench_planes"

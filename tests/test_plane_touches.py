@@ -193,3 +193,24 @@ def test_information_is_the_schur_complement_of_the_residual_jacobians(holes, wi
     A = problem.information_jacobian(x) * problem.scales
     d = np.sqrt(np.diag(M))
     assert np.abs((A.T @ A - M) / np.outer(d, d)).max() < 0.02
+
+
+def test_planned_face_touches_rest_on_the_face_at_the_planned_orientation():
+    from optcal.model.kinematics import model_for
+    from optcal.simulate import simulate_planned_face_touches
+
+    nominal, plate, truth, _, faces = experiment()
+    q_plan = faces.q_true[:6]
+    rng = np.random.default_rng(1)
+    planned = simulate_planned_face_touches(truth, nominal, plate, faces.placement[:6],
+                                            faces.plane[:6], q_plan, rng, seat_noise=0.0,
+                                            joint_noise=0.0)
+    centre = sphere_positions(truth, planned.q_true)
+    for k, (pl, f) in enumerate(zip(planned.placement, planned.plane, strict=True)):
+        n, d = plate.face_plane_world(f, pl)
+        assert float(n @ centre[k]) == pytest.approx(d, abs=1e-6)  # on the sphere plane
+    R_nom = model_for(nominal).pose(q_plan, nominal.parameters())[:, :3, :3]
+    R_true = model_for(truth).pose(planned.q_true, truth.parameters())[:, :3, :3]
+    assert np.allclose(R_nom, R_true, atol=1e-7)
+    assert list(planned.touch) == [1, 2, 3, 4, 5, 6]
+    assert np.allclose(planned.q_recorded, planned.q_true)

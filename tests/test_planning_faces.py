@@ -169,3 +169,32 @@ def test_plan_command_with_faces(tmp_path, capsys):
                  "--faces", "wall"])
     assert code == 2 and "face 'wall'" in capsys.readouterr().err
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_simulate_touches_a_plans_faces_at_its_planned_joints(plans, tmp_path):
+    from optcal.cli import main
+    from optcal.files.measurements import load_measurements
+    from optcal.model.kinematics import sphere_positions
+
+    _, mixed = plans
+    plan_file, plate_file = tmp_path / "plan.csv", tmp_path / "plate.yaml"
+    mixed.write_csv(plan_file)
+    plate_file.write_text(plate_to_yaml(mixed.plate))
+    out, truth = tmp_path / "d.csv", tmp_path / "t.yaml"
+    assert main(["simulate", str(robot_path("industrial6r")), str(plate_file), "--plan",
+                 str(plan_file), "--out", str(out), "--truth", str(truth),
+                 "--seat-noise", "0", "--joint-noise", "0"]) == 0
+    robot = load_robot(robot_path("industrial6r"))
+    meas = load_measurements(out, robot, mixed.plate)
+    fc, fs = mixed.face_candidates, mixed.face_selection
+    assert meas.is_plane.sum() == len(fs)  # the plan's face touches, no random ones
+    assert meas.is_hole.sum() == len(mixed.selection)
+    true_robot = load_robot(truth)
+    rows = np.flatnonzero(meas.is_plane)
+    centre = sphere_positions(true_robot, meas.q[rows])
+    for k, r in enumerate(rows):
+        n, d = mixed.plate.face_plane_world(meas.plane[r], meas.placement[r])
+        assert float(n @ centre[k]) == pytest.approx(d, abs=1e-6)
+    # near the planned joints (the true robot differs from the nominal by a little)
+    gap = np.abs(meas.q[rows][:, None, :] - fc.q[fs][None, :, :]).max(axis=2).min(axis=1)
+    assert gap.max() < 0.05  # rad

@@ -59,7 +59,8 @@ def add_arguments(parser) -> None:
                         help="where the plate file declares faces: rest the probe N times on "
                         "every face at every placement (plane rows), at points spread over "
                         "the face, with the seating noise along the face's normal (default "
-                        "12; 0: no face touches)")
+                        "12, or 0 when the --plan holds face touches: those are touched at "
+                        "their planned joints; 0: no random face touches)")
     parser.add_argument("--face-bowl", type=float, default=0.0, metavar="MM",
                         help="make every face a shallow bowl (a paraboloid, lowest at its "
                         "centre) of MM RMS about its best plane, as real tables are (default "
@@ -105,7 +106,10 @@ def _check_options(args):
 
 
 def _touch_plan(args, robot, plate):
-    """(placements to touch, plan dict or None) from --placements and --plan."""
+    """(placements to touch, plan dict or None, the plan's face touches (placement, plane,
+    q) or None) from --placements and --plan."""
+    import numpy as np
+
     from optcal.exceptions import DataError
     from optcal.files.measurements import load_measurements
 
@@ -116,9 +120,17 @@ def _touch_plan(args, robot, plate):
         if unknown:
             raise DataError(args.plate, f"placement '{unknown[0]}' is not in the plate file "
                             f"(known: {', '.join(plate.placements)})", column="placements")
-    plan = None
+    plan = face_plan = None
     if args.plan:
         planned = load_measurements(args.plan, robot, plate)
+        for k in np.flatnonzero(planned.is_plane):
+            if planned.plane[k] not in plate.faces:
+                raise DataError(args.plan, f"face '{planned.plane[k]}' is not declared in the "
+                                "plate file's faces:", line=int(planned.lines[k]),
+                                column="plane")
+        rows = np.flatnonzero(planned.is_plane)
+        if rows.size:
+            face_plan = (planned.placement[rows], planned.plane[rows], planned.q[rows])
         if planned.is_point.any():
             k = int(planned.lines[planned.is_point][0])
             raise DataError(args.plan, "a plan for --plan holds touches only (this row has "
@@ -131,7 +143,10 @@ def _touch_plan(args, robot, plate):
                             column="placement")
         if placements is None:
             placements = [p for p in plate.placements if any(k[0] == p for k in plan)]
-    return placements, plan
+        if face_plan is not None:
+            keep = np.isin(face_plan[0], placements)
+            face_plan = tuple(v[keep] for v in face_plan) if keep.any() else None
+    return placements, plan, face_plan
 
 
 def _point_plan(args, robot) -> dict:
@@ -179,6 +194,7 @@ def run(args) -> int:
         perturb_robot,
         perturb_terms,
         simulate_face_touches,
+        simulate_planned_face_touches,
         simulate_points,
         simulate_touches,
     )
@@ -186,7 +202,8 @@ def run(args) -> int:
     _check_options(args)
     robot = load_robot(args.robot)
     plate = load_plate(args.plate) if args.plate else None
-    placements, plan = _touch_plan(args, robot, plate) if plate else (None, None)
+    placements, plan, face_plan = _touch_plan(args, robot, plate) if plate \
+        else (None, None, None)
     instruments = 1 if args.instruments is None else args.instruments
     if plate is not None and args.points is not None:
         clash = [f"T{k}" for k in range(1, instruments + 1) if f"T{k}" in plate.placements]
@@ -218,12 +235,24 @@ def run(args) -> int:
                                          exp.q_recorded))
         holes = len(set(zip(exp.placement, exp.hole, strict=True)))
         counts.append(f"{len(exp.q_recorded)} touches ({holes} holes)")
-    per_face = FACE_TOUCHES if args.face_touches is None else args.face_touches
+    default_faces = 0 if face_plan is not None else FACE_TOUCHES  # a plan's own face rows
+    per_face = default_faces if args.face_touches is None else args.face_touches
+    if face_plan is not None:
+        faces = simulate_planned_face_touches(truth, robot, plate, *face_plan, rng,
+                                              seat_noise=seating, joint_noise=args.joint_noise,
+                                              bowl_mm=args.face_bowl,
+                                              joint_decimals=args.joint_decimals)
+        frames.append(measurements_frame(robot, faces.placement, [""] * len(faces.plane),
+                                         faces.touch, faces.q_recorded, plane=faces.plane))
+        counts.append(f"{len(faces.plane)} planned plane touches "
+                      f"({len(set(zip(faces.placement, faces.plane, strict=True)))} faces)")
     if plate is not None and plate.faces and per_face > 0:
         faces = simulate_face_touches(truth, plate, rng, touches=per_face,
                                       placements=placements, seat_noise=seating,
                                       joint_noise=args.joint_noise, bowl_mm=args.face_bowl,
                                       joint_decimals=args.joint_decimals)
+        if face_plan is not None:  # numbered after the planned ones
+            faces = replace(faces, touch=faces.touch + len(face_plan[0]))
         frames.append(measurements_frame(robot, faces.placement, [""] * len(faces.plane),
                                          faces.touch, faces.q_recorded, plane=faces.plane))
         counts.append(f"{len(faces.plane)} plane touches "
