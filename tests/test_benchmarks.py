@@ -345,3 +345,17 @@ def test_planes(recorded, monkeypatch):
     monkeypatch.setattr(module, "speed_section", lambda quick: speed)
     monkeypatch.setattr(module, "fixed_section", lambda seeds: None)
     assert module.main(["--seeds", "1"]) == 1 and recorded[-1][0] == "bench_planes"
+
+
+def test_mixed(recorded, monkeypatch, tmp_path):
+    module = bench("bench_mixed")
+    assert Targets("x").extend(module.judge(1.5, 3500)).met
+    assert not Targets("x").extend(module.judge(2.5, 3500)).met
+    frame, plate = module.mixed_frame(sigmas=True)
+    assert len(frame) == 3500 and (frame["plane"] == "top").sum() == 500
+    six = frame[frame["placement"].str.startswith("T")]
+    assert len(six) == 1000 and six[["rx", "ry", "rz", "srx"]].notna().all().all()
+    monkeypatch.setattr(module, "timed_runs", lambda *a: (2.5, 2.0, "done"))
+    monkeypatch.setattr(module, "write_files", lambda tmp, sigmas: (tmp_path / "d.csv",
+                                                                    tmp_path / "p.yaml", 3500))
+    assert module.main([]) == 1 and recorded[-1][0] == "bench_mixed"
