@@ -84,9 +84,10 @@ def six_d_rows(truth, rng: np.random.Generator) -> dict[str, np.ndarray]:
             **{key: np.concatenate(out[key]) for key in ("q", "xyz", "rxyz")}}
 
 
-def mixed_frame(seed: int = 4, sigmas: bool = False):
+def mixed_frame(seed: int = 4, sigmas: bool = False, orientations: bool = True):
     """(the measurement table, the plate) of the mixed file; ``sigmas``: the 6D rows carry
-    the tracker's 1-sigma columns ``sx, sy, sz, srx, sry, srz``."""
+    the tracker's 1-sigma columns ``sx, sy, sz, srx, sry, srz``; ``orientations`` False:
+    the tracker rows carry their positions only (what the rest of the file costs)."""
     import pandas as pd
 
     from optcal.files.measurements import measurements_frame
@@ -103,9 +104,11 @@ def mixed_frame(seed: int = 4, sigmas: bool = False):
     six = six_d_rows(truth, rng)
     n6 = len(six["q"])
     points = {axis: six["xyz"][:, k] for k, axis in enumerate("xyz")}
-    points.update({f"r{axis}": six["rxyz"][:, k] for k, axis in enumerate("xyz")})
+    if orientations:
+        points.update({f"r{axis}": six["rxyz"][:, k] for k, axis in enumerate("xyz")})
     if sigmas:
         points.update({f"s{axis}": np.full(n6, POINT_NOISE_MM) for axis in "xyz"})
+    if sigmas and orientations:
         points.update({f"sr{axis}": np.full(n6, ROTATION_NOISE_DEG) for axis in "xyz"})
     frame = pd.concat([
         measurements_frame(nominal, holes.placement[keep], holes.hole[keep],
@@ -118,9 +121,10 @@ def mixed_frame(seed: int = 4, sigmas: bool = False):
     return frame, plate
 
 
-def write_files(tmp: Path, sigmas: bool = False) -> tuple[Path, Path, int]:
+def write_files(tmp: Path, sigmas: bool = False, orientations: bool = True
+                ) -> tuple[Path, Path, int]:
     """(data file, plate file, rows) of the mixed file written in ``tmp``."""
-    frame, plate = mixed_frame(sigmas=sigmas)
+    frame, plate = mixed_frame(sigmas=sigmas, orientations=orientations)
     data, plate_file = tmp / "mixed.csv", tmp / "plate.yaml"
     frame.to_csv(data, index=False, lineterminator="\n")
     plate_file.write_text(plate_to_yaml(plate))
@@ -183,15 +187,19 @@ def main(argv: list[str] | None = None) -> int:
                         help="also profile one identification in process")
     parser.add_argument("--sigmas", action="store_true",
                         help="the 6D rows carry the tracker's 1-sigma columns")
+    parser.add_argument("--positions-only", action="store_true",
+                        help="the tracker rows without their orientations (not judged: what "
+                        "the rest of the file costs)")
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore")
     os.environ.setdefault("OPTCAL_NO_PROGRESS", "1")
     targets = Targets("bench_mixed")
     with tempfile.TemporaryDirectory() as tmp:
-        data, plate_file, rows = write_files(Path(tmp), args.sigmas)
+        data, plate_file, rows = write_files(Path(tmp), args.sigmas, not args.positions_only)
         out = Path(tmp) / "cal.yaml"
         seconds, cpu, text = timed_runs(data, plate_file, out, 1 if args.quick else 3)
-        print(f"== {rows:,} rows ({HOLE_TOUCHES:,} hole, {FACE_TOUCHES} face, {POINTS:,} 6D), "
+        kind = "tracker points without orientation" if args.positions_only else "6D"
+        print(f"== {rows:,} rows ({HOLE_TOUCHES:,} hole, {FACE_TOUCHES} face, {POINTS:,} {kind}), "
               f"optcal identify --plate, whole process: {seconds:.2f} s wall, {cpu:.2f} s "
               f"CPU ({load()}) ==")
         lines = text.strip().splitlines()
@@ -200,6 +208,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"({len(flagged)} rows flagged as outliers)")
         if args.profile:
             profile(data, plate_file, out)
+    if args.positions_only:
+        targets.unjudged("the mixed file's speed", "--positions-only: the tracker rows carry "
+                         "no orientation")
+        return targets.finish(None)
     targets.extend(judge(seconds, rows))
     summary = (f"Mixed file ({HOLE_TOUCHES:,} hole + {FACE_TOUCHES} face touches + {POINTS:,}"
                f" 6D points, ur5): {seconds:.2f} s whole process")

@@ -355,7 +355,8 @@ def test_mixed(recorded, monkeypatch, tmp_path):
     assert len(frame) == 3500 and (frame["plane"] == "top").sum() == 500
     six = frame[frame["placement"].str.startswith("T")]
     assert len(six) == 1000 and six[["rx", "ry", "rz", "srx"]].notna().all().all()
+    assert "rx" not in module.mixed_frame(orientations=False)[0].columns
     monkeypatch.setattr(module, "timed_runs", lambda *a: (2.5, 2.0, "done"))
-    monkeypatch.setattr(module, "write_files", lambda tmp, sigmas: (tmp_path / "d.csv",
-                                                                    tmp_path / "p.yaml", 3500))
+    monkeypatch.setattr(module, "write_files", lambda tmp, sigmas, orientations: (
+        tmp_path / "d.csv", tmp_path / "p.yaml", 3500))
     assert module.main([]) == 1 and recorded[-1][0] == "bench_mixed"
