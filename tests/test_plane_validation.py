@@ -98,3 +98,48 @@ def test_identify_refuses_planes_alone_on_a_bowl_and_force_writes(tmp_path, caps
     assert main(args) != 0 and not out.exists()
     assert "plane touches alone" in capsys.readouterr().err
     assert main(args + ["--force"]) == 0 and out.exists()
+
+
+def _few_touches(seed, bowl_mm, scale):
+    """Holes (3 touches each) and the top face (8 per placement) of the plate, identified
+    with --plate, and with --force."""
+    from optcal.model.robot import load_robot
+    from optcal.simulate import perturb_robot, simulate_face_touches, simulate_touches
+    from tests.conftest import robot_path
+
+    nominal = load_robot(robot_path("ur5"))
+    plate = face_plate()
+    rng = np.random.default_rng(seed)
+    truth = perturb_robot(nominal, rng, scale=scale)
+    he = simulate_touches(truth, plate, rng, touches=3)
+    fe = simulate_face_touches(truth, plate, rng, touches=8, bowl_mm=bowl_mm)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return identify(nominal, measurements(nominal, he, fe, plate), plate, terms=())
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_with_holes_flat_faces_touched_a_few_times_are_kept(seed):
+    # two surfaces predict each other no better than the holes do: that is no reason to
+    # drop touches that fit flat
+    planes = _few_touches(seed, 0.0, 1.0).fit["choices"]["planes"]
+    assert planes["kept"] and planes["flat"] and planes["dropped_rows"] == 0
+    assert planes["surfaces_se_mm2"] is None  # two surfaces: not judged
+
+
+def test_with_holes_a_bowl_whose_rim_the_loss_flags_is_left_out():
+    result = _few_touches(2, 0.26, 0.2)
+    planes = result.fit["choices"]["planes"]
+    assert not planes["kept"] and not planes["flat"] and planes["dropped_rows"] == 16
+
+
+def test_surfaces_worse_needs_a_clear_loss_over_enough_surfaces():
+    from optcal.identify.choices import surfaces_worse
+
+    def figure(pairs):
+        return {"surfaces": [{"held_out_rms_mm": h, "without_planes_rms_mm": b}
+                             for h, b in pairs]}
+
+    assert surfaces_worse(figure([(0.2, 0.1), (0.3, 0.1)])) == (False, None)
+    assert surfaces_worse(figure([(0.2, 0.1), (0.21, 0.1), (0.19, 0.1)]))[0]
+    assert not surfaces_worse(figure([(0.2, 0.1), (0.05, 0.1), (0.12, 0.1)]))[0]

@@ -83,6 +83,8 @@ TAU_FLOOR_NM = 1.0  # torques below this do not scale a compliance prior up furt
 TORQUE_SAMPLES = 500
 SURFACE_GAIN = 0.2  # plane touches alone: held-out surfaces this much flatter than nominal
 FLAT_RATIO = 2.0  # with other data: surfaces flat within this times their per-axis noise
+SURFACE_SE = 2.0  # with other data: held-out surfaces worse by this many standard errors
+MIN_SURFACES_SE = 3  # surfaces needed for a standard error of the held-out comparison
 
 Fit = Callable[[Robot, Measurements, Plate | None, IdentifyOptions], IdentificationResult]
 
@@ -381,6 +383,42 @@ def choose_families(robot: Robot, meas: Measurements, plate: Plate | None,
 
 
 # --------------------------------------------------------------------- plane touches
+def plane_flatness(problem: IdentificationProblem, outcome: FitOutcome) -> tuple[float, float]:
+    """(the other data's noise, the plane touches' RMS distance from their planes), mm per
+    residual dimension: every plane touch of the fit, those its loss left out too (the
+    rim of a bowl is what a robust loss flags first), against the used position rows of
+    the other data (an orientation's rows left out, a weighted row divided by its weight),
+    each row counted by its residual's dimensions (3 for a point, 1 along a normal)."""
+    obs = problem.observations
+    res = problem.residuals(outcome.x)
+    scale = obs.probe_scale()
+    sq = np.sum(res ** 2, axis=1) / np.where(scale > 0, scale, 1.0) ** 2
+    dims = problem.residual_dims
+    planes = problem.meas.plane[problem.rows] != ""
+    others = (outcome.weights > 0) & ~planes & obs.position_rows()
+    noise = math.sqrt(float(np.sum(sq[others])) / max(float(np.sum(dims[others])), 1.0))
+    on_planes = math.sqrt(float(np.sum(sq[planes])) / max(float(np.sum(dims[planes])), 1.0))
+    return noise, on_planes
+
+
+def surfaces_worse(figure: dict) -> tuple[bool, float | None]:
+    """(held-out surfaces predicted worse with the plane touches than without them by more
+    than ``SURFACE_SE`` standard errors, that standard error in mm^2 (None under
+    ``MIN_SURFACES_SE`` surfaces: not judged, False)): the mean over the surfaces of
+    held^2 - without^2 against its standard error over the surfaces. A surface held out is
+    predicted from the others: one surface's touches inform the model mostly near that
+    surface, so a few surfaces predict each other no better than the other data does
+    even where their touches help; only a clear loss says the planes taught the model
+    something that does not hold."""
+    pairs = [(s["held_out_rms_mm"], s["without_planes_rms_mm"]) for s in figure["surfaces"]
+             if s["held_out_rms_mm"] is not None and s["without_planes_rms_mm"] is not None]
+    if len(pairs) < MIN_SURFACES_SE:
+        return False, None
+    d = np.array([h * h - b * b for h, b in pairs])
+    se = float(np.std(d, ddof=1) / math.sqrt(len(d)))
+    return bool(float(np.mean(d)) > SURFACE_SE * se), se
+
+
 def choose_planes(robot: Robot, meas: Measurements, plate: Plate | None,
                   opts: IdentifyOptions, result: IdentificationResult, fit: Fit
                   ) -> tuple[IdentificationResult, Measurements, dict | None]:
@@ -388,13 +426,13 @@ def choose_planes(robot: Robot, meas: Measurements, plate: Plate | None,
     (``optcal.identify.crossval.surfaces``) support them.
 
     With other data (touches of holes, instrument points) the plane touches stay when the
-    fit without a surface predicts it better than the fit without plane data does, and the
-    fit leaves the plane touches within ``FLAT_RATIO`` times the other rows' per-axis
-    residual off their planes (a face that is not flat cannot be fitted flat, and what the
-    kinematics absorb of its shape is no robot error); otherwise they are dropped and the
-    rest fitted again. Plane touches alone must predict held-out surfaces
-    ``SURFACE_GAIN`` flatter than the nominal does; otherwise the choice says ``refused``
-    (the result is then not written, ``optcal.identify.checks.assess``)."""
+    fit leaves them within ``FLAT_RATIO`` times the other rows' noise off their planes
+    (``plane_flatness``: a face that is not flat cannot be fitted flat, and what the
+    kinematics absorb of its shape is no robot error) and the surfaces held out are not
+    predicted clearly worse than by the fit without plane data (``surfaces_worse``);
+    otherwise they are dropped and the rest fitted again. Plane touches alone must predict
+    held-out surfaces ``SURFACE_GAIN`` flatter than the nominal does; otherwise the choice
+    says ``refused`` (the result is then not written, ``optcal.identify.checks.assess``)."""
     if result.fit_state is None or not np.any(meas.is_plane):
         return result, meas, None
     problem, outcome = result.fit_state
@@ -411,23 +449,23 @@ def choose_planes(robot: Robot, meas: Measurements, plate: Plate | None,
         {"label": "with plane touches", "predicted_rms_mm": held, "spread_mm": None},
         {"label": base_label, "predicted_rms_mm": base, "spread_mm": None}])
     if others.any():
-        res = problem.residuals(outcome.x)
-        noise = float(np.sqrt(np.mean(res[others] ** 2)))  # per axis
-        on_planes = float(np.sqrt(np.mean(np.sum(res[used & plane_rows] ** 2, axis=1))))
+        noise, on_planes = plane_flatness(problem, outcome)
         flat = on_planes <= FLAT_RATIO * noise
+        worse, se = surfaces_worse(figure)
         choice.update(other_noise_mm=noise, plane_residual_mm=on_planes, flat=bool(flat),
-                      kept=bool(figure["supported"] and flat))
+                      surfaces_worse=worse, surfaces_se_mm2=se,
+                      kept=bool(flat and not worse))
         if choice["kept"]:
             choice.update(chosen="with plane touches", reason=(
-                f"held-out surfaces {held:.3g} mm RMS off their planes, {base:.3g} mm "
-                f"without plane touches; fitted, {on_planes:.3g} mm off, within "
-                f"{FLAT_RATIO:g} x the other rows' {noise:.3g} mm"))
+                f"fitted, {on_planes:.3g} mm RMS off their planes, within {FLAT_RATIO:g} x "
+                f"the other rows' {noise:.3g} mm; held-out surfaces {held:.3g} mm, "
+                f"{base:.3g} mm without plane touches"))
             return result, meas, choice
         why = ("the surfaces are not flat within the other touches' noise (the fit leaves "
                f"them {on_planes:.3g} mm RMS off their planes, the other rows "
                f"{noise:.3g} mm per axis)" if not flat else
-               f"held-out surfaces are predicted no better with them ({held:.3g} mm against "
-               f"{base:.3g} mm)")
+               f"held-out surfaces are predicted worse with them ({held:.3g} mm against "
+               f"{base:.3g} mm, by more than {SURFACE_SE:g} standard errors)")
         keep = np.flatnonzero(~np.asarray(meas.is_plane, dtype=bool))
         choice.update(dropped_rows=int(len(meas) - len(keep)),
                       why=f"plane touches left out of the fit: {why}",
