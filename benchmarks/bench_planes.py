@@ -14,8 +14,9 @@ Targets (exit 1 on a miss):
   the hole plan it starts from is the plan without faces. On every bundled robot: never
   worse, as predicted (the plan's figures: the predicted 1-sigma position error over the
   workspace) and as simulated (both plans simulated with the same true robots and seeds at
-  the planned joints, ``identify --plate``, the workspace RMS error against the truth after
-  the best rigid alignment over 300 random configurations, RMS over the seeds; worse only
+  the planned joints, ``identify --plate`` with its plane validation, the workspace RMS
+  error against the truth after the best rigid alignment over 300 random configurations,
+  RMS over the seeds; worse only
   within twice the standard error of the seeds' paired difference); how many face touches
   the planner chose and the gain are printed. Printed, not judged: a fixed 48 hole + 12 face
   touches against 60 hole touches at random orientations (5 per hole; 4 per hole and 6 on
@@ -252,14 +253,17 @@ def gain_section(seeds: int) -> dict[str, dict]:
         nominal = load_robot(robot_path(name))
         plan, plate, faces = face_plan(nominal, seed=1)
         sim = {False: [], True: []}
+        kept = 0
         for seed in range(seeds):
             q_region = random_configurations(nominal, REGION, np.random.default_rng(seed))
             rng = np.random.default_rng(700 + seed)
             truth = perturb_robot(nominal, rng)
             for with_faces, meas in zip((False, True), simulate_plans(truth, nominal, plate,
                                                                       plan, rng), strict=True):
-                result = fit(nominal, meas, plate, choose_planes=False)
+                result = fit(nominal, meas, plate)  # as identify --plate: planes validated
                 sim[with_faces].append(workspace_error(result.robot, truth, q_region))
+                planes = (result.fit.get("choices") or {}).get("planes")
+                kept += bool(with_faces and planes and planes["kept"])
         holes, mixed = np.square(sim[False]), np.square(sim[True])
         diff = mixed - holes  # paired: the same truth and noise seeds
         se = float(np.std(diff, ddof=1) / math.sqrt(len(diff))) if len(diff) > 1 else 0.0
@@ -268,12 +272,15 @@ def gain_section(seeds: int) -> dict[str, dict]:
              "pred_holes": plan.faces["holes_only_mm"], "pred_mixed": plan.faces["with_faces_mm"],
              "sim_holes": rms(sim[False]), "sim_mixed": rms(sim[True]),
              "sim_mixed_limit": math.sqrt(max(float(np.mean(holes)) + 2.0 * se, 0.0)),
-             "face_plane_mm": check_face_geometry(plan, plate), "seeds": seeds}
+             "face_plane_mm": check_face_geometry(plan, plate), "seeds": seeds,
+             "planes_kept": kept}
         print(f"{name:<14}{'+'.join(faces):>10}{f['face_touches']:>9}{f['pred_holes']:>11.4f}"
               f"{f['pred_mixed']:>11.4f}{f['pred_holes'] / f['pred_mixed']:>7.3f}"
               f"{f['sim_holes']:>11.4f}{f['sim_mixed']:>11.4f}"
               f"{f['sim_holes'] / f['sim_mixed']:>7.3f}"
               f"{f['sim_mixed_limit'] / f['sim_holes']:>7.3f}")
+        print(f"{'':<14}face touches kept by the plane validation in {kept} of {seeds} "
+              "simulated runs")
         print(f"{'':<14}face touches per placement: {f['per_face'] or 'none'}; at the "
               "planned joints the sphere centre is off the identified face's sphere plane by "
               f"{f['face_plane_mm']:.1e} mm")
