@@ -13,8 +13,9 @@ six-hole plate's holes at its two placements, 500 touches of its declared top fa
 placement), 1,000 6D rows (position and orientation of the target frame) from two tracker
 set-ups (500 each), seat noise 0.01 mm, point noise 0.01 mm, orientation noise 0.005 deg.
 
-Target (exit 1 on a miss): ``optcal identify ROBOT DATA --plate PLATE`` identifies it in
-under 2 s, whole process (best of 3 runs).
+Targets (exit 1 on a miss): ``optcal identify ROBOT DATA --plate PLATE`` identifies it in
+under 2 s, whole process (best of 3 runs), and fits the data it was drawn from: at most
+1 % of the rows flagged as outliers (a fast fit that discards the data would not count).
 """
 
 # ruff: noqa: E402  (imports after putting the repository root on sys.path)
@@ -52,6 +53,7 @@ ROBOT = "ur5"
 HOLE_TOUCHES, FACE_TOUCHES, POINTS = 2000, 500, 1000
 SETUPS = 2
 SPEED_S = 2.0
+FLAGGED_SHARE = 0.01  # rows flagged as outliers, at most this share of the file
 POINT_NOISE_MM, ROTATION_NOISE_DEG = 0.01, 0.005
 TOP = Face("top", (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
 # the tracker set-ups: T_world_instrument (xyz mm, Euler xyz deg) and the target frame's
@@ -174,10 +176,12 @@ def profile(data: Path, plate_file: Path, out: Path, top: int = 25) -> None:
     pstats.Stats(profiler).sort_stats("cumulative").print_stats(top)
 
 
-def judge(seconds: float, rows: int) -> list[tuple[str, bool]]:
+def judge(seconds: float, rows: int, flagged: int) -> list[tuple[str, bool]]:
     return [(f"a mixed file of {HOLE_TOUCHES:,} hole touches, {FACE_TOUCHES} face touches and "
              f"{POINTS:,} 6D points ({rows:,} rows) identifies in {seconds:.2f} s "
-             f"(< {SPEED_S:g} s, whole process, best of runs)", seconds < SPEED_S)]
+             f"(< {SPEED_S:g} s, whole process, best of runs)", seconds < SPEED_S),
+            (f"the mixed file fitted: {flagged} of {rows:,} rows flagged as outliers (at most "
+             f"{100 * FLAGGED_SHARE:g} %)", flagged <= FLAGGED_SHARE * rows)]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -212,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
         targets.unjudged("the mixed file's speed", "--positions-only: the tracker rows carry "
                          "no orientation")
         return targets.finish(None)
-    targets.extend(judge(seconds, rows))
+    targets.extend(judge(seconds, rows, len(flagged)))
     summary = (f"Mixed file ({HOLE_TOUCHES:,} hole + {FACE_TOUCHES} face touches + {POINTS:,}"
                f" 6D points, ur5): {seconds:.2f} s whole process")
     return targets.finish(None if args.quick else summary)

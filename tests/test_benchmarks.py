@@ -349,8 +349,9 @@ def test_planes(recorded, monkeypatch):
 
 def test_mixed(recorded, monkeypatch, tmp_path):
     module = bench("bench_mixed")
-    assert Targets("x").extend(module.judge(1.5, 3500)).met
-    assert not Targets("x").extend(module.judge(2.5, 3500)).met
+    assert Targets("x").extend(module.judge(1.5, 3500, 3)).met
+    assert not Targets("x").extend(module.judge(2.5, 3500, 3)).met
+    assert not Targets("x").extend(module.judge(1.5, 3500, 400)).met
     frame, plate = module.mixed_frame(sigmas=True)
     assert len(frame) == 3500 and (frame["plane"] == "top").sum() == 500
     six = frame[frame["placement"].str.startswith("T")]
