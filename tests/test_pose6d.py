@@ -343,3 +343,24 @@ def test_ipopt_and_gauss_newton_agree_on_6d_rows(industrial):
     assert nlp.fit["n_used_orientation_rows"] == 3 * 30
     assert "30 data rows and 90 orientation rows (30 orientations, 3 rows each) used" \
         in nlp.table()
+
+
+def test_the_weighting_counts_a_face_touch_by_its_distance_to_the_plane(tmp_path):
+    """Plane touches beside 6D rows: their residual is the distance along the face's normal
+    (one dimension), not the offset in the plane from their start, so the position noise
+    the weighting estimates is the data's and the fit flags nothing."""
+    from benchmarks.bench_mixed import ROBOT, write_files
+    from benchmarks.harness import robot_path
+    from optcal.files.measurements import load_measurements
+    from optcal.files.plate import load_plate
+    from optcal.identify import identify
+    from optcal.model.robot import load_robot
+
+    data, plate_file, rows = write_files(tmp_path)
+    robot, plate = load_robot(robot_path(ROBOT)), load_plate(plate_file)
+    meas = load_measurements(data, robot, plate)
+    assert meas.is_plane.any() and meas.has_orientation.any() and meas.is_hole.any()
+    result = _quiet(identify, robot, meas, plate, validation=False)
+    w = result.fit["orientation"]["weighting"]
+    assert w["noise_position_mm"] < 0.05  # the simulated noise is 0.01-0.02 mm per axis
+    assert int(np.sum(result.fit_state[1].weights == 0)) <= rows // 100

@@ -17,7 +17,8 @@ from optcal.exceptions import UnidentifiableError
 from optcal.files.measurements import Measurements
 from optcal.identify.options import IdentifyOptions
 
-WEIGHTING_ROUNDS = 3  # variance-component rounds (lambda moves by < 1 % after two)
+WEIGHTING_ROUNDS = 3  # variance-component rounds at most (lambda moves by < 1 % after two)
+WEIGHTING_SETTLED = 0.02  # a round whose noise figures moved by less than this is the last
 POSITION_FLOOR_MM = 1e-3  # residual sigmas below these floors weigh as the floors: data
 ORIENTATION_FLOOR_DEG = 1e-4  # fitted to numerical noise keep a sane ratio (573 mm per rad)
 WEIGHT_FACTORS = (1.0, 3.0, 10.0, 30.0, 100.0, 1000.0)  # orientation sigma x its noise
@@ -47,16 +48,17 @@ def _quick(opts: IdentifyOptions, noise: tuple[float, float] | None) -> Identify
 
 
 def _squares(problem, x: np.ndarray, used: np.ndarray):
-    """Per used row: (position residual^2 / 3 mm^2, its own sigma^2), and per orientation
-    (error^2 / 3 rad^2, its own sigma^2), the rows' weights taken out."""
+    """Per used row: (position residual^2 per residual dimension mm^2 (3, or 1 for a row
+    measured along a normal), its own sigma^2), and per orientation (error^2 / 3 rad^2, its
+    own sigma^2), the rows' weights taken out."""
     pos = problem.probe_points(problem.parameters_of(x))
     p_sq, p_own, r_sq, r_own = [], [], [], []
     for o, v, s in zip(problem.observations, problem.observations.parts(problem.nuisance_of(x)),
                        problem.observations.spans, strict=True):
         rows = o.position_rows() & used[s]
         scale = np.where(o.probe_scale() > 0, o.probe_scale(), 1.0)
-        r = (pos[s] - o.targets(v)) / scale[:, None]
-        p_sq.append(np.sum(r[rows] ** 2, axis=1) / 3.0)
+        r = o.residuals(v, pos[s]) / scale[:, None]
+        p_sq.append(np.sum(r[rows] ** 2, axis=1) / o.residual_dims()[rows])
         p_own.append(o.instrument_sigmas()[0][rows] ** 2)
         r_sq.append(np.radians(o.rotation_errors_deg(pos[s], v, used[s])) ** 2 / 3.0)
         r_own.append(o.rotation_sigmas(used[s]) ** 2)
@@ -90,7 +92,7 @@ def weighting(robot, meas: Measurements, plate, opts: IdentifyOptions
     they do not explain, per axis for positions (mm) and orientations (rad), estimated by
     variance components: quick geometry fits, each round's residuals giving the next
     round's noise."""
-    from optcal.identify import build_problem, solve
+    from optcal.identify import build_problem
 
     if not has_orientations(meas):
         return opts, None
@@ -101,7 +103,7 @@ def weighting(robot, meas: Measurements, plate, opts: IdentifyOptions
         mm, rad = opts.orientation_noise
         return opts, {"source": "given", "noise_position_mm": float(mm),
                       "noise_orientation_deg": math.degrees(rad), "rows_sigmas": own}
-    noise, history = None, []
+    noise, history, state = None, [], None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for _ in range(WEIGHTING_ROUNDS):
@@ -109,20 +111,25 @@ def weighting(robot, meas: Measurements, plate, opts: IdentifyOptions
                 problem = build_problem(robot, meas, plate, _quick(opts, noise))
             except UnidentifiableError:
                 return opts, None
-            result = solve(problem)
-            _, outcome = result.fit_state
-            noise = unexplained_noise(problem, outcome.x, outcome.weights > 0)
+            if state is not None and len(state[1].x) == len(problem.x0):  # warm start: only
+                problem = replace(problem, x0=state[1].x)  # the rows' weights changed
+            state = _fit(problem)
+            before, noise = noise, unexplained_noise(state[0], state[1].x, state[1].weights > 0)
             if not all(math.isfinite(v) for v in noise):
                 return opts, None
             history.append({"noise_position_mm": noise[0],
                             "noise_orientation_deg": math.degrees(noise[1])})
+            if before is not None and all(abs(n / b - 1.0) < WEIGHTING_SETTLED
+                                          for n, b in zip(noise, before, strict=True)):
+                break
     if opts.orientation_sigma_factor is not None:
         factor, choice = float(opts.orientation_sigma_factor), None
         if not (math.isfinite(factor) and factor > 0):
             from optcal.exceptions import ModelError
             raise ModelError(f"the orientation weight must be a positive number, got {factor}")
     else:
-        factor, choice = choose_orientation_weight(robot, meas, plate, opts, noise)
+        setups = len(set(meas.placement[meas.has_orientation].tolist()))
+        factor, choice = choose_orientation_weight(opts, state, setups)
     used = (noise[0], noise[1] * factor)
     return replace(opts, orientation_noise=used), {
         "source": "estimated", "noise_position_mm": noise[0],
@@ -143,38 +150,41 @@ def weighting(robot, meas: Measurements, plate, opts: IdentifyOptions
 
 
 def _factor_label(f: float) -> str:
-    return f"{f:g} x" + (" (variance components)" if f == 1.0 else " (positions first)" if f == POSITIONS_FIRST else
+    return f"{f:g} x" + (" (variance components)" if f == 1.0 else
+                         " (positions first)" if f == POSITIONS_FIRST else
                          " (about positions only)" if f == max(WEIGHT_FACTORS) else "")
 
 
-def choose_orientation_weight(robot, meas: Measurements, plate, opts: IdentifyOptions,
-                              noise: tuple[float, float]) -> tuple[float, dict | None]:
+def _fit(problem):
+    """(problem with its fitted prior, outcome) of the staged fit alone (no result)."""
+    from optcal.identify.fit import fitted_problem
+    from optcal.identify.solvers import solver_for
+
+    outcome = solver_for(problem.options.method).fit(problem)
+    return fitted_problem(problem, outcome), outcome
+
+
+def choose_orientation_weight(opts: IdentifyOptions, state, setups: int
+                              ) -> tuple[float, dict | None]:
     """(factor, choice) of how much the orientations weigh: their estimated noise weighted
     as each of ``WEIGHT_FACTORS`` times itself, scored by the blocked "predicted on new
     poses" validation of the positions (``optcal.identify.choices.rank``: whole set-ups, or
-    regions of the joint space within one, held out), all from one linearisation of a
-    geometry fit with the variance components as they are (a factor f scales the
-    orientation rows' weights by 1 / f^2). ``POSITIONS_FIRST`` stays unless, with 6D rows
-    from two or more set-ups (whole set-ups held out), another predicts the held-out
-    positions better (``optcal.identify.choices.pick``); with one set-up it stays."""
-    from optcal.identify import build_problem, solve
+    regions of the joint space within one, held out), all from one linearisation: the last
+    variance-component round's geometry fit ``state`` (problem, outcome), whose noise moved
+    by less than ``WEIGHTING_SETTLED`` (a factor f scales the orientation rows' weights by
+    1 / f^2). ``POSITIONS_FIRST`` stays unless, with 6D rows from two or more ``setups``
+    (whole set-ups held out), another predicts the held-out positions better
+    (``optcal.identify.choices.pick``); with one set-up it stays."""
     from optcal.identify.choices import Candidate, choice_doc, pick, rank
 
-    try:
-        result = solve(build_problem(robot, meas, plate, _quick(opts, noise)))
-    except UnidentifiableError:
-        return WEIGHT_FACTORS[0], None
-    if result.fit_state is None:
-        return WEIGHT_FACTORS[0], None
-    problem, outcome = result.fit_state
+    problem, outcome = state
     ori = ~problem.observations.position_rows()
     w = np.asarray(outcome.weights, dtype=float)
     candidates = [Candidate(_factor_label(f), replace(opts, orientation_sigma_factor=f),
                             weights=np.where(ori, w / f ** 2, w)) for f in WEIGHT_FACTORS]
     scores, folds = rank(problem, outcome, candidates, scored=(w > 0) & ~ori)
     default = WEIGHT_FACTORS.index(POSITIONS_FIRST)
-    sessions = sorted(set(meas.placement[meas.has_orientation].tolist()))
-    if len(sessions) < 2:
+    if setups < 2:
         chosen = default
         why = (f"positions first ({POSITIONS_FIRST:g} x): one set-up of 6D rows, whose "
                "held-out folds share its session's orientation error, so they cannot tell "
@@ -259,7 +269,8 @@ def what_orientation_adds(robot, meas: Measurements, plate, opts: IdentifyOption
         except UnidentifiableError as exc:
             alone = None
             why = exc.why
-        both = solve(build_problem(robot, meas, plate, _quick(opts, opts.orientation_noise)))
+        both = result if not result.fit_state[0].options.terms else solve(  # a geometry fit
+            build_problem(robot, meas, plate, _quick(opts, opts.orientation_noise)))
     free_both = set(both.free_names)
     free_alone = set() if alone is None else set(alone.free_names)
 
