@@ -201,7 +201,9 @@ def reach(robot: Robot, points: np.ndarray, R_flange: np.ndarray, rng: np.random
 
     Each problem starts from ``q_ref`` (when given), then from ``starts`` random
     configurations; among the solutions found the one nearest to ``q_ref`` is kept, so that
-    the touches stay on ``q_ref``'s arm branch where they can.
+    the touches stay on ``q_ref``'s arm branch where they can (without ``q_ref``: the first
+    start that reaches it). The random starts of every problem not reached from ``q_ref``
+    are solved in one batched call.
     """
     model, p = model_for(robot), robot.parameters()
     lo, hi = robot.joint_limits()
@@ -211,28 +213,27 @@ def reach(robot: Robot, points: np.ndarray, R_flange: np.ndarray, rng: np.random
     best_dist = np.full(N, np.inf)
     seeds = [] if q_ref is None else [np.repeat(np.atleast_2d(q_ref), N, axis=0)]
     seeds += [random_configurations(robot, N, rng) for _ in range(starts)]
-    for k, q0 in enumerate(seeds):
-        if q_ref is not None and k == 0:
-            todo = np.arange(N)
-        elif q_ref is not None:
-            todo = np.flatnonzero(best_dist > 0.0)  # not reached continuously from q_ref
-        else:
-            todo = np.flatnonzero(~np.isfinite(best_dist))
-        if todo.size == 0:
-            break
-        sol = solve_ik(model, p, points[todo], q0[todo], lo, hi, target_rot=R_flange[todo],
+    if q_ref is not None:
+        sol = solve_ik(model, p, points, seeds.pop(0), lo, hi, target_rot=R_flange,
                        revolute=rev, tol_pos=1e-10)
         good = (sol.position_error < tol_mm) & (sol.orientation_error < 1e-8) \
             & sol.within_limits
-        if not good.any():
-            continue
-        qs = wrap_into_limits(sol.q, rev, lo, hi)
-        dist = np.zeros(todo.size) if q_ref is None else joint_distance(robot, qs, q_ref)
-        if k == 0 and q_ref is not None:
-            dist[:] = 0.0  # reached continuously from the reference: its branch
-        better = good & (dist < best_dist[todo])
-        best_q[todo[better]] = qs[better]
-        best_dist[todo[better]] = dist[better]
+        best_q[good] = wrap_into_limits(sol.q[good], rev, lo, hi)
+        best_dist[good] = 0.0  # reached continuously from the reference: its branch
+    todo = np.flatnonzero(~np.isfinite(best_dist))
+    if todo.size == 0 or not seeds:
+        return ReachResult(q=best_q, ok=np.isfinite(best_dist))
+    rows = np.tile(todo, len(seeds))  # start k of problem todo[i] at k * todo.size + i
+    sol = solve_ik(model, p, points[rows], np.concatenate([s[todo] for s in seeds]), lo, hi,
+                   target_rot=R_flange[rows], revolute=rev, tol_pos=1e-10)
+    good = (sol.position_error < tol_mm) & (sol.orientation_error < 1e-8) & sol.within_limits
+    qs = wrap_into_limits(sol.q, rev, lo, hi)
+    dist = np.zeros(len(rows)) if q_ref is None else joint_distance(robot, qs, q_ref)
+    for k in range(len(seeds)):  # the nearest, the earliest start of equally near ones
+        part = slice(k * todo.size, (k + 1) * todo.size)
+        better = good[part] & (dist[part] < best_dist[todo])
+        best_q[todo[better]] = qs[part][better]
+        best_dist[todo[better]] = dist[part][better]
     return ReachResult(q=best_q, ok=np.isfinite(best_dist))
 
 

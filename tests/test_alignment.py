@@ -10,6 +10,7 @@ from optcal.alignment import (
     evaluate_models,
     plate_configurations,
     rms,
+    scoring_sample,
 )
 from optcal.exceptions import ModelError
 from optcal.model.kinematics import sphere_positions, stylus_directions
@@ -118,3 +119,35 @@ def test_structures_must_match(robots):
     other = load_robot(robot_path("paper-p5r"))
     with pytest.raises(ModelError):
         evaluate_models(nominal, truth, other)
+
+
+def _one_problem_at_a_time(solve_ik):
+    """``solve_ik`` solving each of its problems in a call of its own (the reference the
+    batched calls must reproduce)."""
+    from optcal.model.ik import IKSolution
+
+    def solve(model, p, target_pos, q0, lo, hi, target_rot=None, **options):
+        parts = [solve_ik(model, p, target_pos[k:k + 1], q0[k:k + 1], lo, hi,
+                          target_rot=None if target_rot is None else target_rot[k:k + 1],
+                          **options) for k in range(len(q0))]
+        return IKSolution(*(np.concatenate([getattr(s, f) for s in parts])
+                            for f in ("q", "position_error", "orientation_error", "converged",
+                                      "within_limits")),
+                          iterations=max(s.iterations for s in parts))
+    return solve
+
+
+def test_scoring_sample_solved_in_batches_equals_one_configuration_at_a_time(
+        robots, plate, monkeypatch):
+    import optcal.simulate
+
+    nominal, _ = robots
+    batched = scoring_sample(nominal, plate, 12, np.random.default_rng(4))
+    monkeypatch.setattr(optcal.simulate, "solve_ik",
+                        _one_problem_at_a_time(optcal.simulate.solve_ik))
+    alone = scoring_sample(nominal, plate, 12, np.random.default_rng(4))
+    assert batched.keys() == alone.keys()
+    for name in batched:
+        assert batched[name].shape == alone[name].shape
+        assert np.abs(sphere_positions(nominal, batched[name])
+                      - sphere_positions(nominal, alone[name])).max() < 1e-6

@@ -76,20 +76,34 @@ def solve_ik(model: KinematicModel, p: np.ndarray, target_pos: np.ndarray,
     q = np.clip(wrap_into_limits(q, revolute, lo, hi), lo, hi)
     w_rot = length_scale * orientation_weight
 
+    rows = np.arange(N)  # the problems iterated on (shrunk as they finish, see below)
+    tgt_pos, tgt_rot = target_pos, target_rot
+
     def residual(qq):
         ev = model.evaluate_joint(qq, p)
-        r_pos = target_pos - ev["pos"]
-        if target_rot is None:
-            return r_pos, ev, None
-        r_rot = rotation_error(target_rot, ev["rot"])
-        return np.concatenate([r_pos, w_rot * r_rot], axis=1), ev, r_rot
+        r_pos = tgt_pos - ev["pos"]
+        if tgt_rot is None:
+            return r_pos, ev
+        return np.concatenate([r_pos, w_rot * rotation_error(tgt_rot, ev["rot"])], axis=1), ev
 
-    r, ev, _ = residual(q)
+    r, ev = residual(q)
+    q_all, r_all = q, r
     cost = np.einsum("ni,ni->n", r, r)
     lam = np.full(N, 1e-3)
     active = np.ones(N, dtype=bool)
     it = 0
     for it in range(1, max_iter + 1):  # noqa: B007 (it is the count returned)
+        if 2 * active.sum() <= len(rows):
+            # a finished problem never changes again and every problem's steps depend on
+            # its own row only: iterate on the unfinished ones (halving the set at most
+            # log2 N times, so a mapped CasADi function is built for few sizes)
+            q_all[rows], r_all[rows] = q, r
+            keep = np.flatnonzero(active)
+            rows, q, r, cost, lam, active = (rows[keep], q[keep], r[keep], cost[keep],
+                                             lam[keep], active[keep])
+            ev = {key: value[keep] for key, value in ev.items()}
+            tgt_pos = target_pos[rows]
+            tgt_rot = None if target_rot is None else target_rot[rows]
         J = ev["Jq"]
         if target_rot is not None:
             J = np.concatenate([J, w_rot * angular_jacobian(ev["rot"], ev["Jrot_q"])], axis=1)
@@ -100,7 +114,7 @@ def solve_ik(model: KinematicModel, p: np.ndarray, target_pos: np.ndarray,
         step = np.linalg.solve(A, g[:, :, None])[:, :, 0]
         step[~active] = 0.0
         q_try = np.clip(wrap_into_limits(q + step, revolute, lo, hi), lo, hi)
-        r_try, ev_try, _ = residual(q_try)
+        r_try, ev_try = residual(q_try)
         cost_try = np.einsum("ni,ni->n", r_try, r_try)
         better = (cost_try < cost) & active
         q[better] = q_try[better]
@@ -111,12 +125,14 @@ def solve_ik(model: KinematicModel, p: np.ndarray, target_pos: np.ndarray,
         lam = np.where(better, np.maximum(lam / 3.0, 1e-12), np.minimum(lam * 4.0, 1e8))
         pos_err = np.linalg.norm(r[:, :3], axis=1)
         rot_err = (np.linalg.norm(r[:, 3:], axis=1) / w_rot) if target_rot is not None \
-            else np.zeros(N)
+            else np.zeros(len(rows))
         done = (pos_err < tol_pos) & (rot_err < tol_rot)
         stalled = lam >= 1e8
         active = ~(done | stalled)
         if not active.any():
             break
+    q_all[rows], r_all[rows] = q, r
+    q, r = q_all, r_all
     pos_err = np.linalg.norm(r[:, :3], axis=1)
     rot_err = (np.linalg.norm(r[:, 3:], axis=1) / w_rot) if target_rot is not None \
         else np.zeros(N)
