@@ -435,3 +435,16 @@ def test_simulate_cli_real_preset_writes_its_seating_to_the_truth(tmp_path):
     assert doc["simulation"]["seat_noise_mm"] == pytest.approx(0.09)
     assert doc["simulation"]["seating"]["student_t_dof"] == pytest.approx(11.5)
     assert any(j.get("harmonic") for j in doc["joints"])
+
+
+@pytest.mark.parametrize("plane", [None, ["f1"] * 3 + [""] * 3])
+def test_read_back_text_is_what_pandas_writes(plane):
+    from optcal.files.measurements import measurements_csv, measurements_frame
+
+    robot = load_robot(robot_path("industrial6r"))
+    q = np.random.default_rng(3).normal(size=(6, robot.n_joints)) * [1e-6, 1e-3, 1, 3, 1e3, 1]
+    q[0, 0], q[1, 0] = 0.0, -0.0
+    placement, hole, touch = ["A", "B,2", 'C"3'] * 2, [f"H{k}" for k in range(6)], range(1, 7)
+    frame = measurements_frame(robot, placement, hole, touch, q, plane=plane)
+    assert measurements_csv(robot, placement, hole, touch, q, plane) == \
+        frame.to_csv(index=False, lineterminator="\n")

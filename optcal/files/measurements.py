@@ -53,7 +53,8 @@ QUATERNION_TOLERANCE = 1e-6  # |q| within this of 1 is normalised; beyond, an er
 __all__ = ["DEFAULT_PLACEMENT", "EULER_COLUMNS", "POINT_COLUMNS", "QUATERNION_COLUMNS",
            "SIGMA_COLUMNS", "Measurements", "angle_unit_hint",
            "check_columns", "joints_in_other_unit", "load_measurements", "make_measurements",
-           "measurements_frame", "parse_measurements", "parse_number", "write_table"]
+           "measurements_csv", "measurements_frame", "parse_measurements", "parse_number",
+           "write_table"]
 
 
 @dataclass(frozen=True)
@@ -728,9 +729,32 @@ def read_back_readings(robot: Robot, placement, hole, touch, q: np.ndarray,
     """Joint readings q (N, n, internal units) with their placement, hole, touch (and
     plane) (N,) as ``optcal identify`` reads them: written as a measurement table (file
     units, the text ``optcal simulate`` writes) and parsed back, in memory."""
-    frame = measurements_frame(robot, placement, hole, touch, q, plane=plane)
-    return parse_measurements(frame.to_csv(index=False, lineterminator="\n"), robot,
-                              file=file, plate=plate)
+    return parse_measurements(measurements_csv(robot, placement, hole, touch, q, plane),
+                              robot, file=file, plate=plate)
+
+
+def measurements_csv(robot: Robot, placement, hole, touch, q: np.ndarray, plane=None) -> str:
+    """The text ``measurements_frame(...).to_csv(index=False, lineterminator="\\n")``
+    writes (floats as numpy's shortest repr, as pandas writes them), made without pandas."""
+    import csv
+    import io
+
+    values = robot.to_file_units(np.atleast_2d(q))
+    q_file = values.astype(str)
+    q_file[np.isnan(values)] = ""  # pandas' empty cell for a missing value
+    columns = [list(map(str, placement)), list(map(str, hole))]
+    header = ["placement", "hole"]
+    if plane is not None and any(str(f) for f in plane):
+        header.append("plane")
+        columns.append([str(f) for f in plane])
+    header += ["touch", *robot.joint_names]
+    columns.append([str(int(t)) for t in touch])
+    columns += [q_file[:, j].tolist() for j in range(q_file.shape[1])]
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows(zip(*columns, strict=True))
+    return out.getvalue()
 
 
 def write_table(frame: pd.DataFrame, path: str | Path) -> None:

@@ -35,10 +35,13 @@ def wrap_into_limits(q: np.ndarray, revolute: np.ndarray, lo: np.ndarray,
                      hi: np.ndarray) -> np.ndarray:
     """Shift revolute joints by multiples of 2 pi towards their limit interval."""
     q = np.array(q, dtype=float)
-    two_pi = 2.0 * np.pi
-    for j in np.flatnonzero(revolute):
-        centre = 0.0 if not (np.isfinite(lo[j]) and np.isfinite(hi[j])) else 0.5 * (lo[j] + hi[j])
-        q[:, j] = centre + (q[:, j] - centre + np.pi) % two_pi - np.pi
+    rev = np.flatnonzero(revolute)
+    if rev.size:
+        lo, hi = np.asarray(lo, dtype=float)[rev], np.asarray(hi, dtype=float)[rev]
+        bounded = np.isfinite(lo) & np.isfinite(hi)
+        centre = np.where(bounded, 0.5 * (np.where(bounded, lo, 0.0)
+                                          + np.where(bounded, hi, 0.0)), 0.0)
+        q[:, rev] = centre + (q[:, rev] - centre + np.pi) % (2.0 * np.pi) - np.pi
     return q
 
 

@@ -219,11 +219,31 @@ class KinematicModel:
         return out
 
     def evaluate_joint(self, q: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
-        """As ``evaluate_all`` without the parameter Jacobian (cheaper, for IK)."""
+        """As ``evaluate_all`` without the parameter Jacobian (cheaper, for IK; compiled to
+        C when a compiler is available, like ``position``)."""
         q, p = self.check(q, p)
         N = len(q)
+        fast = compiled_for(self._fk_joint_dense(), shared=(1,))
+        if fast is not None:  # rows of column-major storage
+            pos, rot, jq, jr = fast(q, p)
+            n = self.n
+            return {"pos": pos, "rot": rot.reshape(N, 3, 3).transpose(0, 2, 1),
+                    "Jq": jq.reshape(N, n, 3).transpose(0, 2, 1),
+                    "Jrot_q": jr.reshape(N, n, 9).transpose(0, 2, 1).reshape(N, 3, 3, n)
+                    .transpose(0, 2, 1, 3)}
         pos, rot, jq, jr = (np.asarray(v) for v in self.mapped("fk_joint", N)(q.T, p))
         return self._joint_outputs(N, pos, rot, jq, jr)
+
+    def _fk_joint_dense(self) -> ca.Function:
+        """``fk_joint`` with dense outputs (what ``compiled_for`` takes), built once."""
+        fun = self.__dict__.get("_fk_joint_dense_fun")
+        if fun is None:
+            q, p = ca.SX.sym("q", self.n), ca.SX.sym("p", self.n_params)
+            fun = ca.Function("fk_joint_dense", [q, p],
+                              [ca.densify(v) for v in self.fk_joint(q, p)], ["q", "p"],
+                              ["pos", "rot", "Jq", "Jrot_q"])
+            self.__dict__["_fk_joint_dense_fun"] = fun
+        return fun
 
     def _joint_outputs(self, N, pos, rot, jq, jr) -> dict[str, np.ndarray]:
         n = self.n
