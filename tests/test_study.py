@@ -448,6 +448,48 @@ def test_a_touch_the_batch_misses_falls_back_to_simulate_touches(setup, monkeypa
     assert calls == [1] and outcome.ok and 0 < outcome.plate_rms < 0.05
 
 
+def test_one_branch_touches_are_seated_on_the_nominal_references_branch(setup):
+    from optcal.model.kinematics import sphere_positions, stylus_directions
+    from optcal.simulate import perturb_robot, tilt_of
+    from optcal.study.batch_sim import BranchLayout, branch_readings
+
+    spec, _ = setup
+    nominal, plate = spec.robot, spec.plate
+    layout = BranchLayout.of(nominal, plate, 3, ("A", "B"))
+    assert len(layout.seated) == 3 * len(plate.hole_ids) * 2
+    truth = perturb_robot(nominal, np.random.default_rng(3))
+    q = branch_readings(truth, plate, layout, 0.0, 0.0, None, np.random.default_rng(4))
+    assert q is not None and q.shape == (len(layout.seated), nominal.n_joints)
+    assert np.abs(sphere_positions(truth, q) - layout.seated).max() < 1e-6
+    for name, q_ref in layout.references.items():
+        rows = layout.placement == name
+        tilt = tilt_of(plate, name, stylus_directions(truth, q[rows]))
+        assert tilt.max() <= plate.max_tilt + 1e-9 and np.ptp(tilt) > 0.01
+        # one arm branch: the arm joints stay near the reference's (the wrist spins)
+        assert np.abs(q[rows][:, :3] - q_ref[:3]).max() < 1.0
+
+
+def test_a_one_branch_study_touches_in_batches_and_falls_back(setup, monkeypatch):
+    import optcal.study.batch_sim as batch_sim
+    import optcal.study.trial as trial
+
+    spec, _ = setup
+    arms = [spec.arms[0], Arm("against", "one branch", one_branch(
+        spec.arms[0].touching.plan, spec.plate))]
+    branch = make_spec(spec.robot, spec.plate, arms, spec.settings, seed=0)
+    assert isinstance(branch.layouts[1], batch_sim.BranchLayout)
+    calls = []
+    fallback = trial.recorded_touches
+    monkeypatch.setattr(trial, "recorded_touches",
+                        lambda *a, **k: calls.append(1) or fallback(*a, **k))
+    outcome = run_task(branch, Task(1, 2))
+    assert calls == [] and outcome.ok and 0 < outcome.plate_rms < 0.05
+    assert run_task(branch, Task(1, 2)) == outcome  # the same trial, the same figures
+    monkeypatch.setattr(batch_sim, "branch_readings", lambda *a, **k: None)
+    outcome = run_task(branch, Task(1, 2))
+    assert calls == [1] and outcome.ok and 0 < outcome.plate_rms < 0.05
+
+
 def test_trials_are_scored_at_one_sample_drawn_on_the_nominal(setup):
     from optcal.alignment import plate_configurations, workspace_configurations
     from optcal.study import score_rng

@@ -80,7 +80,6 @@ def make_spec(robot: Robot, plate: Plate, arms, settings: StudySettings | None =
 
     from optcal.alignment import scoring_sample
     from optcal.model import compiled
-    from optcal.study.batch_sim import PlannedLayout
 
     check_seed(seed)
     settings = StudySettings() if settings is None else settings
@@ -101,11 +100,22 @@ def make_spec(robot: Robot, plate: Plate, arms, settings: StudySettings | None =
                 if region_q is not None:
                     samples[id(arm_plate)]["region"] = region_q
             score.append(samples[id(arm_plate)])
-            layouts.append(PlannedLayout.of(robot, arm_plate, arm.touching.plan)
-                           if isinstance(arm.touching, PlannedTouches) else None)
+            layouts.append(_layout(robot, arm_plate, arm.touching))
     return StudySpec(robot=robot, plate=plate, arms=arms, settings=settings, seed=seed,
                      jit=jit, cache_dir=str(compiled.cache_dir()), region_q=region_q,
                      region=region, score=tuple(score), layouts=tuple(layouts))
+
+
+def _layout(robot: Robot, plate: Plate, touching):
+    """The touches of an arm laid out once per study (``optcal.study.batch_sim``), or None
+    for the arms drawn anew per trial."""
+    from optcal.study.batch_sim import BranchLayout, PlannedLayout
+
+    if isinstance(touching, PlannedTouches):
+        return PlannedLayout.of(robot, plate, touching.plan)
+    if isinstance(touching, OneBranch):
+        return BranchLayout.of(robot, plate, touching.touches, touching.placements)
+    return None
 
 
 def load_plan(path, robot: Robot, plate: Plate) -> tuple[dict, object]:

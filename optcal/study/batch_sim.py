@@ -8,6 +8,12 @@ kinematics call of the plain-numpy chain (``optcal.model.kinematics.NumpyKinemat
 A trial whose true robot cannot reach a planned touch at its planned orientation from the
 planned joints falls back to ``simulate_touches`` (random restarts, the nearest orientation),
 so what it records is what ``optcal simulate --plan`` would make of it.
+
+The one-branch touches (random stylus orientations on one arm branch per placement) are laid
+out the same way (``BranchLayout``: the nominal's reference configuration of each placement
+solved once per study) and every trial seats all of them from it in one batched call per
+placement (``optcal.simulate.seat_from_reference``); a trial whose true robot cannot seat a
+touch that way falls back to ``simulate_touches`` too.
 """
 
 from __future__ import annotations
@@ -22,6 +28,8 @@ from optcal.model.kinematics import NumpyKinematics
 from optcal.model.robot import Robot
 
 Plan = dict[tuple[str, str], np.ndarray]
+BRANCH_SEED = 2026  # the generator of a study's one-branch reference configurations
+BRANCH_ROUNDS = 20  # stylus directions drawn per one-branch touch before falling back
 
 
 @dataclass(frozen=True)
@@ -76,3 +84,55 @@ def planned_readings(truth: Robot, layout: PlannedLayout, seat_noise_mm: float,
     if not ok.all():
         return None
     return recorded_joints(truth, sol.q, joint_noise, rng, joint_decimals)[1]
+
+
+@dataclass(frozen=True)
+class BranchLayout:
+    """One-branch touches in the order ``simulate_touches`` makes them (placements as
+    given, holes in the plate's order, ``touches`` per hole): labels (N,), the seated points
+    (N, 3) world mm and, per placement, the nominal's reference configuration (n,) internal
+    units (``optcal.simulate.reference_configuration``, from a generator seeded
+    ``BRANCH_SEED``: the same for every study of the robot and plate)."""
+
+    placement: np.ndarray
+    hole: np.ndarray
+    touch: np.ndarray
+    seated: np.ndarray
+    references: dict[str, np.ndarray]
+
+    @classmethod
+    def of(cls, nominal: Robot, plate: Plate, touches: int, placements) -> BranchLayout:
+        from optcal.simulate import reference_configuration
+
+        rng = np.random.default_rng(BRANCH_SEED)
+        placement, hole, touch, seated, references = [], [], [], [], {}
+        for name in placements:
+            references[name] = reference_configuration(nominal, plate, name, rng)
+            placement += [name] * (touches * len(plate.hole_ids))
+            hole += [h for h in plate.hole_ids for _ in range(touches)]
+            touch += list(range(1, touches + 1)) * len(plate.hole_ids)
+            seated.append(np.repeat(plate.seated_points_world(name), touches, axis=0))
+        return cls(np.array(placement, dtype=object), np.array(hole, dtype=object),
+                   np.array(touch), np.concatenate(seated), references)
+
+
+def branch_readings(truth: Robot, plate: Plate, layout: BranchLayout, seat_noise_mm: float,
+                    joint_noise: float, joint_decimals: int | None,
+                    rng: np.random.Generator) -> np.ndarray | None:
+    """The recorded joint readings (N, n) of ``truth`` touching as ``layout`` says: each
+    sphere centre seated at its point plus Gaussian noise (1-sigma ``seat_noise_mm`` per
+    axis), the stylus direction uniform in the tilt cone with a random spin, by inverse
+    kinematics from the placement's reference configuration (so on its arm branch; a
+    direction not reached is drawn again, up to ``BRANCH_ROUNDS`` times); reading noise and
+    rounding as ``optcal.simulate.recorded_joints``. None when a touch is not reached."""
+    from optcal.simulate import recorded_joints, seat_from_reference
+
+    target = layout.seated + seat_noise_mm * rng.normal(size=layout.seated.shape)
+    q = np.empty((len(target), truth.n_joints))
+    for name, q_ref in layout.references.items():
+        rows = np.flatnonzero(layout.placement == name)
+        q[rows] = seat_from_reference(truth, plate, name, target[rows], q_ref, rng,
+                                      rounds=BRANCH_ROUNDS)
+    if not np.all(np.isfinite(q)):
+        return None
+    return recorded_joints(truth, q, joint_noise, rng, joint_decimals)[1]

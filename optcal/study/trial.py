@@ -51,8 +51,9 @@ class PlannedTouches:
 @dataclass(frozen=True)
 class OneBranch:
     """Random stylus orientations within the tilt cone, ``touches`` per hole, all on the
-    arm branch of one reference configuration per placement (``simulate_touches`` without
-    a plan)."""
+    arm branch of one reference configuration per placement (in a study: the nominal's,
+    solved once, ``optcal.study.batch_sim.BranchLayout``; ``simulated_trial``:
+    ``simulate_touches`` without a plan, the true robot's)."""
 
     touches: int
     placements: tuple[str, ...]
@@ -148,8 +149,8 @@ class StudySpec:
     units; None: no region figure), ``region`` its description for STUDY.json. ``score``:
     per arm, the configuration sets every trial is scored at (``workspace``, ``plate``,
     ``region``; drawn once per study on the nominal, ``optcal.alignment.scoring_sample``).
-    ``layouts``: per arm, the planned touches laid out once (``PlannedLayout``; None for
-    the arms drawn anew per trial).
+    ``layouts``: per arm, the touches laid out once (``PlannedLayout`` of a plan,
+    ``BranchLayout`` of the one-branch touches; None for the arms drawn anew per trial).
     """
 
     robot: Robot
@@ -329,21 +330,34 @@ def study_touches(nominal: Robot, truth: Robot, plate: Plate, touching: Touching
     from its pool) simulated all at once (``optcal.study.batch_sim``; ``layout`` the plan's
     ``PlannedLayout`` when it is laid out already), falling back to ``recorded_touches``
     when a touch needs more than one inverse kinematics from its planned joints; the
-    one-branch touches by ``recorded_touches``."""
-    from optcal.study.batch_sim import PlannedLayout, planned_readings
+    one-branch touches likewise from the placements' reference configurations
+    (``BranchLayout``)."""
+    from optcal.study.batch_sim import (
+        BranchLayout,
+        PlannedLayout,
+        branch_readings,
+        planned_readings,
+    )
 
     s = settings
     match touching:
         case PlannedTouches(plan=plan):
-            pass
+            layout = PlannedLayout.of(nominal, plate, plan) if layout is None else layout
+            q = planned_readings(truth, layout, s.seat_noise_mm, s.joint_noise,
+                                 s.joint_decimals, rng)
         case RandomPlans(pool=pool, counts=counts):
             plan = {key: rows[np.sort(rng.choice(len(rows), counts[key], replace=False))]
                     for key, rows in pool.items()}
-            touching, layout = PlannedTouches(plan), None
+            touching, layout = PlannedTouches(plan), PlannedLayout.of(nominal, plate, plan)
+            q = planned_readings(truth, layout, s.seat_noise_mm, s.joint_noise,
+                                 s.joint_decimals, rng)
+        case OneBranch(touches=touches, placements=placements):
+            layout = BranchLayout.of(nominal, plate, touches, placements) if layout is None \
+                else layout
+            q = branch_readings(truth, plate, layout, s.seat_noise_mm, s.joint_noise,
+                                s.joint_decimals, rng)
         case _:
-            return recorded_touches(nominal, truth, plate, touching, settings, rng)
-    layout = PlannedLayout.of(nominal, plate, plan) if layout is None else layout
-    q = planned_readings(truth, layout, s.seat_noise_mm, s.joint_noise, s.joint_decimals, rng)
+            raise TypeError(f"unknown way of touching {touching!r}")
     if q is None:
         return recorded_touches(nominal, truth, plate, touching, settings, rng)
     from optcal.files.measurements import read_back_readings
