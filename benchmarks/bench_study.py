@@ -7,10 +7,10 @@ comparison and the resumption, ratios timed against each other in the same run.
 On a plan of the industrial arm with 5 touches per hole on the six-hole plate's two
 placements (60 touches). Targets:
 
-- one core: 100 trials after start-up (``run_study`` on the serial engine, warm) in at most
-  5x the wall time of one ``optcal identify --plate`` process on 60 such touches, and at
-  least 20 trials/s; the whole ``optcal study --trials 100 --workers 1`` process (start-up:
-  imports, the scoring configurations, the prediction) is timed and printed beside it;
+- one core: the whole ``optcal study --trials 100 --workers 1`` process (start-up included:
+  imports, the scoring configurations, the prediction) in at most 5x the wall time of one
+  ``optcal identify --plate`` process on 60 such touches; the 100 trials after start-up
+  (``run_study`` on the serial engine, warm) in at most 5x too, and at least 20 trials/s;
 - two local processes (started ahead, as the command starts them while it prepares the
   study): at most 0.6x the serial wall for the same trials, the same STUDY.json;
 - Dask (a ``LocalCluster`` with two single-threaded worker processes started here): the
@@ -345,12 +345,16 @@ def judge(f: dict) -> Targets:
     """The targets of the figures ``measure`` returns (the Dask ones missed without Dask)."""
     t = Targets("bench_study")
     n = f["n"]
+    t.check(f"one core: the whole `optcal study --trials {n} --workers 1` process, start-up "
+            f"included, <= {IDENTIFY_FACTOR:g}x one `optcal identify --plate` process: "
+            f"{f['w_study'] / f['w_identify']:.2f}x ({f['w_study']:.2f} against "
+            f"{f['w_identify']:.2f} s; other processes kept {f['o_study']:.2f} and "
+            f"{f['o_identify']:.2f} cores busy)",
+            f["w_study"] <= IDENTIFY_FACTOR * f["w_identify"])
     t.check(f"one core: {n} trials after start-up <= {IDENTIFY_FACTOR:g}x one `optcal "
             f"identify --plate` process: {f['w_serial'] / f['w_identify']:.2f}x "
             f"({f['w_serial']:.2f} against {f['w_identify']:.2f} s; other processes kept "
-            f"{f['o_serial']:.2f} and {f['o_identify']:.2f} cores busy; the whole `optcal "
-            f"study --workers 1` process, start-up included: {f['w_study']:.2f} s, "
-            f"{f['w_study'] / f['w_identify']:.2f}x)",
+            f"{f['o_serial']:.2f} and {f['o_identify']:.2f} cores busy)",
             f["w_serial"] <= IDENTIFY_FACTOR * f["w_identify"])
     rate = n / f["w_serial"]
     t.check(f"one core after start-up >= {SERIAL_RATE:g} trials/s: {rate:.1f} trials/s "
@@ -394,10 +398,11 @@ def summary(f: dict) -> str:
     dask = (f"Dask 2 workers {1000 * f['w_dask'] / m:.1f} against {1000 * f['w_local_m'] / m:.1f}"
             f" ms per trial on local processes ({100 * (f['w_dask'] / f['w_local_m'] - 1):+.1f}"
             f" %, {m} trials)" if "w_dask" in f else "Dask not installed")
-    return (f"`optcal study` on a 60-touch two-placement plan of industrial6r: {n} trials "
-            f"after start-up in {f['w_serial'] / f['w_identify']:.2f}x one `optcal identify "
-            f"--plate` process ({n / f['w_serial']:.1f} trials/s on one core; the whole "
-            f"process {f['w_study']:.2f} s, {f['w_study'] / f['w_identify']:.2f}x), two local "
+    return (f"`optcal study` on a 60-touch two-placement plan of industrial6r: the whole "
+            f"process of {n} trials in {f['w_study'] / f['w_identify']:.2f}x one `optcal "
+            f"identify --plate` process ({f['w_study']:.2f} against {f['w_identify']:.2f} s), "
+            f"{n} trials after start-up in {f['w_serial'] / f['w_identify']:.2f}x "
+            f"({n / f['w_serial']:.1f} trials/s on one core), two local "
             f"processes {f['w_two'] / f['w_serial']:.2f}x the serial wall; "
             f"{dask}; paired comparison of two plans x {c} trials in {f['w_compare']:.1f} s; "
             f"killed at half and resumed: {'identical' if f['killed_same'] else 'DIFFERENT'} "

@@ -117,9 +117,9 @@ def test_study_and_its_dask_targets_without_distributed():
             "killed_same": True, "killed_at": 51, "killed_trials": 100, "killed_note": "",
             "w_dask": 4.2, "o_dask": 0.0, "j_dask": json_text}
     assert module.judge(good).exit_code == 0
-    for worse in ({"w_identify": 0.2}, {"w_serial": 6.0, "w_two": 1.0}, {"w_two": 1.5},
-                  {"w_compare": 400.0}, {"bootstrap_gap": 0.2}, {"killed_same": False},
-                  {"w_dask": 4.5}, {"j_dask": "{}"}):
+    for worse in ({"w_identify": 0.2}, {"w_study": 5.5}, {"w_serial": 6.0, "w_two": 1.0},
+                  {"w_two": 1.5}, {"w_compare": 400.0}, {"bootstrap_gap": 0.2},
+                  {"killed_same": False}, {"w_dask": 4.5}, {"j_dask": "{}"}):
         assert module.judge({**good, **worse}).exit_code == 1, worse
     without = {k: v for k, v in good.items() if "dask" not in k or k == "dask"}
     assert module.judge(without).exit_code == 1  # not judged on this machine: a miss
