@@ -4,7 +4,7 @@
 the same plan thousands of times, so what depends only on the nominal robot and the plan
 (the planned flange orientations, the seated points, the row labels) is computed once per
 plan (``PlannedLayout``) and every trial solves all its touches in ONE batched inverse
-kinematics call of the plain-numpy chain (``optcal.model.kinematics.NumpyKinematics``).
+kinematics call (the chain compiled to C, else the plain-numpy chain: ``ik_model``).
 A trial whose true robot cannot reach a planned touch at its planned orientation from the
 planned joints falls back to ``simulate_touches`` (random restarts, the nearest orientation),
 so what it records is what ``optcal simulate --plan`` would make of it.
@@ -24,7 +24,7 @@ import numpy as np
 
 from optcal.files.plate import Plate
 from optcal.model.ik import solve_ik
-from optcal.model.kinematics import NumpyKinematics
+from optcal.model.kinematics import NumpyKinematics, model_for
 from optcal.model.robot import Robot
 
 Plan = dict[tuple[str, str], np.ndarray]
@@ -66,6 +66,17 @@ class PlannedLayout:
                    np.array(touch), q_plan, R, np.concatenate(seated))
 
 
+def ik_model(robot: Robot):
+    """The kinematics a trial's batched inverse kinematics evaluates: the chain compiled to
+    C when this process compiles (``optcal.model.compiled``; the study imposes its choice on
+    every worker), else the plain-numpy chain (quicker than CasADi's virtual machine)."""
+    from optcal.model import compiled
+
+    if compiled.enabled() and compiled.compiler() is not None:
+        return model_for(robot)
+    return NumpyKinematics(robot)
+
+
 def planned_readings(truth: Robot, layout: PlannedLayout, seat_noise_mm: float,
                      joint_noise: float, joint_decimals: int | None,
                      rng: np.random.Generator) -> np.ndarray | None:
@@ -78,7 +89,7 @@ def planned_readings(truth: Robot, layout: PlannedLayout, seat_noise_mm: float,
 
     target = layout.seated + seat_noise_mm * rng.normal(size=layout.seated.shape)
     lo, hi = truth.joint_limits()
-    sol = solve_ik(NumpyKinematics(truth), truth.parameters(), target, layout.q_plan, lo, hi,
+    sol = solve_ik(ik_model(truth), truth.parameters(), target, layout.q_plan, lo, hi,
                    target_rot=layout.R, revolute=truth.revolute_mask, tol_pos=1e-10)
     ok = (sol.position_error < 1e-7) & (sol.orientation_error < 1e-8) & sol.within_limits
     if not ok.all():
