@@ -448,3 +448,28 @@ def test_read_back_text_is_what_pandas_writes(plane):
     frame = measurements_frame(robot, placement, hole, touch, q, plane=plane)
     assert measurements_csv(robot, placement, hole, touch, q, plane) == \
         frame.to_csv(index=False, lineterminator="\n")
+
+
+def test_batched_inverse_kinematics_solves_each_problem_as_alone():
+    """Problems finish at different iterations; the batch drops the finished ones and every
+    problem ends where it would alone (one target may serve every start)."""
+    from optcal.model.ik import solve_ik
+    from optcal.model.kinematics import model_for
+    from optcal.simulate import random_configurations
+
+    robot = load_robot(robot_path("industrial6r"))
+    model, p, (lo, hi) = model_for(robot), robot.parameters(), robot.joint_limits()
+    rng = np.random.default_rng(5)
+    q_goal, q0 = (random_configurations(robot, 12, rng) for _ in range(2))
+    pose = model.pose(q_goal, p)
+    target = pose[:, :3, :3] @ np.asarray(robot.tool_xyz) + pose[:, :3, 3]
+    batch = solve_ik(model, p, target, q0, lo, hi, target_rot=pose[:, :3, :3],
+                     revolute=robot.revolute_mask)
+    assert 0 < batch.converged.sum() < 12  # some finish, some do not
+    for k in range(12):
+        alone = solve_ik(model, p, target[k:k + 1], q0[k:k + 1], lo, hi,
+                         target_rot=pose[k:k + 1, :3, :3], revolute=robot.revolute_mask)
+        assert np.abs(alone.q[0] - batch.q[k]).max() < 1e-9
+    one = solve_ik(model, p, target[:1], q0, lo, hi, revolute=robot.revolute_mask)
+    assert np.array_equal(one.q, solve_ik(model, p, np.repeat(target[:1], 12, 0), q0, lo, hi,
+                                          revolute=robot.revolute_mask).q)

@@ -77,6 +77,9 @@ def solve_ik(model: KinematicModel, p: np.ndarray, target_pos: np.ndarray,
     lo = np.asarray(lo, dtype=float)
     hi = np.asarray(hi, dtype=float)
     q = np.clip(wrap_into_limits(q, revolute, lo, hi), lo, hi)
+    target_pos = np.broadcast_to(target_pos, (N, 3))  # one target for all: rows of their own
+    if target_rot is not None:
+        target_rot = np.broadcast_to(target_rot, (N, 3, 3))
     w_rot = length_scale * orientation_weight
 
     rows = np.arange(N)  # the problems iterated on (shrunk as they finish, see below)
