@@ -95,35 +95,34 @@ def _tree_cpu() -> dict[int, float]:
     return {p: cpu[p] for p in ours if p in cpu}
 
 
+def _ended_children_cpu() -> float:
+    """CPU s of this process's children that ended and were waited for (and of theirs)."""
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 class OthersMeter:
     """The cores that processes OTHER than this benchmark's kept busy while it ran: the
-    machine's busy time (/proc/stat) minus this process tree's CPU time, sampled every
-    0.5 s (a process that lives less than that is missed)."""
+    machine's busy time (/proc/stat) minus this process tree's CPU time (the processes
+    living at the end from /proc, the children that ended, however short, from
+    ``getrusage``)."""
 
     def __enter__(self) -> OthersMeter:
-        import threading
-
-        self._seen: dict[int, float] = {}
         self._start = _tree_cpu()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._ended0 = _ended_children_cpu()
         self._t0, self._stat0 = time.perf_counter(), _proc_stat()
-        self._thread.start()
         return self
 
-    def _sample(self) -> None:
-        while not self._stop.wait(0.5):
-            self._seen.update(_tree_cpu())
-
     def __exit__(self, *exc) -> None:
-        self._stop.set()
-        self._thread.join()
-        self._seen.update(_tree_cpu())
+        living = _tree_cpu()
         wall = time.perf_counter() - self._t0
         total, idle = (a - b for a, b in zip(_proc_stat(), self._stat0, strict=True))
         cores = os.cpu_count() or 1
         busy_s = cores * wall * (1.0 - idle / max(total, 1e-9))
-        ours_s = sum(v - self._start.get(p, 0.0) for p, v in self._seen.items())
+        ours_s = sum(v - self._start.get(p, 0.0) for p, v in living.items()) \
+            + _ended_children_cpu() - self._ended0
         self.others = max(busy_s - ours_s, 0.0) / wall
 
 
