@@ -7,10 +7,10 @@ comparison and the resumption, ratios timed against each other in the same run.
 On a plan of the industrial arm with 5 touches per hole on the six-hole plate's two
 placements (60 touches). Targets:
 
-- one core: 100 trials after start-up (``run_study`` on the serial engine, warm) in at most
-  5x the wall time of one ``optcal identify --plate`` process on 60 such touches, and at
-  least 20 trials/s; the whole ``optcal study --trials 100 --workers 1`` process (start-up:
-  imports, the scoring configurations, the prediction) is timed and printed beside it;
+- one core: the whole ``optcal study --trials 100 --workers 1`` process (start-up included:
+  imports, the scoring configurations, the prediction) in at most 5x the wall time of one
+  ``optcal identify --plate`` process on 60 such touches; the 100 trials after start-up
+  (``run_study`` on the serial engine, warm) in at most 5x too, and at least 20 trials/s;
 - two local processes (started ahead, as the command starts them while it prepares the
   study): at most 0.6x the serial wall for the same trials, the same STUDY.json;
 - Dask (a ``LocalCluster`` with two single-threaded worker processes started here): the
@@ -95,35 +95,34 @@ def _tree_cpu() -> dict[int, float]:
     return {p: cpu[p] for p in ours if p in cpu}
 
 
+def _ended_children_cpu() -> float:
+    """CPU s of this process's children that ended and were waited for (and of theirs)."""
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 class OthersMeter:
     """The cores that processes OTHER than this benchmark's kept busy while it ran: the
-    machine's busy time (/proc/stat) minus this process tree's CPU time, sampled every
-    0.5 s (a process that lives less than that is missed)."""
+    machine's busy time (/proc/stat) minus this process tree's CPU time (the processes
+    living at the end from /proc, the children that ended, however short, from
+    ``getrusage``)."""
 
     def __enter__(self) -> OthersMeter:
-        import threading
-
-        self._seen: dict[int, float] = {}
         self._start = _tree_cpu()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._ended0 = _ended_children_cpu()
         self._t0, self._stat0 = time.perf_counter(), _proc_stat()
-        self._thread.start()
         return self
 
-    def _sample(self) -> None:
-        while not self._stop.wait(0.5):
-            self._seen.update(_tree_cpu())
-
     def __exit__(self, *exc) -> None:
-        self._stop.set()
-        self._thread.join()
-        self._seen.update(_tree_cpu())
+        living = _tree_cpu()
         wall = time.perf_counter() - self._t0
         total, idle = (a - b for a, b in zip(_proc_stat(), self._stat0, strict=True))
         cores = os.cpu_count() or 1
         busy_s = cores * wall * (1.0 - idle / max(total, 1e-9))
-        ours_s = sum(v - self._start.get(p, 0.0) for p, v in self._seen.items())
+        ours_s = sum(v - self._start.get(p, 0.0) for p, v in living.items()) \
+            + _ended_children_cpu() - self._ended0
         self.others = max(busy_s - ours_s, 0.0) / wall
 
 
@@ -345,12 +344,16 @@ def judge(f: dict) -> Targets:
     """The targets of the figures ``measure`` returns (the Dask ones missed without Dask)."""
     t = Targets("bench_study")
     n = f["n"]
+    t.check(f"one core: the whole `optcal study --trials {n} --workers 1` process, start-up "
+            f"included, <= {IDENTIFY_FACTOR:g}x one `optcal identify --plate` process: "
+            f"{f['w_study'] / f['w_identify']:.2f}x ({f['w_study']:.2f} against "
+            f"{f['w_identify']:.2f} s; other processes kept {f['o_study']:.2f} and "
+            f"{f['o_identify']:.2f} cores busy)",
+            f["w_study"] <= IDENTIFY_FACTOR * f["w_identify"])
     t.check(f"one core: {n} trials after start-up <= {IDENTIFY_FACTOR:g}x one `optcal "
             f"identify --plate` process: {f['w_serial'] / f['w_identify']:.2f}x "
             f"({f['w_serial']:.2f} against {f['w_identify']:.2f} s; other processes kept "
-            f"{f['o_serial']:.2f} and {f['o_identify']:.2f} cores busy; the whole `optcal "
-            f"study --workers 1` process, start-up included: {f['w_study']:.2f} s, "
-            f"{f['w_study'] / f['w_identify']:.2f}x)",
+            f"{f['o_serial']:.2f} and {f['o_identify']:.2f} cores busy)",
             f["w_serial"] <= IDENTIFY_FACTOR * f["w_identify"])
     rate = n / f["w_serial"]
     t.check(f"one core after start-up >= {SERIAL_RATE:g} trials/s: {rate:.1f} trials/s "
@@ -394,10 +397,11 @@ def summary(f: dict) -> str:
     dask = (f"Dask 2 workers {1000 * f['w_dask'] / m:.1f} against {1000 * f['w_local_m'] / m:.1f}"
             f" ms per trial on local processes ({100 * (f['w_dask'] / f['w_local_m'] - 1):+.1f}"
             f" %, {m} trials)" if "w_dask" in f else "Dask not installed")
-    return (f"`optcal study` on a 60-touch two-placement plan of industrial6r: {n} trials "
-            f"after start-up in {f['w_serial'] / f['w_identify']:.2f}x one `optcal identify "
-            f"--plate` process ({n / f['w_serial']:.1f} trials/s on one core; the whole "
-            f"process {f['w_study']:.2f} s, {f['w_study'] / f['w_identify']:.2f}x), two local "
+    return (f"`optcal study` on a 60-touch two-placement plan of industrial6r: the whole "
+            f"process of {n} trials in {f['w_study'] / f['w_identify']:.2f}x one `optcal "
+            f"identify --plate` process ({f['w_study']:.2f} against {f['w_identify']:.2f} s), "
+            f"{n} trials after start-up in {f['w_serial'] / f['w_identify']:.2f}x "
+            f"({n / f['w_serial']:.1f} trials/s on one core), two local "
             f"processes {f['w_two'] / f['w_serial']:.2f}x the serial wall; "
             f"{dask}; paired comparison of two plans x {c} trials in {f['w_compare']:.1f} s; "
             f"killed at half and resumed: {'identical' if f['killed_same'] else 'DIFFERENT'} "

@@ -35,10 +35,13 @@ def wrap_into_limits(q: np.ndarray, revolute: np.ndarray, lo: np.ndarray,
                      hi: np.ndarray) -> np.ndarray:
     """Shift revolute joints by multiples of 2 pi towards their limit interval."""
     q = np.array(q, dtype=float)
-    two_pi = 2.0 * np.pi
-    for j in np.flatnonzero(revolute):
-        centre = 0.0 if not (np.isfinite(lo[j]) and np.isfinite(hi[j])) else 0.5 * (lo[j] + hi[j])
-        q[:, j] = centre + (q[:, j] - centre + np.pi) % two_pi - np.pi
+    rev = np.flatnonzero(revolute)
+    if rev.size:
+        lo, hi = np.asarray(lo, dtype=float)[rev], np.asarray(hi, dtype=float)[rev]
+        bounded = np.isfinite(lo) & np.isfinite(hi)
+        centre = np.where(bounded, 0.5 * (np.where(bounded, lo, 0.0)
+                                          + np.where(bounded, hi, 0.0)), 0.0)
+        q[:, rev] = centre + (q[:, rev] - centre + np.pi) % (2.0 * np.pi) - np.pi
     return q
 
 
@@ -74,22 +77,39 @@ def solve_ik(model: KinematicModel, p: np.ndarray, target_pos: np.ndarray,
     lo = np.asarray(lo, dtype=float)
     hi = np.asarray(hi, dtype=float)
     q = np.clip(wrap_into_limits(q, revolute, lo, hi), lo, hi)
+    target_pos = np.broadcast_to(target_pos, (N, 3))  # one target for all: rows of their own
+    if target_rot is not None:
+        target_rot = np.broadcast_to(target_rot, (N, 3, 3))
     w_rot = length_scale * orientation_weight
+
+    rows = np.arange(N)  # the problems iterated on (shrunk as they finish, see below)
+    tgt_pos, tgt_rot = target_pos, target_rot
 
     def residual(qq):
         ev = model.evaluate_joint(qq, p)
-        r_pos = target_pos - ev["pos"]
-        if target_rot is None:
-            return r_pos, ev, None
-        r_rot = rotation_error(target_rot, ev["rot"])
-        return np.concatenate([r_pos, w_rot * r_rot], axis=1), ev, r_rot
+        r_pos = tgt_pos - ev["pos"]
+        if tgt_rot is None:
+            return r_pos, ev
+        return np.concatenate([r_pos, w_rot * rotation_error(tgt_rot, ev["rot"])], axis=1), ev
 
-    r, ev, _ = residual(q)
+    r, ev = residual(q)
+    q_all, r_all = q, r
     cost = np.einsum("ni,ni->n", r, r)
     lam = np.full(N, 1e-3)
     active = np.ones(N, dtype=bool)
     it = 0
     for it in range(1, max_iter + 1):  # noqa: B007 (it is the count returned)
+        if 2 * active.sum() <= len(rows):
+            # a finished problem never changes again and every problem's steps depend on
+            # its own row only: iterate on the unfinished ones (halving the set at most
+            # log2 N times, so a mapped CasADi function is built for few sizes)
+            q_all[rows], r_all[rows] = q, r
+            keep = np.flatnonzero(active)
+            rows, q, r, cost, lam, active = (rows[keep], q[keep], r[keep], cost[keep],
+                                             lam[keep], active[keep])
+            ev = {key: value[keep] for key, value in ev.items()}
+            tgt_pos = target_pos[rows]
+            tgt_rot = None if target_rot is None else target_rot[rows]
         J = ev["Jq"]
         if target_rot is not None:
             J = np.concatenate([J, w_rot * angular_jacobian(ev["rot"], ev["Jrot_q"])], axis=1)
@@ -100,7 +120,7 @@ def solve_ik(model: KinematicModel, p: np.ndarray, target_pos: np.ndarray,
         step = np.linalg.solve(A, g[:, :, None])[:, :, 0]
         step[~active] = 0.0
         q_try = np.clip(wrap_into_limits(q + step, revolute, lo, hi), lo, hi)
-        r_try, ev_try, _ = residual(q_try)
+        r_try, ev_try = residual(q_try)
         cost_try = np.einsum("ni,ni->n", r_try, r_try)
         better = (cost_try < cost) & active
         q[better] = q_try[better]
@@ -111,12 +131,14 @@ def solve_ik(model: KinematicModel, p: np.ndarray, target_pos: np.ndarray,
         lam = np.where(better, np.maximum(lam / 3.0, 1e-12), np.minimum(lam * 4.0, 1e8))
         pos_err = np.linalg.norm(r[:, :3], axis=1)
         rot_err = (np.linalg.norm(r[:, 3:], axis=1) / w_rot) if target_rot is not None \
-            else np.zeros(N)
+            else np.zeros(len(rows))
         done = (pos_err < tol_pos) & (rot_err < tol_rot)
         stalled = lam >= 1e8
         active = ~(done | stalled)
         if not active.any():
             break
+    q_all[rows], r_all[rows] = q, r
+    q, r = q_all, r_all
     pos_err = np.linalg.norm(r[:, :3], axis=1)
     rot_err = (np.linalg.norm(r[:, 3:], axis=1) / w_rot) if target_rot is not None \
         else np.zeros(N)
