@@ -218,7 +218,8 @@ def main(argv: list[str] | None = None) -> int:
         return targets.finish(None)
     targets.extend(judge(seconds, rows, len(flagged)))
     summary = (f"Mixed file ({HOLE_TOUCHES:,} hole + {FACE_TOUCHES} face touches + {POINTS:,}"
-               f" 6D points, ur5): {seconds:.2f} s whole process")
+               f" 6D points, ur5): {seconds:.2f} s whole process (best of runs), "
+               f"{len(flagged)} of {rows:,} rows flagged as outliers.")
     return targets.finish(None if args.quick else summary)
 
 

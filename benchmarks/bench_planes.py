@@ -59,6 +59,7 @@ import numpy as np
 
 from benchmarks.harness import BUNDLED_ROBOTS, Targets, robot_path, six_hole_plate
 from optcal.alignment import aligned_errors
+from optcal.exceptions import PlanningError
 from optcal.files.measurements import read_back_readings
 from optcal.files.plate import Face
 from optcal.identify import identify
@@ -88,8 +89,6 @@ HOLES_ONLY, MIXED = (5, 0), (4, 6)  # (touches per hole, face touches per placem
 def reachable_faces(nominal) -> tuple[Face, ...]:
     """The top and the side face, or the top alone where the robot cannot reach the side
     face at every placement."""
-    from optcal.exceptions import PlanningError
-
     try:
         simulate_face_touches(nominal, plate_with(SIDE), np.random.default_rng(0), touches=4)
     except PlanningError:
@@ -306,8 +305,11 @@ def crb_section(seeds: int) -> dict[str, dict]:
             rng = np.random.default_rng(500 + seed)
             drawn = perturb_robot(nominal, rng)
             if free is None:  # the identifiable set of these touches
-                faces = simulate_face_touches(drawn, plate, rng, touches=20,
-                                              seat_noise=NOISE_MM, joint_noise=0.0)
+                try:
+                    faces = simulate_face_touches(drawn, plate, rng, touches=20,
+                                                  seat_noise=NOISE_MM, joint_noise=0.0)
+                except PlanningError:
+                    continue  # this robot does not reach a face: no figure of its seed
                 probe = fit(nominal, measurements(nominal, None, None, faces), None,
                             prior_class="none", loss="squared", keep_outliers=True,
                             choose_planes=False)
@@ -315,8 +317,11 @@ def crb_section(seeds: int) -> dict[str, dict]:
             p_true = nominal.parameters().copy()
             p_true[free] = drawn.parameters()[free]  # what planes cannot see stays nominal
             truth = nominal.with_parameters(p_true)
-            faces = simulate_face_touches(truth, plate, rng, touches=20, seat_noise=NOISE_MM,
-                                          joint_noise=0.0)
+            try:
+                faces = simulate_face_touches(truth, plate, rng, touches=20,
+                                              seat_noise=NOISE_MM, joint_noise=0.0)
+            except PlanningError:
+                continue  # as above
             result = fit(nominal, measurements(nominal, None, None, faces), None,
                          prior_class="none", loss="squared", keep_outliers=True,
                          choose_planes=False)

@@ -53,7 +53,7 @@ def render() -> str:
         tail = f" Missed: {'; '.join(missed)}." if missed else ""
         items.append(f"- `{doc['command']}` ({doc['date']}, load {doc['load']}{verdict}): "
                      f"{doc['summary']}{tail}" + markdown_table(doc.get("table")))
-    return "\n".join(items)
+    return "\n".join(items).rstrip("\n")  # a table ends its item with a blank line
 
 
 def markdown_table(table: dict | None) -> str:

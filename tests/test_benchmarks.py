@@ -294,7 +294,7 @@ def test_results_render_a_table_under_its_item(tmp_path, monkeypatch):
                    table={"columns": ["robot", "mm"], "rows": [["p", 0.25]]})
     text = results.render()
     assert text.splitlines()[0].startswith("- `python x.py` (")
-    assert text.endswith("\n\n  | robot | mm |\n  | --- | --- |\n  | p | 0.25 |\n")
+    assert text.endswith("\n\n  | robot | mm |\n  | --- | --- |\n  | p | 0.25 |")
 
 
 def test_ipa_ur10_6d(recorded, monkeypatch):
