@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 
 from optcal import __version__
-from optcal.defaults import POINT_NOISE_MM
+from optcal.defaults import ORIENTATION_NOISE_DEG, POINT_NOISE_MM
 from optcal.exceptions import PlanningError
 from optcal.files.measurements import write_table
 from optcal.identify.crossval import outside
@@ -49,7 +49,6 @@ from planning.information import (
 )
 
 LIMIT_MARGIN_DEG = 5.0  # candidates keep this far from every revolute joint limit
-ORIENTATION_NOISE_DEG = 0.01  # 1-sigma per axis of a measured orientation (a 6D probe's)
 
 
 @dataclass(frozen=True)

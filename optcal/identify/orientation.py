@@ -13,6 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from optcal.defaults import ORIENTATION_NOISE_DEG, POINT_NOISE_MM
 from optcal.exceptions import UnidentifiableError
 from optcal.files.measurements import Measurements
 from optcal.identify.options import IdentifyOptions
@@ -103,7 +104,9 @@ def weighting(robot, meas: Measurements, plate, opts: IdentifyOptions
         mm, rad = opts.orientation_noise
         return opts, {"source": "given", "noise_position_mm": float(mm),
                       "noise_orientation_deg": math.degrees(rad), "rows_sigmas": own}
-    noise, history, state = None, [], None
+    # the first round from the instrument defaults (a start: the rows' weights only need the
+    # right order of magnitude; without any, the robust stages have no scale to start from)
+    noise, history, state = (POINT_NOISE_MM, math.radians(ORIENTATION_NOISE_DEG)), [], None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for _ in range(WEIGHTING_ROUNDS):
@@ -114,7 +117,8 @@ def weighting(robot, meas: Measurements, plate, opts: IdentifyOptions
             if state is not None and len(state[1].x) == len(problem.x0):  # warm start: only
                 problem = replace(problem, x0=state[1].x)  # the rows' weights changed
             state = _fit(problem)
-            before, noise = noise, unexplained_noise(state[0], state[1].x, state[1].weights > 0)
+            before = noise if history else None  # the defaults are a start, not a round
+            noise = unexplained_noise(state[0], state[1].x, state[1].weights > 0)
             if not all(math.isfinite(v) for v in noise):
                 return opts, None
             history.append({"noise_position_mm": noise[0],
