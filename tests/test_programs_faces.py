@@ -11,7 +11,6 @@ import pytest
 
 from optcal.exceptions import PlanningError
 from optcal.files.measurements import load_measurements
-from optcal.files.plane_rows import plane_ids
 from optcal.files.plate import Face, load_plate
 from optcal.model.kinematics import model_for
 from optcal.model.robot import load_robot
@@ -63,7 +62,7 @@ def test_face_rows_approach_along_the_normal(tmp_path, cli, name, language, suff
                "--out", out, "--approach", "15")
     assert done.returncode == 0, done.stderr
     plan = load_measurements(plan_path, robot)
-    plane = plane_ids(plan)
+    plane = plan.plane
     assert (plane == "top").sum() == 6 and (plane == "").sum() >= 12
     dialect = dialect_for(language)
     q = np.array([dialect.joints(t) for t in read_program(out).targets])

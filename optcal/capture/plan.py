@@ -18,7 +18,6 @@ import numpy as np
 
 from optcal.exceptions import DataError
 from optcal.files.measurements import Measurements, load_measurements, parse_number
-from optcal.files.plane_rows import plane_ids
 from optcal.files.plate import Plate
 from optcal.model.robot import Robot
 
@@ -113,7 +112,7 @@ def load_capture_plan(path: str | Path, robot: Robot, plate: Plate | None) -> Ca
             if name not in plate.placements:
                 raise DataError(file, f"placement '{name}' is not in the plate file",
                                 line=int(meas.lines[k]), column="placement")
-    plane = plane_ids(meas)
+    plane = meas.plane
     slots = [face_slot(f) if f else str(h) for f, h in zip(plane, meas.hole, strict=True)]
     numbers = _touch_numbers(meas, file, slots)
     axes = _axes(meas, robot)

@@ -42,7 +42,6 @@ from optcal.capture.plan import (
 from optcal.capture.readings import ReadingError, check_joint_values, parse_joint_text
 from optcal.capture.sources import ManualSource, SourceError
 from optcal.exceptions import DataError, OptcalError
-from optcal.files.plane_rows import plane_ids
 from optcal.files.plate import Plate, hole_id
 from optcal.model.robot import Robot
 
@@ -306,7 +305,7 @@ class CaptureSession:
                             "numbers", line=int(meas.lines[np.isnan(meas.touch)][0]),
                             column="touch")
         values = file_values(meas, self.robot)
-        plane = plane_ids(meas)
+        plane = meas.plane
         for k in range(len(meas)):
             key = (str(meas.placement[k]), face_slot(plane[k]) if plane[k] else
                    str(meas.hole[k]), int(meas.touch[k]))

@@ -25,7 +25,6 @@ import numpy as np
 
 from optcal.exceptions import PlanningError
 from optcal.files.measurements import Measurements
-from optcal.files.plane_rows import plane_ids
 from optcal.model.ik import solve_ik
 from optcal.model.kinematics import model_for
 from optcal.model.robot import Robot
@@ -129,7 +128,7 @@ def planned_touches(robot: Robot, plan: Measurements, approach_mm: float
     Raises PlanningError naming the placement, hole (or face) and touch whose approach
     cannot be reached within the joint limits."""
     q_touch = np.asarray(plan.q, dtype=float)
-    plane = plane_ids(plan)
+    plane = plan.plane
     app = approach_configurations(robot, q_touch, approach_mm, face_normals(plan, plane))
     numbers = touch_numbers(plan, plane)
     bad = np.flatnonzero(~app.reachable)
