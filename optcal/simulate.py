@@ -440,27 +440,38 @@ def _touch_random(robot: Robot, plate: Plate, placement: str, hole: str, seated:
                   rng: np.random.Generator, max_attempts: int):
     """(q, directions, targets) of ``touches`` touches of one hole at stylus directions drawn
     in the tilt cone, on ``q_ref``'s arm branch where it can (``reach``)."""
-    axis = robot.tool_axis_unit()
-    q = np.zeros((touches, robot.n_joints))
-    dirs = np.zeros((touches, 3))
-    noise = seating.draw(touches, rng)
-    target = seated + noise
-    missing = np.arange(touches)
-    for _ in range(max_attempts):
-        d, spin = sample_directions(plate, placement, missing.size, rng)
-        R = frame_from_axis(axis, d, spin)
-        aim = target[missing] + seating.offset(plate, placement, d)
-        result = reach(robot, aim, R, rng, q_ref=q_ref, starts=4)
-        q[missing[result.ok]] = result.q[result.ok]
-        dirs[missing[result.ok]] = d[result.ok]
-        target[missing[result.ok]] = aim[result.ok]
-        missing = missing[~result.ok]
-        if missing.size == 0:
-            break
+    target = seated + seating.draw(touches, rng)
+    q, dirs, target, missing = _reach_in_cone(
+        robot, target, lambda k: sample_directions(plate, placement, k, rng), rng, q_ref,
+        max_attempts, offset=lambda d: seating.offset(plate, placement, d))
     if missing.size:
         raise PlanningError(hole, f"placement {placement}: no reachable stylus "
                             f"orientation found in {max_attempts} attempts")
     return q, dirs, target
+
+
+def _reach_in_cone(robot: Robot, target: np.ndarray, draw, rng: np.random.Generator,
+                   q_ref: np.ndarray, max_attempts: int, offset=None):
+    """(q, directions, aims, rows still missing) of reaching each target (N, 3) mm at stylus
+    directions ``draw(k)`` -> (directions (k, 3), spins (k,)) drawn again for the rows not
+    yet reached, up to ``max_attempts`` times, on ``q_ref``'s arm branch where it can
+    (``reach``); ``offset(directions)`` (k, 3) mm moves a row's aim with its direction."""
+    axis = robot.tool_axis_unit()
+    q = np.zeros((len(target), robot.n_joints))
+    dirs = np.zeros((len(target), 3))
+    aims = np.array(target, dtype=float)
+    missing = np.arange(len(target))
+    for _ in range(max_attempts):
+        d, spin = draw(missing.size)
+        aim = aims[missing] + (offset(d) if offset is not None else 0.0)
+        result = reach(robot, aim, frame_from_axis(axis, d, spin), rng, q_ref=q_ref, starts=4)
+        q[missing[result.ok]] = result.q[result.ok]
+        dirs[missing[result.ok]] = d[result.ok]
+        aims[missing[result.ok]] = aim[result.ok]
+        missing = missing[~result.ok]
+        if missing.size == 0:
+            break
+    return q, dirs, aims, missing
 
 
 class _TouchRows:
@@ -769,7 +780,6 @@ def simulate_face_touches(true_robot: Robot, plate: Plate, rng: np.random.Genera
         if face not in plate.faces:
             raise PlanningError(None, f"face '{face}' is not in the plate file")
     seating = _seating(seat_noise)
-    axis = true_robot.tool_axis_unit()
     placement_col, plane_col, touch_col, qs, dirs_all, centres = [], [], [], [], [], []
     for name in names:
         T = plate.placements[name].T_world_plate()
@@ -783,18 +793,9 @@ def simulate_face_touches(true_robot: Robot, plate: Plate, rng: np.random.Genera
             local = c + uv @ axes.T + along[:, None] * m
             centre = local @ T[:3, :3].T + T[:3, 3]
             n_w = T[:3, :3] @ m
-            q = np.zeros((touches, true_robot.n_joints))
-            dirs = np.zeros((touches, 3))
-            missing = np.arange(touches)
-            for _ in range(max_attempts):
-                d, spin = _cone_directions(-n_w, FACE_TILT, missing.size, rng)
-                result = reach(true_robot, centre[missing], frame_from_axis(axis, d, spin),
-                               rng, q_ref=q_ref, starts=4)
-                q[missing[result.ok]] = result.q[result.ok]
-                dirs[missing[result.ok]] = d[result.ok]
-                missing = missing[~result.ok]
-                if missing.size == 0:
-                    break
+            q, dirs, _, missing = _reach_in_cone(
+                true_robot, centre, lambda k, n=-n_w: _cone_directions(n, FACE_TILT, k, rng), rng,
+                q_ref, max_attempts)
             if missing.size:
                 raise PlanningError(None, f"placement {name}: face {face} cannot be reached "
                                     f"in {max_attempts} attempts")
