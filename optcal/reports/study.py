@@ -126,15 +126,20 @@ def _histograms(study: dict):
         if isinstance(p, dict) and p.get("median") is not None:
             ax.axvline(p["median"], color="#222222", ls="--", lw=0.9,
                        label="predicted median (plan)")
-        ax.set_title(label, fontsize=6.5)
-        ax.set_xlabel("mm", fontsize=6)
         ax.xaxis.set_major_locator(MaxNLocator(4))
-        ax.set_ylabel("trials" if col == 0 else "", fontsize=6)
-        ax.tick_params(labelsize=5.5)
-        if col == 0:
-            ax.legend(fontsize=5, frameon=False)
+        _style_histogram(ax, label, first=col == 0)
     fig.tight_layout()
     return fig
+
+
+def _style_histogram(ax, title: str, first: bool) -> None:
+    """Title, mm axis, and the trial count and legend on the first panel of a row."""
+    ax.set_title(title, fontsize=6.5)
+    ax.set_xlabel("mm", fontsize=6)
+    ax.set_ylabel("trials" if first else "", fontsize=6)
+    ax.tick_params(labelsize=5.5)
+    if first:
+        ax.legend(fontsize=5, frameon=False)
 
 
 def _box_plots(study: dict):
@@ -197,12 +202,7 @@ def _pair_histograms(study: dict):
                 ax.hist(d, bins=21, alpha=0.55, color=_colour(k),
                         label=f"{p['b_label']} - {p['a_label']}")
         ax.axvline(0.0, color="#222222", lw=0.8)
-        ax.set_title(f"difference in {label}", fontsize=6.5)
-        ax.set_xlabel("mm", fontsize=6)
-        ax.set_ylabel("trials" if col == 0 else "", fontsize=6)
-        ax.tick_params(labelsize=5.5)
-        if col == 0:
-            ax.legend(fontsize=5, frameon=False)
+        _style_histogram(ax, f"difference in {label}", first=col == 0)
     fig.tight_layout()
     return fig
 
