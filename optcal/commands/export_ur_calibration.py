@@ -22,8 +22,8 @@ def run(args) -> int:
     from optcal.files.ur_calibration import (
         calibration_document,
         calibration_to_yaml,
-        load_calibration,
         origin_chain_positions,
+        parse_calibration,
     )
     from optcal.model.kinematics import sphere_positions
     from optcal.model.robot import load_robot
@@ -31,13 +31,7 @@ def run(args) -> int:
 
     robot = load_robot(args.robot)
     text = calibration_to_yaml(calibration_document(robot))
-    import tempfile
-    from pathlib import Path
-
-    with tempfile.TemporaryDirectory() as folder:  # check the text as it will read back
-        probe = Path(folder) / "check.yaml"
-        probe.write_text(text, encoding="utf-8")
-        origins, tcp = load_calibration(probe)
+    origins, tcp = parse_calibration(text)  # checked as the text will read back
     geometric = robot.without_terms()
     q = random_configurations(geometric, 200, np.random.default_rng(0))
     error = float(np.max(np.linalg.norm(

@@ -86,9 +86,14 @@ def _number(file: str, key: str, value) -> float:
 
 def load_calibration(path: str | Path) -> tuple[list[np.ndarray], np.ndarray | None]:
     """The six joint origins (4x4, mm) and the ``tcp:`` point (mm, or None) of a file."""
-    file = str(path)
+    return parse_calibration(Path(path).read_text(encoding="utf-8"), str(path))
+
+
+def parse_calibration(text: str, file: str = "<calibration>"
+                      ) -> tuple[list[np.ndarray], np.ndarray | None]:
+    """``load_calibration`` of a calibration file's text."""
     try:
-        doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise DataError(file, f"not valid YAML ({' '.join(str(exc).split())})") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("kinematics"), dict):
